@@ -1,0 +1,59 @@
+"""pytest-marl: test and evaluation of multi-agent reinforcement learning algorithms, as a pytest plugin.
+
+The public API is imported lazily: ``import pytest_marl`` (which pytest does at start-up, through the ``pytest11``
+entry point) costs nothing, and torch is only imported when an environment or an evaluation is asked for.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+__version__ = "0.1.0"
+
+_LAZY = {
+    "AlgorithmSpec": "pytest_marl.spec",
+    "ScenarioSpec": "pytest_marl.spec",
+    "Algorithm": "pytest_marl.api",
+    "Policy": "pytest_marl.api",
+    "Scenario": "pytest_marl.api",
+    "TrainingRun": "pytest_marl.api",
+    "EvaluationResult": "pytest_marl.evaluation",
+    "evaluate": "pytest_marl.evaluation",
+}
+
+__all__ = ["__version__", "get_scenario", "make_env", "make_batched_env", *_LAZY]
+
+if TYPE_CHECKING:
+    from .api import Algorithm, Policy, Scenario, TrainingRun
+    from .evaluation import EvaluationResult, evaluate
+    from .spec import AlgorithmSpec, ScenarioSpec
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'pytest_marl' has no attribute {name!r}")
+
+
+def get_scenario(scenario_id: str, **params: Any) -> Scenario:
+    """The registered scenario ``scenario_id`` (entry points), with parameter overrides."""
+    from .api import Scenario
+    from .registry import default_registry
+
+    registry = default_registry()
+    if scenario_id not in registry.scenarios:
+        known = ", ".join(sorted(registry.scenarios)) or "none"
+        raise ValueError(f"unknown scenario id {scenario_id!r}: registered scenarios are {known}")
+    return Scenario(registry.scenarios[scenario_id], params)
+
+
+def make_env(scenario_id: str, **params: Any) -> Any:
+    """A PettingZoo ``ParallelEnv`` of a registered scenario, for example ``make_env("sar-v0", grid_width=30)``."""
+    return get_scenario(scenario_id, **params).make_parallel_env()
+
+
+def make_batched_env(scenario_id: str, num_envs: int, device: str = "cpu", **params: Any) -> Any:
+    """The batched torchrl ``EnvBase`` of a registered scenario, stepping ``num_envs`` environments at once."""
+    return get_scenario(scenario_id, **params).make_batched_env(num_envs=num_envs, device=device)

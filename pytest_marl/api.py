@@ -1,0 +1,85 @@
+"""The public interface between the suite and an algorithm: what a third party implements and registers.
+
+An algorithm is a callable ``factory(scenario, hyperparameters, seed) -> Algorithm`` named by an ``AlgorithmSpec``.
+The suite then calls ``train(run)`` once (learning algorithms only) and ``policy()`` to evaluate. ``train`` owns its
+loop entirely: a synchronous learner steps a batched env in place, an asynchronous one (A3C, APPO, IMPALA, Ape-X
+actors) may start its own processes or threads inside ``train``, as long as it returns when the run's budget is spent
+and reports through ``run``. Nothing here imports torch; tensors only appear in the type hints.
+
+A policy acts on a batch of environments at once: ``act`` takes each agent group's observations
+``(num_envs, agents_in_group, observation_size)`` and returns each group's actions ``(num_envs, agents_in_group)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+from .spec import ScenarioSpec, resolve
+
+if TYPE_CHECKING:
+    import torch
+    from pettingzoo import ParallelEnv
+    from torchrl.envs import EnvBase
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """A (possibly stateful) batched policy."""
+
+    def reset(self, num_envs: int) -> None:
+        """Forget any per-episode state; ``num_envs`` fresh episodes start now."""
+
+    def act(self, observations: Mapping[str, torch.Tensor]) -> Mapping[str, torch.Tensor]:
+        """Actions for every group, as int64 tensors ``(num_envs, agents_in_group)``."""
+
+
+@runtime_checkable
+class Algorithm(Protocol):
+    """What the factory named by an ``AlgorithmSpec`` returns."""
+
+    def train(self, run: TrainingRun) -> None:
+        """Train within ``run``'s budget, reporting intermediate scores through ``run.report``."""
+
+    def policy(self) -> Policy:
+        """The policy to evaluate (the trained one, or the scripted one for reference algorithms)."""
+
+
+@dataclasses.dataclass
+class TrainingRun:
+    """The budget and the reporting channel of one training run (one HPO trial, or one re-training)."""
+
+    episodes: int
+    """Training budget in environment episodes (the paper: 200 per trial)."""
+    seed: int
+    """Seed of this run; the same seed must give the same result on CPU."""
+    report: Callable[[int, float], bool] = lambda episodes_done, score: False
+    """Called with (episodes done, intermediate score); returns True when the run should stop (pruned)."""
+
+
+class Scenario:
+    """One scenario with its parameters resolved: what algorithms and the evaluator build environments from."""
+
+    def __init__(self, spec: ScenarioSpec, params: Mapping[str, Any] | None = None) -> None:
+        self.spec = spec
+        self.params: dict[str, Any] = {**spec.params, **(params or {})}
+
+    @property
+    def id(self) -> str:
+        return self.spec.id
+
+    def make_parallel_env(self, **overrides: Any) -> ParallelEnv:
+        factory = resolve(self.spec.parallel_env, what=f"scenario {self.id!r}")
+        return factory(**{**self.params, **overrides})
+
+    def make_batched_env(self, num_envs: int, device: str = "cpu", **overrides: Any) -> EnvBase:
+        if self.spec.batched_env is None:
+            raise NotImplementedError(
+                f"scenario {self.id!r} has no batched face (ScenarioSpec.batched_env); register one to train on it"
+            )
+        factory = resolve(self.spec.batched_env, what=f"scenario {self.id!r}")
+        return factory(num_envs=num_envs, device=device, **{**self.params, **overrides})
+
+    def __repr__(self) -> str:
+        return f"Scenario({self.id!r}, params={self.params!r})"

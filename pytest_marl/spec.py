@@ -1,0 +1,116 @@
+"""Registration records for algorithms and scenarios: what an entry point or a registration hook returns.
+
+A spec is cheap data: names, capability flags and ``"module:attr"`` strings that are imported only when a case
+needs them (PettingZoo's registry does the same). Importing this module imports nothing heavy, so listing or
+selecting cases never pays for torch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import re
+from collections.abc import Mapping
+from typing import Any
+
+ALGORITHM_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
+SCENARIO_ID = re.compile(r"^[a-z][a-z0-9_]*(?:-[a-z0-9_]+)*-v[0-9]+$")
+
+
+@dataclasses.dataclass(frozen=True)
+class AlgorithmSpec:
+    """An algorithm as the suite sees it, before anything heavy is imported."""
+
+    name: str
+    """Lower-case identifier used in case ids and ``--marl-algorithms`` (for example ``ppo``)."""
+    factory: str
+    """``"module:attr"`` of a callable ``(scenario, hyperparameters, seed) -> Algorithm``; see ``pytest_marl.api``."""
+    description: str = ""
+    """One line shown by ``pytest --marl-list``."""
+    learns: bool = True
+    """False for reference policies (``random``, ``sweep``): no training and no HPO axis in the case ids."""
+    asynchronous: bool = False
+    """True when training runs several actors or learners concurrently (A3C, APPO, IMPALA, Ape-X)."""
+    requires: tuple[str, ...] = ()
+    """Scenario tags the algorithm needs (for example ``("sar",)`` for a scripted SAR policy); other pairs are skipped."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not ALGORITHM_NAME.match(self.name):
+            raise ValueError(
+                f"algorithm name {self.name!r} is not valid: use lower-case letters, digits and underscores, "
+                "starting with a letter (for example 'ppo' or 'my_dqn')"
+            )
+        _check_reference("factory", self.factory, self.name)
+        object.__setattr__(self, "requires", tuple(self.requires))
+
+    def load(self) -> Any:
+        return resolve(self.factory, what=f"algorithm {self.name!r}")
+
+    def skip_reason(self, scenario: ScenarioSpec) -> str | None:
+        """Why this algorithm cannot run on ``scenario``, or None when it can."""
+        missing = [tag for tag in self.requires if tag not in scenario.tags]
+        if missing:
+            return (
+                f"algorithm {self.name!r} requires scenario tags {', '.join(missing)}, "
+                f"which {scenario.id!r} does not have (its tags: {', '.join(scenario.tags) or 'none'})"
+            )
+        return None
+
+
+@dataclasses.dataclass(frozen=True)
+class ScenarioSpec:
+    """A scenario as the suite sees it: a versioned id, its env factories, and its default thresholds."""
+
+    id: str
+    """Versioned id such as ``sar-v0``: bump the version whenever behaviour changes, so stored baselines never go stale."""
+    parallel_env: str
+    """``"module:attr"`` of a callable ``(**params) -> pettingzoo.ParallelEnv``."""
+    batched_env: str | None = None
+    """``"module:attr"`` of a callable ``(num_envs, device="cpu", **params) -> torchrl EnvBase`` with agent groups."""
+    params: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    """Parameter overrides this id stands for (``sar-v0`` is the defaults; a variant id may fix a larger grid)."""
+    thresholds: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    """Default thresholds of every case on this scenario, metric -> ``">= 0.5"``; cases override them in config."""
+    description: str = ""
+    """One line shown by ``pytest --marl-list``."""
+    tags: tuple[str, ...] = ()
+    """Capabilities that algorithms can require (for example ``sar``, ``discrete``)."""
+    team_reward: bool = True
+    """True when every agent gets the same team reward: an episode's reward counts it once per step, not per agent."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.id, str) or not SCENARIO_ID.match(self.id):
+            raise ValueError(
+                f"scenario id {self.id!r} is not valid: use a lower-case name with a version suffix, "
+                "for example 'sar-v0' or 'my-grid-v2'"
+            )
+        _check_reference("parallel_env", self.parallel_env, self.id)
+        if self.batched_env is not None:
+            _check_reference("batched_env", self.batched_env, self.id)
+        object.__setattr__(self, "tags", tuple(self.tags))
+        object.__setattr__(self, "params", dict(self.params))
+        object.__setattr__(self, "thresholds", dict(self.thresholds))
+
+
+def _check_reference(field: str, value: Any, owner: str) -> None:
+    if not isinstance(value, str) or value.count(":") != 1 or not all(value.split(":")):
+        raise ValueError(f"{field} of {owner!r} must be a 'package.module:attribute' string (got {value!r})")
+
+
+def resolve(reference: str, what: str) -> Any:
+    """Import ``"module:attr.attr"``; an ImportError names the thing and the distribution to install."""
+    module_name, _, attr_path = reference.partition(":")
+    try:
+        obj: Any = importlib.import_module(module_name)
+    except ImportError as exc:
+        top = module_name.split(".")[0]
+        raise ImportError(
+            f"{what} needs module {module_name!r}, which failed to import ({exc}); is the package that provides "
+            f"it installed (pip install {top.replace('_', '-')})?"
+        ) from exc
+    for part in attr_path.split("."):
+        try:
+            obj = getattr(obj, part)
+        except AttributeError:
+            raise ImportError(f"{what} points at {reference!r}, but {module_name!r} has no attribute {attr_path!r}") from None
+    return obj

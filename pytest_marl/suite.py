@@ -1,0 +1,315 @@
+"""The evaluation suite: turns the registry into test items, runs them, and prints the Table-3-style summary.
+
+Registered by ``plugin.pytest_configure`` only under ``--marl-suite`` / ``--marl-list``. Importing this module must
+stay light (no torch): the heavy work is imported inside ``MarlCase.runtest``.
+
+A case is one (scenario, algorithm, HPO method); reference algorithms (``learns=False``) have no HPO axis. Its id
+names all three (``sar-v0-ppo-basha``, ``sar-v0-sweep``) and its seed is derived from ``--marl-seed`` and the id
+alone, so its result does not depend on which xdist worker runs it or in which order. Results travel to the
+controller on ``report.user_properties``, never through globals, so the table works under ``pytest -n``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from collections.abc import Iterable
+from typing import Any
+
+import pytest
+
+from . import plugin
+from .budgets import BUDGETS, Budget
+from .config import project_settings
+from .registry import RegistrationError, Registry
+from .report import format_results_table
+from .spec import AlgorithmSpec, ScenarioSpec
+from .thresholds import Threshold, resolve_thresholds
+
+HPO_METHODS = {
+    "random": "random search (Optuna RandomSampler)",
+    "basha": "Bayesian optimisation with asynchronous successive halving (Optuna TPE + SuccessiveHalvingPruner)",
+}
+RESULT_KEY = "marl"
+"""Key of the case summary in ``report.user_properties``."""
+
+SUITE_NODE = "pytest-marl"
+"""Node id of the parent of every case: cases read ``pytest-marl::case[sar-v0-sweep]``."""
+
+_ENTRY_POINTS = pytest.StashKey[Registry]()
+
+
+def stable_seed(*parts: object) -> int:
+    """A seed from the parts' text: the same on every machine, process and Python hash seed."""
+    digest = hashlib.sha256(":".join(str(p) for p in parts).encode()).digest()
+    return int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
+
+
+def entry_point_registry(config: pytest.Config) -> Registry:
+    """The entry points, read once per session."""
+    if _ENTRY_POINTS not in config.stash:
+        config.stash[_ENTRY_POINTS] = Registry().load_entry_points()
+    return config.stash[_ENTRY_POINTS]
+
+
+def build_registry(config: pytest.Config) -> Registry:
+    """Everything registered through entry points and ``pytest_marl_register_*`` hooks (conftests included)."""
+    entry_points = entry_point_registry(config)
+    known_sources: dict[int, str] = {}
+    for (kind, key), source in entry_points.sources.items():
+        table = entry_points.algorithms if kind == "algorithm" else entry_points.scenarios
+        known_sources[id(table[key])] = source
+    registry = Registry()
+    registry.errors.extend(entry_points.errors)
+    for kind in ("algorithm", "scenario"):
+        hook = getattr(config.hook, f"pytest_marl_register_{kind}s")
+        for impl in reversed(hook.get_hookimpls()):  # call order: conftests first, entry points (trylast) last
+            source = f"hook pytest_marl_register_{kind}s in {impl.plugin_name!r}"
+            try:
+                registered = impl.function(*[{"config": config}[name] for name in impl.argnames])
+            except Exception as exc:  # a broken conftest must not hide the other plugins
+                registry.errors.append(RegistrationError(source, f"{source} raised {type(exc).__name__}: {exc}"))
+                continue
+            items = registered if isinstance(registered, (list, tuple)) else [registered]
+            for item in items:
+                registry.add(kind, item, known_sources.get(id(item), source))
+    return registry
+
+
+def _split(values: Iterable[str]) -> list[str]:
+    return [name.strip() for value in values for name in value.split(",") if name.strip()]
+
+
+def _select(option: str, asked: list[str], known: dict[str, Any], what: str) -> list[str]:
+    if not asked:
+        return sorted(known)
+    unknown = [name for name in asked if name not in known]
+    if unknown:
+        raise pytest.UsageError(
+            f"{option}: unknown {what} {', '.join(repr(n) for n in unknown)}; "
+            f"known {what}s: {', '.join(sorted(known)) or 'none registered'}"
+        )
+    return list(dict.fromkeys(asked))
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    scenario: ScenarioSpec
+    algorithm: AlgorithmSpec
+    hpo: str | None
+    budget: Budget
+    eval_episodes: int
+    seed: int
+    thresholds: tuple[Threshold, ...]
+
+    @property
+    def id(self) -> str:
+        return case_id(self.scenario.id, self.algorithm.name, self.hpo)
+
+
+def case_id(scenario_id: str, algorithm: str, hpo: str | None) -> str:
+    return f"{scenario_id}-{algorithm}" + (f"-{hpo}" if hpo else "")
+
+
+class ThresholdMissed(Exception):
+    def __init__(self, misses: list[str]) -> None:
+        super().__init__("; ".join(misses))
+        self.misses = misses
+
+
+class MarlCase(pytest.Item):
+    """One evaluation case; its outcome is its thresholds, its summary row travels on the report."""
+
+    def __init__(self, *, case: Case, threads: int, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.case = case
+        self.threads = threads
+        self.add_marker("marl")
+        self.extra_keyword_matches.update({case.scenario.id, case.algorithm.name, *([case.hpo] if case.hpo else [])})
+
+    def runtest(self) -> None:
+        import torch
+
+        from .api import Algorithm, Scenario, TrainingRun
+        from .evaluation import evaluate
+
+        case = self.case
+        torch.set_num_threads(self.threads)
+        torch.manual_seed(case.seed)
+        scenario = Scenario(case.scenario)
+        factory = case.algorithm.load()
+        algorithm = factory(scenario, {}, case.seed)
+        if not isinstance(algorithm, Algorithm):
+            raise TypeError(
+                f"algorithm {case.algorithm.name!r}: {case.algorithm.factory} returned {type(algorithm).__name__}, "
+                "which lacks the train(run) and policy() methods of pytest_marl.api.Algorithm"
+            )
+        if case.algorithm.learns:
+            algorithm.train(TrainingRun(episodes=case.budget.episodes_per_trial, seed=case.seed))
+        result = evaluate(algorithm.policy(), scenario, case.eval_episodes, stable_seed(case.seed, "evaluation"))
+        summary = result.summary()
+        misses = [miss for threshold in case.thresholds if (miss := threshold.fails(summary))]
+        self.user_properties.append(
+            (
+                RESULT_KEY,
+                {
+                    "case": case.id,
+                    "scenario": case.scenario.id,
+                    "algorithm": case.algorithm.name,
+                    "hpo": case.hpo,
+                    "budget": case.budget.name,
+                    "seed": case.seed,
+                    "thresholds": [str(t) for t in case.thresholds],
+                    "misses": misses,
+                    **summary,
+                },
+            )
+        )
+        if misses:
+            raise ThresholdMissed(misses)
+
+    def repr_failure(self, excinfo: pytest.ExceptionInfo[BaseException], style: Any = None) -> str:
+        if isinstance(excinfo.value, ThresholdMissed):
+            return "\n".join(f"{self.case.id}: {miss}" for miss in excinfo.value.misses)
+        return super().repr_failure(excinfo, style=style)
+
+    def reportinfo(self) -> tuple[Any, int | None, str]:
+        return self.path, None, f"marl case {self.case.id}"
+
+
+class RegistrationFailure(pytest.Item):
+    """A broken plugin, reported as one failing item so CI goes red and says which plugin broke."""
+
+    def __init__(self, *, message: str, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.message = message
+        self.add_marker("marl")
+
+    def runtest(self) -> None:
+        raise RuntimeError(self.message)
+
+    def repr_failure(self, excinfo: pytest.ExceptionInfo[BaseException], style: Any = None) -> str:
+        return self.message
+
+    def reportinfo(self) -> tuple[Any, int | None, str]:
+        return self.path, None, self.name
+
+
+class MarlSuite(pytest.Collector):
+    """The parent node of every case (``SUITE_NODE``)."""
+
+    def collect(self) -> list[pytest.Item]:  # items are made by MarlSession, not by walking files
+        return []
+
+
+class MarlSession:
+    """Per-session state of the suite, registered as a plugin object (no globals, xdist-safe)."""
+
+    def __init__(self, config: pytest.Config) -> None:
+        self.config = config
+        self.rows: dict[str, dict[str, Any]] = {}
+        self.outcomes: dict[str, str] = {}
+
+    def cases(self, registry: Registry) -> tuple[list[Case], dict[str, str]]:
+        """The selected cases, and a skip reason for each incompatible (algorithm, scenario) pair."""
+        config = self.config
+        scenarios = _select(plugin.SCENARIOS_OPTION, _split(config.getoption(plugin.SCENARIOS_OPTION)), registry.scenarios, "scenario")
+        algorithms = _select(plugin.ALGORITHMS_OPTION, _split(config.getoption(plugin.ALGORITHMS_OPTION)), registry.algorithms, "algorithm")
+        hpo_methods = _select(plugin.HPO_OPTION, _split(config.getoption(plugin.HPO_OPTION)), HPO_METHODS, "HPO method")
+        budget_name = config.getoption(plugin.BUDGET_OPTION)
+        if budget_name not in BUDGETS:
+            raise pytest.UsageError(f"{plugin.BUDGET_OPTION}: unknown profile {budget_name!r}; known: {', '.join(BUDGETS)}")
+        budget = BUDGETS[budget_name]
+        episodes = config.getoption(plugin.EPISODES_OPTION) or budget.eval_episodes
+        if episodes < 1:
+            raise pytest.UsageError(f"{plugin.EPISODES_OPTION} must be >= 1 (got {episodes})")
+        overrides = project_settings(config).get("thresholds", {})
+        base_seed = config.getoption(plugin.SEED_OPTION)
+        cases, skips = [], {}
+        for scenario_id in scenarios:
+            scenario = registry.scenarios[scenario_id]
+            for name in algorithms:
+                algorithm = registry.algorithms[name]
+                for hpo in hpo_methods if algorithm.learns else [None]:
+                    cid = case_id(scenario_id, name, hpo)
+                    try:
+                        thresholds = resolve_thresholds(cid, scenario.thresholds, scenario_id, overrides)
+                    except ValueError as exc:
+                        raise pytest.UsageError(str(exc)) from None
+                    cases.append(
+                        Case(scenario, algorithm, hpo, budget, episodes, stable_seed(base_seed, cid), tuple(thresholds))
+                    )
+                    reason = algorithm.skip_reason(scenario)
+                    if reason:
+                        skips[cid] = reason
+        return cases, skips
+
+    @pytest.hookimpl(tryfirst=True)  # before -k / -m deselection, so they apply to our items
+    def pytest_collection_modifyitems(self, session: pytest.Session, config: pytest.Config, items: list) -> None:
+        if not config.getoption(plugin.SUITE_OPTION):
+            return
+        registry = build_registry(config)
+        cases, skips = self.cases(registry)
+        suite = MarlSuite.from_parent(session, name=SUITE_NODE, nodeid=SUITE_NODE)
+        threads = config.getoption(plugin.THREADS_OPTION)
+        new_items: list[pytest.Item] = [
+            RegistrationFailure.from_parent(suite, name=f"registration[{_short(error.source)}]", message=error.message)
+            for error in registry.errors
+        ]
+        for case in cases:
+            item = MarlCase.from_parent(suite, name=f"case[{case.id}]", case=case, threads=threads)
+            if case.id in skips:
+                item.add_marker(pytest.mark.skip(reason=skips[case.id]))
+            new_items.append(item)
+        items.extend(new_items)
+        # Report them as collected, so "collected N items" and --collect-only count them like any other test.
+        config.hook.pytest_collectreport(report=pytest.CollectReport(suite.nodeid, "passed", None, new_items))
+
+    def pytest_runtest_logreport(self, report: pytest.TestReport) -> None:
+        for key, value in report.user_properties:
+            if key == RESULT_KEY:
+                self.rows[report.nodeid] = value
+        if report.nodeid.startswith(f"{SUITE_NODE}::case[") and (
+            report.when == "call" or (report.when == "setup" and report.outcome != "passed")
+        ):
+            self.outcomes[report.nodeid] = report.outcome
+
+    def pytest_terminal_summary(self, terminalreporter: Any) -> None:
+        if not self.rows and not self.outcomes:
+            return
+        terminalreporter.write_sep("=", "pytest-marl results")
+        for line in format_results_table(self.rows, self.outcomes):
+            terminalreporter.write_line(line)
+
+
+def _short(source: str) -> str:
+    # "entry point 'broken = pkg:x' (group pytest_marl.algorithms) of ..." -> "pytest_marl.algorithms:broken"
+    if source.startswith("entry point '"):
+        name = source.split("'")[1].split("=")[0].strip()
+        group = source.split("(group ")[1].split(")")[0]
+        return f"{group}:{name}"
+    return source.split("'")[1] if "'" in source else source
+
+
+def list_registry(config: pytest.Config) -> list[str]:
+    """The lines ``pytest --marl-list`` prints."""
+    registry = build_registry(config)
+    lines = ["scenarios:"]
+    for sid, spec in sorted(registry.scenarios.items()):
+        lines.append(f"  {sid:<24} {spec.description}  [tags: {', '.join(spec.tags) or '-'}]")
+    lines.append("algorithms:")
+    for name, spec in sorted(registry.algorithms.items()):
+        kind = "learning" if spec.learns else "reference"
+        lines.append(f"  {name:<24} {spec.description}  [{kind}]")
+    lines.append("HPO methods (learning algorithms only):")
+    lines += [f"  {name:<24} {text}" for name, text in HPO_METHODS.items()]
+    lines.append("budgets:")
+    lines += [
+        f"  {b.name:<24} {b.description}: {b.trials} trials x {b.episodes_per_trial} episodes, "
+        f"{b.eval_episodes} evaluation episodes"
+        for b in BUDGETS.values()
+    ]
+    if registry.errors:
+        lines.append("broken registrations:")
+        lines += [f"  {error.message}" for error in registry.errors]
+    return lines
