@@ -173,8 +173,8 @@ class MarlCase(pytest.Item):
             return "\n".join(f"{self.case.id}: {miss}" for miss in excinfo.value.misses)
         return super().repr_failure(excinfo, style=style)
 
-    def reportinfo(self) -> tuple[Any, int | None, str]:
-        return self.path, None, f"marl case {self.case.id}"
+    def reportinfo(self) -> tuple[Any, int, str]:
+        return self.path, 0, f"marl case {self.case.id}"
 
 
 class RegistrationFailure(pytest.Item):
@@ -191,8 +191,8 @@ class RegistrationFailure(pytest.Item):
     def repr_failure(self, excinfo: pytest.ExceptionInfo[BaseException], style: Any = None) -> str:
         return self.message
 
-    def reportinfo(self) -> tuple[Any, int | None, str]:
-        return self.path, None, self.name
+    def reportinfo(self) -> tuple[Any, int, str]:
+        return self.path, 0, self.name
 
 
 class MarlSuite(pytest.Collector):
@@ -288,7 +288,9 @@ def _short(source: str) -> str:
         name = source.split("'")[1].split("=")[0].strip()
         group = source.split("(group ")[1].split(")")[0]
         return f"{group}:{name}"
-    return source.split("'")[1] if "'" in source else source
+    # "hook pytest_marl_register_algorithms in '/path/to/conftest.py'" -> "hook:to/conftest.py"
+    plugin_name = source.split("'")[1] if "'" in source else source
+    return "hook:" + "/".join(plugin_name.replace("\\", "/").split("/")[-2:])
 
 
 def list_registry(config: pytest.Config) -> list[str]:

@@ -1,0 +1,12 @@
+"""Plugin tests run pytest in-process through pytester, which deletes from sys.modules what each inner run imported.
+
+A C extension such as torch cannot be imported twice in one process (the second import crashes in the garbage
+collector), so the heavy modules are imported here, once, before any inner run: pytester then leaves them alone.
+"""
+
+import pytest_marl_algorithms.random_policy  # noqa: F401
+import pytest_marl_algorithms.sweep  # noqa: F401
+import pytest_marl_scenarios.sar.parallel_env  # noqa: F401
+import pytest_marl_scenarios.sar.torchrl_env  # noqa: F401
+import torch  # noqa: F401
+import torchrl.envs  # noqa: F401

@@ -1,0 +1,123 @@
+"""Registration: entry points and conftest hooks, and what a broken plugin looks like to the user."""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import pytest
+
+
+def fake_distribution(root: Path, name: str, entry_points: str) -> None:
+    """A minimal installed distribution (a .dist-info folder) that importlib.metadata finds on sys.path."""
+    info = root / f"{name}-1.0.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text(textwrap.dedent(entry_points))
+
+
+@pytest.fixture
+def broken_distribution(pytester: pytest.Pytester) -> None:
+    site = pytester.mkdir("site")
+    fake_distribution(
+        site,
+        "marl-broken",
+        """
+        [pytest_marl.algorithms]
+        missing = marl_broken_missing_module:SPEC
+        notaspec = math:pi
+        """,
+    )
+    pytester.syspathinsert(site)
+
+
+def test_built_ins_are_registered_through_entry_points(pytester: pytest.Pytester) -> None:
+    result = pytester.runpytest("--marl-list")
+    assert result.ret == 0
+    result.stdout.fnmatch_lines(["scenarios:", "  sar-v0 *", "algorithms:", "  random *", "  sweep *"])
+
+
+def test_broken_entry_points_are_named_and_do_not_hide_the_others(
+    pytester: pytest.Pytester, broken_distribution: None
+) -> None:
+    result = pytester.runpytest("--marl-list")
+    result.stdout.fnmatch_lines(
+        [
+            "  random *",
+            "  sweep *",
+            "broken registrations:",
+            "  entry point 'missing = marl_broken_missing_module:SPEC' (group pytest_marl.algorithms) of distribution"
+            " marl-broken 1.0 failed to import: ModuleNotFoundError: No module named 'marl_broken_missing_module'",
+            "  entry point 'notaspec = math:pi' (group pytest_marl.algorithms) of distribution marl-broken 1.0"
+            " returned 3.14159* (a float), not a pytest_marl.AlgorithmSpec (or a list of them)",
+        ]
+    )
+
+
+def test_broken_entry_points_fail_one_item_each_in_the_suite(
+    pytester: pytest.Pytester, broken_distribution: None
+) -> None:
+    result = pytester.runpytest("--marl-suite", "--marl-eval-episodes", "200", "--marl-algorithms", "sweep")
+    result.assert_outcomes(passed=1, failed=2)
+    result.stdout.fnmatch_lines(["FAILED pytest-marl::registration[[]pytest_marl.algorithms:missing[]]*"])
+
+
+def test_conftest_hooks_register_without_packaging(pytester: pytest.Pytester) -> None:
+    pytester.makeconftest(
+        """
+        from pytest_marl.spec import AlgorithmSpec, ScenarioSpec
+
+        def pytest_marl_register_algorithms(config):
+            return AlgorithmSpec(name="mine", factory="pytest_marl_algorithms.random_policy:RandomAlgorithm", learns=False)
+
+        def pytest_marl_register_scenarios(config):
+            return [ScenarioSpec(
+                id="sar-wide-v0",
+                parallel_env="pytest_marl_scenarios.sar.parallel_env:make_parallel_env",
+                batched_env="pytest_marl_scenarios.sar.torchrl_env:make_batched_env",
+                params={"grid_width": 30},
+                tags=("sar",),
+            )]
+        """
+    )
+    result = pytester.runpytest("--marl-suite", "--collect-only", "-q")
+    result.stdout.fnmatch_lines(["*case[[]sar-v0-mine[]]", "*case[[]sar-wide-v0-mine[]]", "*case[[]sar-wide-v0-sweep[]]"])
+
+
+def test_a_raising_conftest_hook_is_named_and_the_rest_still_runs(pytester: pytest.Pytester) -> None:
+    pytester.makeconftest(
+        """
+        def pytest_marl_register_algorithms(config):
+            raise RuntimeError("boom")
+        """
+    )
+    result = pytester.runpytest("--marl-suite", "--marl-eval-episodes", "200")
+    result.assert_outcomes(passed=2, failed=1)
+    result.stdout.fnmatch_lines(["*hook pytest_marl_register_algorithms in *conftest.py* raised RuntimeError: boom*"])
+
+
+def test_a_duplicate_name_is_reported_and_the_first_kept(pytester: pytest.Pytester) -> None:
+    pytester.makeconftest(
+        """
+        from pytest_marl.spec import AlgorithmSpec
+        def pytest_marl_register_algorithms(config):
+            return AlgorithmSpec(name="sweep", factory="x:y", learns=False)
+        """
+    )
+    result = pytester.runpytest("--marl-list")
+    result.stdout.fnmatch_lines(["*algorithm 'sweep' from entry point 'sweep = *' * is already registered by hook*"])
+
+
+@pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        ("AlgorithmSpec(name='PPO', factory='a:b')", "algorithm name 'PPO' is not valid"),
+        ("AlgorithmSpec(name='ppo', factory='nocolon')", "factory of 'ppo' must be a 'package.module:attribute'"),
+        ("ScenarioSpec(id='sar', parallel_env='a:b')", "scenario id 'sar' is not valid"),
+    ],
+)
+def test_bad_specs_say_what_is_valid(call: str, message: str) -> None:
+    from pytest_marl.spec import AlgorithmSpec, ScenarioSpec  # noqa: F401  (used by eval)
+
+    with pytest.raises(ValueError, match=message.replace("(", r"\(")):
+        eval(call)

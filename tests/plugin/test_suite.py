@@ -1,0 +1,200 @@
+"""The plugin as a user meets it, driven through pytester: case generation, selection, thresholds, the table."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+FAST = ["--marl-eval-episodes", "200"]
+
+LEARNER_MODULE = '''
+from pytest_marl.spec import AlgorithmSpec
+from pytest_marl_algorithms.random_policy import RandomAlgorithm
+
+class TinyLearner(RandomAlgorithm):
+    trained_for = None
+
+    def train(self, run):
+        TinyLearner.trained_for = run.episodes
+
+SPEC = AlgorithmSpec(name="tiny_learner", factory="tiny_learner:TinyLearner", description="test learner")
+'''
+
+
+def results_rows(output: list[str]) -> dict[str, str]:
+    """Case id -> its row of the end-of-session table."""
+    rows = {}
+    for line in output:
+        match = re.match(r"^(sar-[\w-]+)\s{2,}(.*)$", line)
+        if match:
+            rows[match.group(1)] = match.group(2).strip()
+    return rows
+
+
+def test_suite_generates_one_case_per_algorithm_and_scenario(pytester: pytest.Pytester) -> None:
+    result = pytester.runpytest("--marl-suite", "--collect-only", "-q")
+    result.stdout.fnmatch_lines(["pytest-marl::case[[]sar-v0-random[]]", "pytest-marl::case[[]sar-v0-sweep[]]", "2 tests collected*"])
+
+
+def test_plain_pytest_adds_no_cases(pytester: pytest.Pytester) -> None:
+    pytester.makepyfile(test_plain="def test_one():\n    assert True\n")
+    result = pytester.runpytest("--collect-only", "-q")
+    result.stdout.fnmatch_lines(["test_plain.py::test_one", "1 test collected*"])
+    result.stdout.no_fnmatch_line("*pytest-marl*")
+
+
+def test_plain_pytest_imports_nothing_heavy(pytester: pytest.Pytester) -> None:
+    pytester.makeconftest(
+        """
+        import json, sys
+        def pytest_unconfigure(config):
+            heavy = [m for m in ("torch", "torchrl", "tensordict", "optuna", "pettingzoo", "gymnasium", "mcap")
+                     if m in sys.modules]
+            open("heavy.json", "w").write(json.dumps(heavy))
+        """
+    )
+    pytester.makepyfile(test_plain="def test_one():\n    assert True\n")
+    result = pytester.runpytest_subprocess()
+    result.assert_outcomes(passed=1)
+    assert (pytester.path / "heavy.json").read_text() == "[]"
+
+
+def test_cases_run_pass_and_fill_the_table(pytester: pytest.Pytester) -> None:
+    result = pytester.runpytest("--marl-suite", *FAST)
+    result.assert_outcomes(passed=2)
+    result.stdout.fnmatch_lines(["*pytest-marl results*", "case*mean episode length ± SE*mean reward ± SE*success*verdict"])
+    rows = results_rows(result.outlines)
+    assert set(rows) == {"sar-v0-random", "sar-v0-sweep"}
+    assert rows["sar-v0-sweep"].endswith("passed")
+    length = float(rows["sar-v0-sweep"].split("±")[0])
+    assert 1 <= length <= 70
+
+
+def test_k_and_options_select_cases(pytester: pytest.Pytester) -> None:
+    result = pytester.runpytest("--marl-suite", "--collect-only", "-q", "-k", "sweep")
+    result.stdout.fnmatch_lines(["pytest-marl::case[[]sar-v0-sweep[]]", "1/2 tests collected (1 deselected)*"])
+    result = pytester.runpytest("--marl-suite", "--collect-only", "-q", "--marl-algorithms", "random")
+    result.stdout.fnmatch_lines(["pytest-marl::case[[]sar-v0-random[]]", "1 test collected*"])
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "expected"),
+    [
+        ("--marl-algorithms", "nope", "*--marl-algorithms: unknown algorithm 'nope'; known algorithms: random, sweep*"),
+        ("--marl-scenarios", "sar-v9", "*--marl-scenarios: unknown scenario 'sar-v9'; known scenarios: sar-v0*"),
+        ("--marl-hpo", "grid", "*--marl-hpo: unknown HPO method 'grid'; known HPO methods: basha, random*"),
+        ("--marl-budget", "huge", "*--marl-budget: unknown profile 'huge'; known: smoke, paper*"),
+    ],
+)
+def test_unknown_names_are_usage_errors_listing_known_ones(
+    pytester: pytest.Pytester, option: str, value: str, expected: str
+) -> None:
+    result = pytester.runpytest("--marl-suite", option, value)
+    assert result.ret == pytest.ExitCode.USAGE_ERROR
+    result.stderr.fnmatch_lines([expected])
+
+
+def test_learning_algorithms_get_an_hpo_axis(pytester: pytest.Pytester) -> None:
+    pytester.makepyfile(tiny_learner=LEARNER_MODULE)
+    pytester.syspathinsert()
+    pytester.makeconftest(
+        """
+        def pytest_marl_register_algorithms(config):
+            from tiny_learner import SPEC
+            return [SPEC]
+        """
+    )
+    result = pytester.runpytest("--marl-suite", "--collect-only", "-q", "--marl-algorithms", "tiny_learner")
+    result.stdout.fnmatch_lines(
+        ["pytest-marl::case[[]sar-v0-tiny_learner-basha[]]", "pytest-marl::case[[]sar-v0-tiny_learner-random[]]"]
+    )
+    result = pytester.runpytest("--marl-suite", *FAST, "--marl-algorithms", "tiny_learner", "--marl-hpo", "basha")
+    result.assert_outcomes(passed=1)
+    assert "sar-v0-tiny_learner-basha" in results_rows(result.outlines)
+
+
+def test_thresholds_from_pyproject_override_and_explain_a_miss(pytester: pytest.Pytester) -> None:
+    pytester.makefile(
+        ".toml",
+        pyproject="""
+        [tool.pytest_marl.thresholds]
+        "sar-v0-*" = { mean_episode_reward = "off" }
+        "sar-v0-sweep" = { success_rate = ">= 0.99" }
+        """,
+    )
+    result = pytester.runpytest("--marl-suite", *FAST)
+    result.assert_outcomes(passed=1, failed=1)
+    result.stdout.re_match_lines(
+        [
+            r"sar-v0-sweep: success_rate 0\.\d+ ± 0\.\d+ missed threshold >= 0\.99 by 0\.\d+ "
+            r"\(from \[tool\.pytest_marl\.thresholds\] 'sar-v0-sweep'\)"
+        ]
+    )
+    assert results_rows(result.outlines)["sar-v0-sweep"].endswith("failed")
+
+
+@pytest.mark.parametrize(
+    ("table", "expected"),
+    [
+        ('"sar-v0-sweep" = { success = ">= 1" }', "*unknown metric 'success'*thresholds can gate mean_episode_length*"),
+        ('"sar-v0-sweep" = { success_rate = "at least 1" }', "*threshold 'at least 1' for success_rate*is not valid*"),
+    ],
+)
+def test_bad_thresholds_are_usage_errors(pytester: pytest.Pytester, table: str, expected: str) -> None:
+    pytester.makefile(".toml", pyproject=f"[tool.pytest_marl.thresholds]\n{table}\n")
+    result = pytester.runpytest("--marl-suite", "--collect-only")
+    assert result.ret == pytest.ExitCode.USAGE_ERROR
+    result.stderr.fnmatch_lines([expected])
+
+
+def test_incompatible_pairs_are_skipped_with_a_reason(pytester: pytest.Pytester) -> None:
+    pytester.makeconftest(
+        """
+        from pytest_marl.spec import ScenarioSpec
+        def pytest_marl_register_scenarios(config):
+            return ScenarioSpec(
+                id="sar-small-v0",
+                parallel_env="pytest_marl_scenarios.sar.parallel_env:make_parallel_env",
+                batched_env="pytest_marl_scenarios.sar.torchrl_env:make_batched_env",
+                params={"grid_width": 6, "grid_height": 6},
+                tags=("grid",),
+            )
+        """
+    )
+    result = pytester.runpytest("--marl-suite", *FAST, "--marl-scenarios", "sar-small-v0", "-rs")
+    result.assert_outcomes(passed=1, skipped=1)
+    result.stdout.fnmatch_lines(["*algorithm 'sweep' requires scenario tags sar, which 'sar-small-v0' does not have*"])
+
+
+def test_results_do_not_depend_on_xdist(pytester: pytest.Pytester) -> None:
+    serial = pytester.runpytest_subprocess("--marl-suite", *FAST)
+    parallel = pytester.runpytest_subprocess("--marl-suite", *FAST, "-n", "2")
+    serial.assert_outcomes(passed=2)
+    parallel.assert_outcomes(passed=2)
+    assert results_rows(serial.outlines) == results_rows(parallel.outlines)
+    assert len(results_rows(serial.outlines)) == 2
+
+
+def test_seed_changes_results_and_same_seed_repeats_them(pytester: pytest.Pytester) -> None:
+    first = results_rows(pytester.runpytest("--marl-suite", *FAST, "--marl-seed", "1").outlines)
+    again = results_rows(pytester.runpytest("--marl-suite", *FAST, "--marl-seed", "1").outlines)
+    other = results_rows(pytester.runpytest("--marl-suite", *FAST, "--marl-seed", "2").outlines)
+    assert first == again
+    assert first != other
+
+
+def test_a_project_with_its_own_algorithms_package_still_works(pytester: pytest.Pytester) -> None:
+    package = pytester.mkpydir("algorithms")
+    (package / "__init__.py").write_text("MINE = 42\n")
+    scenarios = pytester.mkpydir("scenarios")
+    (scenarios / "__init__.py").write_text("MINE = 7\n")
+    pytester.makepyfile(
+        test_mine="""
+        import algorithms, scenarios
+        def test_own_packages():
+            assert algorithms.MINE == 42 and scenarios.MINE == 7
+        """
+    )
+    result = pytester.runpytest_subprocess("--marl-suite", *FAST, "--import-mode=prepend")
+    result.assert_outcomes(passed=3)
