@@ -29,9 +29,7 @@ class RandomAlgorithm:
     def __init__(self, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> None:
         action_spec = scenario.make_batched_env(num_envs=1).full_action_spec
         self.action_counts = {
-            group: int(action_spec[group, "action"].space.n)
-            for group in action_spec.keys()
-            if isinstance(group, str)
+            group: int(action_spec[group, "action"].space.n) for group in action_spec.keys() if isinstance(group, str)
         }
         self.seed = seed
 

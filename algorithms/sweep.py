@@ -16,10 +16,10 @@ from collections.abc import Mapping
 from typing import Any
 
 import torch
-
-from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl_scenarios.sar.core import DOWN, LEFT, RIGHT, UP
 from pytest_marl_scenarios.sar.params import SARParams, footprint_offsets
+
+from pytest_marl.api import Scenario, TrainingRun
 
 
 def lane_route(params: SARParams, lanes: list[int], start: tuple[int, int]) -> list[tuple[int, int]]:
@@ -29,11 +29,11 @@ def lane_route(params: SARParams, lanes: list[int], start: tuple[int, int]) -> l
     bottom = max(params.grid_height - 1 - dy_high, 0)  # the highest y that still sees the last row
     first = min(range(len(lanes)), key=lambda i: abs(lanes[i] - start[0]))
     order = [lanes[first], *lanes[first + 1 :], *reversed(lanes[:first])]
-    route, going_up = [], True
-    for x in order:
-        route += [(x, top), (x, bottom)] if going_up else [(x, bottom), (x, top)]
-        going_up = not going_up
-    return route[1:] if len(route) > 1 else route  # the first lane is swept upwards only, from the start
+    route, at_top = [(order[0], top)], True  # the start lane is swept upwards first, its lower part at the end
+    for x in [*order[1:], order[0]]:
+        route += [(x, top), (x, bottom)] if at_top else [(x, bottom), (x, top)]
+        at_top = not at_top
+    return route
 
 
 def lanes_for(params: SARParams) -> list[list[int]]:

@@ -24,9 +24,9 @@ _LAZY = {
 __all__ = ["__version__", "get_scenario", "make_env", "make_batched_env", *_LAZY]
 
 if TYPE_CHECKING:
-    from .api import Algorithm, Policy, Scenario, TrainingRun
-    from .evaluation import EvaluationResult, evaluate
-    from .spec import AlgorithmSpec, ScenarioSpec
+    from .api import Algorithm, Policy, Scenario, TrainingRun  # noqa: F401
+    from .evaluation import EvaluationResult, evaluate  # noqa: F401
+    from .spec import AlgorithmSpec, ScenarioSpec  # noqa: F401
 
 
 def __getattr__(name: str) -> Any:

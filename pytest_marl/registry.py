@@ -50,8 +50,7 @@ class Registry:
             if not isinstance(item, spec_type):
                 self._error(
                     source,
-                    f"{source} returned {_describe(item)}, not a pytest_marl.{spec_type.__name__} "
-                    f"(or a list of them)",
+                    f"{source} returned {_describe(item)}, not a pytest_marl.{spec_type.__name__} (or a list of them)",
                 )
                 continue
             key = item.name if kind == "algorithm" else item.id
@@ -59,7 +58,9 @@ class Registry:
             if key in table:
                 first = self.sources[(kind, key)]
                 if first != source:
-                    self._error(source, f"{kind} {key!r} from {source} is already registered by {first}; kept the first")
+                    self._error(
+                        source, f"{kind} {key!r} from {source} is already registered by {first}; kept the first"
+                    )
                 continue
             table[key] = item
             self.sources[(kind, key)] = source

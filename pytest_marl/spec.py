@@ -32,7 +32,7 @@ class AlgorithmSpec:
     asynchronous: bool = False
     """True when training runs several actors or learners concurrently (A3C, APPO, IMPALA, Ape-X)."""
     requires: tuple[str, ...] = ()
-    """Scenario tags the algorithm needs (for example ``("sar",)`` for a scripted SAR policy); other pairs are skipped."""
+    """Scenario tags the algorithm needs (``("sar",)`` for a scripted SAR policy); other pairs are skipped."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not ALGORITHM_NAME.match(self.name):
@@ -62,7 +62,7 @@ class ScenarioSpec:
     """A scenario as the suite sees it: a versioned id, its env factories, and its default thresholds."""
 
     id: str
-    """Versioned id such as ``sar-v0``: bump the version whenever behaviour changes, so stored baselines never go stale."""
+    """Versioned id such as ``sar-v0``: bump the version when behaviour changes, so baselines never go stale."""
     parallel_env: str
     """``"module:attr"`` of a callable ``(**params) -> pettingzoo.ParallelEnv``."""
     batched_env: str | None = None
@@ -112,5 +112,7 @@ def resolve(reference: str, what: str) -> Any:
         try:
             obj = getattr(obj, part)
         except AttributeError:
-            raise ImportError(f"{what} points at {reference!r}, but {module_name!r} has no attribute {attr_path!r}") from None
+            raise ImportError(
+                f"{what} points at {reference!r}, but {module_name!r} has no attribute {attr_path!r}"
+            ) from None
     return obj

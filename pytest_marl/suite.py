@@ -213,12 +213,21 @@ class MarlSession:
     def cases(self, registry: Registry) -> tuple[list[Case], dict[str, str]]:
         """The selected cases, and a skip reason for each incompatible (algorithm, scenario) pair."""
         config = self.config
-        scenarios = _select(plugin.SCENARIOS_OPTION, _split(config.getoption(plugin.SCENARIOS_OPTION)), registry.scenarios, "scenario")
-        algorithms = _select(plugin.ALGORITHMS_OPTION, _split(config.getoption(plugin.ALGORITHMS_OPTION)), registry.algorithms, "algorithm")
+        scenarios = _select(
+            plugin.SCENARIOS_OPTION, _split(config.getoption(plugin.SCENARIOS_OPTION)), registry.scenarios, "scenario"
+        )
+        algorithms = _select(
+            plugin.ALGORITHMS_OPTION,
+            _split(config.getoption(plugin.ALGORITHMS_OPTION)),
+            registry.algorithms,
+            "algorithm",
+        )
         hpo_methods = _select(plugin.HPO_OPTION, _split(config.getoption(plugin.HPO_OPTION)), HPO_METHODS, "HPO method")
         budget_name = config.getoption(plugin.BUDGET_OPTION)
         if budget_name not in BUDGETS:
-            raise pytest.UsageError(f"{plugin.BUDGET_OPTION}: unknown profile {budget_name!r}; known: {', '.join(BUDGETS)}")
+            raise pytest.UsageError(
+                f"{plugin.BUDGET_OPTION}: unknown profile {budget_name!r}; known: {', '.join(BUDGETS)}"
+            )
         budget = BUDGETS[budget_name]
         episodes = config.getoption(plugin.EPISODES_OPTION) or budget.eval_episodes
         if episodes < 1:

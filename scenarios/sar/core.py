@@ -47,8 +47,10 @@ def team_reward(params: SARParams, value: Any, newly_verified: Any, cued: Any) -
 
 def is_truncated(params: SARParams, t: Any, terminated: Any) -> Any:
     """Truncation at t = L_e, unless the same step verified the last target."""
-    return (t >= params.episode_length) & ~terminated if isinstance(t, torch.Tensor) else (
-        t >= params.episode_length and not terminated
+    return (
+        (t >= params.episode_length) & ~terminated
+        if isinstance(t, torch.Tensor)
+        else (t >= params.episode_length and not terminated)
     )
 
 
@@ -97,7 +99,9 @@ class SARTables:
                 self.cell_xy[y * pitch + x] = (x / sx, y / sy)
         self.start_cells = [self.cell_of(*params.start_of(a)) for a in range(params.n_agents)]
         excluded = {self.cell_of(x, y) for x, y in params.hr_start_view_cells()}
-        self.target_candidates = [self.cell_of(x, y) for y in range(h) for x in range(w) if self.cell_of(x, y) not in excluded]
+        self.target_candidates = [
+            self.cell_of(x, y) for y in range(h) for x in range(w) if self.cell_of(x, y) not in excluded
+        ]
 
     def cell_of(self, x: int, y: int) -> int:
         return y * self.pitch + x

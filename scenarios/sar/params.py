@@ -85,7 +85,7 @@ class SARParams:
     hr_footprint: tuple[int, int] = (1, 1)
     """(width, height) in cells that a UAV_HR sees (the paper: 80x80 px)."""
     lr_start: Any = None
-    """(x, y) start cell of every UAV_LR, or one cell per UAV_LR; None means the centre (grid_width // 2, grid_height // 2)."""
+    """(x, y) start cell of every UAV_LR, or one cell per UAV_LR; None means the centre (width // 2, height // 2)."""
     hr_start: Any = None
     """(x, y) start cell of every UAV_HR, or one cell per UAV_HR; None means the centre."""
     n_targets: int = 1
@@ -111,10 +111,14 @@ class SARParams:
             object.__setattr__(self, name, (int(value[0]), int(value[1])))
         centre = (w // 2, h // 2)
         object.__setattr__(
-            self, "lr_start", _agent_starts("lr_start", centre if self.lr_start is None else self.lr_start, self.n_lr, w, h)
+            self,
+            "lr_start",
+            _agent_starts("lr_start", centre if self.lr_start is None else self.lr_start, self.n_lr, w, h),
         )
         object.__setattr__(
-            self, "hr_start", _agent_starts("hr_start", centre if self.hr_start is None else self.hr_start, self.n_hr, w, h)
+            self,
+            "hr_start",
+            _agent_starts("hr_start", centre if self.hr_start is None else self.hr_start, self.n_hr, w, h),
         )
         free = w * h - len(self.hr_start_view_cells())
         if free < 1:
@@ -122,7 +126,9 @@ class SARParams:
                 f"the UAV_HR start views cover all {w * h} cells of the {w}x{h} grid, leaving no cell for a target: "
                 "use a larger grid or a smaller hr_footprint"
             )
-        _check_int("n_targets", self.n_targets, 1, free, f": targets need distinct cells outside the UAV_HR start views")
+        _check_int(
+            "n_targets", self.n_targets, 1, free, ": targets need distinct cells outside the UAV_HR start views"
+        )
         for name in ("hr_reward_weight", "lr_reward_weight"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not (0 <= value < float("inf")):
@@ -135,7 +141,9 @@ class SARParams:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:
-            raise ValueError(f"unknown sar parameter(s) {', '.join(unknown)}: valid ones are {', '.join(sorted(known))}")
+            raise ValueError(
+                f"unknown sar parameter(s) {', '.join(unknown)}: valid ones are {', '.join(sorted(known))}"
+            )
         return cls(**dict(values))
 
     @property

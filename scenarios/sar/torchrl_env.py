@@ -96,7 +96,9 @@ class SARTorchEnv(EnvBase):
         truncated = self.core.truncated().unsqueeze(-1)
         observations = self.core.observations()
         out = {
-            g: self._group_td(g, observation=observations[:, s], reward=reward.unsqueeze(1).expand(-1, s.stop - s.start, 1))
+            g: self._group_td(
+                g, observation=observations[:, s], reward=reward.unsqueeze(1).expand(-1, s.stop - s.start, 1)
+            )
             for g, s in self._group_slices.items()
         }
         out.update(done=terminated | truncated, terminated=terminated, truncated=truncated)

@@ -4,9 +4,9 @@ A C extension such as torch cannot be imported twice in one process (the second 
 collector), so the heavy modules are imported here, once, before any inner run: pytester then leaves them alone.
 """
 
-import pytest_marl_algorithms.random_policy  # noqa: F401
+import pytest_marl_algorithms.random_policy
 import pytest_marl_algorithms.sweep  # noqa: F401
-import pytest_marl_scenarios.sar.parallel_env  # noqa: F401
+import pytest_marl_scenarios.sar.parallel_env
 import pytest_marl_scenarios.sar.torchrl_env  # noqa: F401
 import torch  # noqa: F401
 import torchrl.envs  # noqa: F401

@@ -68,7 +68,9 @@ def test_conftest_hooks_register_without_packaging(pytester: pytest.Pytester) ->
         from pytest_marl.spec import AlgorithmSpec, ScenarioSpec
 
         def pytest_marl_register_algorithms(config):
-            return AlgorithmSpec(name="mine", factory="pytest_marl_algorithms.random_policy:RandomAlgorithm", learns=False)
+            return AlgorithmSpec(
+                name="mine", factory="pytest_marl_algorithms.random_policy:RandomAlgorithm", learns=False
+            )
 
         def pytest_marl_register_scenarios(config):
             return [ScenarioSpec(
@@ -81,7 +83,9 @@ def test_conftest_hooks_register_without_packaging(pytester: pytest.Pytester) ->
         """
     )
     result = pytester.runpytest("--marl-suite", "--collect-only", "-q")
-    result.stdout.fnmatch_lines(["*case[[]sar-v0-mine[]]", "*case[[]sar-wide-v0-mine[]]", "*case[[]sar-wide-v0-sweep[]]"])
+    result.stdout.fnmatch_lines(
+        ["*case[[]sar-v0-mine[]]", "*case[[]sar-wide-v0-mine[]]", "*case[[]sar-wide-v0-sweep[]]"]
+    )
 
 
 def test_a_raising_conftest_hook_is_named_and_the_rest_still_runs(pytester: pytest.Pytester) -> None:

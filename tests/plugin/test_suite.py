@@ -8,7 +8,7 @@ import pytest
 
 FAST = ["--marl-eval-episodes", "200"]
 
-LEARNER_MODULE = '''
+LEARNER_MODULE = """
 from pytest_marl.spec import AlgorithmSpec
 from pytest_marl_algorithms.random_policy import RandomAlgorithm
 
@@ -19,7 +19,7 @@ class TinyLearner(RandomAlgorithm):
         TinyLearner.trained_for = run.episodes
 
 SPEC = AlgorithmSpec(name="tiny_learner", factory="tiny_learner:TinyLearner", description="test learner")
-'''
+"""
 
 
 def results_rows(output: list[str]) -> dict[str, str]:
@@ -34,7 +34,9 @@ def results_rows(output: list[str]) -> dict[str, str]:
 
 def test_suite_generates_one_case_per_algorithm_and_scenario(pytester: pytest.Pytester) -> None:
     result = pytester.runpytest("--marl-suite", "--collect-only", "-q")
-    result.stdout.fnmatch_lines(["pytest-marl::case[[]sar-v0-random[]]", "pytest-marl::case[[]sar-v0-sweep[]]", "2 tests collected*"])
+    result.stdout.fnmatch_lines(
+        ["pytest-marl::case[[]sar-v0-random[]]", "pytest-marl::case[[]sar-v0-sweep[]]", "2 tests collected*"]
+    )
 
 
 def test_plain_pytest_adds_no_cases(pytester: pytest.Pytester) -> None:
@@ -63,7 +65,9 @@ def test_plain_pytest_imports_nothing_heavy(pytester: pytest.Pytester) -> None:
 def test_cases_run_pass_and_fill_the_table(pytester: pytest.Pytester) -> None:
     result = pytester.runpytest("--marl-suite", *FAST)
     result.assert_outcomes(passed=2)
-    result.stdout.fnmatch_lines(["*pytest-marl results*", "case*mean episode length ± SE*mean reward ± SE*success*verdict"])
+    result.stdout.fnmatch_lines(
+        ["*pytest-marl results*", "case*mean episode length ± SE*mean reward ± SE*success*verdict"]
+    )
     rows = results_rows(result.outlines)
     assert set(rows) == {"sar-v0-random", "sar-v0-sweep"}
     assert rows["sar-v0-sweep"].endswith("passed")

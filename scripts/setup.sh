@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Set up pytest-marl from this checkout in a virtual environment (default .venv), on a fresh machine.
+#
+#   bash scripts/setup.sh            # create .venv and install pytest-marl (editable) with everything it needs
+#   VENV=/path/to/env bash scripts/setup.sh
+#
+# torch is installed first and pinned, so that resolving the other packages never pulls a multi-GB CUDA build.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+VENV="${VENV:-.venv}"
+PYTHON="${PYTHON:-python3}"
+TORCH_SPEC="${TORCH_SPEC:-torch==2.13.0}"
+
+"$PYTHON" -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "pytest-marl needs Python >= 3.11, found " + sys.version.split()[0])'
+[ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "$VENV"
+"$VENV/bin/python" -m pip install --quiet --upgrade pip
+"$VENV/bin/python" -m pip install --quiet "$TORCH_SPEC"
+"$VENV/bin/python" -m pip install --quiet -e ".[dev]"
+"$VENV/bin/python" -c 'import torch, torchrl, pettingzoo, optuna, mcap, pytest_marl; print(f"pytest-marl {pytest_marl.__version__} ready: torch {torch.__version__}, torchrl {torchrl.__version__}")'

@@ -1,0 +1,67 @@
+"""Threshold parsing, resolution order (scenario defaults, then config patterns in file order) and failure lines."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from pytest_marl.thresholds import Threshold, parse_threshold, resolve_thresholds
+
+SUMMARY = {
+    "mean_episode_length": 50.0,
+    "mean_episode_length_se": 1.5,
+    "mean_episode_reward": 20.0,
+    "mean_episode_reward_se": 2.0,
+    "success_rate": 0.5,
+    "success_rate_se": 0.035,
+}
+
+
+@pytest.mark.parametrize(
+    ("text", "op", "value"), [(">= 0.5", ">=", 0.5), ("<=70", "<=", 70.0), ("> -1", ">", -1.0), ("< 1e3", "<", 1000.0)]
+)
+def test_parse(text: str, op: str, value: float) -> None:
+    threshold = parse_threshold("success_rate", text, "here")
+    assert (threshold.op, threshold.value) == (op, value)
+
+
+def test_off_removes() -> None:
+    assert parse_threshold("success_rate", " off ", "here") is None
+
+
+@pytest.mark.parametrize("text", ["0.5", ">= half", "== 0.5", ">= nan", ">= inf", 0.5])
+def test_bad_text_is_one_clear_sentence(text: object) -> None:
+    with pytest.raises(ValueError, match="for success_rate in here"):
+        parse_threshold("success_rate", text, "here")
+
+
+def test_unknown_metric_lists_the_known_ones() -> None:
+    with pytest.raises(
+        ValueError, match=r"unknown metric 'reward'.*mean_episode_length, mean_episode_reward, success_rate"
+    ):
+        parse_threshold("reward", ">= 1", "here")
+
+
+def test_a_miss_names_metric_value_se_threshold_and_gap() -> None:
+    message = Threshold("mean_episode_length", "<=", 45.0, "config").fails(SUMMARY)
+    assert message == "mean_episode_length 50 ± 1.5 missed threshold <= 45 by 5 (from config)"
+    assert Threshold("mean_episode_length", "<=", 55.0).fails(SUMMARY) is None
+    assert Threshold("success_rate", ">", 0.5).fails(SUMMARY) is not None  # strict comparison
+
+
+def test_nan_always_misses() -> None:
+    assert Threshold("success_rate", ">=", 0.0).fails({**SUMMARY, "success_rate": math.nan}) is not None
+
+
+def test_resolution_order() -> None:
+    overrides = {
+        "sar-v0-*": {"success_rate": ">= 0.2", "mean_episode_length": "<= 60"},
+        "sar-v0-sweep": {"success_rate": ">= 0.4", "mean_episode_reward": "off"},
+        "other-v0-*": {"success_rate": ">= 0.99"},
+    }
+    defaults = {"success_rate": ">= 0.05", "mean_episode_reward": ">= 1"}
+    chosen = {str(t) for t in resolve_thresholds("sar-v0-sweep", defaults, "sar-v0", overrides)}
+    assert chosen == {"success_rate >= 0.4", "mean_episode_length <= 60"}
+    chosen = {str(t) for t in resolve_thresholds("sar-v0-random", defaults, "sar-v0", overrides)}
+    assert chosen == {"success_rate >= 0.2", "mean_episode_length <= 60", "mean_episode_reward >= 1"}
