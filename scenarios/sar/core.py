@@ -102,6 +102,7 @@ class SARTables:
         self.target_candidates = [
             self.cell_of(x, y) for y in range(h) for x in range(w) if self.cell_of(x, y) not in excluded
         ]
+        self._candidates = torch.tensor(self.target_candidates, dtype=torch.int64)  # built once: resets are hot
 
     def cell_of(self, x: int, y: int) -> int:
         return y * self.pitch + x
@@ -114,7 +115,7 @@ class SARTables:
 
         Both faces reset through this one function, so the same seed places the same targets.
         """
-        candidates = torch.tensor(self.target_candidates, dtype=torch.int64)
+        candidates = self._candidates
         n_targets = self.params.n_targets
         if n_targets == 1:
             picks = torch.randint(len(candidates), (1, n_envs), generator=generator)

@@ -36,10 +36,11 @@ class SARParallelEnv(ParallelEnv):
         self.possible_agents = list(params.agent_names)
         self.agents: list[str] = []
         size = params.observation_size
-        self._observation_space = spaces.Box(0.0, 1.0, shape=(size,), dtype=np.float32)
-        self._action_space = spaces.Discrete(4)
-        self.observation_spaces = {a: self._observation_space for a in self.possible_agents}
-        self.action_spaces = {a: self._action_space for a in self.possible_agents}
+        # One space object per agent, so seeding one agent's action space does not reseed the others'.
+        self.observation_spaces = {
+            a: spaces.Box(0.0, 1.0, shape=(size,), dtype=np.float32) for a in self.possible_agents
+        }
+        self.action_spaces = {a: spaces.Discrete(4) for a in self.possible_agents}
         # Observation of agent a: its own features, then the others' in agent order.
         n = params.n_agents
         self._order = [[a] + [b for b in range(n) if b != a] for a in range(n)]

@@ -13,6 +13,7 @@ y-1..y, UAV_HR sees only its own cell.
 from __future__ import annotations
 
 import dataclasses
+import numbers
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -51,10 +52,11 @@ def _is_cell(value: Any) -> bool:
 
 
 def _check_int(name: str, value: Any, low: int, high: int | None = None, why: str = "") -> int:
-    if not isinstance(value, int) or isinstance(value, bool):
-        raise ValueError(f"{name} must be an integer (got {value!r})")
+    valid = f">= {low}" if high is None else f"in {low}..{high}"
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ValueError(f"{name} must be an integer {valid} (got {value!r}){why}")
+    value = int(value)  # numpy integers are fine; store a plain int
     if value < low or (high is not None and value > high):
-        valid = f">= {low}" if high is None else f"in {low}..{high}"
         raise ValueError(f"{name} must be {valid} (got {value}){why}")
     return value
 
@@ -96,11 +98,20 @@ class SARParams:
     """Reward per step for each unverified target that at least one UAV_LR sees (the paper's 0.25)."""
 
     def __post_init__(self) -> None:
-        w = _check_int("grid_width", self.grid_width, 1, 4096)
-        h = _check_int("grid_height", self.grid_height, 1, 4096)
-        _check_int("episode_length", self.episode_length, 1, None, ": L_e is the step at which an episode is truncated")
-        _check_int("n_lr", self.n_lr, 1, 64, ": the scenario needs at least one UAV_LR")
-        _check_int("n_hr", self.n_hr, 1, 64, ": the scenario needs at least one UAV_HR")
+        w = _check_int("grid_width", self.grid_width, 1, 1024)
+        h = _check_int("grid_height", self.grid_height, 1, 1024)
+        why_length = ": L_e is the step at which an episode is truncated"
+        object.__setattr__(self, "grid_width", w)
+        object.__setattr__(self, "grid_height", h)
+        object.__setattr__(
+            self, "episode_length", _check_int("episode_length", self.episode_length, 1, None, why_length)
+        )
+        object.__setattr__(
+            self, "n_lr", _check_int("n_lr", self.n_lr, 1, 64, ": the scenario needs at least one UAV_LR")
+        )
+        object.__setattr__(
+            self, "n_hr", _check_int("n_hr", self.n_hr, 1, 64, ": the scenario needs at least one UAV_HR")
+        )
         for name in ("lr_footprint", "hr_footprint"):
             value = getattr(self, name)
             if not _is_cell(value) or not (1 <= value[0] <= w and 1 <= value[1] <= h):
@@ -126,9 +137,8 @@ class SARParams:
                 f"the UAV_HR start views cover all {w * h} cells of the {w}x{h} grid, leaving no cell for a target: "
                 "use a larger grid or a smaller hr_footprint"
             )
-        _check_int(
-            "n_targets", self.n_targets, 1, free, ": targets need distinct cells outside the UAV_HR start views"
-        )
+        why_targets = ": targets need distinct cells outside the UAV_HR start views"
+        object.__setattr__(self, "n_targets", _check_int("n_targets", self.n_targets, 1, free, why_targets))
         for name in ("hr_reward_weight", "lr_reward_weight"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not (0 <= value < float("inf")):

@@ -18,23 +18,31 @@ import torch
 from pettingzoo import ParallelEnv
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 from pettingzoo.utils.conversions import parallel_to_aec
-from tensordict import TensorDict
-from torchrl.envs.utils import check_env_specs
-
-import pytest_marl
 from pytest_marl_scenarios.sar.core import SARBatch
 from pytest_marl_scenarios.sar.parallel_env import SARParallelEnv
 from pytest_marl_scenarios.sar.params import SARParams
 from pytest_marl_scenarios.sar.torchrl_env import SARTorchEnv
+from tensordict import TensorDict
+from torchrl.envs.utils import check_env_specs
+
+import pytest_marl
 
 VARIANTS = {
     "paper": SARParams(),
-    "teams": SARParams(n_lr=2, n_hr=3, n_targets=3, lr_start=[(0, 0), (19, 19)],
-                       hr_start=[(5, 5), (10, 10), (15, 3)]),
-    "small-7x5": SARParams(grid_width=7, grid_height=5, lr_footprint=(3, 3), hr_footprint=(1, 2), n_targets=2,
-                           episode_length=30),
-    "wide-12x4": SARParams(grid_width=12, grid_height=4, lr_footprint=(5, 1), hr_footprint=(2, 2), n_hr=2,
-                           hr_start=[(0, 0), (11, 3)], hr_reward_weight=2.0, lr_reward_weight=0.5),
+    "teams": SARParams(n_lr=2, n_hr=3, n_targets=3, lr_start=[(0, 0), (19, 19)], hr_start=[(5, 5), (10, 10), (15, 3)]),
+    "small-7x5": SARParams(
+        grid_width=7, grid_height=5, lr_footprint=(3, 3), hr_footprint=(1, 2), n_targets=2, episode_length=30
+    ),
+    "wide-12x4": SARParams(
+        grid_width=12,
+        grid_height=4,
+        lr_footprint=(5, 1),
+        hr_footprint=(2, 2),
+        n_hr=2,
+        hr_start=[(0, 0), (11, 3)],
+        hr_reward_weight=2.0,
+        lr_reward_weight=0.5,
+    ),
 }
 PARAMS = pytest.mark.parametrize("params", list(VARIANTS.values()), ids=list(VARIANTS))
 
@@ -95,8 +103,11 @@ def test_partial_reset_resets_only_masked_envs(params):
         td.update(_random_actions(env, generator))
         td = env.step(td)["next"]
     core = env.core
-    before = {"positions": core.positions().clone(), "targets": core.target_positions().clone(),
-              "observations": core.observations().clone()}
+    before = {
+        "positions": core.positions().clone(),
+        "targets": core.target_positions().clone(),
+        "observations": core.observations().clone(),
+    }
     assert core.t.tolist() == [5, 5, 5, 5]
     # torchrl's contract: the input carries the state of the envs that are not reset, "_reset" says which are
     td.set("_reset", torch.tensor([[True], [False], [True], [False]]))
@@ -107,7 +118,8 @@ def test_partial_reset_resets_only_masked_envs(params):
     fresh.reset()
     for i in (0, 2):
         assert torch.equal(core.positions()[i], starts)
-        assert torch.equal(out["lr", "observation"][i, :, :2], fresh.observations()[0, : params.n_lr, :2])
+        xy = out["lr", "observation"][i].view(params.n_lr, params.n_agents, 3)[..., :2]
+        assert torch.equal(xy, fresh.observations()[0, : params.n_lr].view(params.n_lr, params.n_agents, 3)[..., :2])
     for i in (1, 3):
         assert torch.equal(core.positions()[i], before["positions"][i])
         assert torch.equal(core.target_positions()[i], before["targets"][i])
@@ -177,14 +189,15 @@ def test_faces_agree_step_by_step(params):
             term, trunc = terminations[names[0]], truncations[names[0]]
             assert all(terminations[a] == term and truncations[a] == trunc for a in names), where
             assert (bool(batch.terminated[0]), bool(batch.truncated()[0])) == (term, trunc), where
-            assert (bool(nxt["terminated"]), bool(nxt["truncated"]), bool(nxt["done"])) == (term, trunc,
-                                                                                          term or trunc), where
+            trl_flags = (bool(nxt["terminated"]), bool(nxt["truncated"]), bool(nxt["done"]))
+            assert trl_flags == (term, trunc, term or trunc), where
             td = nxt
             steps_checked += 1
             verified += rewards[names[0]] >= params.hr_reward_weight
         # the final observation, too
         want = np.stack([obs[a] for a in names])
         np.testing.assert_array_equal(batch.observations()[0].numpy(), want)
+        np.testing.assert_array_equal(torch.cat((td["lr", "observation"][0], td["hr", "observation"][0])), want)
         assert pz.t == int(batch.t[0]) <= params.episode_length
     assert steps_checked > 16 * 10
     assert verified > 0 or params == VARIANTS["paper"]  # the random walks found targets in the variants
@@ -192,7 +205,7 @@ def test_faces_agree_step_by_step(params):
 
 @pytest.mark.parametrize("params", [VARIANTS["small-7x5"], VARIANTS["teams"]], ids=["small-7x5", "teams"])
 def test_batch_agrees_with_pettingzoo_over_many_seeds(params):
-    """The cheaper pair (no torchrl overhead) over many more seeds; every env of one batch is one seed."""
+    """The cheaper pair (no torchrl overhead) over more seeds than the three-face test above."""
     seeds = range(16, 80)
     for seed in seeds:
         pz = SARParallelEnv(params)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import re
 
 import pytest
-
 from pytest_marl_scenarios.sar.params import SARParams
 
 
@@ -78,7 +77,7 @@ def test_default_max_episode_reward():
 @pytest.mark.parametrize("name", ["grid_width", "grid_height"])
 @pytest.mark.parametrize("value", [0, -3])
 def test_grid_size_too_small(name, value):
-    _raises([name, "1..4096", str(value)], **{name: value})
+    _raises([name, "1..1024", str(value)], **{name: value})
 
 
 @pytest.mark.parametrize("name", ["grid_width", "grid_height"])
@@ -87,10 +86,9 @@ def test_grid_size_not_an_integer(name, value):
     _raises([name, "integer"], **{name: value})
 
 
-@pytest.mark.xfail(strict=True, reason="bug: the 'must be an integer' message does not state the valid range")
-@pytest.mark.parametrize("name", ["grid_width", "episode_length", "n_lr"])
+@pytest.mark.parametrize("name", ["grid_width", "grid_height", "episode_length", "n_lr", "n_hr", "n_targets"])
 def test_non_integer_message_names_the_range(name):
-    message = _raises([name], **{name: 2.5})
+    message = _raises([name, "integer"], **{name: 2.5})
     assert re.search(r">= 1|1\.\.\d+", message), message
 
 
@@ -133,8 +131,13 @@ def test_single_start_cell_off_grid(name, cell):
 @pytest.mark.parametrize("name", ["lr_start", "hr_start"])
 def test_per_agent_start_cell_off_grid(name):
     counts = {"n_lr": 2, "n_hr": 2}
-    _raises([name, "(3, 7)", "off the 5x4 grid", "x must be in 0..4", "y in 0..3"],
-            grid_width=5, grid_height=4, **counts, **{name: [(0, 0), (3, 7)]})
+    _raises(
+        [name, "(3, 7)", "off the 5x4 grid", "x must be in 0..4", "y in 0..3"],
+        grid_width=5,
+        grid_height=4,
+        **counts,
+        **{name: [(0, 0), (3, 7)]},
+    )
 
 
 @pytest.mark.parametrize("name", ["lr_start", "hr_start"])
@@ -154,8 +157,9 @@ def test_too_many_targets():
     _raises(["n_targets", "1..399", "(got 400)"], n_targets=400)
     assert SARParams(n_targets=399).n_targets == 399
     # a 3x3 HR view at (1, 1) on a 4x3 grid hides 9 of 12 cells
-    _raises(["n_targets", "1..3", "(got 4)"], grid_width=4, grid_height=3, hr_footprint=(3, 3), hr_start=(1, 1),
-            n_targets=4)
+    _raises(
+        ["n_targets", "1..3", "(got 4)"], grid_width=4, grid_height=3, hr_footprint=(3, 3), hr_start=(1, 1), n_targets=4
+    )
 
 
 def test_zero_targets():
@@ -163,8 +167,14 @@ def test_zero_targets():
 
 
 def test_hr_start_views_cover_the_whole_grid():
-    _raises(["UAV_HR start views cover all 4 cells", "hr_footprint"], grid_width=2, grid_height=2,
-            lr_footprint=(1, 1), hr_footprint=(2, 2), hr_start=(1, 1))
+    _raises(
+        ["UAV_HR start views cover all 4 cells", "hr_footprint"],
+        grid_width=2,
+        grid_height=2,
+        lr_footprint=(1, 1),
+        hr_footprint=(2, 2),
+        hr_start=(1, 1),
+    )
 
 
 @pytest.mark.parametrize("name", ["hr_reward_weight", "lr_reward_weight"])
@@ -197,3 +207,11 @@ def test_from_mapping_names_unknown_keys_and_the_valid_ones():
 def test_from_mapping_still_validates_values():
     with pytest.raises(ValueError, match="episode_length"):
         SARParams.from_mapping({"episode_length": 0})
+
+
+def test_numpy_integers_are_accepted_as_plain_ints():
+    import numpy as np
+
+    params = SARParams(grid_width=np.int64(12), n_targets=np.int32(2))
+    assert params.grid_width == 12 and type(params.grid_width) is int
+    assert type(params.n_targets) is int

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import pytest
 import torch
-
 from pytest_marl_scenarios.sar.core import DOWN, LEFT, RIGHT, UP, SARBatch
 from pytest_marl_scenarios.sar.parallel_env import SARParallelEnv
 from pytest_marl_scenarios.sar.params import SARParams
@@ -22,13 +21,11 @@ from pytest_marl_scenarios.sar.params import SARParams
 PAPER = SARParams()
 
 
-def run_batch(params, targets, script, agents=None):
-    """Play ``script`` (one tuple of actions per step, agent order) on SARBatch(num_envs=1) with targets at ``targets``."""
+def run_batch(params, targets, script):
+    """Play ``script`` (a tuple of actions per step, in agent order) on SARBatch(num_envs=1) with targets placed."""
     batch = SARBatch(params, 1)
     batch.reset()
     batch.target_slots[:, 0] = torch.tensor([4 * batch.tables.cell_of(x, y) for x, y in targets])
-    if agents is not None:
-        batch.slots[:, 0] = torch.tensor([4 * batch.tables.cell_of(x, y) for x, y in agents])
     out = []
     for actions in script:
         reward = batch.step(torch.tensor(actions).view(-1, 1))
@@ -36,14 +33,12 @@ def run_batch(params, targets, script, agents=None):
     return out
 
 
-def run_pz(params, targets, script, agents=None):
-    """The same on SARParallelEnv, writing the target (and agent) cells into the env after reset."""
+def run_pz(params, targets, script):
+    """The same on SARParallelEnv, writing the target cells into the env after reset."""
     env = SARParallelEnv(params)
     env.reset(seed=0)
     env._targets = [env.tables.cell_of(x, y) for x, y in targets]
     env._pending = [True] * len(targets)
-    if agents is not None:
-        env._cells = [env.tables.cell_of(x, y) for x, y in agents]
     out = []
     for actions in script:
         _, rewards, terminations, truncations, _ = env.step(dict(zip(env.possible_agents, actions)))
@@ -107,8 +102,9 @@ def test_views_on_the_pettingzoo_face(q):
         assert rewards["lr_0"] == 0.25 * lr_sees(q, target) + 69 * (target == q)
 
 
-@pytest.mark.parametrize("footprint, cols, rows", [((3, 5), (-1, 1), (-2, 2)), ((2, 2), (-1, 0), (-1, 0)),
-                                                   ((1, 3), (0, 0), (-1, 1))])
+@pytest.mark.parametrize(
+    "footprint, cols, rows", [((3, 5), (-1, 1), (-2, 2)), ((2, 2), (-1, 0), (-1, 0)), ((1, 3), (0, 0), (-1, 1))]
+)
 def test_other_footprints_follow_the_docstring_rule(footprint, cols, rows):
     params = SARParams(grid_width=9, grid_height=9, lr_footprint=footprint, lr_start=(4, 5), hr_start=(0, 0))
     cells = [(x, y) for y in range(9) for x in range(9)]
@@ -180,17 +176,18 @@ def test_truncation_at_episode_length_with_lr_cue_only(run, length):
 
 @FACES
 def test_several_targets_each_pay_once(run):
-    params = SARParams(n_targets=3, hr_start=(0, 0), lr_start=(19, 19))
+    # LR waits on (2, 0) against the top wall: it sees (2, 0) (columns 0..3, row 0), which pays 0.25 only until verified
+    params = SARParams(n_targets=3, hr_start=(0, 0), lr_start=(2, 0))
     hr = [RIGHT, RIGHT, LEFT, RIGHT, RIGHT, RIGHT, RIGHT] + [UP] * 63  # on (2, 0) at t = 2 and 4, (5, 0) at t = 7
-    out = run(params, [(2, 0), (5, 0), (15, 15)], [(DOWN, a) for a in hr])
+    out = run(params, [(2, 0), (5, 0), (15, 15)], [(UP, a) for a in hr])
     rewards = [r for r, _, _ in out]
-    assert rewards[1] == 68 and rewards[6] == 63
-    assert sum(rewards) == 68 + 63
+    assert rewards[:7] == [0.25, 68.25, 0, 0, 0, 0, 63]
+    assert sum(rewards) == 0.25 + 68.25 + 63
     assert not any(term for _, term, _ in out)
     assert [trunc for _, _, trunc in out] == [False] * 69 + [True]
     # the last target verified at t = 8 ends the episode
-    out = run(params, [(2, 0), (5, 0), (6, 0)], [(DOWN, a) for a in hr[:7] + [RIGHT]])
-    assert [r for r, _, _ in out] == [0, 68, 0, 0, 0, 0, 63, 62]
+    out = run(params, [(2, 0), (5, 0), (6, 0)], [(UP, a) for a in [*hr[:7], RIGHT]])
+    assert [r for r, _, _ in out] == [0.25, 68.25, 0, 0, 0, 0, 63, 62]
     assert [term for _, term, _ in out] == [False] * 7 + [True]
 
 
@@ -204,8 +201,15 @@ def test_two_uavs_seeing_one_target_pay_once(run):
     assert not any(term for _, term, _ in out)
 
 
-@pytest.mark.parametrize("params", [PAPER, SARParams(n_hr=2, hr_footprint=(3, 3), hr_start=[(0, 0), (10, 10)]),
-                                    SARParams(grid_width=4, grid_height=3, n_targets=5)], ids=["paper", "2hr-3x3", "4x3-5targets"])
+@pytest.mark.parametrize(
+    "params",
+    [
+        PAPER,
+        SARParams(n_hr=2, hr_footprint=(3, 3), hr_start=[(0, 0), (10, 10)]),
+        SARParams(grid_width=4, grid_height=3, n_targets=5),
+    ],
+    ids=["paper", "2hr-3x3", "4x3-5targets"],
+)
 def test_targets_never_start_in_a_hr_view_and_are_distinct(params):
     batch = SARBatch(params, 20_000 // params.n_targets)
     batch.seed(7)
@@ -222,9 +226,15 @@ def test_targets_never_start_in_a_hr_view_and_are_distinct(params):
         assert {env.tables.xy_of(c) for c in env._targets}.isdisjoint(excluded)
 
 
-@pytest.mark.parametrize("params", [PAPER, SARParams(n_targets=3, n_lr=2, lr_start=(0, 0)),
-                                    SARParams(grid_width=6, grid_height=5, episode_length=12, n_targets=4)],
-                         ids=["paper", "3targets-2lr", "6x5-L12-4targets"])
+@pytest.mark.parametrize(
+    "params",
+    [
+        PAPER,
+        SARParams(n_targets=3, n_lr=2, lr_start=(0, 0)),
+        SARParams(grid_width=6, grid_height=5, episode_length=12, n_targets=4),
+    ],
+    ids=["paper", "3targets-2lr", "6x5-L12-4targets"],
+)
 def test_episode_reward_within_bound(params):
     n = 512
     batch = SARBatch(params, n)
@@ -249,13 +259,9 @@ def test_same_seed_same_targets():
         batch.reset()
     assert torch.equal(a.target_slots, b.target_slots)
     assert not torch.equal(a.target_slots, c.target_slots)
-    env1, env2 = SARParallelEnv(params), SARParallelEnv(params)
+    env1, env2, placements = SARParallelEnv(params), SARParallelEnv(params), set()
     for seed in range(20):
         env1.reset(seed=seed), env2.reset(seed=seed)
-        assert env1._targets == env2._targets
-        assert (env1.state() == env2.state()).all()
-    placements = set()
-    for seed in range(20):
-        env1.reset(seed=seed)
+        assert env1._targets == env2._targets and (env1.state() == env2.state()).all()
         placements.add(tuple(env1._targets))
     assert len(placements) > 15  # different seeds place different targets
