@@ -23,3 +23,15 @@ SWEEP = AlgorithmSpec(
     learns=False,
     requires=("sar",),
 )
+
+PPO = AlgorithmSpec(
+    name="ppo",
+    factory="pytest_marl_algorithms.ppo:PPO",
+    description="Proximal Policy Optimisation, one actor-critic per agent group (torchrl ClipPPOLoss + GAE)",
+)
+
+DQN = AlgorithmSpec(
+    name="dqn",
+    factory="pytest_marl_algorithms.dqn:DQN",
+    description="DQN with Ape-X exploration and prioritized replay, one Q-network per agent group (torchrl DQNLoss)",
+)

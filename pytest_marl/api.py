@@ -48,14 +48,36 @@ class Algorithm(Protocol):
 
 @dataclasses.dataclass
 class TrainingRun:
-    """The budget and the reporting channel of one training run (one HPO trial, or one re-training)."""
+    """The budget and the reporting channel of one training run (one HPO trial, or one re-training).
+
+    A learner calls ``checkpoint(episodes_done, policy)`` after every batch of experience, from whichever thread or
+    process owns the learner, and stops as soon as it returns True: the budget is spent, or the HPO pruner stopped the
+    trial. At each ``1 / checkpoints`` of the budget the suite evaluates ``policy`` and reports the score to the HPO
+    method (asynchronous successive halving prunes on these reports).
+    """
 
     episodes: int
     """Training budget in environment episodes (the paper: 200 per trial)."""
     seed: int
     """Seed of this run; the same seed must give the same result on CPU."""
-    report: Callable[[int, float], bool] = lambda episodes_done, score: False
-    """Called with (episodes done, intermediate score); returns True when the run should stop (pruned)."""
+    on_checkpoint: Callable[[int, Policy], bool] | None = None
+    """Set by the suite: evaluates and reports; returns True when the trial is pruned."""
+    checkpoints: int = 4
+    """Intermediate evaluations per run (the budget's quarters by default)."""
+    pruned: bool = False
+    """True once the HPO method stopped this run early."""
+    _next_checkpoint: int = dataclasses.field(default=1, repr=False)
+
+    def checkpoint(self, episodes_done: int, policy: Policy) -> bool:
+        """True when training must stop now: the budget is spent or the trial was pruned."""
+        if episodes_done >= self.episodes:
+            return True
+        due = self._next_checkpoint * self.episodes / self.checkpoints
+        if self.on_checkpoint is None or episodes_done < due:
+            return False
+        self._next_checkpoint = int(episodes_done * self.checkpoints / self.episodes) + 1
+        self.pruned = bool(self.on_checkpoint(episodes_done, policy))
+        return self.pruned
 
 
 class Scenario:

@@ -19,6 +19,9 @@ BUDGET_OPTION = "--marl-budget"
 EPISODES_OPTION = "--marl-eval-episodes"
 SEED_OPTION = "--marl-seed"
 THREADS_OPTION = "--marl-torch-threads"
+OUTPUT_OPTION = "--marl-output"
+STORAGE_OPTION = "--marl-storage"
+PROGRESS_OPTION = "--marl-progress"
 
 SESSION_PLUGIN_NAME = "marl-session"
 
@@ -78,6 +81,25 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         help="evaluation episodes per case (default: the budget profile's, 200 as in the paper).",
     )
     group.addoption(SEED_OPTION, type=int, default=0, metavar="SEED", help="base seed of every case (default 0).")
+    group.addoption(
+        OUTPUT_OPTION,
+        default=None,
+        metavar="DIR",
+        help="folder for run outputs (Optuna journal, logs), one subfolder per run. Default: marl-runs/ at rootdir.",
+    )
+    group.addoption(
+        STORAGE_OPTION,
+        default=None,
+        metavar="URL",
+        help="Optuna RDB storage URL shared by processes or machines (e.g. postgresql://user@host/db). "
+        "Default: a journal file in the run's folder, no server needed.",
+    )
+    group.addoption(
+        PROGRESS_OPTION,
+        default="auto",
+        choices=("auto", "on", "off"),
+        help="progress lines of long cases (trials done, best so far, time left); auto: on unless under xdist.",
+    )
     group.addoption(
         THREADS_OPTION,
         type=int,

@@ -1,11 +1,34 @@
-"""The end-of-session table, laid out like the seed paper's Table 3 (mean +- standard error per case)."""
+"""The end-of-session tables, laid out like the seed paper's Table 3 (mean ± standard error per case).
+
+The first table has one row per case: for a learner, its best trial's hyperparameters re-trained on fresh seeds
+(the deployable result); for a reference policy, the policy itself. The second table, for learners only, is the
+distribution over all HPO trials: the mean over trials of each trial's mean, with the standard error over trials,
+which is what the paper's Table 3 reports.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
-COLUMNS = ("case", "mean episode length ± SE", "mean reward ± SE", "success", "verdict")
+CASE_COLUMNS = ("case", "mean episode length ± SE", "mean reward ± SE", "success", "verdict")
+TRIAL_COLUMNS = ("case", "trials", "pruned", "length over trials ± SE", "reward over trials ± SE", "best trial")
+
+
+def _pm(row: Mapping[str, Any], key: str) -> str:
+    value, se = row.get(key), row.get(f"{key}_se")
+    if value is None:
+        return "-"
+    return f"{value:.2f} ± {se:.2f}" if se is not None and se == se else f"{value:.2f}"
+
+
+def _layout(columns: Sequence[str], body: list[tuple]) -> list[str]:
+    widths = [max(len(str(r[i])) for r in [columns, *body]) for i in range(len(columns))]
+
+    def line(cells: Sequence) -> str:
+        return "  ".join(str(c).ljust(w) if i == 0 else str(c).rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
+
+    return [line(columns), "  ".join("-" * w for w in widths), *(line(r) for r in body)]
 
 
 def format_results_table(rows: Mapping[str, Mapping[str, Any]], outcomes: Mapping[str, str]) -> list[str]:
@@ -15,21 +38,25 @@ def format_results_table(rows: Mapping[str, Mapping[str, Any]], outcomes: Mappin
         row = rows.get(nodeid)
         verdict = outcomes.get(nodeid, "?")
         if row is None:
-            name = nodeid.split("case[", 1)[-1].rstrip("]")
-            body.append((name, "-", "-", "-", verdict))
+            body.append((nodeid.split("case[", 1)[-1].rstrip("]"), "-", "-", "-", verdict))
             continue
-        body.append(
-            (
-                row["case"],
-                f"{row['mean_episode_length']:.2f} ± {row['mean_episode_length_se']:.2f}",
-                f"{row['mean_episode_reward']:.2f} ± {row['mean_episode_reward_se']:.2f}",
-                f"{row['success_rate']:.1%}",
-                verdict,
-            )
+        success = f"{row['success_rate']:.1%}"
+        body.append((row["case"], _pm(row, "mean_episode_length"), _pm(row, "mean_episode_reward"), success, verdict))
+    return _layout(CASE_COLUMNS, body)
+
+
+def format_trials_table(rows: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """The distribution over HPO trials of every learning case (empty when there is none)."""
+    body = [
+        (
+            row["case"],
+            row["trials"],
+            row["trials_pruned"],
+            _pm(row, "trials_mean_episode_length"),
+            _pm(row, "trials_mean_episode_reward"),
+            f"#{row['best_trial']}",
         )
-    widths = [max(len(str(r[i])) for r in [COLUMNS, *body]) for i in range(len(COLUMNS))]
-
-    def line(cells: tuple) -> str:
-        return "  ".join(str(c).ljust(w) if i == 0 else str(c).rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
-
-    return [line(COLUMNS), "  ".join("-" * w for w in widths), *(line(r) for r in body)]
+        for row in sorted(rows.values(), key=lambda r: r["case"])
+        if "trials_mean_episode_length" in row
+    ]
+    return _layout(TRIAL_COLUMNS, body) if body else []

@@ -13,7 +13,11 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import os
+import sys
+import time
 from collections.abc import Iterable
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -22,7 +26,7 @@ from . import plugin
 from .budgets import BUDGETS, Budget
 from .config import project_settings
 from .registry import RegistrationError, Registry
-from .report import format_results_table
+from .report import format_results_table, format_trials_table
 from .spec import AlgorithmSpec, ScenarioSpec
 from .thresholds import Threshold, resolve_thresholds
 
@@ -120,35 +124,19 @@ class ThresholdMissed(Exception):
 class MarlCase(pytest.Item):
     """One evaluation case; its outcome is its thresholds, its summary row travels on the report."""
 
-    def __init__(self, *, case: Case, threads: int, **kwargs: Any) -> None:
+    def __init__(self, *, case: Case, session_state: MarlSession, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.case = case
-        self.threads = threads
+        self.session_state = session_state
         self.add_marker("marl")
         self.extra_keyword_matches.update({case.scenario.id, case.algorithm.name, *([case.hpo] if case.hpo else [])})
 
     def runtest(self) -> None:
-        import torch
-
-        from .api import Algorithm, Scenario, TrainingRun
-        from .evaluation import evaluate
+        from .runner import run_case  # torch, optuna and the algorithm are imported only now
 
         case = self.case
-        torch.set_num_threads(self.threads)
-        torch.manual_seed(case.seed)
-        scenario = Scenario(case.scenario)
-        factory = case.algorithm.load()
-        algorithm = factory(scenario, {}, case.seed)
-        if not isinstance(algorithm, Algorithm):
-            raise TypeError(
-                f"algorithm {case.algorithm.name!r}: {case.algorithm.factory} returned {type(algorithm).__name__}, "
-                "which lacks the train(run) and policy() methods of pytest_marl.api.Algorithm"
-            )
-        if case.algorithm.learns:
-            algorithm.train(TrainingRun(episodes=case.budget.episodes_per_trial, seed=case.seed))
-        result = evaluate(algorithm.policy(), scenario, case.eval_episodes, stable_seed(case.seed, "evaluation"))
-        summary = result.summary()
-        misses = [miss for threshold in case.thresholds if (miss := threshold.fails(summary))]
+        result = run_case(case, self.session_state.run_context(), self.session_state.progress_writer(case.id))
+        misses = [miss for threshold in case.thresholds if (miss := threshold.fails(result))]
         self.user_properties.append(
             (
                 RESULT_KEY,
@@ -161,7 +149,7 @@ class MarlCase(pytest.Item):
                     "seed": case.seed,
                     "thresholds": [str(t) for t in case.thresholds],
                     "misses": misses,
-                    **summary,
+                    **result,
                 },
             )
         )
@@ -209,6 +197,41 @@ class MarlSession:
         self.config = config
         self.rows: dict[str, dict[str, Any]] = {}
         self.outcomes: dict[str, str] = {}
+        workerinput = getattr(config, "workerinput", None)  # set by pytest-xdist in its workers
+        # One run id for the controller and all workers: it names the run folder and the studies.
+        self.run_id = workerinput["marl_run_id"] if workerinput else time.strftime("%Y%m%d-%H%M%S") + f"-{os.getpid()}"
+        self.is_worker = workerinput is not None
+        if config.pluginmanager.hasplugin("xdist"):
+            config.pluginmanager.register(_XdistRunId(self.run_id), "marl-xdist")
+
+    def run_context(self) -> Any:
+        from .runner import RunContext
+
+        output = Path(self.config.getoption(plugin.OUTPUT_OPTION) or self.config.rootpath / "marl-runs")
+        return RunContext(
+            run_dir=output / self.run_id,
+            run_id=self.run_id,
+            storage_url=self.config.getoption(plugin.STORAGE_OPTION),
+            threads=self.config.getoption(plugin.THREADS_OPTION),
+        )
+
+    def progress_writer(self, case_id: str) -> Any:
+        """Progress lines for long cases: to the terminal between pytest's own output, never into a worker's pipe."""
+        mode = self.config.getoption(plugin.PROGRESS_OPTION)
+        if mode == "off" or (mode == "auto" and self.is_worker):
+            return lambda text: None
+        capture = self.config.pluginmanager.getplugin("capturemanager")
+        reporter = self.config.pluginmanager.getplugin("terminalreporter")
+
+        def write(text: str) -> None:
+            line = f"[pytest-marl] {case_id}: {text}"
+            if self.is_worker or reporter is None:
+                print(line, file=sys.__stderr__, flush=True)
+                return
+            with capture.global_and_fixture_disabled():
+                reporter.write_line(line)
+
+        return write
 
     def cases(self, registry: Registry) -> tuple[list[Case], dict[str, str]]:
         """The selected cases, and a skip reason for each incompatible (algorithm, scenario) pair."""
@@ -242,7 +265,7 @@ class MarlSession:
                 for hpo in hpo_methods if algorithm.learns else [None]:
                     cid = case_id(scenario_id, name, hpo)
                     try:
-                        thresholds = resolve_thresholds(cid, scenario.thresholds, scenario_id, overrides)
+                        thresholds = resolve_thresholds(cid, scenario.thresholds, scenario_id, overrides, budget.name)
                     except ValueError as exc:
                         raise pytest.UsageError(str(exc)) from None
                     cases.append(
@@ -260,13 +283,12 @@ class MarlSession:
         registry = build_registry(config)
         cases, skips = self.cases(registry)
         suite = MarlSuite.from_parent(session, name=SUITE_NODE, nodeid=SUITE_NODE)
-        threads = config.getoption(plugin.THREADS_OPTION)
         new_items: list[pytest.Item] = [
             RegistrationFailure.from_parent(suite, name=f"registration[{_short(error.source)}]", message=error.message)
             for error in registry.errors
         ]
         for case in cases:
-            item = MarlCase.from_parent(suite, name=f"case[{case.id}]", case=case, threads=threads)
+            item = MarlCase.from_parent(suite, name=f"case[{case.id}]", case=case, session_state=self)
             if case.id in skips:
                 item.add_marker(pytest.mark.skip(reason=skips[case.id]))
             new_items.append(item)
@@ -289,6 +311,21 @@ class MarlSession:
         terminalreporter.write_sep("=", "pytest-marl results")
         for line in format_results_table(self.rows, self.outcomes):
             terminalreporter.write_line(line)
+        trials = format_trials_table(self.rows)
+        if trials:
+            terminalreporter.write_sep("-", "HPO trials: distribution over all trials (the paper's Table 3 view)")
+            for line in trials:
+                terminalreporter.write_line(line)
+
+
+class _XdistRunId:
+    """Hands the controller's run id to every xdist worker (registered only when pytest-xdist is installed)."""
+
+    def __init__(self, run_id: str) -> None:
+        self.run_id = run_id
+
+    def pytest_configure_node(self, node: Any) -> None:
+        node.workerinput["marl_run_id"] = self.run_id
 
 
 def _short(source: str) -> str:

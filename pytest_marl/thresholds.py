@@ -8,8 +8,9 @@ them per case in ``pyproject.toml``::
     "sar-v0-*" = { success_rate = ">= 0.1" }         # every case on sar-v0
     "sar-v0-sweep" = { mean_episode_length = "<= 50" }
 
-Keys are case ids or ``fnmatch`` patterns over them; matching entries apply in file order, later ones winning per
-metric.
+Keys are case ids or ``fnmatch`` patterns over them; a key with ``@`` is matched against ``<case id>@<budget>``
+instead (``"sar-v0-ppo-*@smoke"``), so a threshold can hold at one budget only. Matching entries apply in file order,
+later ones winning per metric.
 """
 
 from __future__ import annotations
@@ -21,12 +22,10 @@ import operator
 from collections.abc import Mapping
 from typing import Any
 
-METRICS = {
-    "mean_episode_length": "mean_episode_length_se",
-    "mean_episode_reward": "mean_episode_reward_se",
-    "success_rate": "success_rate_se",
-}
-"""Gate-able metrics and the key of each one's standard error in a case summary."""
+_BASE = ("mean_episode_length", "mean_episode_reward", "success_rate")
+METRICS = {name: f"{name}_se" for name in _BASE} | {f"trials_{name}": f"trials_{name}_se" for name in _BASE}
+"""Gate-able metrics and the key of each one's standard error in a case summary. The ``trials_`` ones (learners
+only) are means over all HPO trials; the others are the best hyperparameters re-trained, or the reference policy."""
 
 _OPS = {">=": operator.ge, "<=": operator.le, ">": operator.gt, "<": operator.lt}
 
@@ -80,7 +79,7 @@ def parse_threshold(metric: str, text: Any, source: str) -> Threshold | None:
 
 
 def resolve_thresholds(
-    case_id: str, scenario_defaults: Mapping[str, str], scenario_id: str, overrides: Mapping[str, Any]
+    case_id: str, scenario_defaults: Mapping[str, str], scenario_id: str, overrides: Mapping[str, Any], budget: str = ""
 ) -> list[Threshold]:
     """Scenario defaults, then every matching ``[tool.pytest_marl.thresholds]`` entry in file order."""
     chosen: dict[str, Threshold | None] = {
@@ -88,7 +87,7 @@ def resolve_thresholds(
         for metric, text in scenario_defaults.items()
     }
     for pattern, table in overrides.items():
-        if not fnmatch.fnmatchcase(case_id, pattern):
+        if not fnmatch.fnmatchcase(f"{case_id}@{budget}" if "@" in pattern else case_id, pattern):
             continue
         source = f"[tool.pytest_marl.thresholds] {pattern!r}"
         if not isinstance(table, Mapping):

@@ -1,0 +1,251 @@
+"""``dqn``: DQN with Ape-X exploration (the paper's "DQN with Ape-X") for heterogeneous agent groups, on torchrl.
+
+Ape-X (Horgan et al., 2018) runs many actors, each with its own fixed exploration rate
+``epsilon_i = apex_epsilon ** (1 + apex_alpha * i / (K - 1))``, feeding one prioritized replay buffer that a single
+learner samples. Here the K actors are K slices of the batched environments stepped by one torchrl ``Collector`` in
+this process, each slice with its own epsilon (annealed from 1 to epsilon_i over ``epsilon_timesteps`` frames, the
+paper's "epsilon time-steps"); the learner alternates with collection instead of running concurrently. Kept from
+Ape-X: per-actor exploration rates, one shared prioritized buffer, a target network, double and dueling Q-learning.
+Not kept: actors in separate processes or machines, and actors computing initial priorities.
+
+One Q-network per agent group (UAV_LR and UAV_HR never share parameters), each trained with torchrl's ``DQNLoss``
+on transitions sampled from one torchrl ``TensorDictReplayBuffer`` with proportional prioritization (see
+``pytest_marl.learn.ProportionalPrioritizedSampler`` for why not torchrl's own); a transition's priority is the
+larger of the groups' TD errors.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any
+
+import optuna
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
+from torchrl.modules import QValueActor
+from torchrl.objectives import DQNLoss, HardUpdate
+
+from pytest_marl import hpo
+from pytest_marl.api import Scenario, TrainingRun
+from pytest_marl.learn import (
+    Group,
+    ModulePolicy,
+    ProportionalPrioritizedSampler,
+    build_config,
+    episodes_finished,
+    expand_done_keys,
+    groups_of,
+    mlp,
+)
+
+
+@dataclasses.dataclass
+class DQNConfig:
+    learning_rate: float = 1e-3
+    """Adam step size (Table 2: log [1e-7, 1e-2])."""
+    hidden_sizes: tuple[int, ...] = (128, 128)
+    """Units of each hidden layer of the Q-network (Table 2: 1-3 layers of 64/128/256/512)."""
+    gamma: float = 0.99
+    """Discount factor (Table 2: [0.9, 0.9999])."""
+    max_grad_norm: float = 10.0
+    """Gradient clip: maximum global norm of each update (Table 2: [1, 100])."""
+    buffer_size: int = 50_000
+    """Replay capacity in transitions (Table 2: 1e4, 2.5e4, 5e4, 1e5)."""
+    epsilon_timesteps: int = 5_000
+    """Frames over which each actor's epsilon anneals from 1 to its Ape-X value (Table 2: 5e3, 1e4, 5e4)."""
+    learning_starts: int = 500
+    """Frames collected before the first update (Table 2: [1, 5000])."""
+    prioritized_replay: bool = True
+    """Sample transitions by TD error (Table 2: true / false)."""
+    target_update_freq: int = 200
+    """Gradient steps between copies of the online network into the target network (Table 2: [1, 1000])."""
+    double_dqn: bool = True
+    """Select the next action with the online network, evaluate it with the target network."""
+    dueling: bool = True
+    """Separate state-value and advantage heads."""
+    num_actors: int = 4
+    """Ape-X actors, each a slice of the environments with its own exploration rate."""
+    envs_per_actor: int = 8
+    """Environments stepped by each actor."""
+    apex_epsilon: float = 0.4
+    """Ape-X's base epsilon."""
+    apex_alpha: float = 7.0
+    """Ape-X's spread of epsilons over the actors."""
+    steps_per_batch: int = 4
+    """Steps of every environment between learner phases."""
+    updates_per_batch: int = 4
+    """Gradient steps per learner phase."""
+    batch_size: int = 128
+    """Transitions per gradient step."""
+    priority_alpha: float = 0.6
+    """Prioritization exponent."""
+    priority_beta: float = 0.4
+    """Importance-sampling exponent."""
+
+
+class QNetwork(nn.Module):
+    """An MLP from observation to one Q-value per action, optionally with a dueling head."""
+
+    def __init__(self, group: Group, hidden_sizes: tuple[int, ...], dueling: bool) -> None:
+        super().__init__()
+        self.dueling = dueling
+        width = hidden_sizes[-1]
+        self.features = mlp(group.observation_size, width, hidden_sizes[:-1], activation=nn.ReLU)
+        self.advantage = nn.Linear(width, group.n_actions)
+        self.value = nn.Linear(width, 1) if dueling else None
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        hidden = torch.relu(self.features(observation))
+        advantage = self.advantage(hidden)
+        if self.value is None:
+            return advantage
+        return self.value(hidden) + advantage - advantage.mean(-1, keepdim=True)
+
+
+def apex_epsilons(config: DQNConfig) -> torch.Tensor:
+    """Each environment's final epsilon: actor i's Ape-X rate, repeated over its environments."""
+    k = config.num_actors
+    exponents = torch.tensor([1 + config.apex_alpha * i / max(k - 1, 1) for i in range(k)], dtype=torch.float64)
+    return (config.apex_epsilon**exponents).float().repeat_interleave(config.envs_per_actor)
+
+
+class ApeXExploration(TensorDictModuleBase):
+    """Epsilon-greedy over each group's greedy action, with one annealed epsilon per environment."""
+
+    def __init__(self, groups: list[Group], final_epsilons: torch.Tensor, anneal_frames: int, seed: int) -> None:
+        super().__init__()
+        self.groups = groups
+        self.in_keys = [(g.name, "action") for g in groups]
+        self.out_keys = [(g.name, "action") for g in groups]
+        self.final_epsilons = final_epsilons
+        self.anneal_frames = max(anneal_frames, 1)
+        self.frames = 0
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def epsilons(self) -> torch.Tensor:
+        progress = min(self.frames / self.anneal_frames, 1.0)
+        return 1.0 + (self.final_epsilons - 1.0) * progress
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        epsilon = self.epsilons()
+        for group in self.groups:
+            greedy = td.get((group.name, "action"))
+            explore = torch.rand(greedy.shape, generator=self.generator) < epsilon.unsqueeze(-1)
+            random = torch.randint(group.n_actions, greedy.shape, generator=self.generator)
+            td.set((group.name, "action"), torch.where(explore, random, greedy))
+        self.frames += td.batch_size[0]
+        return td
+
+
+class DQN:
+    """The suite's handle on one DQN (Ape-X) run: build with hyperparameters, ``train``, then ``policy``."""
+
+    @staticmethod
+    def suggest(trial: optuna.Trial) -> dict[str, Any]:
+        """The paper's search region for DQN with Ape-X (Table 1 rows ticked for it, regions of Table 2)."""
+        return {**hpo.suggest_common(trial), **hpo.suggest_replay(trial)}
+
+    def __init__(self, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> None:
+        self.config = config = build_config(DQNConfig, hyperparameters, "dqn")
+        torch.manual_seed(seed)
+        self.env = scenario.make_batched_env(num_envs=config.num_actors * config.envs_per_actor)
+        self.env.set_seed(seed)
+        self.groups = groups_of(self.env)
+        self.q_actors, self.losses, self.target_updates = [], [], []
+        for group in self.groups:
+            actor = QValueActor(
+                QNetwork(group, tuple(config.hidden_sizes), config.dueling),
+                in_keys=[(group.name, "observation")],
+                action_space="categorical",
+                action_value_key=(group.name, "action_value"),
+                action_key=(group.name, "action"),
+                chosen_action_value_key=(group.name, "chosen_action_value"),
+            )
+            loss = DQNLoss(
+                actor,
+                loss_function="l2",
+                delay_value=True,
+                double_dqn=config.double_dqn,
+                action_space="categorical",
+                reduction="none",  # per transition and agent: importance weights are applied below
+                use_prioritized_weights=False,
+            )
+            loss.set_keys(
+                action_value=(group.name, "action_value"),
+                action=(group.name, "action"),
+                value=(group.name, "chosen_action_value"),
+                reward=(group.name, "reward"),
+                done=(group.name, "done"),
+                terminated=(group.name, "terminated"),
+                priority=(group.name, "td_error"),
+            )
+            loss.make_value_estimator(gamma=config.gamma)
+            self.q_actors.append(actor)
+            self.losses.append(loss)
+            self.target_updates.append(HardUpdate(loss, value_network_update_interval=config.target_update_freq))
+        self.exploration = ApeXExploration(self.groups, apex_epsilons(config), config.epsilon_timesteps, seed)
+        self.greedy = TensorDictSequential(*self.q_actors)
+        sampler = (
+            ProportionalPrioritizedSampler(config.buffer_size, config.priority_alpha, config.priority_beta)
+            if config.prioritized_replay
+            else RandomSampler()
+        )
+        self.buffer = TensorDictReplayBuffer(
+            storage=LazyTensorStorage(config.buffer_size),
+            sampler=sampler,
+            batch_size=config.batch_size,
+            priority_key="td_error",
+            generator=torch.Generator().manual_seed(seed),
+        )
+        self.parameters = [p for actor in self.q_actors for p in actor.parameters()]
+        self.optimizer = torch.optim.Adam(self.parameters, lr=config.learning_rate)
+        self.episodes_trained = 0
+        self.frames_trained = 0
+
+    def _learn(self) -> None:
+        sample = self.buffer.sample()
+        weight = sample.get("priority_weight", None) if self.config.prioritized_replay else None
+        total = 0.0
+        for loss in self.losses:
+            per_transition = loss(sample)["loss"].reshape(sample.shape[0], -1).mean(1)
+            total = total + (per_transition if weight is None else per_transition * weight).mean()
+        self.optimizer.zero_grad()
+        total.backward()
+        nn.utils.clip_grad_norm_(self.parameters, self.config.max_grad_norm)
+        self.optimizer.step()
+        for update in self.target_updates:
+            update.step()
+        if self.config.prioritized_replay:
+            errors = [sample.get((g.name, "td_error")).reshape(sample.shape[0], -1) for g in self.groups]
+            sample.set("td_error", torch.cat(errors, dim=1).amax(1).detach())
+            self.buffer.update_tensordict_priority(sample)
+
+    def train(self, run: TrainingRun) -> None:
+        config = self.config
+        frames_per_batch = self.env.batch_size[0] * config.steps_per_batch
+        policy = TensorDictSequential(self.greedy, self.exploration)
+        collector = Collector(
+            self.env, policy, frames_per_batch=frames_per_batch, total_frames=-1, auto_register_policy_transforms=False
+        )
+        collector.set_seed(run.seed)
+        try:
+            for batch in collector:
+                expand_done_keys(batch, self.groups)
+                self.buffer.extend(batch.reshape(-1))
+                self.frames_trained += frames_per_batch
+                self.episodes_trained += episodes_finished(batch)
+                if self.frames_trained >= config.learning_starts:
+                    for _ in range(config.updates_per_batch):
+                        self._learn()
+                if run.checkpoint(self.episodes_trained, self.policy()):
+                    break
+        finally:
+            collector.shutdown()
+
+    def policy(self) -> ModulePolicy:
+        return ModulePolicy(self.greedy, self.groups, deterministic=True)

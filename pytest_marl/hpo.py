@@ -1,0 +1,209 @@
+"""Hyperparameter optimisation with Optuna, as in the seed paper (sections 2.6, 4.1.3 and 4.2).
+
+- ``random``: ``RandomSampler``, every trial trained to the end.
+- ``basha``: Bayesian optimisation (``TPESampler``, sequential model-based) with asynchronous successive halving
+  (``SuccessiveHalvingPruner``), fed by the evaluations a learner reports at each checkpoint of its training.
+
+A trial trains one set of hyperparameters for the budget's episodes and is scored by the mean episode reward on
+seeded evaluation episodes (the paper's objective, equation (1)). The study lives in an Optuna storage: by default a
+journal file under the run's folder (no server, safe for several processes), or any RDB URL (``--marl-storage``,
+for example PostgreSQL) shared by several processes or machines.
+
+The search regions of Table 2 are the ``suggest_*`` helpers below; algorithms compose them in their ``suggest``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import optuna
+
+from .api import Policy, Scenario, TrainingRun
+from .evaluation import evaluate
+
+LAYER_SIZES = (64, 128, 256, 512)
+ENTROPY_COEFFICIENT_RANGE = (1e-5, 0.5)
+"""Table 2 asks for "logarithmic [0, 0.5]"; a log scale cannot reach 0, so the region starts at 1e-5."""
+CLIP_RANGE = (0.05, 1.0)
+"""Table 2 asks for "linear [0, 1]"; a clip of 0 freezes the policy, so the region starts at 0.05."""
+
+
+# --------------------------------------------------------------------------- Table 2 search regions
+
+
+def suggest_network(trial: optuna.Trial) -> dict[str, Any]:
+    """1 to 3 hidden layers, each of 64, 128, 256 or 512 units, chosen per layer."""
+    layers = trial.suggest_categorical("hidden_layers", [1, 2, 3])
+    return {"hidden_sizes": tuple(trial.suggest_categorical(f"layer_{i + 1}_size", LAYER_SIZES) for i in range(layers))}
+
+
+def suggest_common(trial: optuna.Trial) -> dict[str, Any]:
+    """Learning rate (log [1e-7, 1e-2]), network, discount [0.9, 0.9999], gradient clip [1, 100]."""
+    return {
+        "learning_rate": trial.suggest_float("learning_rate", 1e-7, 1e-2, log=True),
+        **suggest_network(trial),
+        "gamma": trial.suggest_float("gamma", 0.9, 0.9999),
+        "max_grad_norm": trial.suggest_float("max_grad_norm", 1.0, 100.0),
+    }
+
+
+def suggest_actor_critic(trial: optuna.Trial) -> dict[str, Any]:
+    """Value function coefficient [0, 1] and entropy coefficient (log, see ENTROPY_COEFFICIENT_RANGE)."""
+    return {
+        "critic_coef": trial.suggest_float("critic_coef", 0.0, 1.0),
+        "entropy_coef": trial.suggest_float("entropy_coef", *ENTROPY_COEFFICIENT_RANGE, log=True),
+    }
+
+
+def suggest_clip(trial: optuna.Trial) -> dict[str, Any]:
+    return {"clip_epsilon": trial.suggest_float("clip_epsilon", *CLIP_RANGE)}
+
+
+def suggest_replay(trial: optuna.Trial) -> dict[str, Any]:
+    """Buffer size, epsilon time-steps, learning start [1, 5000], prioritized replay, target update [1, 1000]."""
+    return {
+        "buffer_size": trial.suggest_categorical("buffer_size", [10_000, 25_000, 50_000, 100_000]),
+        "epsilon_timesteps": trial.suggest_categorical("epsilon_timesteps", [5_000, 10_000, 50_000]),
+        "learning_starts": trial.suggest_int("learning_starts", 1, 5000),
+        "prioritized_replay": trial.suggest_categorical("prioritized_replay", [True, False]),
+        "target_update_freq": trial.suggest_int("target_update_freq", 1, 1000),
+    }
+
+
+# --------------------------------------------------------------------------- studies
+
+METHODS = ("random", "basha")
+
+
+def make_sampler(method: str, seed: int) -> optuna.samplers.BaseSampler:
+    if method == "random":
+        return optuna.samplers.RandomSampler(seed=seed)
+    if method == "basha":
+        return optuna.samplers.TPESampler(seed=seed)
+    raise ValueError(f"unknown HPO method {method!r}: known methods are {', '.join(METHODS)}")
+
+
+def make_pruner(method: str) -> optuna.pruners.BasePruner:
+    return optuna.pruners.SuccessiveHalvingPruner() if method == "basha" else optuna.pruners.NopPruner()
+
+
+def make_storage(url: str | None, run_dir: Path) -> optuna.storages.BaseStorage:
+    """The study storage: a journal file in ``run_dir`` by default, else the RDB at ``url``."""
+    if url is None:
+        from optuna.storages.journal import JournalFileBackend
+
+        run_dir.mkdir(parents=True, exist_ok=True)
+        return optuna.storages.JournalStorage(JournalFileBackend(str(run_dir / "optuna.journal")))
+    return optuna.storages.RDBStorage(url)
+
+
+@dataclasses.dataclass
+class TrialRecord:
+    """One HPO trial as the suite reports it: its hyperparameters, fate and evaluation."""
+
+    number: int
+    params: dict[str, Any]
+    """Optuna's view of the sampled values (``hidden_layers``, ``layer_1_size``, ...)."""
+    hyperparameters: dict[str, Any]
+    """What the algorithm was built with (``hidden_sizes=(64, 128)``, ...): re-train the best with these."""
+    state: str
+    """"complete" or "pruned" (a pruned trial is still evaluated: the paper's distributions include every trial)."""
+    episodes_trained: int
+    value: float
+    """The objective: mean episode reward on the trial's evaluation episodes."""
+    summary: dict[str, float]
+    intermediate: dict[int, float]
+    seconds: float
+
+
+@dataclasses.dataclass
+class StudyOutcome:
+    trials: list[TrialRecord]
+    best: TrialRecord
+
+
+Progress = Callable[[str], None]
+
+
+def run_study(
+    *,
+    scenario: Scenario,
+    factory: Any,
+    method: str,
+    study_name: str,
+    storage: optuna.storages.BaseStorage,
+    trials: int,
+    episodes_per_trial: int,
+    trial_eval_episodes: int,
+    checkpoint_eval_episodes: int,
+    seed: int,
+    progress: Progress | None = None,
+) -> StudyOutcome:
+    """Tune ``factory`` on ``scenario`` with ``method``; the same seed gives the same trials on CPU."""
+    from .suite import stable_seed  # one seeding rule for the whole suite
+
+    suggest = getattr(factory, "suggest", None)
+    if suggest is None:
+        raise TypeError(f"{factory!r} has no suggest(trial) method, so it cannot be tuned; see pytest_marl.api")
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study(
+        study_name=study_name,
+        storage=storage,
+        sampler=make_sampler(method, stable_seed(seed, "sampler")),
+        pruner=make_pruner(method),
+        direction="maximize",
+        load_if_exists=True,
+    )
+    records: list[TrialRecord] = []
+    started = time.monotonic()
+
+    def objective(trial: optuna.Trial) -> float:
+        trial_started = time.monotonic()
+        hyperparameters = suggest(trial)
+        trial_seed = stable_seed(seed, "trial", trial.number)
+        checkpoint_seed = stable_seed(seed, "checkpoint")  # the same episodes for every trial: comparable reports
+
+        def on_checkpoint(episodes_done: int, policy: Policy) -> bool:
+            score = evaluate(policy, scenario, checkpoint_eval_episodes, checkpoint_seed).summary()
+            trial.report(score["mean_episode_reward"], step=episodes_done)
+            return trial.should_prune()
+
+        run = TrainingRun(episodes=episodes_per_trial, seed=trial_seed, on_checkpoint=on_checkpoint)
+        algorithm = factory(scenario, hyperparameters, trial_seed)
+        algorithm.train(run)
+        summary = evaluate(algorithm.policy(), scenario, trial_eval_episodes, stable_seed(seed, "trial-eval")).summary()
+        value = summary["mean_episode_reward"]
+        record = TrialRecord(
+            number=trial.number,
+            params=dict(trial.params),
+            hyperparameters=dict(hyperparameters),
+            state="pruned" if run.pruned else "complete",
+            episodes_trained=getattr(algorithm, "episodes_trained", episodes_per_trial),
+            value=value,
+            summary=summary,
+            intermediate={},
+            seconds=time.monotonic() - trial_started,
+        )
+        records.append(record)
+        trial.set_user_attr("summary", summary)
+        if progress is not None:
+            done = len(records)
+            best = max(r.value for r in records)
+            left = (time.monotonic() - started) / done * (trials - done)
+            progress(f"trial {done}/{trials} ({record.state}) reward {value:.2f}, best {best:.2f}, ~{left:.0f} s left")
+        if run.pruned:
+            raise optuna.TrialPruned()
+        return value
+
+    study.optimize(objective, n_trials=trials, catch=())
+    by_number = {t.number: t for t in study.trials}
+    for record in records:
+        record.intermediate = dict(by_number[record.number].intermediate_values)
+    complete = [r for r in records if r.state == "complete"] or records
+    best = max(complete, key=lambda r: (r.value if math.isfinite(r.value) else -math.inf, -r.number))
+    return StudyOutcome(records, best)
