@@ -221,9 +221,9 @@ class DQN:
         for update in self.target_updates:
             update.step()
         if self.config.prioritized_replay:
+            # Not update_tensordict_priority: torchrl's skips any sampler that is not its own PrioritizedSampler.
             errors = [sample.get((g.name, "td_error")).reshape(sample.shape[0], -1) for g in self.groups]
-            sample.set("td_error", torch.cat(errors, dim=1).amax(1).detach())
-            self.buffer.update_tensordict_priority(sample)
+            self.buffer.update_priority(sample.get("index"), torch.cat(errors, dim=1).amax(1).detach())
 
     def train(self, run: TrainingRun) -> None:
         config = self.config

@@ -25,6 +25,9 @@ class Budget:
     """Seeded evaluation episodes of the case's final result (the paper: 200)."""
     retrain_seeds: int
     """Fresh seeds the best trial's hyperparameters are re-trained on; their evaluations are pooled."""
+    gate_learners: bool
+    """Whether the scenario's default thresholds apply to learning cases; at ``smoke`` a learner only has to run
+    end to end with finite metrics (thresholds a project sets for it in its config still apply)."""
 
 
 BUDGETS = {
@@ -39,6 +42,7 @@ BUDGETS = {
             checkpoint_eval_episodes=20,
             eval_episodes=200,
             retrain_seeds=1,
+            gate_learners=False,
         ),
         Budget(
             "paper",
@@ -49,6 +53,7 @@ BUDGETS = {
             checkpoint_eval_episodes=50,
             eval_episodes=200,
             retrain_seeds=3,
+            gate_learners=True,
         ),
     )
 }

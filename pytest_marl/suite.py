@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import math
 import os
 import sys
 import time
@@ -137,6 +138,11 @@ class MarlCase(pytest.Item):
         case = self.case
         result = run_case(case, self.session_state.run_context(), self.session_state.progress_writer(case.id))
         misses = [miss for threshold in case.thresholds if (miss := threshold.fails(result))]
+        misses += [
+            f"{metric} is {result[metric]} (not a finite number)"
+            for metric in ("mean_episode_length", "mean_episode_reward", "success_rate")
+            if not math.isfinite(result[metric])
+        ]
         self.user_properties.append(
             (
                 RESULT_KEY,
@@ -203,6 +209,19 @@ class MarlSession:
         self.is_worker = workerinput is not None
         if config.pluginmanager.hasplugin("xdist"):
             config.pluginmanager.register(_XdistRunId(self.run_id), "marl-xdist")
+        storage_url = config.getoption(plugin.STORAGE_OPTION)
+        if storage_url and not self.is_worker and config.getoption(plugin.SUITE_OPTION):
+            # Create the RDB schema once, here, before any worker starts: several processes creating it at
+            # once race (SQLite: "UNIQUE constraint failed: alembic_version"). Workers then only add studies.
+            import optuna
+
+            try:
+                optuna.storages.RDBStorage(storage_url)
+            except Exception as exc:
+                raise pytest.UsageError(
+                    f"{plugin.STORAGE_OPTION} {storage_url!r} is not a usable Optuna RDB storage URL ({exc}); "
+                    "give an SQLAlchemy URL such as postgresql://user:password@host/database or sqlite:///file.db"
+                ) from None
 
     def run_context(self) -> Any:
         from .runner import RunContext
@@ -265,7 +284,8 @@ class MarlSession:
                 for hpo in hpo_methods if algorithm.learns else [None]:
                     cid = case_id(scenario_id, name, hpo)
                     try:
-                        thresholds = resolve_thresholds(cid, scenario.thresholds, scenario_id, overrides, budget.name)
+                        defaults = scenario.thresholds if budget.gate_learners or not algorithm.learns else {}
+                        thresholds = resolve_thresholds(cid, defaults, scenario_id, overrides, budget.name)
                     except ValueError as exc:
                         raise pytest.UsageError(str(exc)) from None
                     cases.append(

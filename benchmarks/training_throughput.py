@@ -1,0 +1,175 @@
+"""Training throughput of the learners (``ppo``, ``dqn``) on ``sar-v0``: env steps per second, training included.
+
+Run it from the repository root::
+
+    python benchmarks/training_throughput.py              # full run (a couple of minutes)
+    python benchmarks/training_throughput.py --quick      # shorter runs
+    python benchmarks/training_throughput.py --json out.json
+
+One figure is ``frames_trained / wall seconds of algorithm.train(run)``: everything inside ``train`` counts
+(collection, GAE / replay, gradient steps, the collector's start and shutdown); building the algorithm does not.
+Each learner is timed in two configurations, with ``torch.set_num_threads(1)`` and with 2 threads:
+
+- ``throughput``: a large batched configuration (``THROUGHPUT`` below), trained for a few seconds;
+- ``default``: hyperparameters ``{}`` at the paper's per-trial budget (``BUDGETS["paper"].episodes_per_trial``),
+  one trial's wall time, and from it an estimate of the paper's full budget for one algorithm x HPO method
+  (100 trials + 3 re-trainings), with and without the evaluations a trial runs (timed once each here).
+
+Targets (best of the two thread counts): PPO >= 50,000 env steps/s, DQN >= 10,000 env steps/s, training included.
+A short warm-up training (one batch of each learner) runs before the timed runs. One run per figure, so the
+numbers move with whatever else uses the CPU: the load average is printed before and after, and ``cpu/wall``
+(this process's CPU seconds per wall second of ``train``) falls below the thread count when it lost the CPU.
+``--quick`` times the trial at a quarter of the budget and scales its training time up (an overestimate: the
+fixed start-up cost of ``train`` is counted four times).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+import warnings
+
+warnings.simplefilter("ignore")  # before torchrl is imported: its deprecation and collector warnings
+
+import torch  # noqa: E402
+from pytest_marl_algorithms.dqn import DQN  # noqa: E402
+from pytest_marl_algorithms.ppo import PPO  # noqa: E402
+
+import pytest_marl  # noqa: E402
+from pytest_marl.api import TrainingRun  # noqa: E402
+from pytest_marl.budgets import BUDGETS  # noqa: E402
+from pytest_marl.evaluation import evaluate  # noqa: E402
+
+FACTORIES = {"ppo": PPO, "dqn": DQN}
+THROUGHPUT = {
+    "ppo": {"num_envs": 1024, "rollout_steps": 16, "minibatches": 1, "epochs": 2, "hidden_sizes": (64, 64)},
+    "dqn": {
+        "num_actors": 8,
+        "envs_per_actor": 32,
+        "steps_per_batch": 2,
+        "updates_per_batch": 2,
+        "batch_size": 256,
+        "hidden_sizes": (64, 64),
+        "learning_starts": 500,
+    },
+}
+THROUGHPUT_EPISODES = {"ppo": 3000, "dqn": 1500}  # ~4-5 s each on one core
+TARGETS = {"ppo": 50_000, "dqn": 10_000}  # env steps/s, training included
+RLLIB = {"ppo": (260, 260), "dqn": (30, 60)}  # the issue's Ray RLlib 2.60 figures on sar-v0 (not measured here)
+THREADS = (1, 2)
+PAPER = BUDGETS["paper"]
+
+
+def timed_training(name: str, hyperparameters: dict, episodes: int, seed: int = 0) -> dict:
+    """Build (untimed), then time ``train`` for ``episodes``; the algorithm comes back for evaluation."""
+    scenario = pytest_marl.get_scenario("sar-v0")
+    start = time.perf_counter()
+    algo = FACTORIES[name](scenario, hyperparameters, seed)
+    build = time.perf_counter() - start
+    start, cpu = time.perf_counter(), time.process_time()
+    algo.train(TrainingRun(episodes=episodes, seed=0))
+    seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
+    frames, done = algo.frames_trained, algo.episodes_trained
+    return dict(
+        algo=algo, build_s=build, train_s=seconds, cpu_s=cpu, frames=frames, episodes=done, rate=frames / seconds
+    )
+
+
+def timed_evaluation(algo, episodes: int) -> float:
+    start = time.perf_counter()
+    evaluate(algo.policy(), pytest_marl.get_scenario("sar-v0"), episodes, seed=0)
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="shorter runs (about 1/5), trial at 50 episodes, scaled")
+    parser.add_argument("--json", metavar="PATH", help="also write the numbers as JSON to PATH")
+    args = parser.parse_args()
+    scale = 5 if args.quick else 1
+    trial_episodes = PAPER.episodes_per_trial // (4 if args.quick else 1)
+    trial_factor = PAPER.episodes_per_trial / trial_episodes  # 1 in a full run
+    print(
+        f"Training throughput on sar-v0 -- torch {torch.__version__}, python {platform.python_version()}, "
+        f"{platform.machine()}, os cpus {os.cpu_count()}, load average {os.getloadavg()[0]:.2f} (1 min)"
+    )
+    for name in FACTORIES:  # warm-up: one batch each, untimed
+        timed_training(name, THROUGHPUT[name], episodes=1)
+    results: dict = {"quick": args.quick, "runs": {}}
+
+    columns = ("episodes", "frames", "train s", "cpu/wall", "steps/s")
+    print(f"\n{'algo':<5} {'config':<11} {'threads':>7} " + " ".join(f"{c:>9}" for c in columns))
+    for threads in THREADS:
+        torch.set_num_threads(threads)
+        for name in FACTORIES:
+            tput = timed_training(name, THROUGHPUT[name], THROUGHPUT_EPISODES[name] // scale)
+            default = timed_training(name, {}, trial_episodes)
+            algo = default.pop("algo")
+            default["eval_trial_s"] = timed_evaluation(algo, PAPER.trial_eval_episodes)
+            default["eval_checkpoint_s"] = timed_evaluation(algo, PAPER.checkpoint_eval_episodes)
+            tput.pop("algo")
+            results["runs"][f"{name}/{threads}"] = {"throughput": tput, "default": default}
+            for config, row in (("throughput", tput), ("default", default)):
+                print(
+                    f"{name:<5} {config:<11} {threads:>7} {row['episodes']:>9,} {row['frames']:>9,} "
+                    f"{row['train_s']:>9.2f} {row['cpu_s'] / row['train_s']:>9.2f} {row['rate']:>9,.0f}"
+                )
+
+    print("\nTargets (env steps/s, training included, best of 1 and 2 threads)")
+    results["targets"] = {}
+    for name, target in TARGETS.items():
+        best = {c: max(results["runs"][f"{name}/{t}"][c]["rate"] for t in THREADS) for c in ("throughput", "default")}
+        rate = best["throughput"]
+        low, high = RLLIB[name]
+        rllib = f"{low}" if low == high else f"{low} to {high}"
+        ratio = f"{rate / high:,.0f}x" if low == high else f"{rate / high:,.0f}x to {rate / low:,.0f}x"
+        print(f"  {name} >= {target:,}/s (throughput config)  {'PASS' if rate >= target else 'MISS'} ({rate:,.0f}/s)")
+        print(f"      default config: {best['default']:,.0f}/s; RLlib reference {rllib}/s -> ours is {ratio} that")
+        results["targets"][name] = {"rate": rate, "target": target, "pass": rate >= target, **best}
+    print(
+        "  For scale (the issue's figures, not measured here): Ray RLlib 2.60, which the paper used, trained PPO on\n"
+        "  this same scenario here at about 260 env steps/s, and DQN at 30 to 60."
+    )
+
+    n, k = PAPER.trials, PAPER.retrain_seeds
+    checkpoints = TrainingRun(episodes=1, seed=0).checkpoints - 1  # evaluations at 1/4, 2/4, 3/4 of the budget
+    source = f"one {trial_episodes}-episode trial scaled x{trial_factor:.0f}" if args.quick else "one trial"
+    print(
+        f"\nPaper budget per algorithm x HPO method: {n} trials x {PAPER.episodes_per_trial} episodes + {k} "
+        f"re-trainings -- an ESTIMATE from {source} (default config)"
+    )
+    print("  (HPO draws other hyperparameters, bigger networks included, and pruning stops some trials early)")
+    results["estimate"] = {}
+    for name in FACTORIES:
+        row = min((results["runs"][f"{name}/{t}"]["default"] for t in THREADS), key=lambda r: r["train_s"])
+        train = row["build_s"] + row["train_s"] * trial_factor
+        evals = row["eval_trial_s"] + checkpoints * row["eval_checkpoint_s"]
+        training_only = (n + k) * train
+        total = n * (train + evals) + k * (train + row["eval_trial_s"])
+        print(
+            f"  {name}: one trial {train:.1f} s build + train, {evals:.2f} s evaluation "
+            f"({PAPER.trial_eval_episodes} + {checkpoints} x {PAPER.checkpoint_eval_episodes} episodes) -> "
+            f"{training_only / 60:.1f} min training only, {total / 60:.1f} min with evaluation"
+        )
+        results["estimate"][name] = {"trial_train_s": train, "trial_eval_s": evals, "total_s": total}
+    print(f"\nload average after: {os.getloadavg()[0]:.2f} (1 min; this run adds 1-2, more means another process ran)")
+
+    if args.json:
+        path = os.path.abspath(args.json)
+        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), prefix=".training_throughput.", suffix=".json")
+        try:
+            with os.fdopen(fd, "w") as f:
+                json.dump(results, f, indent=2)
+            os.replace(tmp, path)  # atomic: readers see the old file or the whole new one
+        except BaseException:
+            os.unlink(tmp)
+            raise
+        print(f"\nwrote {path}")
+
+
+if __name__ == "__main__":
+    main()

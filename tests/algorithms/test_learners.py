@@ -1,0 +1,92 @@
+"""The built-in learners (PPO, DQN with Ape-X): interface, heterogeneity, determinism, and that they learn."""
+
+from __future__ import annotations
+
+import optuna
+import pytest
+import torch
+
+from pytest_marl import get_scenario
+from pytest_marl.api import Algorithm, TrainingRun
+from pytest_marl.evaluation import evaluate
+from pytest_marl_algorithms.dqn import DQN, DQNConfig, apex_epsilons
+from pytest_marl_algorithms.ppo import PPO
+from pytest_marl_algorithms.random_policy import RandomAlgorithm
+
+SMALL = {"grid_width": 6, "grid_height": 6, "episode_length": 20}
+LEARNERS = [PPO, DQN]
+
+
+def small() -> object:
+    return get_scenario("sar-v0", **SMALL)
+
+
+def parameters(algorithm) -> dict[str, list[torch.Tensor]]:
+    modules = algorithm.actors if hasattr(algorithm, "actors") else algorithm.q_actors
+    return {group.name: list(m.parameters()) for group, m in zip(algorithm.groups, modules)}
+
+
+@pytest.mark.parametrize("factory", LEARNERS)
+def test_one_network_per_agent_type(factory) -> None:
+    algorithm = factory(small(), {}, seed=0)
+    assert isinstance(algorithm, Algorithm)
+    by_group = parameters(algorithm)
+    assert set(by_group) == {"lr", "hr"}
+    lr_ids, hr_ids = {id(p) for p in by_group["lr"]}, {id(p) for p in by_group["hr"]}
+    assert lr_ids and hr_ids and not lr_ids & hr_ids
+
+
+@pytest.mark.parametrize("factory", LEARNERS)
+def test_suggestions_build(factory) -> None:
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=1))
+    for _ in range(5):
+        factory(small(), factory.suggest(study.ask()), seed=0)
+
+
+@pytest.mark.parametrize("factory", LEARNERS)
+def test_unknown_hyperparameter_is_named(factory) -> None:
+    with pytest.raises(ValueError, match="unknown hyperparameter\\(s\\) lr_typo"):
+        factory(small(), {"lr_typo": 1.0}, seed=0)
+
+
+@pytest.mark.parametrize("factory", LEARNERS)
+def test_same_seed_same_training(factory) -> None:
+    results = []
+    for _ in range(2):
+        algorithm = factory(small(), {}, seed=3)
+        algorithm.train(TrainingRun(episodes=60, seed=3))
+        results.append(evaluate(algorithm.policy(), small(), 50, seed=1))
+        assert algorithm.episodes_trained >= 60
+    assert results[0] == results[1]
+
+
+@pytest.mark.parametrize("factory", LEARNERS)
+def test_training_stops_when_pruned(factory) -> None:
+    algorithm = factory(small(), {}, seed=0)
+    algorithm.train(TrainingRun(episodes=400, seed=0, on_checkpoint=lambda done, policy: True))
+    assert algorithm.episodes_trained < 200
+
+
+@pytest.mark.parametrize(
+    ("factory", "hyperparameters", "episodes"),
+    [
+        (PPO, {"learning_rate": 1e-3, "num_envs": 64}, 4000),
+        (DQN, {"learning_starts": 200, "epsilon_timesteps": 5000}, 800),
+    ],
+)
+def test_learns_to_beat_random_on_a_small_grid(factory, hyperparameters, episodes) -> None:
+    scenario = small()
+    algorithm = factory(scenario, hyperparameters, seed=0)
+    algorithm.train(TrainingRun(episodes=episodes, seed=0))
+    learned = evaluate(algorithm.policy(), scenario, 400, seed=11).summary()
+    random = evaluate(RandomAlgorithm(scenario, {}, 0).policy(), scenario, 400, seed=11).summary()
+    gap = learned["mean_episode_reward"] - random["mean_episode_reward"]
+    se = (learned["mean_episode_reward_se"] ** 2 + random["mean_episode_reward_se"] ** 2) ** 0.5
+    assert gap > 4 * se, (learned, random)
+
+
+def test_apex_epsilons_follow_the_paper_formula() -> None:
+    config = DQNConfig(num_actors=4, envs_per_actor=2, apex_epsilon=0.4, apex_alpha=7.0)
+    epsilons = apex_epsilons(config)
+    expected = [0.4 ** (1 + 7.0 * i / 3) for i in range(4)]
+    assert epsilons.tolist() == pytest.approx([e for e in expected for _ in range(2)])

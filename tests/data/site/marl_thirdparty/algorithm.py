@@ -1,0 +1,58 @@
+"""A deliberately tiny learner: it estimates, from its training episodes, which single move direction of the UAV_HR
+earns the most reward, and the UAV_LR acts at random. Enough to exercise the whole interface (suggest, train with
+checkpoints, policy) without depending on pytest-marl's own learners."""
+
+from __future__ import annotations
+
+import torch
+
+from pytest_marl.api import TrainingRun
+
+
+class DirectionPolicy:
+    def __init__(self, direction: int, seed: int) -> None:
+        self.direction = direction
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def reset(self, num_envs: int) -> None:
+        pass
+
+    def act(self, observations):
+        lr = torch.randint(4, observations["lr"].shape[:2], generator=self.generator)
+        hr = torch.randint(4, observations["hr"].shape[:2], generator=self.generator)
+        keep = torch.rand(hr.shape, generator=self.generator) < self.bias
+        return {"lr": lr, "hr": torch.where(keep, torch.full_like(hr, self.direction), hr)}
+
+
+class GreedyHR:
+    @staticmethod
+    def suggest(trial):
+        return {"bias": trial.suggest_float("bias", 0.0, 0.9)}
+
+    def __init__(self, scenario, hyperparameters, seed):
+        self.scenario = scenario
+        self.bias = float(hyperparameters.get("bias", 0.5))
+        self.seed = seed
+        self.direction = 0
+        self.episodes_trained = 0
+
+    def _policy(self, direction):
+        policy = DirectionPolicy(direction, self.seed)
+        policy.bias = self.bias
+        return policy
+
+    def train(self, run: TrainingRun) -> None:
+        from pytest_marl.evaluation import evaluate
+
+        totals = []
+        per_direction = max(run.episodes // 4, 1)
+        for direction in range(4):
+            result = evaluate(self._policy(direction), self.scenario, per_direction, seed=run.seed + direction)
+            totals.append(sum(result.rewards))
+            self.episodes_trained += per_direction
+            self.direction = max(range(len(totals)), key=totals.__getitem__)
+            if run.checkpoint(self.episodes_trained, self.policy()):
+                return
+
+    def policy(self):
+        return self._policy(self.direction)
