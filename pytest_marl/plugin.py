@@ -98,7 +98,7 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         PROGRESS_OPTION,
         default="auto",
         choices=("auto", "on", "off"),
-        help="progress lines of long cases (trials done, best so far, time left); auto: on unless under xdist.",
+        help="progress lines of long cases (trials done, best so far, time left), under xdist too. Default: on.",
     )
     group.addoption(
         THREADS_OPTION,

@@ -15,7 +15,6 @@ import dataclasses
 import hashlib
 import math
 import os
-import sys
 import time
 from collections.abc import Iterable
 from pathlib import Path
@@ -23,7 +22,7 @@ from typing import Any
 
 import pytest
 
-from . import plugin
+from . import plugin, progress
 from .budgets import BUDGETS, Budget
 from .config import project_settings
 from .registry import RegistrationError, Registry
@@ -235,22 +234,27 @@ class MarlSession:
         )
 
     def progress_writer(self, case_id: str) -> Any:
-        """Progress lines for long cases: to the terminal between pytest's own output, never into a worker's pipe."""
-        mode = self.config.getoption(plugin.PROGRESS_OPTION)
-        if mode == "off" or (mode == "auto" and self.is_worker):
+        """Where a case's progress lines go: the terminal, or (in an xdist worker) the run's progress file."""
+        if self.config.getoption(plugin.PROGRESS_OPTION) == "off":
             return lambda text: None
-        capture = self.config.pluginmanager.getplugin("capturemanager")
-        reporter = self.config.pluginmanager.getplugin("terminalreporter")
+        if self.is_worker:
+            write = progress.file_writer(self.run_context().run_dir / progress.PROGRESS_FILE)
+        else:
+            write = progress.terminal_writer(self.config) or (lambda line: None)
+        return lambda text: write(f"[pytest-marl] {case_id}: {text}")
 
-        def write(text: str) -> None:
-            line = f"[pytest-marl] {case_id}: {text}"
-            if self.is_worker or reporter is None:
-                print(line, file=sys.__stderr__, flush=True)
-                return
-            with capture.global_and_fixture_disabled():
-                reporter.write_line(line)
+    def pytest_sessionstart(self, session: pytest.Session) -> None:
+        numprocesses = getattr(self.config.option, "numprocesses", None)
+        emit = progress.terminal_writer(self.config)
+        if self.is_worker or not numprocesses or emit is None or self.config.getoption(plugin.PROGRESS_OPTION) == "off":
+            return
+        self._tail = progress.ProgressTail(self.run_context().run_dir / progress.PROGRESS_FILE, emit)
+        self._tail.start()
 
-        return write
+    def pytest_sessionfinish(self, session: pytest.Session) -> None:
+        tail = getattr(self, "_tail", None)
+        if tail is not None:
+            tail.stop()
 
     def cases(self, registry: Registry) -> tuple[list[Case], dict[str, str]]:
         """The selected cases, and a skip reason for each incompatible (algorithm, scenario) pair."""

@@ -5,13 +5,13 @@ from __future__ import annotations
 import optuna
 import pytest
 import torch
+from pytest_marl_algorithms.dqn import DQN, DQNConfig, apex_epsilons
+from pytest_marl_algorithms.ppo import PPO
+from pytest_marl_algorithms.random_policy import RandomAlgorithm
 
 from pytest_marl import get_scenario
 from pytest_marl.api import Algorithm, TrainingRun
 from pytest_marl.evaluation import evaluate
-from pytest_marl_algorithms.dqn import DQN, DQNConfig, apex_epsilons
-from pytest_marl_algorithms.ppo import PPO
-from pytest_marl_algorithms.random_policy import RandomAlgorithm
 
 SMALL = {"grid_width": 6, "grid_height": 6, "episode_length": 20}
 LEARNERS = [PPO, DQN]

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import optuna
 import pytest
+from pytest_marl_algorithms.random_policy import RandomPolicy
 
 from pytest_marl import get_scenario, hpo
 from pytest_marl.api import TrainingRun
-from pytest_marl_algorithms.random_policy import RandomPolicy
 
 
 def sampled(suggest, n: int = 200) -> list[dict]:

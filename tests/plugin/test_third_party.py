@@ -31,3 +31,36 @@ def test_runs_through_hpo_end_to_end(pytester: pytest.Pytester, installed: None)
     result.assert_outcomes(passed=1)
     result.stdout.fnmatch_lines(["*HPO trials*", "sar-v0-greedy_hr-basha * 4 * #*"])
     assert re.search(r"sar-v0-greedy_hr-basha\s+\d+\.\d+ ± \d+\.\d+", result.stdout.str())
+
+
+def table_rows(text: str) -> list[str]:
+    return [line for line in text.splitlines() if line.startswith("sar-v0-greedy_hr")]
+
+
+def test_hpo_results_do_not_depend_on_xdist(pytester: pytest.Pytester, installed: None) -> None:
+    args = ["--marl-suite", "--marl-algorithms", "greedy_hr"]
+    serial = pytester.runpytest_subprocess(*args)
+    parallel = pytester.runpytest_subprocess(*args, "-n", "2")
+    serial.assert_outcomes(passed=2)
+    parallel.assert_outcomes(passed=2)
+    assert len(table_rows(serial.stdout.str())) == 4  # two cases, in the results and the trials tables
+    assert table_rows(serial.stdout.str()) == table_rows(parallel.stdout.str())
+    parallel.stdout.fnmatch_lines(["[[]pytest-marl[]] sar-v0-greedy_hr-basha: trial 1/4 *best * s left"])
+
+
+def test_a_shared_rdb_storage_holds_every_study(pytester: pytest.Pytester, installed: None) -> None:
+    import optuna
+
+    url = f"sqlite:///{pytester.path / 'studies.db'}"
+    result = pytester.runpytest_subprocess(
+        "--marl-suite", "--marl-algorithms", "greedy_hr", "-n", "2", "--marl-storage", url
+    )
+    result.assert_outcomes(passed=2)
+    names = sorted(s.study_name.split("/")[-1] for s in optuna.get_all_study_summaries(url))
+    assert names == ["sar-v0-greedy_hr-basha", "sar-v0-greedy_hr-random"]
+
+
+def test_a_bad_storage_url_is_a_usage_error(pytester: pytest.Pytester) -> None:
+    result = pytester.runpytest("--marl-suite", "--marl-storage", "nosuchdb://x")
+    assert result.ret == pytest.ExitCode.USAGE_ERROR
+    result.stderr.fnmatch_lines(["*--marl-storage 'nosuchdb://x' is not a usable Optuna RDB storage URL*"])
