@@ -28,11 +28,9 @@ torch runs on one thread (``torch.set_num_threads(1)``), which is what the targe
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import random
-import tempfile
 import time
 from collections.abc import Callable
 
@@ -42,6 +40,8 @@ from pytest_marl_scenarios.sar.core import SARBatch
 from pytest_marl_scenarios.sar.parallel_env import SARParallelEnv
 from pytest_marl_scenarios.sar.params import SARParams
 from pytest_marl_scenarios.sar.torchrl_env import SARTorchEnv
+
+from pytest_marl.files import write_json_atomically
 
 SIZES = (1, 64, 1024, 4096)
 BATCHED_TARGET = 10_000_000  # env steps/s at N = 4096, one core
@@ -252,16 +252,7 @@ def main() -> None:
     results["targets"] = {name: {"rate": r, "target": t, "pass": r >= t} for name, (r, t) in checks.items()}
 
     if args.json:
-        path = os.path.abspath(args.json)
-        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), prefix=".env_throughput.", suffix=".json")
-        try:
-            with os.fdopen(fd, "w") as f:
-                json.dump(results, f, indent=2)
-            os.replace(tmp, path)  # atomic: readers see the old file or the whole new one
-        except BaseException:
-            os.unlink(tmp)
-            raise
-        print(f"\nwrote {path}")
+        print(f"\nwrote {write_json_atomically(args.json, results)}")
 
 
 if __name__ == "__main__":

@@ -26,10 +26,8 @@ fixed start-up cost of ``train`` is counted four times).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
-import tempfile
 import time
 import warnings
 
@@ -43,6 +41,7 @@ import pytest_marl  # noqa: E402
 from pytest_marl.api import TrainingRun  # noqa: E402
 from pytest_marl.budgets import BUDGETS  # noqa: E402
 from pytest_marl.evaluation import evaluate  # noqa: E402
+from pytest_marl.files import write_json_atomically  # noqa: E402
 
 FACTORIES = {"ppo": PPO, "dqn": DQN}
 THROUGHPUT = {
@@ -159,16 +158,7 @@ def main() -> None:
     print(f"\nload average after: {os.getloadavg()[0]:.2f} (1 min; this run adds 1-2, more means another process ran)")
 
     if args.json:
-        path = os.path.abspath(args.json)
-        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), prefix=".training_throughput.", suffix=".json")
-        try:
-            with os.fdopen(fd, "w") as f:
-                json.dump(results, f, indent=2)
-            os.replace(tmp, path)  # atomic: readers see the old file or the whole new one
-        except BaseException:
-            os.unlink(tmp)
-            raise
-        print(f"\nwrote {path}")
+        print(f"\nwrote {write_json_atomically(args.json, results)}")
 
 
 if __name__ == "__main__":

@@ -191,6 +191,9 @@ def run_study(
         )
         records.append(record)
         trial.set_user_attr("summary", summary)
+        trial.set_user_attr(
+            "hyperparameters", {k: list(v) if isinstance(v, tuple) else v for k, v in hyperparameters.items()}
+        )
         if progress is not None:
             done = len(records)
             best = max(r.value for r in records)
