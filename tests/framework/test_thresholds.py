@@ -65,3 +65,17 @@ def test_resolution_order() -> None:
     assert chosen == {"success_rate >= 0.4", "mean_episode_length <= 60"}
     chosen = {str(t) for t in resolve_thresholds("sar-v0-random", defaults, "sar-v0", overrides)}
     assert chosen == {"success_rate >= 0.2", "mean_episode_length <= 60", "mean_episode_reward >= 1"}
+
+
+def test_budget_qualified_keys_hold_at_that_budget_only() -> None:
+    overrides = {"sar-v0-ppo-*@paper": {"success_rate": ">= 0.3"}, "*@smoke": {"mean_episode_length": "<= 70"}}
+    at_paper = {str(t) for t in resolve_thresholds("sar-v0-ppo-basha", {}, "sar-v0", overrides, "paper")}
+    at_smoke = {str(t) for t in resolve_thresholds("sar-v0-ppo-basha", {}, "sar-v0", overrides, "smoke")}
+    assert at_paper == {"success_rate >= 0.3"}
+    assert at_smoke == {"mean_episode_length <= 70"}
+
+
+def test_trial_distribution_metrics_can_be_gated() -> None:
+    threshold = parse_threshold("trials_mean_episode_reward", ">= 5", "here")
+    summary = {"trials_mean_episode_reward": 3.0, "trials_mean_episode_reward_se": 0.5}
+    assert threshold.fails(summary) == "trials_mean_episode_reward 3 ± 0.5 missed threshold >= 5 by 2 (from here)"

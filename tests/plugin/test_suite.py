@@ -15,6 +15,10 @@ from pytest_marl_algorithms.random_policy import RandomAlgorithm
 class TinyLearner(RandomAlgorithm):
     trained_for = None
 
+    @staticmethod
+    def suggest(trial):
+        return {}
+
     def train(self, run):
         TinyLearner.trained_for = run.episodes
 
@@ -202,3 +206,29 @@ def test_a_project_with_its_own_algorithms_package_still_works(pytester: pytest.
     )
     result = pytester.runpytest_subprocess("--marl-suite", *FAST, "--import-mode=prepend")
     result.assert_outcomes(passed=3)
+
+
+def test_smoke_learners_are_gated_on_finite_metrics_only(pytester: pytest.Pytester) -> None:
+    pytester.makepyfile(tiny_learner=LEARNER_MODULE)
+    pytester.syspathinsert()
+    pytester.makeconftest(
+        """
+        from pytest_marl.spec import ScenarioSpec
+        def pytest_marl_register_algorithms(config):
+            from tiny_learner import SPEC
+            return [SPEC]
+        def pytest_marl_register_scenarios(config):
+            return ScenarioSpec(
+                id="sar-strict-v0",
+                parallel_env="pytest_marl_scenarios.sar.parallel_env:make_parallel_env",
+                batched_env="pytest_marl_scenarios.sar.torchrl_env:make_batched_env",
+                thresholds={"success_rate": ">= 0.99"},
+                tags=("sar",),
+            )
+        """
+    )
+    args = ["--marl-suite", "--marl-scenarios", "sar-strict-v0", "--marl-algorithms", "tiny_learner,random"]
+    result = pytester.runpytest(*args, "--marl-hpo", "random")
+    # the reference policy is held to the scenario's floor at every budget, the smoke learner is not
+    result.assert_outcomes(passed=1, failed=1)
+    result.stdout.fnmatch_lines(["*sar-strict-v0-random: success_rate * missed threshold >= 0.99*"])
