@@ -95,7 +95,7 @@ def test_a_raising_conftest_hook_is_named_and_the_rest_still_runs(pytester: pyte
             raise RuntimeError("boom")
         """
     )
-    result = pytester.runpytest("--marl-suite", "--marl-eval-episodes", "200")
+    result = pytester.runpytest("--marl-suite", "--marl-algorithms", "random,sweep")
     result.assert_outcomes(passed=2, failed=1)
     result.stdout.fnmatch_lines(["*hook pytest_marl_register_algorithms in *conftest.py* raised RuntimeError: boom*"])
 

@@ -6,7 +6,9 @@ import re
 
 import pytest
 
-FAST = ["--marl-eval-episodes", "200"]
+EPISODES = ["--marl-eval-episodes", "200"]
+FAST = [*EPISODES, "--marl-algorithms", "random,sweep"]
+"""The reference policies only: plugin behaviour does not need the learners, which take seconds per case."""
 
 LEARNER_MODULE = """
 from pytest_marl.spec import AlgorithmSpec
@@ -39,7 +41,15 @@ def results_rows(output: list[str]) -> dict[str, str]:
 def test_suite_generates_one_case_per_algorithm_and_scenario(pytester: pytest.Pytester) -> None:
     result = pytester.runpytest("--marl-suite", "--collect-only", "-q")
     result.stdout.fnmatch_lines(
-        ["pytest-marl::case[[]sar-v0-random[]]", "pytest-marl::case[[]sar-v0-sweep[]]", "2 tests collected*"]
+        [
+            "pytest-marl::case[[]sar-v0-dqn-basha[]]",
+            "pytest-marl::case[[]sar-v0-dqn-random[]]",
+            "pytest-marl::case[[]sar-v0-ppo-basha[]]",
+            "pytest-marl::case[[]sar-v0-ppo-random[]]",
+            "pytest-marl::case[[]sar-v0-random[]]",
+            "pytest-marl::case[[]sar-v0-sweep[]]",
+            "6 tests collected*",
+        ]
     )
 
 
@@ -81,7 +91,7 @@ def test_cases_run_pass_and_fill_the_table(pytester: pytest.Pytester) -> None:
 
 def test_k_and_options_select_cases(pytester: pytest.Pytester) -> None:
     result = pytester.runpytest("--marl-suite", "--collect-only", "-q", "-k", "sweep")
-    result.stdout.fnmatch_lines(["pytest-marl::case[[]sar-v0-sweep[]]", "1/2 tests collected (1 deselected)*"])
+    result.stdout.fnmatch_lines(["pytest-marl::case[[]sar-v0-sweep[]]", "1/6 tests collected (5 deselected)*"])
     result = pytester.runpytest("--marl-suite", "--collect-only", "-q", "--marl-algorithms", "random")
     result.stdout.fnmatch_lines(["pytest-marl::case[[]sar-v0-random[]]", "1 test collected*"])
 
@@ -89,7 +99,11 @@ def test_k_and_options_select_cases(pytester: pytest.Pytester) -> None:
 @pytest.mark.parametrize(
     ("option", "value", "expected"),
     [
-        ("--marl-algorithms", "nope", "*--marl-algorithms: unknown algorithm 'nope'; known algorithms: random, sweep*"),
+        (
+            "--marl-algorithms",
+            "nope",
+            "*--marl-algorithms: unknown algorithm 'nope'; known algorithms: dqn, ppo, random, sweep*",
+        ),
         ("--marl-scenarios", "sar-v9", "*--marl-scenarios: unknown scenario 'sar-v9'; known scenarios: sar-v0*"),
         ("--marl-hpo", "grid", "*--marl-hpo: unknown HPO method 'grid'; known HPO methods: basha, random*"),
         ("--marl-budget", "huge", "*--marl-budget: unknown profile 'huge'; known: smoke, paper*"),
@@ -117,7 +131,7 @@ def test_learning_algorithms_get_an_hpo_axis(pytester: pytest.Pytester) -> None:
     result.stdout.fnmatch_lines(
         ["pytest-marl::case[[]sar-v0-tiny_learner-basha[]]", "pytest-marl::case[[]sar-v0-tiny_learner-random[]]"]
     )
-    result = pytester.runpytest("--marl-suite", *FAST, "--marl-algorithms", "tiny_learner", "--marl-hpo", "basha")
+    result = pytester.runpytest("--marl-suite", *EPISODES, "--marl-algorithms", "tiny_learner", "--marl-hpo", "basha")
     result.assert_outcomes(passed=1)
     assert "sar-v0-tiny_learner-basha" in results_rows(result.outlines)
 
