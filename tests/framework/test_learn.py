@@ -40,7 +40,7 @@ def test_sampling_is_proportional_to_priority_and_weighted() -> None:
 def test_update_through_the_buffer_with_sampled_indices() -> None:
     # What DQN does; torchrl's update_tensordict_priority would silently skip a sampler of another class.
     rb = buffer(alpha=0.5)
-    sample = rb.sample(8)
-    rb.update_priority(sample.get("index"), torch.full((8,), 16.0))
+    sample = rb.sample()
+    rb.update_priority(sample.get("index"), torch.full(sample.shape, 16.0))
     assert rb._sampler.max_priority >= 16.0
     assert torch.allclose(rb._sampler.priorities[sample.get("index")], torch.tensor(4.0, dtype=torch.float64))
