@@ -222,12 +222,15 @@ class MarlSession:
                     "give an SQLAlchemy URL such as postgresql://user:password@host/database or sqlite:///file.db"
                 ) from None
 
-    def run_context(self) -> Any:
-        from .runner import RunContext
+    def run_dir(self) -> Path:
+        """This run's folder: ``<--marl-output or marl-runs/>/<run id>``."""
+        return Path(self.config.getoption(plugin.OUTPUT_OPTION) or self.config.rootpath / "marl-runs") / self.run_id
 
-        output = Path(self.config.getoption(plugin.OUTPUT_OPTION) or self.config.rootpath / "marl-runs")
+    def run_context(self) -> Any:
+        from .runner import RunContext  # imports torch: only when a case runs
+
         return RunContext(
-            run_dir=output / self.run_id,
+            run_dir=self.run_dir(),
             run_id=self.run_id,
             storage_url=self.config.getoption(plugin.STORAGE_OPTION),
             threads=self.config.getoption(plugin.THREADS_OPTION),
@@ -238,7 +241,7 @@ class MarlSession:
         if self.config.getoption(plugin.PROGRESS_OPTION) == "off":
             return lambda text: None
         if self.is_worker:
-            write = progress.file_writer(self.run_context().run_dir / progress.PROGRESS_FILE)
+            write = progress.file_writer(self.run_dir() / progress.PROGRESS_FILE)
         else:
             write = progress.terminal_writer(self.config) or (lambda line: None)
         return lambda text: write(f"[pytest-marl] {case_id}: {text}")
@@ -248,7 +251,7 @@ class MarlSession:
         emit = progress.terminal_writer(self.config)
         if self.is_worker or not numprocesses or emit is None or self.config.getoption(plugin.PROGRESS_OPTION) == "off":
             return
-        self._tail = progress.ProgressTail(self.run_context().run_dir / progress.PROGRESS_FILE, emit)
+        self._tail = progress.ProgressTail(self.run_dir() / progress.PROGRESS_FILE, emit)
         self._tail.start()
 
     def pytest_sessionfinish(self, session: pytest.Session) -> None:
