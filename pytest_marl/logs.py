@@ -1,0 +1,239 @@
+"""Case logs in MCAP: one file per case, JSON messages on JSON-schema channels, written atomically.
+
+A log is written to ``<name>.mcap.part`` and renamed to ``<name>.mcap`` only after the MCAP writer has finished
+(its summary and index written), so a reader never sees a half-written ``.mcap``. An exception inside the writer's
+``with`` block (Ctrl-C included) still finishes and renames the file, with ``status = interrupted`` in its
+``pytest_marl`` metadata. A process killed outright leaves the ``.part`` file, which the indexed reader cannot open
+(MCAP needs its footer); ``salvage`` recovers every record before the chunk that was being written, through mcap's
+``StreamReader``, into a complete file.
+
+Messages are JSON (schema encoding ``jsonschema``), which Foxglove shows in its raw-message and plot panels.
+Nothing here unpickles: reading a log only parses JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Attachment, Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from . import __version__
+
+PART_SUFFIX = ".part"
+STATUS_KEY = "pytest_marl"
+"""Name of the metadata record that says how the file was closed: complete, interrupted or salvaged."""
+
+TOPIC_SCHEMAS: dict[str, dict[str, Any]] = {
+    "/hpo/trial": {
+        "title": "pytest_marl.HpoTrial",
+        "type": "object",
+        "properties": {
+            "number": {"type": "integer"},
+            "state": {"type": "string"},
+            "params": {"type": "object"},
+            "value": {"type": ["number", "null"]},
+            "intermediate": {"type": "object"},
+        },
+    },
+    "/training/progress": {
+        "title": "pytest_marl.TrainingProgress",
+        "type": "object",
+        "properties": {"trial": {"type": "integer"}, "episodes": {"type": "integer"}, "score": {"type": "number"}},
+    },
+    "/evaluation/episode": {
+        "title": "pytest_marl.EvaluationEpisode",
+        "type": "object",
+        "properties": {
+            "episode": {"type": "integer"},
+            "length": {"type": "integer"},
+            "reward": {"type": "number"},
+            "found": {"type": "boolean"},
+        },
+    },
+    "/case/summary": {"title": "pytest_marl.CaseSummary", "type": "object"},
+}
+"""The channels a case log has; any other topic gets a plain object schema."""
+
+
+class _DirectFile:
+    """A write-only file without a user-space buffer: once the MCAP writer has written a chunk, a killed process
+    cannot lose it (a buffered file could keep the chunk's tail in memory until the next chunk)."""
+
+    def __init__(self, path: Path) -> None:
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._position = 0
+
+    def write(self, data: bytes) -> int:
+        view = memoryview(data)
+        while view:
+            view = view[os.write(self._fd, view) :]
+        self._position += len(data)
+        return len(data)
+
+    def tell(self) -> int:
+        return self._position
+
+    def flush(self) -> None:
+        pass
+
+    def fileno(self) -> int:
+        return self._fd
+
+    def close(self) -> None:
+        os.close(self._fd)
+
+
+def _text(value: Any) -> str:
+    return value if isinstance(value, str) else json.dumps(value, sort_keys=True, default=str)
+
+
+class CaseLogWriter:
+    """Writes one case's log; use as a context manager, or call ``close()``."""
+
+    def __init__(self, path: str | os.PathLike[str], metadata: Mapping[str, Mapping[str, Any]] | None = None) -> None:
+        self.path = Path(path)
+        if self.path.suffix != ".mcap":
+            raise ValueError(f"a case log must be named *.mcap (got {self.path.name!r})")
+        self.partial = self.path.with_name(self.path.name + PART_SUFFIX)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = _DirectFile(self.partial)
+        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library=f"pytest-marl {__version__}")
+        self._channels: dict[str, int] = {}
+        self._closed = False
+        for name, values in (metadata or {}).items():
+            self.metadata(name, values)
+
+    def _channel(self, topic: str) -> int:
+        if topic not in self._channels:
+            schema = TOPIC_SCHEMAS.get(topic, {"title": f"pytest_marl{topic.replace('/', '.')}", "type": "object"})
+            schema_id = self._writer.register_schema(
+                name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode()
+            )
+            self._channels[topic] = self._writer.register_channel(
+                topic=topic, message_encoding="json", schema_id=schema_id
+            )
+        return self._channels[topic]
+
+    def write(self, topic: str, message: Mapping[str, Any], time_ns: int | None = None) -> None:
+        stamp = time.time_ns() if time_ns is None else time_ns
+        data = json.dumps(message, sort_keys=True, default=str).encode()
+        self._writer.add_message(self._channel(topic), log_time=stamp, data=data, publish_time=stamp)
+
+    def metadata(self, name: str, values: Mapping[str, Any]) -> None:
+        """A metadata record; values that are not strings are stored as JSON text."""
+        self._writer.add_metadata(name, {str(k): _text(v) for k, v in values.items()})
+
+    def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
+        stamp = time.time_ns()
+        self._writer.add_attachment(create_time=stamp, log_time=stamp, name=name, media_type=media_type, data=data)
+
+    def close(self, status: str = "complete") -> Path:
+        if self._closed:
+            return self.path
+        self._closed = True
+        self.metadata(STATUS_KEY, {"status": status})
+        self._writer.finish()
+        os.fsync(self._file.fileno())
+        self._file.close()
+        os.replace(self.partial, self.path)
+        return self.path
+
+    def __enter__(self) -> CaseLogWriter:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None, traceback: Any) -> None:
+        if kind is None:
+            self.close("complete")
+            return
+        try:
+            self.close("interrupted")
+        except Exception:
+            # The interruption hit the writer in the middle of a record: keep the .part file for ``salvage``
+            # rather than hide the original error behind this one.
+            self._file.close()
+
+
+@dataclass
+class CaseLog:
+    """A log read back as plain Python objects."""
+
+    path: Path
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    messages: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    attachments: dict[str, bytes] = field(default_factory=dict)
+
+    @property
+    def status(self) -> str:
+        return self.metadata.get(STATUS_KEY, {}).get("status", "unknown")
+
+
+def read_log(path: str | os.PathLike[str]) -> CaseLog:
+    """Read a finished ``.mcap`` log; a ``.part`` file needs ``salvage`` first."""
+    path = Path(path)
+    log = CaseLog(path)
+    with open(path, "rb") as handle:
+        reader = make_reader(handle)
+        try:
+            for _, channel, message in reader.iter_messages(log_time_order=True):
+                log.messages.setdefault(channel.topic, []).append(json.loads(message.data))
+            log.metadata = {record.name: dict(record.metadata) for record in reader.iter_metadata()}
+            log.attachments = {record.name: record.data for record in reader.iter_attachments()}
+        except (McapError, EOFError, ValueError) as exc:
+            raise ValueError(
+                f"{path} is not a complete MCAP log ({exc}); recover what it holds with "
+                f"`python -m pytest_marl salvage {path}`"
+            ) from None
+    return log
+
+
+def _records(path: Path) -> Iterator[Any]:
+    """Every record that can be decoded, stopping quietly at the first damaged or missing byte."""
+    with open(path, "rb") as handle:
+        try:
+            yield from StreamReader(handle).records
+        except (McapError, EOFError, ValueError, KeyError):
+            return
+
+
+def salvage(path: str | os.PathLike[str], output: str | os.PathLike[str] | None = None) -> CaseLog:
+    """Recover what an interrupted log holds into a complete ``.mcap`` (default: the name without ``.part``)."""
+    path = Path(path)
+    target = Path(output) if output else path.with_name(path.name.removesuffix(PART_SUFFIX))
+    if target.suffix != ".mcap":
+        target = target.with_suffix(".mcap")
+    if target.resolve() == path.resolve():
+        raise ValueError(f"salvage writes a new file: give an output path other than {path}")
+    # Read everything first: the new file's own ".part" may be the very file being salvaged.
+    records = list(_records(path))
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    writer = CaseLogWriter(target)
+    try:
+        for record in records:
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Message) and record.channel_id in channels:
+                writer.write(channels[record.channel_id].topic, json.loads(record.data), time_ns=record.log_time)
+            elif isinstance(record, Metadata) and record.name != STATUS_KEY:
+                writer.metadata(record.name, dict(record.metadata))
+            elif isinstance(record, Attachment):
+                writer.attach(record.name, record.data, record.media_type)
+        writer.metadata("salvaged_from", {"path": str(path)})
+    except BaseException:
+        writer.close("interrupted")
+        raise
+    writer.close("salvaged")
+    return read_log(target)
