@@ -56,7 +56,8 @@ def compare(
         raise ValueError(f"unknown metric {metric!r}: the gate compares {', '.join(HIGHER_IS_BETTER)}")
     if len(baseline) < 2 or len(current) < 2:
         raise ValueError(
-            f"{metric}: the gate needs at least 2 samples on each side (baseline {len(baseline)}, current {len(current)})"
+            f"{metric}: the gate needs at least 2 samples on each side "
+            f"(baseline {len(baseline)}, current {len(current)})"
         )
     higher = HIGHER_IS_BETTER[metric]
     effect = DEFAULT_MIN_EFFECT[metric] if min_effect is None else min_effect

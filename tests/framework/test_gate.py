@@ -5,12 +5,12 @@ from __future__ import annotations
 import random
 
 import pytest
+from pytest_marl_algorithms.random_policy import RandomAlgorithm
+from pytest_marl_algorithms.sweep import SweepAlgorithm
 
 from pytest_marl import get_scenario
 from pytest_marl.evaluation import evaluate
 from pytest_marl.gate import compare
-from pytest_marl_algorithms.random_policy import RandomAlgorithm
-from pytest_marl_algorithms.sweep import SweepAlgorithm
 
 
 def test_a_sabotaged_policy_is_caught() -> None:
