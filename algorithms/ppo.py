@@ -116,8 +116,8 @@ class PPO:
             self.actors.append(actor)
             self.losses.append(loss)
         self.policy_module = TensorDictSequential(*self.actors)
-        parameters = [p for loss in self.losses for p in loss.parameters()]
-        self.optimizer = torch.optim.Adam(parameters, lr=config.learning_rate)
+        self.parameters = [p for loss in self.losses for p in loss.parameters()]
+        self.optimizer = torch.optim.Adam(self.parameters, lr=config.learning_rate)
         self.episodes_trained = 0
         self.frames_trained = 0
 
@@ -132,7 +132,6 @@ class PPO:
             auto_register_policy_transforms=False,
         )
         collector.set_seed(run.seed)
-        parameters = [p for loss in self.losses for p in loss.parameters()]
         try:
             for batch in collector:
                 expand_done_keys(batch, self.groups)
@@ -152,7 +151,7 @@ class PPO:
                             total = total + terms["loss_objective"] + terms["loss_critic"] + terms["loss_entropy"]
                         self.optimizer.zero_grad()
                         total.backward()
-                        nn.utils.clip_grad_norm_(parameters, config.max_grad_norm)
+                        nn.utils.clip_grad_norm_(self.parameters, config.max_grad_norm)
                         self.optimizer.step()
                 self.frames_trained += frames_per_batch
                 self.episodes_trained += episodes_finished(batch)

@@ -167,10 +167,12 @@ def run_study(
         hyperparameters = suggest(trial)
         trial_seed = stable_seed(seed, "trial", trial.number)
         checkpoint_seed = stable_seed(seed, "checkpoint")  # the same episodes for every trial: comparable reports
+        reports: dict[int, float] = {}
 
         def on_checkpoint(episodes_done: int, policy: Policy) -> bool:
             score = evaluate(policy, scenario, checkpoint_eval_episodes, checkpoint_seed).summary()
-            trial.report(score["mean_episode_reward"], step=episodes_done)
+            reports[episodes_done] = score["mean_episode_reward"]
+            trial.report(reports[episodes_done], step=episodes_done)
             return trial.should_prune()
 
         run = TrainingRun(episodes=episodes_per_trial, seed=trial_seed, on_checkpoint=on_checkpoint)
@@ -186,7 +188,7 @@ def run_study(
             episodes_trained=getattr(algorithm, "episodes_trained", episodes_per_trial),
             value=value,
             summary=summary,
-            intermediate={},
+            intermediate=reports,
             seconds=time.monotonic() - trial_started,
         )
         records.append(record)
@@ -204,9 +206,6 @@ def run_study(
         return value
 
     study.optimize(objective, n_trials=trials, catch=())
-    by_number = {t.number: t for t in study.trials}
-    for record in records:
-        record.intermediate = dict(by_number[record.number].intermediate_values)
     complete = [r for r in records if r.state == "complete"] or records
     best = max(complete, key=lambda r: (r.value if math.isfinite(r.value) else -math.inf, -r.number))
     return StudyOutcome(records, best)

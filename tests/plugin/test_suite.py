@@ -15,14 +15,9 @@ from pytest_marl.spec import AlgorithmSpec
 from pytest_marl_algorithms.random_policy import RandomAlgorithm
 
 class TinyLearner(RandomAlgorithm):
-    trained_for = None
-
     @staticmethod
     def suggest(trial):
         return {}
-
-    def train(self, run):
-        TinyLearner.trained_for = run.episodes
 
 SPEC = AlgorithmSpec(name="tiny_learner", factory="tiny_learner:TinyLearner", description="test learner")
 """
