@@ -1,6 +1,9 @@
 """``python -m pytest_marl <command>``: tools that work on a run's files outside pytest.
 
 python -m pytest_marl salvage PATH.mcap.part [-o OUT.mcap]   recover an interrupted case log
+python -m pytest_marl report RUN_DIR [-o OUT_DIR] [--top N]  the paper's Table 3 and Figures 7-8 from a run's logs
+                                                             (RUN_DIR, its logs/ folder or one .mcap; default
+                                                             OUT_DIR: RUN_DIR/report)
 """
 
 from __future__ import annotations
@@ -9,12 +12,25 @@ import argparse
 import sys
 
 
+def _count(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, not {value}")
+    return value
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m pytest_marl", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
     salvage = commands.add_parser("salvage", help="recover what an interrupted .mcap.part log holds")
     salvage.add_argument("path")
     salvage.add_argument("-o", "--output", default=None, help="where to write (default: the name without .part)")
+    report = commands.add_parser("report", help="the paper's Table 3 and Figures 7-8 from a run's case logs")
+    report.add_argument("run_dir", help="a run folder, its logs/ folder, or one .mcap case log")
+    report.add_argument("-o", "--output", default=None, help="folder to write into (default: RUN_DIR/report)")
+    report.add_argument(
+        "--top", type=_count, default=None, help="bold the top N per column (default: 5 with 10+ rows, else 1)"
+    )
     args = parser.parse_args(argv)
     if args.command == "salvage":
         from .logs import salvage as recover
@@ -26,6 +42,25 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         counts = ", ".join(f"{len(v)} on {k}" for k, v in sorted(log.messages.items())) or "no messages"
         print(f"salvaged {log.path}: {counts}")
+    elif args.command == "report":
+        from .paper_report import ReportError, build_report
+
+        try:
+            result = build_report(
+                args.run_dir, args.output, args.top, warn=lambda message: print(f"warning: {message}", file=sys.stderr)
+            )
+        except ReportError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
+        except OSError as exc:
+            print(f"error: cannot write the report: {exc}", file=sys.stderr)
+            return 1
+        print(result.text())
+        for note in result.notes:
+            print(note)
+        print()
+        for path in result.files:
+            print(f"wrote {path}")
     return 0
 
 

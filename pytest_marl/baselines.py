@@ -1,9 +1,12 @@
-"""Stored baselines: one small, human-reviewable JSON file per case and budget (a building block of issue 4).
+"""Stored baselines: one small, human-reviewable JSON file per case and budget, ``baselines/<case>@<budget>.json``.
 
-A baseline keeps the per-episode samples the gate compares (``pytest_marl.gate``), the summary a reviewer reads, and
-the provenance of the run that made it (seed, package versions, git commit, machine). Files are written atomically
-and read as JSON only: nothing is ever unpickled. A baseline recorded for another scenario version or budget is
-never compared silently: ``mismatch`` says what differs.
+A baseline keeps the samples the gate compares (``pytest_marl.gate``), the summary a reviewer reads, and the
+provenance of the run that made it (seed, package versions, git commit, machine). Samples are per evaluation
+episode for a reference policy (``unit = "episode"``) and per HPO trial for a learner (``unit = "trial"``): a
+re-run of a learner with another seed trains other networks, so its independent units are its trials, not the
+episodes of one trained policy. Files are written atomically and read as JSON only: nothing is ever unpickled.
+A baseline recorded for another scenario version, scenario parameters, budget or unit is never compared
+silently: ``mismatch`` says what differs.
 """
 
 from __future__ import annotations
@@ -11,13 +14,14 @@ from __future__ import annotations
 import dataclasses
 import json
 import platform
+import re
 import subprocess
 import time
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from .files import write_json_atomically
+from .files import write_bytes_atomically
 
 FORMAT = 1
 """Bumped when the file layout changes; a file of another format is reported, not read."""
@@ -34,9 +38,13 @@ class Baseline:
     hpo: str | None
     budget: str
     samples: dict[str, list[float]]
-    """``rewards``, ``lengths`` and ``successes`` (0/1) of every evaluation episode."""
+    """``rewards``, ``lengths`` and ``successes`` of every unit: per episode (success 0/1) or per trial (means)."""
     summary: dict[str, Any]
     provenance: dict[str, Any]
+    unit: str = "episode"
+    """What one sample is: ``episode`` (reference policies) or ``trial`` (learners: one HPO trial's means)."""
+    scenario_params: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """The scenario's parameter overrides when recorded (a changed default is a mismatch, not a regression)."""
 
     def samples_for(self, metric: str) -> list[float]:
         return self.samples[SAMPLE_KEYS[metric]]
@@ -48,9 +56,17 @@ def baseline_path(root: str | Path, case_id: str, budget: str) -> Path:
 
 
 def save(baseline: Baseline, root: str | Path) -> Path:
-    return write_json_atomically(
-        baseline_path(root, baseline.case, baseline.budget), {"format": FORMAT, **dataclasses.asdict(baseline)}
-    )
+    """Write the baseline atomically, laid out for review: one line per sample list, so a diff shows what moved."""
+    data = {"format": FORMAT, **dataclasses.asdict(baseline)}
+    data["samples"] = {k: [_rounded(v) for v in values] for k, values in data["samples"].items()}
+    text = json.dumps(data, indent=2, sort_keys=True)
+    # json's indent puts every number on its own line; fold flat lists of numbers back onto one line.
+    text = re.sub(r"\[\s*\n\s*([-+0-9.eE,\s]*?)\s*\]", lambda m: "[" + " ".join(m.group(1).split()) + "]", text)
+    return write_bytes_atomically(baseline_path(root, baseline.case, baseline.budget), (text + "\n").encode())
+
+
+def _rounded(value: float) -> float | int:
+    return round(value, 6) if isinstance(value, float) else value  # ints stay ints; the loader rejects the rest
 
 
 def load(path: str | Path) -> Baseline:
@@ -64,10 +80,17 @@ def load(path: str | Path) -> Baseline:
         found = data.get("format") if isinstance(data, dict) else None
         raise ValueError(f"baseline {path} has format {found!r}, this pytest-marl reads format {FORMAT}; re-record it")
     fields = {f.name for f in dataclasses.fields(Baseline)}
-    missing = sorted(fields - set(data))
+    required = {
+        f.name
+        for f in dataclasses.fields(Baseline)
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+    }
+    missing = sorted(required - set(data))
     if missing:
         raise ValueError(f"baseline {path} lacks {', '.join(missing)}; re-record it")
-    baseline = Baseline(**{name: data[name] for name in fields})
+    baseline = Baseline(**{name: data[name] for name in fields if name in data})
+    if baseline.unit not in ("episode", "trial"):
+        raise ValueError(f"baseline {path}: unit must be 'episode' or 'trial' (got {baseline.unit!r})")
     for key in SAMPLE_KEYS.values():
         values = baseline.samples.get(key)
         if not isinstance(values, list) or not all(isinstance(v, (int, float)) for v in values):
@@ -75,7 +98,14 @@ def load(path: str | Path) -> Baseline:
     return baseline
 
 
-def mismatch(baseline: Baseline, case_id: str, scenario_id: str, budget: str) -> str | None:
+def mismatch(
+    baseline: Baseline,
+    case_id: str,
+    scenario_id: str,
+    budget: str,
+    unit: str | None = None,
+    scenario_params: dict[str, Any] | None = None,
+) -> str | None:
     """Why ``baseline`` must not be compared with this case, or None when it may."""
     if baseline.scenario != scenario_id:
         return f"baseline of {case_id} was recorded on scenario {baseline.scenario}, not {scenario_id}"
@@ -83,7 +113,19 @@ def mismatch(baseline: Baseline, case_id: str, scenario_id: str, budget: str) ->
         return f"baseline of {case_id} was recorded at budget {baseline.budget!r}, not {budget!r}"
     if baseline.case != case_id:
         return f"baseline file names case {baseline.case}, not {case_id}"
+    if unit is not None and baseline.unit != unit:
+        return f"baseline of {case_id} holds one sample per {baseline.unit}, this case gives one per {unit}"
+    if scenario_params is not None and _plain(baseline.scenario_params) != _plain(scenario_params):
+        return (
+            f"baseline of {case_id} was recorded with scenario parameters {baseline.scenario_params}, "
+            f"now {scenario_params}"
+        )
     return None
+
+
+def _plain(value: Any) -> Any:
+    """Tuples and lists compare equal once a value has been through JSON."""
+    return json.loads(json.dumps(value, sort_keys=True, default=str))
 
 
 def provenance(seed: int, root: str | Path | None = None) -> dict[str, Any]:

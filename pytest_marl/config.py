@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-KNOWN_KEYS = {"thresholds"}
+KNOWN_KEYS = {"thresholds", "gate"}
 
 
 def project_settings(config: pytest.Config) -> dict[str, Any]:

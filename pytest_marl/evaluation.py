@@ -25,6 +25,18 @@ class EvaluationResult:
     lengths: list[int]
     rewards: list[float]
     successes: list[bool]
+    agents: list[dict[str, dict[str, object]]] = dataclasses.field(default_factory=list)
+    """Per episode, per agent (``lr_0``, ``hr_0``, ...): its summed ``reward`` and its ``actions`` histogram.
+    Empty unless ``evaluate(..., detail=True)``."""
+
+    def __add__(self, other: EvaluationResult) -> EvaluationResult:
+        """Pool two evaluations (for example of the same hyperparameters re-trained on several seeds)."""
+        return EvaluationResult(
+            self.lengths + other.lengths,
+            self.rewards + other.rewards,
+            self.successes + other.successes,
+            self.agents + other.agents,
+        )
 
     @property
     def episodes(self) -> int:
@@ -58,10 +70,24 @@ def mean_and_se(values: Sequence[float]) -> tuple[float, float]:
     return mean, math.sqrt(variance / n)
 
 
-def evaluate(policy: Policy, scenario: Scenario, episodes: int, seed: int, device: str = "cpu") -> EvaluationResult:
-    """Play ``episodes`` seeded episodes with ``policy``; same (seed, episodes) gives the same result on CPU."""
+def evaluate(
+    policy: Policy, scenario: Scenario, episodes: int, seed: int, device: str = "cpu", detail: bool = False
+) -> EvaluationResult:
+    """Play ``episodes`` seeded episodes with ``policy``; same (seed, episodes) gives the same result on CPU.
+
+    ``detail`` also records each agent's reward and action counts per episode (for the case log).
+    A stochastic policy that samples from torch's global generator gets it seeded with ``seed`` for the duration
+    (and restored afterwards), so its evaluation replays exactly from the weights and the seed alone."""
     if episodes < 1:
         raise ValueError(f"evaluation episodes must be >= 1 (got {episodes})")
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return _evaluate(policy, scenario, episodes, seed, device, detail)
+
+
+def _evaluate(
+    policy: Policy, scenario: Scenario, episodes: int, seed: int, device: str, detail: bool
+) -> EvaluationResult:
     env = scenario.make_batched_env(num_envs=episodes, device=device)
     env.set_seed(seed)
     groups = [key for key in env.full_action_spec.keys() if isinstance(key, str)]
@@ -72,12 +98,16 @@ def evaluate(policy: Policy, scenario: Scenario, episodes: int, seed: int, devic
     rewards = torch.zeros(episodes, dtype=torch.float64)
     successes = torch.zeros(episodes, dtype=torch.bool)
     active = torch.ones(episodes, dtype=torch.bool)
+    agent_rewards: dict[str, torch.Tensor] = {}
+    action_counts: dict[str, torch.Tensor] = {}
     with torch.no_grad():
         for _ in range(MAX_STEPS):
             actions = policy.act({g: td.get((g, "observation")) for g in groups})
             for g in groups:
                 td.set((g, "action"), actions[g])
             td = env.step(td).get("next")
+            if detail:
+                _accumulate_detail(env, td, actions, groups, active, agent_rewards, action_counts)
             if scenario.spec.team_reward:
                 step_reward = td.get(reward_keys[0]).reshape(episodes, -1)[:, 0]
             else:
@@ -90,4 +120,33 @@ def evaluate(policy: Policy, scenario: Scenario, episodes: int, seed: int, devic
                 break
         else:
             raise RuntimeError(f"scenario {scenario.id!r} did not end its episodes within {MAX_STEPS} steps")
-    return EvaluationResult(lengths.tolist(), rewards.tolist(), successes.tolist())
+    agents = _agent_detail(env, groups, agent_rewards, action_counts, episodes) if detail else []
+    return EvaluationResult(lengths.tolist(), rewards.tolist(), successes.tolist(), agents)
+
+
+def _accumulate_detail(env, td, actions, groups, active, agent_rewards, action_counts) -> None:
+    mask = active.unsqueeze(1)
+    for g in groups:
+        reward = td.get((g, "reward"), None)
+        if reward is not None:
+            step = torch.where(mask, reward.reshape(*actions[g].shape).double(), 0.0)
+            agent_rewards[g] = agent_rewards.get(g, 0) + step
+        n_actions = int(env.full_action_spec[g, "action"].space.n)
+        onehot = torch.nn.functional.one_hot(actions[g].long().clamp(0, n_actions - 1), n_actions) * mask.unsqueeze(2)
+        action_counts[g] = action_counts.get(g, 0) + onehot
+
+
+def _agent_detail(env, groups, agent_rewards, action_counts, episodes) -> list[dict[str, dict[str, object]]]:
+    group_map = getattr(env, "group_map", {})
+    out: list[dict[str, dict[str, object]]] = [{} for _ in range(episodes)]
+    for g in groups:
+        counts = action_counts[g]
+        names = group_map.get(g) or [f"{g}_{i}" for i in range(counts.shape[1])]
+        rewards = agent_rewards.get(g)
+        for e in range(episodes):
+            for i, name in enumerate(names):
+                out[e][name] = {
+                    "reward": None if rewards is None else float(rewards[e, i]),
+                    "actions": counts[e, i].tolist(),
+                }
+    return out

@@ -1,8 +1,10 @@
-"""Writing files so that nothing is ever half-written: a reader sees the old file or the whole new one."""
+"""Writing files so that nothing is ever half-written (a reader sees the old file or the whole new one), and
+turning results into plain JSON types."""
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -11,13 +13,17 @@ from typing import Any
 
 def write_json_atomically(path: str | os.PathLike[str], data: Any) -> Path:
     """Write ``data`` as JSON to a temporary file beside ``path``, then rename it over ``path``."""
+    return write_bytes_atomically(path, (json.dumps(data, indent=2, sort_keys=True) + "\n").encode())
+
+
+def write_bytes_atomically(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write ``data`` to a temporary file beside ``path``, fsync it, then rename it over ``path``."""
     target = Path(path).resolve()
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, temporary = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            json.dump(data, handle, indent=2, sort_keys=True)
-            handle.write("\n")
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(temporary, target)
@@ -25,3 +31,16 @@ def write_json_atomically(path: str | os.PathLike[str], data: Any) -> Path:
         os.unlink(temporary)
         raise
     return target
+
+
+def jsonable(value: Any) -> Any:
+    """Plain JSON types: tuples to lists, keys to strings, non-finite floats to None."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if value is None or isinstance(value, (str, int, bool)):
+        return value
+    return str(value)

@@ -1,4 +1,4 @@
-"""The regression gate: is a case's result significantly worse than its baseline? (a building block of issue 4)
+"""The regression gate: is a case's result significantly worse than its stored baseline?
 
 The test is a one-sided Welch t-test (``scipy.stats.ttest_ind(equal_var=False)``) on the samples a case produces,
 per-episode rewards or lengths, or per-trial means. A case regresses on a metric when the current mean is worse than
@@ -6,17 +6,23 @@ the baseline's in the metric's direction, with p < ``alpha``, **and** by at leas
 units, so a large sample cannot fail CI over a difference nobody cares about. Better than the baseline is reported,
 never a failure. Each comparison explains itself in one line with both means, their standard errors, the
 difference and the p-value.
+
+``check_case`` is what a case runs: find its baseline (``pytest_marl.baselines``), refuse to compare across a
+scenario version, parameters, budget or sample unit (reported instead), and compare every gated metric.
+A case fails when any of its m gated metrics regresses, so each is tested at ``alpha / m`` (Bonferroni): the
+case's false-alarm rate stays at most ``alpha``. The level and the minimum effects can be set in
+``[tool.pytest_marl.gate]`` (``alpha``, ``min_effect``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
 
-from scipy import stats
-
-from .evaluation import mean_and_se
+from . import baselines
 
 HIGHER_IS_BETTER = {"mean_episode_reward": True, "success_rate": True, "mean_episode_length": False}
 """Direction of each gated metric (a shorter episode means the target was found sooner)."""
@@ -52,6 +58,10 @@ def compare(
     min_effect: float | None = None,
 ) -> Comparison:
     """Compare two samples of one metric; see the module docstring for the rule."""
+    from scipy import stats  # imported when a case is compared, not when the suite starts
+
+    from .evaluation import mean_and_se
+
     if metric not in HIGHER_IS_BETTER:
         raise ValueError(f"unknown metric {metric!r}: the gate compares {', '.join(HIGHER_IS_BETTER)}")
     if len(baseline) < 2 or len(current) < 2:
@@ -77,9 +87,121 @@ def compare(
     else:
         verdict = "unchanged"
     words = {"regressed": "regressed", "improved": "improved", "unchanged": "is unchanged"}[verdict]
+    direction = "worse" if worse_by > 0 else "better"
+    # The p-value of the direction the data moved in: "worse" for a regression, "better" for an improvement.
+    shown_p = p_value if worse_by > 0 else 1 - p_value
     message = (
         f"{metric} {words}: {cur_mean:.4g} ± {cur_se:.2g} now vs {base_mean:.4g} ± {base_se:.2g} in the baseline, "
-        f"{'worse' if worse_by > 0 else 'better'} by {abs(worse_by):.4g} (one-sided Welch p = {p_value:.2g}; "
-        f"fails at p < {alpha:g} and a difference >= {effect:g})"
+        f"{direction} by {abs(worse_by):.4g} (one-sided Welch p = {shown_p:.2g} for '{direction}'; "
+        f"a regression needs p < {alpha:g} and a difference >= {effect:g})"
     )
     return Comparison(metric, verdict, base_mean, base_se, cur_mean, cur_se, p_value, message)
+
+
+@dataclasses.dataclass
+class BaselineCheck:
+    """What the gate found for one case."""
+
+    status: str
+    """"unchanged", "improved", "regressed", "missing", "mismatch", "broken" (unreadable file) or "saved"."""
+    path: Path
+    comparisons: list[Comparison] = dataclasses.field(default_factory=list)
+    note: str = ""
+    """One line for the end-of-run summary."""
+    failures: list[str] = dataclasses.field(default_factory=list)
+    """Why the case fails because of its baseline (regressions; with ``strict``, also missing or mismatched)."""
+
+    def row(self) -> dict[str, Any]:
+        """The plain-JSON form that travels on the test report and into the case log."""
+        return {
+            "status": self.status,
+            "path": str(self.path),
+            "note": self.note,
+            "failures": self.failures,
+            "comparisons": [dataclasses.asdict(c) for c in self.comparisons],
+        }
+
+
+def gate_settings(settings: Mapping[str, Any]) -> tuple[float, dict[str, float]]:
+    """``alpha`` and the minimum effects from a ``[tool.pytest_marl.gate]`` table; bad values are one sentence."""
+    unknown = sorted(set(settings) - {"alpha", "min_effect"})
+    if unknown:
+        raise ValueError(f"[tool.pytest_marl.gate] has unknown keys {unknown}; it takes alpha and min_effect")
+    alpha = settings.get("alpha", DEFAULT_ALPHA)
+    if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not 0 < alpha < 1:
+        raise ValueError(f"[tool.pytest_marl.gate] alpha must be a number between 0 and 1 (got {alpha!r})")
+    effects = dict(DEFAULT_MIN_EFFECT)
+    for metric, value in dict(settings.get("min_effect", {})).items():
+        if metric not in HIGHER_IS_BETTER:
+            raise ValueError(
+                f"[tool.pytest_marl.gate] min_effect names unknown metric {metric!r}; "
+                f"gated metrics: {', '.join(HIGHER_IS_BETTER)}"
+            )
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
+            raise ValueError(f"[tool.pytest_marl.gate] min_effect.{metric} must be a number >= 0 (got {value!r})")
+        effects[metric] = float(value)
+    return float(alpha), effects
+
+
+def compare_samples(
+    baseline: Mapping[str, Sequence[float]],
+    current: Mapping[str, Sequence[float]],
+    *,
+    alpha: float = DEFAULT_ALPHA,
+    min_effect: Mapping[str, float] | None = None,
+) -> list[Comparison]:
+    """Every gated metric that has at least 2 samples on each side, each tested at ``alpha / m`` (Bonferroni over
+    the m metrics compared), so that a case, which fails when any metric regresses, false-alarms at most ``alpha``."""
+    effects = {**DEFAULT_MIN_EFFECT, **(min_effect or {})}
+    metrics = [
+        (metric, key)
+        for metric, key in baselines.SAMPLE_KEYS.items()
+        if len(baseline.get(key, ())) >= 2 and len(current.get(key, ())) >= 2
+    ]
+    return [
+        compare(metric, baseline[key], current[key], alpha=alpha / len(metrics), min_effect=effects[metric])
+        for metric, key in metrics
+    ]
+
+
+def check_case(
+    *,
+    root: str | Path,
+    case_id: str,
+    scenario_id: str,
+    scenario_params: dict[str, Any],
+    budget: str,
+    unit: str,
+    samples: Mapping[str, Sequence[float]],
+    strict: bool = False,
+    alpha: float = DEFAULT_ALPHA,
+    min_effect: Mapping[str, float] | None = None,
+) -> BaselineCheck:
+    """Compare a case's samples (``rewards``, ``lengths``, ``successes``) with its stored baseline."""
+    path = baselines.baseline_path(root, case_id, budget)
+    record = "record one with --marl-save-baselines"
+    if not path.exists():
+        note = f"no baseline at {path}; {record}"
+        return BaselineCheck(
+            "missing", path, note=note, failures=[note + " (--marl-strict-baselines)"] if strict else []
+        )
+    try:
+        baseline = baselines.load(path)
+    except (OSError, ValueError) as exc:
+        return BaselineCheck("broken", path, note=str(exc), failures=[str(exc)])
+    why = baselines.mismatch(baseline, case_id, scenario_id, budget, unit=unit, scenario_params=scenario_params)
+    if why:
+        note = f"not compared: {why}; re-record it with --marl-save-baselines"
+        return BaselineCheck(
+            "mismatch", path, note=note, failures=[note + " (--marl-strict-baselines)"] if strict else []
+        )
+    comparisons = compare_samples(baseline.samples, samples, alpha=alpha, min_effect=min_effect)
+    if not comparisons:
+        note = f"not compared: fewer than 2 {unit}s on one side ({path})"
+        return BaselineCheck("mismatch", path, note=note, failures=[note] if strict else [])
+    verdicts = {c.verdict for c in comparisons}
+    status = "regressed" if "regressed" in verdicts else "improved" if "improved" in verdicts else "unchanged"
+    shown = [c for c in comparisons if c.verdict == status] if status != "unchanged" else comparisons[:1]
+    note = f"{status} vs {path.name} ({unit}s): " + "; ".join(c.message for c in shown)
+    failures = [c.message for c in comparisons if c.fails]
+    return BaselineCheck(status, path, comparisons, note, failures)

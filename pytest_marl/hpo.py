@@ -25,6 +25,7 @@ import optuna
 
 from .api import Policy, Scenario, TrainingRun
 from .evaluation import evaluate
+from .files import jsonable
 
 LAYER_SIZES = (64, 128, 256, 512)
 ENTROPY_COEFFICIENT_RANGE = (1e-5, 0.5)
@@ -128,6 +129,11 @@ class StudyOutcome:
 
 
 Progress = Callable[[str], None]
+Record = Callable[[str, dict[str, Any]], None]
+"""``record(topic, message)``: where the study's structured events go (the case log)."""
+
+TRIAL_TOPIC = "/hpo/trial"
+PROGRESS_TOPIC = "/training/progress"
 
 
 def run_study(
@@ -143,8 +149,13 @@ def run_study(
     checkpoint_eval_episodes: int,
     seed: int,
     progress: Progress | None = None,
+    record: Record | None = None,
 ) -> StudyOutcome:
-    """Tune ``factory`` on ``scenario`` with ``method``; the same seed gives the same trials on CPU."""
+    """Tune ``factory`` on ``scenario`` with ``method``; the same seed gives the same trials on CPU.
+
+    ``progress`` gets a line per trial for the terminal; ``record`` gets every checkpoint score
+    (``PROGRESS_TOPIC``) and every finished trial (``TRIAL_TOPIC``) as they happen, so an interrupted case log
+    still holds the trials done so far."""
     from .suite import stable_seed  # one seeding rule for the whole suite
 
     suggest = getattr(factory, "suggest", None)
@@ -173,14 +184,20 @@ def run_study(
             score = evaluate(policy, scenario, checkpoint_eval_episodes, checkpoint_seed).summary()
             reports[episodes_done] = score["mean_episode_reward"]
             trial.report(reports[episodes_done], step=episodes_done)
-            return trial.should_prune()
+            pruned = trial.should_prune()
+            if record is not None:
+                record(
+                    PROGRESS_TOPIC,
+                    {"phase": "hpo", "trial": trial.number, "episodes": episodes_done, "pruned": pruned, **score},
+                )
+            return pruned
 
         run = TrainingRun(episodes=episodes_per_trial, seed=trial_seed, on_checkpoint=on_checkpoint)
         algorithm = factory(scenario, hyperparameters, trial_seed)
         algorithm.train(run)
         summary = evaluate(algorithm.policy(), scenario, trial_eval_episodes, stable_seed(seed, "trial-eval")).summary()
         value = summary["mean_episode_reward"]
-        record = TrialRecord(
+        trial_record = TrialRecord(
             number=trial.number,
             params=dict(trial.params),
             hyperparameters=dict(hyperparameters),
@@ -191,7 +208,9 @@ def run_study(
             intermediate=reports,
             seconds=time.monotonic() - trial_started,
         )
-        records.append(record)
+        records.append(trial_record)
+        if record is not None:
+            record(TRIAL_TOPIC, jsonable(dataclasses.asdict(trial_record)))
         trial.set_user_attr("summary", summary)
         trial.set_user_attr(
             "hyperparameters", {k: list(v) if isinstance(v, tuple) else v for k, v in hyperparameters.items()}
@@ -200,7 +219,9 @@ def run_study(
             done = len(records)
             best = max(r.value for r in records)
             left = (time.monotonic() - started) / done * (trials - done)
-            progress(f"trial {done}/{trials} ({record.state}) reward {value:.2f}, best {best:.2f}, ~{left:.0f} s left")
+            progress(
+                f"trial {done}/{trials} ({trial_record.state}) reward {value:.2f}, best {best:.2f}, ~{left:.0f} s left"
+            )
         if run.pruned:
             raise optuna.TrialPruned()
         return value

@@ -83,6 +83,13 @@ class ModulePolicy:
             td = self.module(td)
         return {g.name: td.get((g.name, "action")) for g in self.groups}
 
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """The weights, as the suite attaches them to the case log (``torch.save``; load with weights_only=True)."""
+        return self.module.state_dict()
+
+    def load_state_dict(self, state_dict: Mapping[str, torch.Tensor]) -> None:
+        self.module.load_state_dict(state_dict)
+
 
 def build_config(config_class: type, hyperparameters: Mapping[str, Any], algorithm: str) -> Any:
     """``config_class(**hyperparameters)``, naming any key that is not one of its fields."""

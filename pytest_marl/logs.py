@@ -1,7 +1,8 @@
 """Case logs in MCAP: one file per case, JSON messages on JSON-schema channels, written atomically.
 
 A log is written to ``<name>.mcap.part`` and renamed to ``<name>.mcap`` only after the MCAP writer has finished
-(its summary and index written), so a reader never sees a half-written ``.mcap``. An exception inside the writer's
+(its summary and index written), so a reader never sees a half-written ``.mcap``. ``flush()`` puts the chunk in
+progress on disk (the suite calls it after each HPO trial and each evaluation). An exception inside the writer's
 ``with`` block (Ctrl-C included) still finishes and renames the file, with ``status = interrupted`` in its
 ``pytest_marl`` metadata. A process killed outright leaves the ``.part`` file, which the indexed reader cannot open
 (MCAP needs its footer); ``salvage`` recovers every record before the chunk that was being written, through mcap's
@@ -32,6 +33,10 @@ from . import __version__
 PART_SUFFIX = ".part"
 STATUS_KEY = "pytest_marl"
 """Name of the metadata record that says how the file was closed: complete, interrupted or salvaged."""
+CASE_METADATA = "case"
+"""Metadata record of what the case is: case, scenario, scenario_params, algorithm, hpo, budget, seed, ..."""
+PROVENANCE_METADATA = "provenance"
+"""Metadata record of where it ran: package versions, git commit, machine, time."""
 
 TOPIC_SCHEMAS: dict[str, dict[str, Any]] = {
     "/hpo/trial": {
@@ -114,9 +119,11 @@ class CaseLogWriter:
         for name, values in (metadata or {}).items():
             self.metadata(name, values)
 
-    def _channel(self, topic: str) -> int:
+    def _channel(self, topic: str, schema: Mapping[str, Any] | None = None) -> int:
         if topic not in self._channels:
-            schema = TOPIC_SCHEMAS.get(topic, {"title": f"pytest_marl{topic.replace('/', '.')}", "type": "object"})
+            schema = schema or TOPIC_SCHEMAS.get(
+                topic, {"title": f"pytest_marl{topic.replace('/', '.')}", "type": "object"}
+            )
             schema_id = self._writer.register_schema(
                 name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode()
             )
@@ -125,10 +132,18 @@ class CaseLogWriter:
             )
         return self._channels[topic]
 
-    def write(self, topic: str, message: Mapping[str, Any], time_ns: int | None = None) -> None:
+    def write(
+        self,
+        topic: str,
+        message: Mapping[str, Any],
+        time_ns: int | None = None,
+        schema: Mapping[str, Any] | None = None,
+    ) -> None:
+        """One JSON message. ``schema`` (a JSON schema whose ``title`` names it, e.g. ``foxglove.Grid``) is used
+        when the topic is first written; by default a topic gets its entry of ``TOPIC_SCHEMAS``."""
         stamp = time.time_ns() if time_ns is None else time_ns
         data = json.dumps(message, sort_keys=True, default=str).encode()
-        self._writer.add_message(self._channel(topic), log_time=stamp, data=data, publish_time=stamp)
+        self._writer.add_message(self._channel(topic, schema), log_time=stamp, data=data, publish_time=stamp)
 
     def metadata(self, name: str, values: Mapping[str, Any]) -> None:
         """A metadata record; values that are not strings are stored as JSON text."""
@@ -137,6 +152,11 @@ class CaseLogWriter:
     def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
         stamp = time.time_ns()
         self._writer.add_attachment(create_time=stamp, log_time=stamp, name=name, media_type=media_type, data=data)
+
+    def flush(self) -> None:
+        """Write the chunk in progress to disk now: a process killed later cannot lose what was written so far
+        (``salvage`` gets it back). Called after each HPO trial and evaluation, not per message."""
+        self._writer.flush()
 
     def close(self, status: str = "complete") -> Path:
         if self._closed:
@@ -157,7 +177,8 @@ class CaseLogWriter:
             self.close("complete")
             return
         try:
-            self.close("interrupted")
+            # Ctrl-C or a stop request is an interruption; any other exception is the case's own error.
+            self.close("error" if issubclass(kind, Exception) else "interrupted")
         except Exception:
             # The interruption hit the writer in the middle of a record: keep the .part file for ``salvage``
             # rather than hide the original error behind this one.
@@ -176,6 +197,33 @@ class CaseLog:
     @property
     def status(self) -> str:
         return self.metadata.get(STATUS_KEY, {}).get("status", "unknown")
+
+    def info(self, name: str = CASE_METADATA) -> dict[str, Any]:
+        """A metadata record with its JSON values decoded (``log.info()["seed"]`` is an int, ``["hpo"]`` None)."""
+        return {key: _decode(value) for key, value in self.metadata.get(name, {}).items()}
+
+    def topic(self, name: str) -> list[dict[str, Any]]:
+        """The messages of one topic in log-time order (empty when the topic was never written)."""
+        return self.messages.get(name, [])
+
+
+def load_weights(log: CaseLog, name: str = "policy.pt") -> dict[str, Any]:
+    """The policy weights attached to a log, loaded with ``torch.load(weights_only=True)``: tensors only, never
+    arbitrary pickled objects."""
+    import io
+
+    import torch
+
+    if name not in log.attachments:
+        raise KeyError(f"{log.path} has no attachment {name!r} (it has: {', '.join(log.attachments) or 'none'})")
+    return torch.load(io.BytesIO(log.attachments[name]), weights_only=True)
+
+
+def _decode(value: str) -> Any:
+    try:
+        return json.loads(value)
+    except ValueError:
+        return value  # a plain string was stored as itself
 
 
 def read_log(path: str | os.PathLike[str]) -> CaseLog:

@@ -22,6 +22,11 @@ THREADS_OPTION = "--marl-torch-threads"
 OUTPUT_OPTION = "--marl-output"
 STORAGE_OPTION = "--marl-storage"
 PROGRESS_OPTION = "--marl-progress"
+LOG_DIR_OPTION = "--marl-log-dir"
+REPLAY_OPTION = "--marl-replay-episodes"
+BASELINES_OPTION = "--marl-baselines"
+SAVE_BASELINES_OPTION = "--marl-save-baselines"
+STRICT_BASELINES_OPTION = "--marl-strict-baselines"
 
 SESSION_PLUGIN_NAME = "marl-session"
 
@@ -99,6 +104,37 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         default="auto",
         choices=("auto", "on", "off"),
         help="progress lines of long cases (trials done, best so far, time left), under xdist too. Default: on.",
+    )
+    group.addoption(
+        LOG_DIR_OPTION,
+        default=None,
+        metavar="DIR",
+        help="folder for the case logs, one MCAP file per case. Default: logs/ in the run's folder.",
+    )
+    group.addoption(
+        REPLAY_OPTION,
+        type=int,
+        default=3,
+        metavar="N",
+        help="evaluation episodes per case recorded step by step for Foxglove (default 3; 0: none).",
+    )
+    group.addoption(
+        BASELINES_OPTION,
+        default=None,
+        metavar="DIR",
+        help="folder of stored baselines, one JSON file per case and budget. Default: baselines/ at rootdir.",
+    )
+    group.addoption(
+        SAVE_BASELINES_OPTION,
+        action="store_true",
+        default=False,
+        help="write this run's results as the baselines (review the diff, then commit them) instead of comparing.",
+    )
+    group.addoption(
+        STRICT_BASELINES_OPTION,
+        action="store_true",
+        default=False,
+        help="fail a case that has no baseline, or one recorded for another scenario version or budget (for CI).",
     )
     group.addoption(
         THREADS_OPTION,

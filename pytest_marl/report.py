@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-CASE_COLUMNS = ("case", "mean episode length ± SE", "mean reward ± SE", "success", "verdict")
+CASE_COLUMNS = ("case", "mean episode length ± SE", "mean reward ± SE", "success", "baseline", "verdict")
 TRIAL_COLUMNS = ("case", "trials", "pruned", "length over trials ± SE", "reward over trials ± SE", "best trial")
 
 
@@ -38,10 +38,13 @@ def format_results_table(rows: Mapping[str, Mapping[str, Any]], outcomes: Mappin
         row = rows.get(nodeid)
         verdict = outcomes.get(nodeid, "?")
         if row is None:
-            body.append((nodeid.split("case[", 1)[-1].rstrip("]"), "-", "-", "-", verdict))
+            body.append((nodeid.split("case[", 1)[-1].rstrip("]"), "-", "-", "-", "-", verdict))
             continue
         success = f"{row['success_rate']:.1%}"
-        body.append((row["case"], _pm(row, "mean_episode_length"), _pm(row, "mean_episode_reward"), success, verdict))
+        baseline = row.get("baseline", {}).get("status", "-")
+        body.append(
+            (row["case"], _pm(row, "mean_episode_length"), _pm(row, "mean_episode_reward"), success, baseline, verdict)
+        )
     return _layout(CASE_COLUMNS, body)
 
 

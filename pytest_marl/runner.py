@@ -7,12 +7,17 @@ then reported in two views:
   trial's mean episode length and reward, with the standard error over trials (keys ``trials_*``);
 - the best trial's hyperparameters re-trained on fresh seeds and evaluated, pooled over those seeds: what a user who
   wants to deploy needs (the unprefixed keys, which thresholds gate by default).
+
+Everything a case does goes into its MCAP log (``pytest_marl.logs``) as it happens: HPO trials, training
+progress, every evaluation episode with per-agent detail, a few episodes step by step for Foxglove (when the
+scenario has a ``replay``), and the evaluated policy's weights as an attachment.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
+import io
+import time
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -20,8 +25,11 @@ from typing import Any
 
 import torch
 
-from .api import Algorithm, Scenario, TrainingRun
+from .api import Algorithm, Policy, Scenario, TrainingRun
 from .evaluation import EvaluationResult, evaluate, mean_and_se
+from .files import jsonable
+from .logs import CaseLogWriter
+from .spec import resolve
 from .suite import Case, stable_seed
 
 with warnings.catch_warnings():
@@ -29,16 +37,32 @@ with warnings.catch_warnings():
     warnings.simplefilter("ignore", DeprecationWarning)
     import torchrl.collectors  # noqa: F401
 
+EPISODE_TOPIC = "/evaluation/episode"
+WEIGHTS_ATTACHMENT = "policy.pt"
+"""Attachment holding the evaluated policy's ``state_dict`` (``torch.save``; read with ``logs.load_weights``)."""
+
 
 @dataclasses.dataclass(frozen=True)
 class RunContext:
     run_dir: Path
-    """Where this run's files go (the Optuna journal; logs in later versions)."""
+    """Where this run's files go (the Optuna journal; the logs folder by default)."""
     run_id: str
     """Shared by the controller and every xdist worker; names studies in a shared RDB storage."""
     storage_url: str | None
     """``--marl-storage``: an RDB URL, or None for the journal file in ``run_dir``."""
     threads: int
+    replay_episodes: int = 3
+    """Evaluation episodes recorded step by step for Foxglove (0: none)."""
+
+
+@dataclasses.dataclass
+class CaseOutcome:
+    summary: dict[str, Any]
+    """The row of the results table (metrics with standard errors, trials summary, best trial)."""
+    evaluation: EvaluationResult
+    """Every final evaluation episode (pooled over re-training seeds for a learner)."""
+    trials: list[Any] = dataclasses.field(default_factory=list)
+    """``hpo.TrialRecord`` of every trial (learners only)."""
 
 
 def build(factory: Any, case: Case, scenario: Scenario, hyperparameters: dict, seed: int) -> Algorithm:
@@ -51,18 +75,30 @@ def build(factory: Any, case: Case, scenario: Scenario, hyperparameters: dict, s
     return algorithm
 
 
-def run_case(case: Case, context: RunContext, progress: Callable[[str], None]) -> dict[str, Any]:
-    """The case's result: its summary metrics and, for learners, the HPO trials and the best hyperparameters."""
+def run_case(
+    case: Case, context: RunContext, progress: Callable[[str], None], log: CaseLogWriter | None = None
+) -> CaseOutcome:
+    """Run the case, writing what it does into ``log``; see the module docstring."""
     torch.set_num_threads(context.threads)
     torch.manual_seed(case.seed)
     scenario = Scenario(case.scenario)
     factory = case.algorithm.load()
     eval_seed = stable_seed(case.seed, "evaluation")
-    if not case.algorithm.learns:
-        algorithm = build(factory, case, scenario, {}, case.seed)
-        return evaluate(algorithm.policy(), scenario, case.eval_episodes, eval_seed).summary()
+
+    def record(topic: str, message: dict[str, Any]) -> None:
+        if log is not None:
+            log.write(topic, message)
+            if topic == hpo.TRIAL_TOPIC or message.get("last"):
+                log.flush()  # a killed worker keeps every finished trial and evaluation
 
     from . import hpo
+
+    if not case.algorithm.learns:
+        policy = build(factory, case, scenario, {}, case.seed).policy()
+        result = evaluate(policy, scenario, case.eval_episodes, eval_seed, detail=True)
+        _record_episodes(record, result, retrain=0, offset=0)
+        _record_policy(log, case, scenario, policy, eval_seed, context.replay_episodes)
+        return CaseOutcome(result.summary(), result)
 
     budget = case.budget
     outcome = hpo.run_study(
@@ -77,24 +113,70 @@ def run_case(case: Case, context: RunContext, progress: Callable[[str], None]) -
         checkpoint_eval_episodes=budget.checkpoint_eval_episodes,
         seed=case.seed,
         progress=progress,
+        record=record,
     )
     pooled = EvaluationResult([], [], [])
+    checkpoint_seed = stable_seed(case.seed, "checkpoint")
+    first_policy: Policy | None = None
     for index in range(budget.retrain_seeds):
         seed = stable_seed(case.seed, "retrain", index)
         algorithm = build(factory, case, scenario, outcome.best.hyperparameters, seed)
-        algorithm.train(TrainingRun(episodes=budget.episodes_per_trial, seed=seed))
-        result = evaluate(algorithm.policy(), scenario, case.eval_episodes, stable_seed(eval_seed, index))
-        pooled = EvaluationResult(
-            pooled.lengths + result.lengths, pooled.rewards + result.rewards, pooled.successes + result.successes
-        )
+
+        def on_checkpoint(episodes_done: int, policy: Policy, index: int = index) -> bool:
+            score = evaluate(policy, scenario, budget.checkpoint_eval_episodes, checkpoint_seed).summary()
+            record(hpo.PROGRESS_TOPIC, {"phase": "retrain", "retrain": index, "episodes": episodes_done, **score})
+            return False
+
+        algorithm.train(TrainingRun(episodes=budget.episodes_per_trial, seed=seed, on_checkpoint=on_checkpoint))
+        policy = algorithm.policy()
+        result = evaluate(policy, scenario, case.eval_episodes, stable_seed(eval_seed, index), detail=True)
+        _record_episodes(record, result, retrain=index, offset=pooled.episodes)
+        pooled = pooled + result
+        first_policy = first_policy or policy
         progress(f"re-trained best trial {outcome.best.number} on seed {index + 1}/{budget.retrain_seeds}")
-    return {
+    if first_policy is not None:
+        _record_policy(log, case, scenario, first_policy, stable_seed(eval_seed, 0), context.replay_episodes)
+    summary = {
         **pooled.summary(),
         **trials_summary(outcome.trials),
         "best_trial": outcome.best.number,
         "best_hyperparameters": jsonable(outcome.best.hyperparameters),
-        "trial_records": [jsonable(dataclasses.asdict(t)) for t in outcome.trials],
     }
+    return CaseOutcome(summary, pooled, outcome.trials)
+
+
+def _record_episodes(
+    record: Callable[[str, dict[str, Any]], None], result: EvaluationResult, retrain: int, offset: int
+) -> None:
+    for i in range(result.episodes):
+        record(
+            EPISODE_TOPIC,
+            {
+                "episode": offset + i,
+                "retrain": retrain,
+                "length": result.lengths[i],
+                "reward": result.rewards[i],
+                "found": result.successes[i],
+                "agents": result.agents[i] if result.agents else {},
+                "last": i == result.episodes - 1,
+            },
+        )
+
+
+def _record_policy(
+    log: CaseLogWriter | None, case: Case, scenario: Scenario, policy: Policy, seed: int, replay_episodes: int
+) -> None:
+    """The policy's weights as an attachment, and a few of its episodes step by step (when the scenario can)."""
+    if log is None:
+        return
+    state_dict = getattr(policy, "state_dict", None)
+    if callable(state_dict):
+        buffer = io.BytesIO()
+        torch.save(state_dict(), buffer)
+        log.attach(WEIGHTS_ATTACHMENT, buffer.getvalue(), media_type="application/x-pytorch")
+    if replay_episodes > 0 and case.scenario.replay is not None:
+        replay = resolve(case.scenario.replay, what=f"replay of scenario {case.scenario.id!r}")
+        replay(scenario, policy, replay_episodes, seed, log.write, time.time_ns())
 
 
 def trials_summary(trials: list[Any]) -> dict[str, float]:
@@ -104,16 +186,3 @@ def trials_summary(trials: list[Any]) -> dict[str, float]:
         mean, se = mean_and_se([t.summary[metric] for t in trials])
         out[f"trials_{metric}"], out[f"trials_{metric}_se"] = mean, se
     return out
-
-
-def jsonable(value: Any) -> Any:
-    """Plain JSON types: tuples to lists, keys to strings, non-finite floats to None."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if value is None or isinstance(value, (str, int, bool)):
-        return value
-    return str(value)

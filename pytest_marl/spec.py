@@ -77,6 +77,10 @@ class ScenarioSpec:
     """Capabilities that algorithms can require (for example ``sar``, ``discrete``)."""
     team_reward: bool = True
     """True when every agent gets the same team reward: an episode's reward counts it once per step, not per agent."""
+    replay: str | None = None
+    """``"module:attr"`` of a callable ``(scenario, policy, episodes, seed, write, start_ns) -> int`` that plays
+    ``episodes`` episodes and writes them step by step as Foxglove messages (``write(topic, message, time_ns,
+    schema)``) into the case log; returns the number of steps written. None: no step-by-step replay."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, str) or not SCENARIO_ID.match(self.id):
@@ -87,6 +91,8 @@ class ScenarioSpec:
         _check_reference("parallel_env", self.parallel_env, self.id)
         if self.batched_env is not None:
             _check_reference("batched_env", self.batched_env, self.id)
+        if self.replay is not None:
+            _check_reference("replay", self.replay, self.id)
         object.__setattr__(self, "tags", tuple(self.tags))
         object.__setattr__(self, "params", dict(self.params))
         object.__setattr__(self, "thresholds", dict(self.thresholds))

@@ -14,8 +14,8 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
-import os
 import time
+import uuid
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -115,14 +115,19 @@ def case_id(scenario_id: str, algorithm: str, hpo: str | None) -> str:
     return f"{scenario_id}-{algorithm}" + (f"-{hpo}" if hpo else "")
 
 
-class ThresholdMissed(Exception):
-    def __init__(self, misses: list[str]) -> None:
-        super().__init__("; ".join(misses))
-        self.misses = misses
+class CaseFailed(Exception):
+    """A case ran but missed a threshold or regressed against its baseline; ``reasons`` are one line each."""
+
+    def __init__(self, reasons: list[str]) -> None:
+        super().__init__("; ".join(reasons))
+        self.reasons = reasons
+
+
+GATED = ("mean_episode_length", "mean_episode_reward", "success_rate")
 
 
 class MarlCase(pytest.Item):
-    """One evaluation case; its outcome is its thresholds, its summary row travels on the report."""
+    """One evaluation case; its outcome is its thresholds and its baseline, its summary row travels on the report."""
 
     def __init__(self, *, case: Case, session_state: MarlSession, **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -132,42 +137,93 @@ class MarlCase(pytest.Item):
         self.extra_keyword_matches.update({case.scenario.id, case.algorithm.name, *([case.hpo] if case.hpo else [])})
 
     def runtest(self) -> None:
+        from .baselines import provenance
+        from .logs import CASE_METADATA, PROVENANCE_METADATA, CaseLogWriter
         from .runner import run_case  # torch, optuna and the algorithm are imported only now
 
-        case = self.case
-        result = run_case(case, self.session_state.run_context(), self.session_state.progress_writer(case.id))
-        misses = [miss for threshold in case.thresholds if (miss := threshold.fails(result))]
-        misses += [
-            f"{metric} is {result[metric]} (not a finite number)"
-            for metric in ("mean_episode_length", "mean_episode_reward", "success_rate")
-            if not math.isfinite(result[metric])
-        ]
-        self.user_properties.append(
-            (
-                RESULT_KEY,
-                {
-                    "case": case.id,
-                    "scenario": case.scenario.id,
-                    "algorithm": case.algorithm.name,
-                    "hpo": case.hpo,
-                    "budget": case.budget.name,
-                    "seed": case.seed,
-                    "thresholds": [str(t) for t in case.thresholds],
-                    "misses": misses,
-                    **result,
-                },
-            )
-        )
-        if misses:
-            raise ThresholdMissed(misses)
+        case, state = self.case, self.session_state
+        log_path = state.log_dir() / f"{case.id}.mcap"
+        metadata = {
+            CASE_METADATA: case_metadata(case),
+            PROVENANCE_METADATA: provenance(case.seed, state.config.rootpath),
+        }
+        with CaseLogWriter(log_path, metadata=metadata) as log:
+            try:
+                outcome = run_case(case, state.run_context(), state.progress_writer(case.id), log)
+                result = outcome.summary
+                misses = [miss for threshold in case.thresholds if (miss := threshold.fails(result))]
+                misses += [
+                    f"{metric} is {result[metric]} (not a finite number)"
+                    for metric in GATED
+                    if not math.isfinite(result[metric])
+                ]
+                check = state.check_baseline(case, outcome)
+            except Exception as exc:
+                log.write(
+                    "/case/summary", {"case": case.id, "verdict": "error", "error": f"{type(exc).__name__}: {exc}"}
+                )
+                raise
+            row = {
+                "case": case.id,
+                "scenario": case.scenario.id,
+                "algorithm": case.algorithm.name,
+                "hpo": case.hpo,
+                "budget": case.budget.name,
+                "seed": case.seed,
+                "thresholds": [str(t) for t in case.thresholds],
+                "misses": misses,
+                "baseline": check.row(),
+                "log": str(log_path),
+                **result,
+            }
+            failures = misses + check.failures
+            log.write("/case/summary", {**row, "verdict": "failed" if failures else "passed", "failures": failures})
+        self.user_properties.append((RESULT_KEY, row))
+        if failures:
+            raise CaseFailed(failures)
 
     def repr_failure(self, excinfo: pytest.ExceptionInfo[BaseException], style: Any = None) -> str:
-        if isinstance(excinfo.value, ThresholdMissed):
-            return "\n".join(f"{self.case.id}: {miss}" for miss in excinfo.value.misses)
+        if isinstance(excinfo.value, CaseFailed):
+            return "\n".join(f"{self.case.id}: {reason}" for reason in excinfo.value.reasons)
         return super().repr_failure(excinfo, style=style)
 
     def reportinfo(self) -> tuple[Any, int, str]:
         return self.path, 0, f"marl case {self.case.id}"
+
+
+def case_samples(case: Case, outcome: Any) -> tuple[str, dict[str, list[float]]]:
+    """The gate's samples: per evaluation episode for a reference policy, per HPO trial for a learner."""
+    if case.algorithm.learns:
+        trials = outcome.trials
+        return "trial", {
+            "rewards": [t.summary["mean_episode_reward"] for t in trials],
+            "lengths": [t.summary["mean_episode_length"] for t in trials],
+            "successes": [t.summary["success_rate"] for t in trials],
+        }
+    evaluation = outcome.evaluation
+    return "episode", {
+        "rewards": list(evaluation.rewards),
+        "lengths": list(evaluation.lengths),
+        "successes": [int(s) for s in evaluation.successes],
+    }
+
+
+def case_metadata(case: Case) -> dict[str, Any]:
+    """What the case is, as the log's ``case`` metadata records it (enough to reproduce it)."""
+    return {
+        "case": case.id,
+        "scenario": case.scenario.id,
+        "scenario_params": dict(case.scenario.params),
+        "algorithm": case.algorithm.name,
+        "algorithm_factory": str(case.algorithm.factory),
+        "learns": case.algorithm.learns,
+        "hpo": case.hpo,
+        "budget": case.budget.name,
+        "budget_profile": dataclasses.asdict(case.budget),
+        "seed": case.seed,
+        "eval_episodes": case.eval_episodes,
+        "thresholds": [str(t) for t in case.thresholds],
+    }
 
 
 class RegistrationFailure(pytest.Item):
@@ -204,10 +260,28 @@ class MarlSession:
         self.outcomes: dict[str, str] = {}
         workerinput = getattr(config, "workerinput", None)  # set by pytest-xdist in its workers
         # One run id for the controller and all workers: it names the run folder and the studies.
-        self.run_id = workerinput["marl_run_id"] if workerinput else time.strftime("%Y%m%d-%H%M%S") + f"-{os.getpid()}"
+        # The random part keeps two runs started in the same second by one process (pytester) apart.
+        self.run_id = (
+            workerinput["marl_run_id"] if workerinput else f"{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}"
+        )
         self.is_worker = workerinput is not None
         if config.pluginmanager.hasplugin("xdist"):
             config.pluginmanager.register(_XdistRunId(self.run_id), "marl-xdist")
+        if config.getoption(plugin.SAVE_BASELINES_OPTION) and config.getoption(plugin.STRICT_BASELINES_OPTION):
+            raise pytest.UsageError(
+                f"{plugin.SAVE_BASELINES_OPTION} writes the baselines and {plugin.STRICT_BASELINES_OPTION} compares "
+                "against them: give one or the other"
+            )
+        if config.getoption(plugin.REPLAY_OPTION) < 0:
+            raise pytest.UsageError(
+                f"{plugin.REPLAY_OPTION} must be >= 0 (got {config.getoption(plugin.REPLAY_OPTION)})"
+            )
+        from .gate import gate_settings  # light: scipy and torch are imported only when a case is compared
+
+        try:
+            self.gate_settings = gate_settings(project_settings(config).get("gate", {}))
+        except ValueError as exc:
+            raise pytest.UsageError(str(exc)) from None
         storage_url = config.getoption(plugin.STORAGE_OPTION)
         if storage_url and not self.is_worker and config.getoption(plugin.SUITE_OPTION):
             # Create the RDB schema once, here, before any worker starts: several processes creating it at
@@ -224,7 +298,19 @@ class MarlSession:
 
     def run_dir(self) -> Path:
         """This run's folder: ``<--marl-output or marl-runs/>/<run id>``."""
-        return Path(self.config.getoption(plugin.OUTPUT_OPTION) or self.config.rootpath / "marl-runs") / self.run_id
+        return self._folder(plugin.OUTPUT_OPTION, self.config.rootpath / "marl-runs") / self.run_id
+
+    def log_dir(self) -> Path:
+        """Where the case logs go: ``--marl-log-dir``, or ``logs/`` in the run's folder."""
+        return self._folder(plugin.LOG_DIR_OPTION, self.run_dir() / "logs")
+
+    def baselines_dir(self) -> Path:
+        return self._folder(plugin.BASELINES_OPTION, self.config.rootpath / "baselines")
+
+    def _folder(self, option: str, default: Path) -> Path:
+        """A folder option, relative to where pytest was invoked; absolute, so every message names it fully."""
+        value = self.config.getoption(option)
+        return (self.config.invocation_params.dir / value).resolve() if value else default
 
     def run_context(self) -> Any:
         from .runner import RunContext  # imports torch: only when a case runs
@@ -234,6 +320,44 @@ class MarlSession:
             run_id=self.run_id,
             storage_url=self.config.getoption(plugin.STORAGE_OPTION),
             threads=self.config.getoption(plugin.THREADS_OPTION),
+            replay_episodes=self.config.getoption(plugin.REPLAY_OPTION),
+        )
+
+    def check_baseline(self, case: Case, outcome: Any) -> Any:
+        """Save this case's baseline (``--marl-save-baselines``) or compare it with the stored one."""
+        from . import baselines, gate
+
+        unit, samples = case_samples(case, outcome)
+        root = self.baselines_dir()
+        if self.config.getoption(plugin.SAVE_BASELINES_OPTION):
+            from .files import jsonable
+
+            baseline = baselines.Baseline(
+                case=case.id,
+                scenario=case.scenario.id,
+                algorithm=case.algorithm.name,
+                hpo=case.hpo,
+                budget=case.budget.name,
+                samples=samples,
+                summary=jsonable({k: v for k, v in outcome.summary.items() if not isinstance(v, (dict, list))}),
+                provenance=baselines.provenance(case.seed, self.config.rootpath),
+                unit=unit,
+                scenario_params=jsonable(dict(case.scenario.params)),
+            )
+            path = baselines.save(baseline, root)
+            return gate.BaselineCheck("saved", path, note=f"baseline written to {path}")
+        alpha, effects = self.gate_settings
+        return gate.check_case(
+            root=root,
+            case_id=case.id,
+            scenario_id=case.scenario.id,
+            scenario_params=dict(case.scenario.params),
+            budget=case.budget.name,
+            unit=unit,
+            samples=samples,
+            strict=self.config.getoption(plugin.STRICT_BASELINES_OPTION),
+            alpha=alpha,
+            min_effect=effects,
         )
 
     def progress_writer(self, case_id: str) -> Any:
@@ -343,6 +467,20 @@ class MarlSession:
             terminalreporter.write_sep("-", "HPO trials: distribution over all trials (the paper's Table 3 view)")
             for line in trials:
                 terminalreporter.write_line(line)
+        checks = {row["case"]: row["baseline"] for row in self.rows.values() if "baseline" in row}
+        if checks:
+            terminalreporter.write_sep("-", f"baselines ({self.baselines_dir()})")
+            for case_id, check in sorted(checks.items()):
+                terminalreporter.write_line(f"{case_id}: {check['note']}")
+            saved = sum(check["status"] == "saved" for check in checks.values())
+            if saved:
+                terminalreporter.write_line(
+                    f"wrote {saved} baseline(s): review them with `git diff {self.baselines_dir()}` and commit them"
+                )
+        if self.rows:
+            log_dir = self.log_dir()
+            terminalreporter.write_line(f"case logs (MCAP): {log_dir}")
+            terminalreporter.write_line(f"paper report: python -m pytest_marl report {log_dir}")
 
 
 class _XdistRunId:

@@ -62,7 +62,8 @@ def test_an_exception_still_leaves_a_complete_file(tmp_path: Path) -> None:
     with pytest.raises(RuntimeError), CaseLogWriter(path) as log:
         log.write("/case/summary", {"x": 1})
         raise RuntimeError("boom")
-    assert read_log(path).status == "interrupted"
+    assert read_log(path).status == "error"
+    assert read_log(path).topic("/case/summary") == [{"x": 1}]
 
 
 def test_bad_name_is_rejected(tmp_path: Path) -> None:

@@ -1,0 +1,129 @@
+"""How often does the regression gate fire on an unchanged algorithm re-run with another seed, and how often does it
+catch a sabotaged one? Prints the false-alarm rate and the detection rate.
+
+    python benchmarks/gate_false_alarms.py                       # reference policies: 500 seed pairs, 200 episodes
+    python benchmarks/gate_false_alarms.py --learners 8          # also 8 smoke runs of each learner case (minutes)
+
+Every run is built exactly as the suite builds its case (case seed from ``--marl-seed`` and the case id, evaluation
+seed from the case seed), with base seeds 0, 1, 2, ... standing in for ``--marl-seed``. For a pair (baseline run,
+current run) the gate compares the three gated metrics as ``pytest_marl.gate.check_case`` does
+(``gate.compare_samples``, on the suite's sample unit: episodes for reference policies, HPO trials for learners);
+the pair is a false alarm when any metric "regressed". The sabotaged reference is ``sweep`` whose verifier (UAV_HR)
+takes a uniformly random move half of the time, a realistic bug (a broken heuristic branch).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+warnings.simplefilter("ignore")
+
+import torch  # noqa: E402
+
+from pytest_marl import gate  # noqa: E402
+from pytest_marl.api import Scenario  # noqa: E402
+from pytest_marl.budgets import BUDGETS  # noqa: E402
+from pytest_marl.evaluation import evaluate  # noqa: E402
+from pytest_marl.registry import default_registry  # noqa: E402
+from pytest_marl.suite import Case, case_id, case_samples, stable_seed  # noqa: E402
+
+
+class HalfRandomVerifier:
+    """Wraps a policy: each UAV_HR move is replaced by a uniformly random one with probability 1/2."""
+
+    def __init__(self, policy, seed: int) -> None:
+        self.policy = policy
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def reset(self, num_envs: int) -> None:
+        self.policy.reset(num_envs)
+
+    def act(self, observations):
+        actions = dict(self.policy.act(observations))
+        hr = actions["hr"]
+        noise = torch.randint(0, 4, hr.shape, generator=self.generator)
+        flip = torch.rand(hr.shape, generator=self.generator) < 0.5
+        actions["hr"] = torch.where(flip, noise, hr)
+        return actions
+
+
+def regressed(baseline: dict, current: dict) -> list[str]:
+    return [c.metric for c in gate.compare_samples(baseline, current) if c.fails]
+
+
+def reference_samples(spec, scenario: Scenario, base_seed: int, episodes: int, sabotage: bool) -> dict:
+    seed = stable_seed(base_seed, case_id(scenario.id, spec.name, None))
+    policy = spec.load()(scenario, {}, seed).policy()
+    if sabotage:
+        policy = HalfRandomVerifier(policy, seed)
+    result = evaluate(policy, scenario, episodes, stable_seed(seed, "evaluation"))
+    return {"rewards": result.rewards, "lengths": result.lengths, "successes": [int(s) for s in result.successes]}
+
+
+def references(pairs: int, episodes: int) -> None:
+    registry = default_registry()
+    scenario = Scenario(registry.scenarios["sar-v0"])
+    print(f"reference policies on sar-v0, {episodes} episodes per run, {pairs} pairs of seeds (2i, 2i+1):")
+    for name in ("random", "sweep"):
+        spec = registry.algorithms[name]
+        started = time.perf_counter()
+        alarms = caught = 0
+        for i in range(pairs):
+            baseline = reference_samples(spec, scenario, 2 * i, episodes, sabotage=False)
+            alarms += bool(regressed(baseline, reference_samples(spec, scenario, 2 * i + 1, episodes, False)))
+            if name == "sweep":
+                caught += bool(regressed(baseline, reference_samples(spec, scenario, 2 * i + 1, episodes, True)))
+        line = f"  {name:<7} false alarms {alarms}/{pairs} = {alarms / pairs:.1%}"
+        if name == "sweep":
+            line += f"; sabotaged sweep (verifier half random) caught {caught}/{pairs} = {caught / pairs:.1%}"
+        print(line + f"  ({time.perf_counter() - started:.0f} s)")
+
+
+def learners(runs: int) -> None:
+    from pytest_marl.runner import RunContext, run_case
+
+    registry = default_registry()
+    scenario_spec = registry.scenarios["sar-v0"]
+    budget = BUDGETS["smoke"]
+    print(f"learners at budget smoke ({budget.trials} trials each), {runs} runs per case, base seeds 0..{runs - 1},")
+    print(f"every ordered pair of runs compared ({runs * (runs - 1)} comparisons per case, sharing runs):")
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, hpo in itertools.product(("ppo", "dqn"), ("random", "basha")):
+            spec = registry.algorithms[name]
+            cid = case_id(scenario_spec.id, name, hpo)
+            started = time.perf_counter()
+            samples = []
+            for base_seed in range(runs):
+                case = Case(scenario_spec, spec, hpo, budget, budget.eval_episodes, stable_seed(base_seed, cid), ())
+                context = RunContext(Path(tmp) / f"{cid}-{base_seed}", f"bench-{base_seed}", None, 1, 0)
+                samples.append(case_samples(case, run_case(case, context, lambda text: None))[1])
+            pairs = [(a, b) for a, b in itertools.permutations(range(runs), 2)]
+            alarms = sum(bool(regressed(samples[a], samples[b])) for a, b in pairs)
+            means = [sum(s["rewards"]) / len(s["rewards"]) for s in samples]
+            print(
+                f"  {cid:<18} false alarms {alarms}/{len(pairs)} = {alarms / len(pairs):.1%}; "
+                f"reward over trials per run {min(means):.2f}..{max(means):.2f}  "
+                f"({time.perf_counter() - started:.0f} s)"
+            )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--pairs", type=int, default=500, help="seed pairs per reference policy (default 500)")
+    parser.add_argument("--episodes", type=int, default=200, help="evaluation episodes per run (default 200)")
+    parser.add_argument("--learners", type=int, default=0, metavar="RUNS", help="smoke runs per learner case")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    print(f"gate: one-sided Welch, alpha {gate.DEFAULT_ALPHA}, minimum effects {gate.DEFAULT_MIN_EFFECT}")
+    references(args.pairs, args.episodes)
+    if args.learners:
+        learners(args.learners)
+
+
+if __name__ == "__main__":
+    main()

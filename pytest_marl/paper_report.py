@@ -1,0 +1,502 @@
+"""The paper's Table 3 and Figures 7-8, rebuilt from a finished run's case logs (``python -m pytest_marl report``).
+
+Reads every ``RUN_DIR/logs/*.mcap`` through ``pytest_marl.logs.read_log`` and writes, per scenario and budget, the
+table of mean episode length and mean reward ± standard error (learners: over their HPO trials, as the paper's
+Table 3 reports the distribution over all models trained during HPO; reference policies: over their evaluation
+episodes) as ``table3.md``, and box plots of the per-trial values like Figures 7 (length) and 8 (reward) as PNGs.
+Nothing here needs pytest or torch; matplotlib is imported only to draw the figures.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .logs import PART_SUFFIX, read_log
+
+LENGTH_COLUMN = "Mean Episode Length ± Standard Error"
+REWARD_COLUMN = "Mean Reward ± Standard Error"
+COLUMNS = ("Algorithm", LENGTH_COLUMN, REWARD_COLUMN, "n")
+HPO_NAMES = {"basha": "BASHA", "random": "Random"}
+HPO_ORDER = ("basha", "random")
+FIGURE_FILES = {"length": "figure7_episode_length", "reward": "figure8_reward"}
+TERMINAL_MARK = "*"
+
+
+class ReportError(Exception):
+    """A run that cannot be reported on; its message is one sentence for the user."""
+
+
+def mean_and_se(values: Sequence[float]) -> tuple[float, float]:
+    """Mean and standard error of the mean (sample std / sqrt(n)); NaN where undefined (no values, or one for SE)."""
+    n = len(values)
+    if n == 0:
+        return math.nan, math.nan
+    mean = math.fsum(values) / n
+    if n == 1:
+        return mean, math.nan
+    variance = math.fsum((v - mean) ** 2 for v in values) / (n - 1)
+    return mean, math.sqrt(variance / n)
+
+
+def row_name(algorithm: str, hpo: str | None, learns: bool) -> str:
+    """The paper's row name: "BASHA PPO", "Random DQN"; a reference policy is "sweep (reference)"."""
+    if not learns:
+        return f"{algorithm} (reference)"
+    if not hpo:
+        return algorithm.upper()
+    return f"{HPO_NAMES.get(hpo, hpo.capitalize())} {algorithm.upper()}"
+
+
+@dataclass
+class Row:
+    """One line of Table 3: a learner (algorithm x HPO method, values over its trials) or a reference policy
+    (values over its evaluation episodes)."""
+
+    name: str
+    algorithm: str
+    hpo: str | None
+    learns: bool
+    cases: list[str] = field(default_factory=list)
+    lengths: list[float] = field(default_factory=list)
+    """Per-trial mean episode lengths (learner) or per-episode lengths (reference): what the mean is taken over."""
+    rewards: list[float] = field(default_factory=list)
+    pruned: int = 0
+    fallback: dict[str, float] = field(default_factory=dict)
+    """Values from ``/case/summary`` for a log without trials/episodes (nothing to plot then)."""
+
+    @property
+    def n(self) -> int:
+        return len(self.lengths)
+
+    @property
+    def length(self) -> tuple[float, float]:
+        if self.lengths:
+            return mean_and_se(self.lengths)
+        return self._from_summary("mean_episode_length")
+
+    @property
+    def reward(self) -> tuple[float, float]:
+        if self.rewards:
+            return mean_and_se(self.rewards)
+        return self._from_summary("mean_episode_reward")
+
+    def _from_summary(self, metric: str) -> tuple[float, float]:
+        key = f"trials_{metric}" if self.learns else metric
+        value, se = self.fallback.get(key), self.fallback.get(f"{key}_se")
+        return (math.nan if value is None else float(value)), (math.nan if se is None else float(se))
+
+    @property
+    def count(self) -> str:
+        """The n column: what the mean is over."""
+        if not self.learns:
+            return f"{self.n} episodes"
+        return f"{self.n} trials" + (f" ({self.pruned} pruned)" if self.pruned else "")
+
+    def sort_key(self) -> tuple:
+        hpo = HPO_ORDER.index(self.hpo) if self.hpo in HPO_ORDER else len(HPO_ORDER)
+        return (not self.learns, self.algorithm, hpo, self.hpo or "")
+
+
+@dataclass
+class Table:
+    """Table 3 for one scenario (with its parameters) and budget; learners first, then reference policies."""
+
+    scenario: str
+    budget: str
+    scenario_params: dict[str, Any]
+    rows: list[Row]
+    top: int
+    best_length: set[int] = field(default_factory=set)
+    """Indices into ``rows`` of the top ``top`` lengths (lowest), ties at 2 decimals with the last included."""
+    best_reward: set[int] = field(default_factory=set)
+    """Indices into ``rows`` of the top ``top`` rewards (highest), ties at 2 decimals with the last included."""
+
+    @property
+    def learners(self) -> list[Row]:
+        return [row for row in self.rows if row.learns]
+
+    @property
+    def references(self) -> list[Row]:
+        return [row for row in self.rows if not row.learns]
+
+    @property
+    def title(self) -> str:
+        params = ", ".join(f"{k}={v}" for k, v in sorted(self.scenario_params.items()))
+        return f"{self.scenario}" + (f" ({params})" if params else "") + f", budget {self.budget}"
+
+
+@dataclass
+class Report:
+    """What ``build_report`` read and wrote."""
+
+    run_dir: Path
+    out_dir: Path
+    logs: list[Path]
+    tables: list[Table]
+    files: list[Path] = field(default_factory=list)
+    figures: dict[tuple[int, str], Path] = field(default_factory=dict)
+    """(table index, "length" | "reward") -> PNG written."""
+    warnings: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    def text(self) -> str:
+        return render_text(self)
+
+    def markdown(self) -> str:
+        return render_markdown(self)
+
+
+def default_top(rows: int) -> int:
+    """The paper bolds the top 5 of its 10+ rows; a smaller table marks only the best."""
+    return 5 if rows >= 10 else 1
+
+
+def top_indices(values: Sequence[float], top: int, lower_is_better: bool) -> set[int]:
+    """Indices of the ``top`` best finite values, plus every value equal to the ``top``-th at 2 decimals."""
+    shown = [(i, float(f"{v:.2f}")) for i, v in enumerate(values) if math.isfinite(v)]
+    if top <= 0 or not shown:
+        return set()
+    ordered = sorted(value for _, value in shown)
+    if not lower_is_better:
+        ordered.reverse()
+    limit = ordered[min(top, len(ordered)) - 1]
+    return {i for i, value in shown if (value <= limit if lower_is_better else value >= limit)}
+
+
+def resolve(path: str | os.PathLike[str]) -> tuple[Path, list[Path]]:
+    """(run dir, case log files) for a run dir, its ``logs`` folder, or a single log file."""
+    path = Path(path)
+    if not path.exists():
+        raise ReportError(f"{path} does not exist: give a run folder, its logs/ folder or a .mcap case log.")
+    if path.is_file():
+        folder = path.parent
+        files = [path]
+    else:
+        folder = path / "logs" if (path / "logs").is_dir() else path
+        files = sorted(p for p in folder.iterdir() if p.name.endswith((".mcap", ".mcap" + PART_SUFFIX)))
+    run_dir = folder.parent if folder.name == "logs" else folder
+    return run_dir, files
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _read(path: Path) -> Any:
+    try:
+        return read_log(path)
+    except Exception as exc:  # the MCAP reader raises its own errors, EOFError, ValueError, OSError ...
+        detail = _one_line(exc) or type(exc).__name__
+        if str(path) in detail:
+            raise ReportError(detail.rstrip(".") + ".") from None
+        raise ReportError(f"cannot read the case log {path}: {detail.rstrip('.')}.") from None
+
+
+def _finite(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def load_rows(files: Sequence[Path], warn: Callable[[str], None]) -> dict[tuple, list[Row]]:
+    """Read the logs into rows grouped by (scenario, budget, scenario params); ``.part`` files are skipped."""
+    groups: dict[tuple, dict[tuple, Row]] = {}
+    for path in files:
+        if path.name.endswith(PART_SUFFIX):
+            warn(
+                f"skipped {path}: an interrupted log; recover it with `python -m pytest_marl salvage {path}` "
+                "and report again"
+            )
+            continue
+        log = _read(path)
+        info = log.info()
+        if not info.get("algorithm"):
+            warn(f"skipped {path}: it has no case metadata (algorithm, scenario, ...), so it is not a case log")
+            continue
+        if log.status not in ("complete", "unknown"):
+            warn(f"{path} is {log.status}: its values may cover only part of the case")
+        algorithm, hpo = str(info["algorithm"]), info.get("hpo") or None
+        trials = log.topic("/hpo/trial")
+        learns = bool(info.get("learns", hpo is not None or bool(trials)))
+        params = info.get("scenario_params") or {}
+        group_key = (str(info.get("scenario", "?")), str(info.get("budget", "?")), json.dumps(params, sort_keys=True))
+        rows = groups.setdefault(group_key, {})
+        row = rows.setdefault((algorithm, hpo, learns), Row(row_name(algorithm, hpo, learns), algorithm, hpo, learns))
+        row.cases.append(str(info.get("case", path.stem)))
+        before = row.n
+        if learns:
+            for trial in trials:
+                summary = trial.get("summary") or {}
+                length, reward = summary.get("mean_episode_length"), summary.get("mean_episode_reward")
+                if _finite(length) and _finite(reward):
+                    row.lengths.append(float(length))
+                    row.rewards.append(float(reward))
+                    row.pruned += trial.get("state") == "pruned"
+        else:
+            for episode in log.topic("/evaluation/episode"):
+                if _finite(episode.get("length")) and _finite(episode.get("reward")):
+                    row.lengths.append(float(episode["length"]))
+                    row.rewards.append(float(episode["reward"]))
+        if row.n == before:
+            what = "/hpo/trial trials with a summary" if learns else "/evaluation/episode episodes"
+            summaries = log.topic("/case/summary")
+            if summaries and before == 0:
+                row.fallback = dict(summaries[-1])
+                warn(f"{path} has no {what}: its row uses /case/summary and has no box")
+            else:
+                warn(f"{path} has no {what}: it adds nothing to {row.name}")
+    return {key: list(rows.values()) for key, rows in groups.items()}
+
+
+def make_table(key: tuple, rows: list[Row], top: int | None) -> Table:
+    scenario, budget, params = key
+    rows = sorted(rows, key=Row.sort_key)
+    n_top = default_top(len(rows)) if top is None else top
+    table = Table(scenario, budget, json.loads(params), rows, n_top)
+    table.best_length = top_indices([row.length[0] for row in rows], n_top, lower_is_better=True)
+    table.best_reward = top_indices([row.reward[0] for row in rows], n_top, lower_is_better=False)
+    return table
+
+
+def _pm(value: tuple[float, float]) -> str:
+    mean, se = value
+    if not math.isfinite(mean):
+        return "–"
+    return f"{mean:.2f} ± {se:.2f}" if math.isfinite(se) else f"{mean:.2f}"
+
+
+def table_cells(
+    table: Table, bold: Callable[[str], str], plain: Callable[[str], str] = str
+) -> list[tuple[str, str, str, str]]:
+    """The table's rows as text, with ``bold`` applied to the marked cells and ``plain`` to the other values."""
+    cells = []
+    for index, row in enumerate(table.rows):
+        length, reward = _pm(row.length), _pm(row.reward)
+        cells.append(
+            (
+                row.name,
+                bold(length) if index in table.best_length else plain(length),
+                bold(reward) if index in table.best_reward else plain(reward),
+                row.count,
+            )
+        )
+    return cells
+
+
+def _rule(table: Table) -> str:
+    n = table.top
+    if n <= 0:
+        return "nothing (top 0 asked for)"
+    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    which, nth = (f"top {n}", f"the {n}{suffix}") if n != 1 else ("best", "it")
+    return (
+        f"the {which} in each column (lowest length, highest reward, among all rows), and any value identical to "
+        f"{nth} at 2 decimals"
+    )
+
+
+def render_text(report: Report) -> str:
+    """The tables as aligned plain text for the terminal; marked cells end with ``*``."""
+    out: list[str] = []
+    for table in report.tables:
+        body = table_cells(table, lambda text: text + TERMINAL_MARK, lambda text: text + " ")
+        widths = [max(len(r[i]) for r in [COLUMNS, *body]) for i in range(len(COLUMNS))]
+
+        def line(cells: Sequence[str], widths: list[int] = widths) -> str:
+            return "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
+
+        out += [f"Table 3: {table.title}", line(COLUMNS), line(["-" * w for w in widths])]
+        learners = len(table.learners)
+        out += [line(cells) for cells in body[:learners]]
+        if table.references:
+            out.append("reference policies (over evaluation episodes):")
+            out += [line(cells) for cells in body[learners:]]
+        out += [f"{TERMINAL_MARK} {_rule(table)}", ""]
+    return "\n".join(out).rstrip("\n")
+
+
+def _md_escape(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def render_markdown(report: Report) -> str:
+    out = [
+        "# Table 3 and Figures 7-8: algorithm × HPO method",
+        "",
+        f"- Run: `{report.run_dir}`",
+        f"- Logs: {len(report.logs)} case logs",
+        "- Learners (e.g. *BASHA PPO*): the mean over all the HPO trials of each trial's mean episode length and "
+        "mean reward, ± standard error over trials (sample std / √n), i.e. the distribution over all models trained "
+        "during HPO, as in the paper's Table 3. n counts the trials (pruned ones included).",
+        "- Reference policies (*(reference)*, after the learners): the mean over their evaluation episodes ± "
+        "standard error over episodes; n counts the episodes.",
+        "",
+    ]
+    for index, table in enumerate(report.tables):
+        out += [
+            f"## {_md_escape(table.title)}",
+            "",
+            f"Scenario: `{table.scenario}`"
+            + (f" with `{json.dumps(table.scenario_params, sort_keys=True)}`" if table.scenario_params else "")
+            + f"; budget: `{table.budget}`. Lower length is better, higher reward is better. "
+            f"**Bold**: {_rule(table)}.",
+            "",
+            "| " + " | ".join(COLUMNS) + " |",
+            "|" + "|".join([":---", "---:", "---:", "---:"]) + "|",
+        ]
+        out += ["| " + " | ".join(_md_escape(c) for c in cells) + " |" for cells in table_cells(table, "**{}**".format)]
+        out.append("")
+        for metric, label in (
+            ("length", "Figure 7: mean episode length per trial"),
+            ("reward", "Figure 8: mean reward per trial"),
+        ):
+            figure = report.figures.get((index, metric))
+            if figure is not None:
+                out += [f"![{label}]({figure.name})", ""]
+    out += [f"_{note}_\n" for note in report.notes]
+    return "\n".join(out).rstrip("\n") + "\n"
+
+
+def _temporary(target: Path) -> tuple[int, str]:
+    target.parent.mkdir(parents=True, exist_ok=True)
+    return tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+
+
+def write_text_atomically(path: Path, text: str) -> Path:
+    """Write to a temporary file beside ``path``, then rename it over ``path``."""
+    fd, temporary = _temporary(path)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        os.unlink(temporary)
+        raise
+    return path
+
+
+def save_figure_atomically(figure: Any, path: Path, dpi: int = 120) -> Path:
+    fd, temporary = _temporary(path)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            figure.savefig(handle, format="png", dpi=dpi)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        os.unlink(temporary)
+        raise
+    return path
+
+
+def build_figure(table: Table, metric: str) -> Any:
+    """Figure 7 (``metric="length"``) or 8 (``"reward"``) for one table: a box per learner row of its per-trial
+    values, a dashed line per reference policy at its mean. Returns a matplotlib ``Figure`` (Agg canvas, no pyplot,
+    so nothing global changes); the boxes are on ``figure.axes[0]``, labelled like the table's rows."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    if metric not in FIGURE_FILES:
+        raise ValueError(f"metric must be 'length' or 'reward', not {metric!r}")
+    length = metric == "length"
+    learners = table.learners
+    width = max(6.4, 0.95 * len(learners) + 2.5)
+    figure = Figure(figsize=(width, 5.6), layout="constrained")
+    FigureCanvasAgg(figure)
+    axes = figure.add_subplot()
+    samples = [row.lengths if length else row.rewards for row in learners]
+    names = [row.name for row in learners]
+    if learners:
+        drawn = axes.boxplot(
+            samples,
+            tick_labels=names,
+            showmeans=True,
+            meanprops={"marker": "D", "markerfacecolor": "white", "markeredgecolor": "black", "markersize": 5},
+            medianprops={"color": "tab:orange", "linewidth": 1.5},
+            flierprops={"marker": "o", "markersize": 4, "alpha": 0.6},
+            widths=0.55,
+        )
+        for box in drawn["boxes"]:
+            box.set_gid("box")
+        if len(learners) > 4 or max(len(name) for name in names) > 12:
+            for label in axes.get_xticklabels():
+                label.set_rotation(30)
+                label.set_horizontalalignment("right")
+    else:
+        axes.set_xticks([])
+    colours = ("tab:green", "tab:purple", "tab:brown", "tab:gray", "tab:olive", "tab:cyan")
+    for i, row in enumerate(table.references):
+        mean = (row.length if length else row.reward)[0]
+        if math.isfinite(mean):
+            axes.axhline(
+                mean, linestyle="--", linewidth=1.3, color=colours[i % len(colours)], label=f"{row.name}: {mean:.2f}"
+            ).set_gid("reference")
+    what = "Mean episode length" if length else "Mean reward"
+    better = "lower is better" if length else "higher is better"
+    number = 7 if length else 8
+    figure.suptitle(f"Figure {number}: {what.lower()} of each HPO trial ({better})", fontsize=12)
+    axes.set_title(table.title, fontsize=10)
+    axes.set_ylabel(f"{what} per trial ({better})")
+    axes.set_xlabel("Algorithm × HPO method (one box per method; ◇ mean, — median)")
+    axes.grid(axis="y", alpha=0.3)
+    if table.references:
+        axes.legend(title="Reference policies (mean)", fontsize=8, title_fontsize=8, loc="best", framealpha=0.9)
+    return figure
+
+
+def _figure_name(metric: str, table: Table, index: int, tables: int) -> str:
+    base = FIGURE_FILES[metric]
+    if tables == 1:
+        return f"{base}.png"
+    slug = re.sub(r"[^A-Za-z0-9._-]+", "_", f"{table.scenario}-{table.budget}").strip("_")
+    return f"{base}-{slug}-{index + 1}.png"
+
+
+def build_report(
+    run_dir: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str] | None = None,
+    top: int | None = None,
+    warn: Callable[[str], None] | None = None,
+) -> Report:
+    """Read a run's case logs and write ``table3.md`` and the Figure 7/8 PNGs into ``out_dir``
+    (default ``RUN_DIR/report``). ``run_dir`` may also be the logs folder or one ``.mcap`` log. ``top`` is how many
+    cells per column are bold (default: 5 with 10 or more rows, else 1). Warnings go to ``warn`` and into
+    ``Report.warnings``. Raises ``ReportError`` (one-sentence message) for a missing path, no logs, or a bad log."""
+    warnings: list[str] = []
+
+    def note(message: str) -> None:
+        warnings.append(message)
+        if warn is not None:
+            warn(message)
+
+    root, files = resolve(run_dir)
+    groups = load_rows(files, note)
+    if not groups:
+        found = "only interrupted (.mcap.part) logs" if files else "no .mcap case logs"
+        raise ReportError(f"{Path(run_dir)} holds {found}, so there is nothing to report.")
+    tables = [make_table(key, rows, top) for key, rows in sorted(groups.items())]
+    target = Path(out_dir) if out_dir is not None else root / "report"
+    report = Report(root, target, [f for f in files if not f.name.endswith(PART_SUFFIX)], tables, warnings=warnings)
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        report.notes.append("The figures need matplotlib (pip install matplotlib); only the table was written.")
+    else:
+        for index, table in enumerate(tables):
+            if not table.learners:
+                continue
+            for metric in FIGURE_FILES:
+                path = target / _figure_name(metric, table, index, len(tables))
+                save_figure_atomically(build_figure(table, metric), path)
+                report.figures[(index, metric)] = path
+                report.files.append(path)
+    report.files.insert(0, write_text_atomically(target / "table3.md", render_markdown(report)))
+    return report

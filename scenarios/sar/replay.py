@@ -1,0 +1,392 @@
+"""Step-by-step replays of SAR episodes as Foxglove messages, for the case log (``ScenarioSpec.replay`` of sar-v0).
+
+``record_replay`` plays seeded episodes side by side on the batched face, driven exactly as
+``pytest_marl.evaluation.evaluate`` drives it, so the replay shows the episodes that were scored. Each episode ``e``
+gets a ``foxglove.Grid`` of what has been seen (``/replay/episode_<e>/grid``), a ``foxglove.SceneUpdate`` with the
+agents, their footprints, the targets and a status line (``/replay/episode_<e>/scene``), and a plain JSON
+``pytest_marl.ReplayStep`` (``/replay/episode_<e>/step``) for tests and Python readers. Frame t is at
+``start_ns + t * FRAME_NS``.
+"""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import torch
+
+from pytest_marl.api import Policy, Scenario
+from pytest_marl.evaluation import MAX_STEPS
+
+from .params import footprint_offsets
+
+FRAME_NS = 500_000_000
+"""Two frames per second: frame t of every episode is logged at ``start_ns + t * FRAME_NS``."""
+
+NEVER_SEEN, SEEN_BY_LR, SEEN_BY_HR, IN_VIEW = 0, 1, 2, 3
+"""Values of the grid's ``coverage`` field: never seen, swept by a UAV_LR, looked at by a UAV_HR, in a current
+footprint. A cell a UAV_HR has looked at shows 2 even when a UAV_LR swept it too."""
+
+UINT8 = 1  # foxglove.NumericType
+LINE_LOOP = 1  # foxglove.LineType
+LR_COLOR = {"r": 0.2, "g": 0.45, "b": 1.0, "a": 1.0}
+HR_COLOR = {"r": 1.0, "g": 0.55, "b": 0.1, "a": 1.0}
+UNVERIFIED_COLOR = {"r": 0.9, "g": 0.1, "b": 0.1, "a": 1.0}
+VERIFIED_COLOR = {"r": 0.1, "g": 0.8, "b": 0.2, "a": 1.0}
+TEXT_COLOR = {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}
+IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+FOREVER = {"sec": 0, "nsec": 0}  # a zero lifetime: shown until the entity is replaced
+
+# --------------------------------------------------------------------------------------------- JSON schemas
+
+_NUMBER, _INTEGER, _STRING, _BOOLEAN = ({"type": t} for t in ("number", "integer", "string", "boolean"))
+_TIME = {"type": "object", "properties": {"sec": _INTEGER, "nsec": _INTEGER}}
+_VECTOR2 = {"type": "object", "properties": {"x": _NUMBER, "y": _NUMBER}}
+_VECTOR3 = {"type": "object", "properties": {"x": _NUMBER, "y": _NUMBER, "z": _NUMBER}}
+_QUATERNION = {"type": "object", "properties": {"x": _NUMBER, "y": _NUMBER, "z": _NUMBER, "w": _NUMBER}}
+_POSE = {"type": "object", "properties": {"position": _VECTOR3, "orientation": _QUATERNION}}
+_COLOR = {"type": "object", "properties": {"r": _NUMBER, "g": _NUMBER, "b": _NUMBER, "a": _NUMBER}}
+
+
+def _array(**properties: Any) -> dict[str, Any]:
+    return {"type": "array", "items": {"type": "object", "properties": properties}}
+
+
+GRID_SCHEMA: dict[str, Any] = {
+    "title": "foxglove.Grid",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIME,
+        "frame_id": _STRING,
+        "pose": _POSE,
+        "column_count": _INTEGER,
+        "cell_size": _VECTOR2,
+        "row_stride": _INTEGER,
+        "cell_stride": _INTEGER,
+        "fields": _array(name=_STRING, offset=_INTEGER, type=_INTEGER),
+        "data": {"type": "string", "contentEncoding": "base64"},
+    },
+}
+"""foxglove.Grid (https://docs.foxglove.dev/docs/visualization/message-schemas/grid), compacted."""
+
+_SHAPE = {"pose": _POSE, "size": _VECTOR3, "color": _COLOR}
+SCENE_SCHEMA: dict[str, Any] = {
+    "title": "foxglove.SceneUpdate",
+    "type": "object",
+    "properties": {
+        "deletions": _array(timestamp=_TIME, type=_INTEGER, id=_STRING),
+        "entities": _array(
+            timestamp=_TIME,
+            frame_id=_STRING,
+            id=_STRING,
+            lifetime=_TIME,
+            frame_locked=_BOOLEAN,
+            metadata=_array(key=_STRING, value=_STRING),
+            arrows=_array(
+                pose=_POSE,
+                shaft_length=_NUMBER,
+                shaft_diameter=_NUMBER,
+                head_length=_NUMBER,
+                head_diameter=_NUMBER,
+                color=_COLOR,
+            ),
+            cubes=_array(**_SHAPE),
+            spheres=_array(**_SHAPE),
+            cylinders=_array(**_SHAPE, bottom_scale=_NUMBER, top_scale=_NUMBER),
+            lines=_array(
+                type=_INTEGER,
+                pose=_POSE,
+                thickness=_NUMBER,
+                scale_invariant=_BOOLEAN,
+                points={"type": "array", "items": _VECTOR3},
+                color=_COLOR,
+                colors={"type": "array", "items": _COLOR},
+                indices={"type": "array", "items": _INTEGER},
+            ),
+            triangles=_array(
+                pose=_POSE,
+                points={"type": "array", "items": _VECTOR3},
+                color=_COLOR,
+                colors={"type": "array", "items": _COLOR},
+                indices={"type": "array", "items": _INTEGER},
+            ),
+            texts=_array(
+                pose=_POSE, billboard=_BOOLEAN, font_size=_NUMBER, scale_invariant=_BOOLEAN, color=_COLOR, text=_STRING
+            ),
+            models=_array(
+                pose=_POSE,
+                scale=_VECTOR3,
+                color=_COLOR,
+                override_color=_BOOLEAN,
+                url=_STRING,
+                media_type=_STRING,
+                data={"type": "string", "contentEncoding": "base64"},
+            ),
+        ),
+    },
+}
+"""foxglove.SceneUpdate (https://docs.foxglove.dev/docs/visualization/message-schemas/scene-update), compacted."""
+
+_CELL = {"type": "array", "items": _INTEGER, "minItems": 2, "maxItems": 2}
+STEP_SCHEMA: dict[str, Any] = {
+    "title": "pytest_marl.ReplayStep",
+    "type": "object",
+    "properties": {
+        "episode": _INTEGER,
+        "step": _INTEGER,
+        "positions": {"type": "object", "additionalProperties": _CELL},
+        "targets": {"type": "array", "items": _CELL},
+        "verified": {"type": "array", "items": _BOOLEAN},
+        "reward": _NUMBER,
+        "total_reward": _NUMBER,
+        "done": _BOOLEAN,
+        "found": _BOOLEAN,
+    },
+}
+"""One frame as plain JSON: (x, y) per agent name and per target after step ``step``, the team reward of that step
+and the episode's reward so far; ``found`` is True once every target is verified."""
+
+# --------------------------------------------------------------------------------------------- messages
+
+
+def _stamp(time_ns: int) -> dict[str, int]:
+    return {"sec": time_ns // 1_000_000_000, "nsec": time_ns % 1_000_000_000}
+
+
+def _pose(x: float, y: float, z: float) -> dict[str, Any]:
+    return {"position": {"x": x, "y": y, "z": z}, "orientation": IDENTITY}
+
+
+def _entity(stamp: dict[str, int], entity_id: str, **primitives: list[dict[str, Any]]) -> dict[str, Any]:
+    entity: dict[str, Any] = {
+        "timestamp": stamp,
+        "frame_id": "map",
+        "id": entity_id,
+        "lifetime": FOREVER,
+        "frame_locked": False,
+        "metadata": [],
+    }
+    for kind in ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models"):
+        entity[kind] = primitives.get(kind, [])
+    return entity
+
+
+def _grid(stamp: dict[str, int], width: int, coverage: bytes) -> dict[str, Any]:
+    return {
+        "timestamp": stamp,
+        "frame_id": "map",
+        "pose": _pose(0.0, 0.0, 0.0),
+        "column_count": width,
+        "cell_size": {"x": 1.0, "y": 1.0},
+        "row_stride": width,
+        "cell_stride": 1,
+        "fields": [{"name": "coverage", "offset": 0, "type": UINT8}],
+        "data": base64.b64encode(coverage).decode("ascii"),
+    }
+
+
+# --------------------------------------------------------------------------------------------- the replay
+
+
+def record_replay(
+    scenario: Scenario,
+    policy: Policy,
+    episodes: int,
+    seed: int,
+    write: Callable[[str, Mapping[str, Any], int, Mapping[str, Any]], None],
+    start_ns: int,
+) -> int:
+    """Play ``episodes`` seeded episodes with ``policy`` and ``write`` them frame by frame; returns the frames written.
+
+    The env is built, seeded and driven as ``evaluate(policy, scenario, episodes, seed)`` does (one env per episode,
+    all side by side), so lengths and rewards are the evaluation's. Frame t (t = 1 .. length) shows the state after
+    step t; an episode with length L has L frames, the last one its final state.
+    """
+    if episodes < 1:
+        raise ValueError(f"replay episodes must be >= 1 (got {episodes})")
+    env = scenario.make_batched_env(num_envs=episodes, device="cpu")
+    env.set_seed(seed)
+    core, params = env.core, env.params
+    groups = [key for key in env.full_action_spec.keys() if isinstance(key, str)]
+    reward_keys = list(env.reward_keys)
+    names = [name for group in ("lr", "hr") for name in env.group_map[group]]
+    width, height, n_lr, n_agents = params.grid_width, params.grid_height, params.n_lr, params.n_agents
+
+    # Footprint rectangles (inclusive offsets) per agent, for the coverage map and the outlines.
+    offsets = [footprint_offsets(params.footprint_of(a)) for a in range(n_agents)]
+    low = torch.tensor([[o[0], o[2]] for o in offsets]).view(1, n_agents, 2)
+    high = torch.tensor([[o[1], o[3]] for o in offsets]).view(1, n_agents, 2)
+    xs = torch.arange(width).view(1, 1, 1, width)
+    ys = torch.arange(height).view(1, 1, height, 1)
+
+    def views(positions: torch.Tensor) -> torch.Tensor:
+        """(N, n_agents, H, W) bool: the cells each agent sees now."""
+        lo = (positions + low).view(episodes, n_agents, 2, 1, 1)
+        hi = (positions + high).view(episodes, n_agents, 2, 1, 1)
+        return (xs >= lo[:, :, 0]) & (xs <= hi[:, :, 0]) & (ys >= lo[:, :, 1]) & (ys <= hi[:, :, 1])
+
+    td = env.reset()
+    policy.reset(episodes)
+    start_views = views(core.positions())
+    seen_lr = start_views[:, :n_lr].any(1)
+    seen_hr = start_views[:, n_lr:].any(1)
+    totals = [0.0] * episodes
+    active = torch.ones(episodes, dtype=torch.bool)
+    frames = 0
+    with torch.no_grad():
+        for _ in range(MAX_STEPS):
+            actions = policy.act({g: td.get((g, "observation")) for g in groups})
+            for g in groups:
+                td.set((g, "action"), actions[g])
+            td = env.step(td).get("next")
+            if scenario.spec.team_reward:
+                step_reward = td.get(reward_keys[0]).reshape(episodes, -1)[:, 0]
+            else:
+                step_reward = sum(td.get(k).reshape(episodes, -1).sum(1) for k in reward_keys)
+            done = td.get("done").reshape(episodes)
+
+            positions = core.positions()
+            now = views(positions)
+            seen_lr |= now[:, :n_lr].any(1)
+            seen_hr |= now[:, n_lr:].any(1)
+            coverage = torch.full((episodes, height, width), NEVER_SEEN, dtype=torch.uint8)
+            coverage[seen_lr] = SEEN_BY_LR
+            coverage[seen_hr] = SEEN_BY_HR
+            coverage[now.any(1)] = IN_VIEW
+            frame = _Frame(
+                t=core.t.tolist(),
+                positions=positions.tolist(),
+                targets=core.target_positions().tolist(),
+                verified=core.verified().tolist(),
+                rewards=step_reward.double().tolist(),
+                done=done.tolist(),
+                found=core.terminated.tolist(),
+            )
+            for e in active.nonzero().squeeze(1).tolist():
+                totals[e] += frame.rewards[e]
+                t = frame.t[e]
+                time_ns = start_ns + t * FRAME_NS
+                stamp = _stamp(time_ns)
+                topic = f"/replay/episode_{e}"
+                write(f"{topic}/grid", _grid(stamp, width, bytes(coverage[e].view(-1).tolist())), time_ns, GRID_SCHEMA)
+                write(
+                    f"{topic}/scene", _scene(params, names, offsets, frame, e, totals[e], stamp), time_ns, SCENE_SCHEMA
+                )
+                write(
+                    f"{topic}/step",
+                    {
+                        "episode": e,
+                        "step": t,
+                        "positions": dict(zip(names, frame.positions[e])),
+                        "targets": frame.targets[e],
+                        "verified": frame.verified[e],
+                        "reward": frame.rewards[e],
+                        "total_reward": totals[e],
+                        "done": frame.done[e],
+                        "found": frame.found[e],
+                    },
+                    time_ns,
+                    STEP_SCHEMA,
+                )
+                frames += 1
+            active &= ~done
+            if not active.any():
+                break
+        else:
+            raise RuntimeError(f"scenario {scenario.id!r} did not end its episodes within {MAX_STEPS} steps")
+    return frames
+
+
+@dataclasses.dataclass(frozen=True)
+class _Frame:
+    """One step of every env as Python lists (converted once per step, then read per env)."""
+
+    t: list[int]
+    positions: list[list[list[int]]]
+    targets: list[list[list[int]]]
+    verified: list[list[bool]]
+    rewards: list[float]
+    done: list[bool]
+    found: list[bool]
+
+
+def _scene(
+    params: Any,
+    names: list[str],
+    offsets: list[tuple[int, int, int, int]],
+    frame: _Frame,
+    e: int,
+    total: float,
+    stamp: dict[str, int],
+) -> dict[str, Any]:
+    """The agents (LR blue, flying above HR orange) with their footprints, the targets (red, green once verified)
+    and a status line."""
+    width, height = params.grid_width, params.grid_height
+    entities = []
+    for a, (name, (x, y)) in enumerate(zip(names, frame.positions[e])):
+        is_lr = a < params.n_lr
+        color = LR_COLOR if is_lr else HR_COLOR
+        z = 1.0 if is_lr else 0.5
+        dx_low, dx_high, dy_low, dy_high = offsets[a]
+        x0, x1 = max(0, x + dx_low), min(width, x + dx_high + 1)
+        y0, y1 = max(0, y + dy_low), min(height, y + dy_high + 1)
+        fill = {**color, "a": 0.25}
+        corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+        entity = _entity(
+            stamp,
+            name,
+            cubes=[
+                {"pose": _pose(x + 0.5, y + 0.5, z), "size": {"x": 0.6, "y": 0.6, "z": 0.3}, "color": color},
+                {
+                    "pose": _pose((x0 + x1) / 2, (y0 + y1) / 2, 0.03),
+                    "size": {"x": x1 - x0, "y": y1 - y0, "z": 0.02},
+                    "color": fill,
+                },
+            ],
+            lines=[
+                {
+                    "type": LINE_LOOP,
+                    "pose": _pose(0.0, 0.0, 0.05),
+                    "thickness": 0.06,
+                    "scale_invariant": False,
+                    "points": [{"x": float(cx), "y": float(cy), "z": 0.0} for cx, cy in corners],
+                    "color": color,
+                    "colors": [],
+                    "indices": [],
+                }
+            ],
+        )
+        entity["metadata"] = [{"key": "type", "value": "UAV_LR" if is_lr else "UAV_HR"}]
+        entities.append(entity)
+    for k, ((x, y), verified) in enumerate(zip(frame.targets[e], frame.verified[e])):
+        sphere = {
+            "pose": _pose(x + 0.5, y + 0.5, 0.3),
+            "size": {"x": 0.6, "y": 0.6, "z": 0.6},
+            "color": VERIFIED_COLOR if verified else UNVERIFIED_COLOR,
+        }
+        entity = _entity(stamp, f"target_{k}", spheres=[sphere])
+        entity["metadata"] = [{"key": "verified", "value": str(verified).lower()}]
+        entities.append(entity)
+    t, n_verified = frame.t[e], sum(frame.verified[e])
+    if frame.found[e]:
+        status = "found"
+    elif frame.done[e]:
+        status = "truncated"
+    else:
+        status = "searching"
+    text = (
+        f"episode {e}  step {t}/{params.episode_length}  reward {total:.2f}  "
+        f"{status} ({n_verified}/{params.n_targets} verified)"
+    )
+    label = {
+        "pose": _pose(width / 2, -1.0, 1.0),
+        "billboard": True,
+        "font_size": 16.0,
+        "scale_invariant": True,
+        "color": TEXT_COLOR,
+        "text": text,
+    }
+    entities.append(_entity(stamp, "status", texts=[label]))
+    return {"deletions": [], "entities": entities}
