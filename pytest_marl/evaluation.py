@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
 
 import torch
 
 from .api import Policy, Scenario
+from .stats import mean_and_se
 
 MAX_STEPS = 1_000_000
 """A guard against a scenario that never ends an episode."""
@@ -57,17 +57,6 @@ class EvaluationResult:
             "success_rate": success,
             "success_rate_se": math.sqrt(success * (1 - success) / n),
         }
-
-
-def mean_and_se(values: Sequence[float]) -> tuple[float, float]:
-    n = len(values)
-    if n == 0:
-        return float("nan"), float("nan")
-    mean = math.fsum(values) / n
-    if n == 1:
-        return mean, float("nan")
-    variance = math.fsum((v - mean) ** 2 for v in values) / (n - 1)
-    return mean, math.sqrt(variance / n)
 
 
 def evaluate(

@@ -26,6 +26,7 @@ def write_bytes_atomically(path: str | os.PathLike[str], data: bytes) -> Path:
             handle.write(data)
             handle.flush()
             os.fsync(handle.fileno())
+        os.chmod(temporary, 0o644)  # mkstemp creates 0600; results are meant to be shared and committed
         os.replace(temporary, target)
     except BaseException:
         os.unlink(temporary)

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from . import baselines
+from .stats import mean_and_se
 
 HIGHER_IS_BETTER = {"mean_episode_reward": True, "success_rate": True, "mean_episode_length": False}
 """Direction of each gated metric (a shorter episode means the target was found sooner)."""
@@ -59,8 +60,6 @@ def compare(
 ) -> Comparison:
     """Compare two samples of one metric; see the module docstring for the rule."""
     from scipy import stats  # imported when a case is compared, not when the suite starts
-
-    from .evaluation import mean_and_se
 
     if metric not in HIGHER_IS_BETTER:
         raise ValueError(f"unknown metric {metric!r}: the gate compares {', '.join(HIGHER_IS_BETTER)}")
@@ -201,7 +200,14 @@ def check_case(
         return BaselineCheck("mismatch", path, note=note, failures=[note] if strict else [])
     verdicts = {c.verdict for c in comparisons}
     status = "regressed" if "regressed" in verdicts else "improved" if "improved" in verdicts else "unchanged"
-    shown = [c for c in comparisons if c.verdict == status] if status != "unchanged" else comparisons[:1]
-    note = f"{status} vs {path.name} ({unit}s): " + "; ".join(c.message for c in shown)
+    if status == "unchanged":
+        values = ", ".join(
+            f"{c.metric} {c.current_mean:.4g} ± {c.current_se:.2g} "
+            f"(baseline {c.baseline_mean:.4g} ± {c.baseline_se:.2g})"
+            for c in comparisons
+        )
+        note = f"unchanged vs {path.name} ({unit}s): {values}; smallest p = {min(c.p_value for c in comparisons):.2g}"
+    else:
+        note = f"{status} vs {path.name} ({unit}s): " + "; ".join(c.message for c in comparisons if c.verdict == status)
     failures = [c.message for c in comparisons if c.fails]
     return BaselineCheck(status, path, comparisons, note, failures)

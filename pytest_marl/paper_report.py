@@ -9,17 +9,19 @@ Nothing here needs pytest or torch; matplotlib is imported only to draw the figu
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
 import re
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .files import write_bytes_atomically
 from .logs import PART_SUFFIX, read_log
+from .stats import mean_and_se
 
 LENGTH_COLUMN = "Mean Episode Length ± Standard Error"
 REWARD_COLUMN = "Mean Reward ± Standard Error"
@@ -32,18 +34,6 @@ TERMINAL_MARK = "*"
 
 class ReportError(Exception):
     """A run that cannot be reported on; its message is one sentence for the user."""
-
-
-def mean_and_se(values: Sequence[float]) -> tuple[float, float]:
-    """Mean and standard error of the mean (sample std / sqrt(n)); NaN where undefined (no values, or one for SE)."""
-    n = len(values)
-    if n == 0:
-        return math.nan, math.nan
-    mean = math.fsum(values) / n
-    if n == 1:
-        return mean, math.nan
-    variance = math.fsum((v - mean) ** 2 for v in values) / (n - 1)
-    return mean, math.sqrt(variance / n)
 
 
 def row_name(algorithm: str, hpo: str | None, learns: bool) -> str:
@@ -257,10 +247,15 @@ def load_rows(files: Sequence[Path], warn: Callable[[str], None]) -> dict[tuple,
 def make_table(key: tuple, rows: list[Row], top: int | None) -> Table:
     scenario, budget, params = key
     rows = sorted(rows, key=Row.sort_key)
-    n_top = default_top(len(rows)) if top is None else top
+    # Marks rank the learners, as the paper's do; reference policies are context (a scripted sweep would
+    # otherwise take every mark). A table of reference policies alone ranks them.
+    ranked = [i for i, row in enumerate(rows) if row.learns] or list(range(len(rows)))
+    n_top = default_top(len(ranked)) if top is None else top
     table = Table(scenario, budget, json.loads(params), rows, n_top)
-    table.best_length = top_indices([row.length[0] for row in rows], n_top, lower_is_better=True)
-    table.best_reward = top_indices([row.reward[0] for row in rows], n_top, lower_is_better=False)
+    lengths = [rows[i].length[0] if i in ranked else math.nan for i in range(len(rows))]
+    rewards = [rows[i].reward[0] if i in ranked else math.nan for i in range(len(rows))]
+    table.best_length = top_indices(lengths, n_top, lower_is_better=True)
+    table.best_reward = top_indices(rewards, n_top, lower_is_better=False)
     return table
 
 
@@ -296,8 +291,8 @@ def _rule(table: Table) -> str:
     suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
     which, nth = (f"top {n}", f"the {n}{suffix}") if n != 1 else ("best", "it")
     return (
-        f"the {which} in each column (lowest length, highest reward, among all rows), and any value identical to "
-        f"{nth} at 2 decimals"
+        f"the {which} in each column (lowest length, highest reward) among the learners, and any value identical "
+        f"to {nth} at 2 decimals"
     )
 
 
@@ -363,38 +358,14 @@ def render_markdown(report: Report) -> str:
     return "\n".join(out).rstrip("\n") + "\n"
 
 
-def _temporary(target: Path) -> tuple[int, str]:
-    target.parent.mkdir(parents=True, exist_ok=True)
-    return tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-
-
 def write_text_atomically(path: Path, text: str) -> Path:
-    """Write to a temporary file beside ``path``, then rename it over ``path``."""
-    fd, temporary = _temporary(path)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        os.unlink(temporary)
-        raise
-    return path
+    return write_bytes_atomically(path, text.encode("utf-8"))
 
 
 def save_figure_atomically(figure: Any, path: Path, dpi: int = 120) -> Path:
-    fd, temporary = _temporary(path)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            figure.savefig(handle, format="png", dpi=dpi)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        os.unlink(temporary)
-        raise
-    return path
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=dpi)
+    return write_bytes_atomically(path, buffer.getvalue())
 
 
 def build_figure(table: Table, metric: str) -> Any:

@@ -26,10 +26,11 @@ from typing import Any
 import torch
 
 from .api import Algorithm, Policy, Scenario, TrainingRun
-from .evaluation import EvaluationResult, evaluate, mean_and_se
+from .evaluation import EvaluationResult, evaluate
 from .files import jsonable
 from .logs import CaseLogWriter
 from .spec import resolve
+from .stats import mean_and_se
 from .suite import Case, stable_seed
 
 with warnings.catch_warnings():

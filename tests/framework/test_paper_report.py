@@ -148,9 +148,10 @@ def test_table_values_order_and_bold(run_dir: Path) -> None:
     plain = {name: [cell.strip("*") for cell in cells] for name, cells in rows.items()}
     assert plain == {name: list(values) for name, values in EXPECTED.items()}
     bold = {(name, i) for name, cells in rows.items() for i, cell in enumerate(cells) if cell.startswith("**")}
-    # Lowest length: the reference sweep (50.00) beats every learner; highest reward: BASHA PPO (2.00).
-    assert bold == {("sweep (reference)", 0), ("BASHA PPO", 1)}
-    assert rows["sweep (reference)"][0] == "**50.00 ± 3.54**"
+    # Marks rank the learners: lowest length BASHA DQN (56.00; the reference sweep's 50.00 is context, not ranked),
+    # highest reward BASHA PPO (2.00).
+    assert bold == {("BASHA DQN", 0), ("BASHA PPO", 1)}
+    assert rows["sweep (reference)"][0] == "50.00 ± 3.54"
     assert "sar-v0" in text and "smoke" in text and "Bold" in text
 
 
@@ -171,7 +172,7 @@ def test_top_n_and_ties_at_two_decimals(run_dir: Path) -> None:
     assert top_indices([1.0], 0, lower_is_better=True) == set()
     table = build_report(run_dir, top=2).tables[0]
     names = [row.name for row in table.rows]
-    assert {names[i] for i in table.best_length} == {"sweep (reference)", "BASHA DQN"}
+    assert {names[i] for i in table.best_length} == {"BASHA DQN", "BASHA PPO"}
     assert {names[i] for i in table.best_reward} == {"BASHA PPO", "Random PPO"}
 
 
@@ -247,7 +248,7 @@ def test_cli_report(run_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert LENGTH_COLUMN in out and REWARD_COLUMN in out
     assert "**" not in out
     lines = {line.split("  ")[0]: line for line in out.splitlines()}
-    assert "50.00 ± 3.54*" in lines["sweep (reference)"]
+    assert "50.00 ± 3.54*" not in lines["sweep (reference)"] and "56.00 ± 2.58*" in lines["BASHA DQN"]
     assert "2.00 ± 0.58*" in lines["BASHA PPO"] and "70.00 ± 5.77 " in lines["BASHA PPO"]
     assert out.index("Random PPO") < out.index("reference policies") < out.index("sweep (reference)")
 

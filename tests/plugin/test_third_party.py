@@ -34,7 +34,8 @@ def test_runs_through_hpo_end_to_end(pytester: pytest.Pytester, installed: None)
 
 
 def table_rows(text: str) -> list[str]:
-    return [line for line in text.splitlines() if line.startswith("sar-v0-greedy_hr")]
+    """Rows of the results and trials tables (the baselines section's lines start with the case id and a colon)."""
+    return [line for line in text.splitlines() if line.startswith("sar-v0-greedy_hr") and ": " not in line[:30]]
 
 
 def test_hpo_results_do_not_depend_on_xdist(pytester: pytest.Pytester, installed: None) -> None:
