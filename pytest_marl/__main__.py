@@ -4,6 +4,8 @@ python -m pytest_marl salvage PATH.mcap.part [-o OUT.mcap]   recover an interrup
 python -m pytest_marl report RUN_DIR [-o OUT_DIR] [--top N]  the paper's Table 3 and Figures 7-8 from a run's logs
                                                              (RUN_DIR, its logs/ folder or one .mcap; default
                                                              OUT_DIR: RUN_DIR/report)
+python -m pytest_marl baselines RUN_DIR [--to DIR]           make the run's finished case logs the stored baselines
+                                                             (default DIR: ./baselines), e.g. from a CI artifact
 """
 
 from __future__ import annotations
@@ -31,6 +33,9 @@ def main(argv: list[str] | None = None) -> int:
     report.add_argument(
         "--top", type=_count, default=None, help="bold the top N per column (default: 5 with 10+ rows, else 1)"
     )
+    promote = commands.add_parser("baselines", help="write baselines from a run's finished case logs")
+    promote.add_argument("run_dir", help="a run folder, its logs/ folder, or one .mcap case log")
+    promote.add_argument("--to", default="baselines", help="the baselines folder (default: ./baselines)")
     args = parser.parse_args(argv)
     if args.command == "salvage":
         from .logs import salvage as recover
@@ -61,7 +66,36 @@ def main(argv: list[str] | None = None) -> int:
         print()
         for path in result.files:
             print(f"wrote {path}")
+    elif args.command == "baselines":
+        return _promote(args.run_dir, args.to)
     return 0
+
+
+def _promote(run_dir: str, root: str) -> int:
+    from pathlib import Path
+
+    from . import baselines
+    from .logs import read_log
+
+    path = Path(run_dir)
+    files = (
+        [path]
+        if path.suffix == ".mcap"
+        else sorted((path / "logs" if (path / "logs").is_dir() else path).glob("*.mcap"))
+    )
+    if not files:
+        print(f"error: no finished case logs (*.mcap) in {path}", file=sys.stderr)
+        return 1
+    failed = 0
+    for file in files:
+        try:
+            written = baselines.save(baselines.from_log(read_log(file)), root)
+        except (OSError, ValueError, KeyError) as exc:
+            print(f"skipped {file}: {exc}", file=sys.stderr)
+            failed += 1
+            continue
+        print(f"wrote {written}")
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

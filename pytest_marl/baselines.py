@@ -50,6 +50,52 @@ class Baseline:
         return self.samples[SAMPLE_KEYS[metric]]
 
 
+def from_log(log: Any) -> Baseline:
+    """The baseline a finished case log stands for (``pytest_marl.logs.CaseLog``): what ``--marl-save-baselines``
+    writes, and what ``python -m pytest_marl baselines RUN_DIR`` promotes from a run's logs (a CI artifact, say)."""
+    info = log.info()
+    summaries = log.topic("/case/summary")
+    if log.status != "complete" or not summaries or summaries[-1].get("verdict") == "error" or "case" not in info:
+        raise ValueError(
+            f"{log.path} is not the log of a finished case (status {log.status!r}); only a complete run's log "
+            "can become a baseline"
+        )
+    summary = summaries[-1]
+    if info.get("learns"):
+        unit, units = "trial", [trial["summary"] for trial in log.topic("/hpo/trial")]
+        samples = {
+            "rewards": [u["mean_episode_reward"] for u in units],
+            "lengths": [u["mean_episode_length"] for u in units],
+            "successes": [u["success_rate"] for u in units],
+        }
+    else:
+        unit, episodes = "episode", log.topic("/evaluation/episode")
+        samples = {
+            "rewards": [e["reward"] for e in episodes],
+            "lengths": [e["length"] for e in episodes],
+            "successes": [int(e["found"]) for e in episodes],
+        }
+    scalars = {
+        key: value
+        for key, value in summary.items()
+        if key.startswith(("mean_", "success_", "trials", "episodes", "best_trial"))
+        and isinstance(value, (int, float))
+        and not isinstance(value, bool)
+    }
+    return Baseline(
+        case=info["case"],
+        scenario=info["scenario"],
+        algorithm=info["algorithm"],
+        hpo=info["hpo"],
+        budget=info["budget"],
+        samples=samples,
+        summary=scalars,
+        provenance={**log.info("provenance"), "log": log.path.name},
+        unit=unit,
+        scenario_params=info.get("scenario_params", {}),
+    )
+
+
 def baseline_path(root: str | Path, case_id: str, budget: str) -> Path:
     """``baselines/sar-v0-sweep@smoke.json``: the scenario's version is part of the case id."""
     return Path(root) / f"{case_id}@{budget}.json"

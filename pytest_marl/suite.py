@@ -159,6 +159,11 @@ class MarlCase(pytest.Item):
                 ]
                 check = state.check_baseline(case, outcome)
             except Exception as exc:
+                if _interrupted_by_ctrl_c(exc):
+                    # Optuna 5.1 turns a Ctrl-C that lands while it stores a trial into an UnboundLocalError of
+                    # its own; give pytest back the interruption, so the session stops and the log says so.
+                    log.write("/case/summary", {"case": case.id, "verdict": "interrupted"})
+                    raise KeyboardInterrupt from exc
                 log.write(
                     "/case/summary", {"case": case.id, "verdict": "error", "error": f"{type(exc).__name__}: {exc}"}
                 )
@@ -178,6 +183,11 @@ class MarlCase(pytest.Item):
             }
             failures = misses + check.failures
             log.write("/case/summary", {**row, "verdict": "failed" if failures else "passed", "failures": failures})
+        if check.status == "saved":
+            from . import baselines
+            from .logs import read_log
+
+            baselines.save(baselines.from_log(read_log(log_path)), state.baselines_dir())
         self.user_properties.append((RESULT_KEY, row))
         if failures:
             raise CaseFailed(failures)
@@ -189,6 +199,17 @@ class MarlCase(pytest.Item):
 
     def reportinfo(self) -> tuple[Any, int, str]:
         return self.path, 0, f"marl case {self.case.id}"
+
+
+def _interrupted_by_ctrl_c(error: BaseException | None) -> bool:
+    """True when a KeyboardInterrupt is somewhere in the chain of exceptions that led to ``error``."""
+    seen = set()
+    while error is not None and id(error) not in seen:
+        if isinstance(error, KeyboardInterrupt):
+            return True
+        seen.add(id(error))
+        error = error.__cause__ or error.__context__
+    return False
 
 
 def case_samples(case: Case, outcome: Any) -> tuple[str, dict[str, list[float]]]:
@@ -330,21 +351,8 @@ class MarlSession:
         unit, samples = case_samples(case, outcome)
         root = self.baselines_dir()
         if self.config.getoption(plugin.SAVE_BASELINES_OPTION):
-            from .files import jsonable
-
-            baseline = baselines.Baseline(
-                case=case.id,
-                scenario=case.scenario.id,
-                algorithm=case.algorithm.name,
-                hpo=case.hpo,
-                budget=case.budget.name,
-                samples=samples,
-                summary=jsonable({k: v for k, v in outcome.summary.items() if not isinstance(v, (dict, list))}),
-                provenance=baselines.provenance(case.seed, self.config.rootpath),
-                unit=unit,
-                scenario_params=jsonable(dict(case.scenario.params)),
-            )
-            path = baselines.save(baseline, root)
+            # Written from the finished log by ``runtest`` once the log is closed: the log is the one source.
+            path = baselines.baseline_path(root, case.id, case.budget.name)
             return gate.BaselineCheck("saved", path, note=f"baseline written to {path}")
         alpha, effects = self.gate_settings
         return gate.check_case(

@@ -65,3 +65,54 @@ def test_mismatches_are_reported_never_compared() -> None:
         "baseline of sar-v0-sweep was recorded on scenario sar-v0, not sar-v1"
     )
     assert "recorded at budget 'smoke', not 'paper'" in mismatch(baseline, "sar-v0-sweep", "sar-v0", "paper")
+
+
+def _case_log(path: Path, learns: bool, status_summary: str = "passed"):
+    from pytest_marl.logs import CaseLogWriter
+
+    info = {
+        "case": "sar-v0-x-basha" if learns else "sar-v0-x",
+        "scenario": "sar-v0",
+        "scenario_params": {"grid_width": 8},
+        "algorithm": "x",
+        "hpo": "basha" if learns else None,
+        "learns": learns,
+        "budget": "smoke",
+    }
+    with CaseLogWriter(path, metadata={"case": info, "provenance": provenance(seed=3)}) as log:
+        for number, reward in enumerate([1.5, 2.5, 0.5]):
+            summary = {"mean_episode_reward": reward, "mean_episode_length": 70 - reward, "success_rate": reward / 10}
+            log.write("/hpo/trial", {"number": number, "summary": summary})
+        for episode, (length, reward) in enumerate([(70, 0.0), (20, 50.0)]):
+            log.write(
+                "/evaluation/episode", {"episode": episode, "length": length, "reward": reward, "found": length < 70}
+            )
+        log.write("/case/summary", {"verdict": status_summary, "mean_episode_reward": 25.0, "misses": []})
+    return path
+
+
+def test_a_finished_log_becomes_a_baseline_of_the_right_unit(tmp_path: Path) -> None:
+    from pytest_marl.baselines import from_log
+    from pytest_marl.logs import read_log
+
+    learner = from_log(read_log(_case_log(tmp_path / "l.mcap", learns=True)))
+    assert learner.unit == "trial" and learner.case == "sar-v0-x-basha" and learner.hpo == "basha"
+    assert learner.samples == {
+        "rewards": [1.5, 2.5, 0.5],
+        "lengths": [68.5, 67.5, 69.5],
+        "successes": [0.15, 0.25, 0.05],
+    }
+    assert learner.scenario_params == {"grid_width": 8} and learner.provenance["seed"] == 3
+    assert learner.summary == {"mean_episode_reward": 25.0}
+    reference = from_log(read_log(_case_log(tmp_path / "r.mcap", learns=False)))
+    assert reference.unit == "episode" and reference.hpo is None
+    assert reference.samples == {"rewards": [0.0, 50.0], "lengths": [70, 20], "successes": [0, 1]}
+    assert load(save(reference, tmp_path / "b")) == reference
+
+
+def test_an_unfinished_log_is_refused(tmp_path: Path) -> None:
+    from pytest_marl.baselines import from_log
+    from pytest_marl.logs import read_log
+
+    with pytest.raises(ValueError, match="is not the log of a finished case"):
+        from_log(read_log(_case_log(tmp_path / "e.mcap", learns=False, status_summary="error")))

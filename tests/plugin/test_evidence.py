@@ -292,7 +292,7 @@ def test_ctrl_c_leaves_a_complete_log_marked_interrupted(pytester: pytest.Pytest
     final = part.with_name("sar-v0-slow-random.mcap")
     assert final.exists() and not part.exists()
     log = read_log(final)
-    assert log.status == "interrupted"
+    assert log.status == "interrupted", log.topic("/case/summary")
     assert 2 <= len(log.topic("/hpo/trial")) < 4
     assert log.info()["case"] == "sar-v0-slow-random"
 
@@ -323,3 +323,16 @@ def test_a_killed_worker_leaves_a_part_file_that_salvage_recovers(pytester: pyte
     assert recovered.status == "salvaged"
     assert len(recovered.topic("/hpo/trial")) >= 2
     assert recovered.info()["case"] == "sar-v0-slow-random"
+
+
+def test_a_runs_logs_can_be_promoted_to_baselines(pytester: pytest.Pytester, capsys) -> None:
+    from pytest_marl.__main__ import main
+
+    args = ["--marl-suite", "--marl-algorithms", "sweep", "--marl-eval-episodes", "20", "--marl-log-dir", "ci-logs"]
+    pytester.runpytest(*args).assert_outcomes(passed=1)
+    assert main(["baselines", str(pytester.path / "ci-logs"), "--to", str(pytester.path / "baselines")]) == 0
+    assert f"wrote {pytester.path / 'baselines' / 'sar-v0-sweep@smoke.json'}" in capsys.readouterr().out
+    again = pytester.runpytest(*args, "--marl-strict-baselines")
+    again.assert_outcomes(passed=1)
+    again.stdout.fnmatch_lines(["sar-v0-sweep: unchanged vs sar-v0-sweep@smoke.json (episodes): *"])
+    assert main(["baselines", str(pytester.path / "nowhere")]) == 1
