@@ -13,10 +13,13 @@ from pytest_marl.api import Scenario, TrainingRun
 class RandomPolicy:
     def __init__(self, action_counts: Mapping[str, int], seed: int) -> None:
         self.action_counts = dict(action_counts)
+        self.seed = seed
         self.generator = torch.Generator().manual_seed(seed)
 
     def reset(self, num_envs: int) -> None:
-        pass
+        # Every evaluation replays the same action stream, whatever ran before it: an evaluation is reproduced by
+        # its own seed alone (a robustness variation re-run with --marl-variation, say).
+        self.generator.manual_seed(self.seed)
 
     def act(self, observations: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         return {

@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-KNOWN_KEYS = {"thresholds", "gate"}
+KNOWN_KEYS = {"thresholds", "gate", "robustness"}
 
 
 def project_settings(config: pytest.Config) -> dict[str, Any]:

@@ -27,6 +27,8 @@ REPLAY_OPTION = "--marl-replay-episodes"
 BASELINES_OPTION = "--marl-baselines"
 SAVE_BASELINES_OPTION = "--marl-save-baselines"
 STRICT_BASELINES_OPTION = "--marl-strict-baselines"
+VARIATIONS_OPTION = "--marl-variations"
+VARIATION_OPTION = "--marl-variation"
 
 SESSION_PLUGIN_NAME = "marl-session"
 
@@ -135,6 +137,21 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         action="store_true",
         default=False,
         help="fail a case that has no baseline, or one recorded for another scenario version or budget (for CI).",
+    )
+    group.addoption(
+        VARIATIONS_OPTION,
+        type=int,
+        default=None,
+        metavar="K",
+        help="scenario variations per case with a [tool.pytest_marl.robustness] entry (default: the entry's; 0: none).",
+    )
+    group.addoption(
+        VARIATION_OPTION,
+        action="append",
+        default=[],
+        metavar="JSON",
+        help="evaluate the robustness of the selected cases on exactly this variation, e.g. "
+        "'{\"grid_width\": 15}' (repeatable): how a failing variation is reproduced.",
     )
     group.addoption(
         THREADS_OPTION,

@@ -64,6 +64,8 @@ class CaseOutcome:
     """Every final evaluation episode (pooled over re-training seeds for a learner)."""
     trials: list[Any] = dataclasses.field(default_factory=list)
     """``hpo.TrialRecord`` of every trial (learners only)."""
+    robustness: dict[str, Any] | None = None
+    """The policy on generated scenario variations (``pytest_marl.robustness``), when the case declares them."""
 
 
 def build(factory: Any, case: Case, scenario: Scenario, hyperparameters: dict, seed: int) -> Algorithm:
@@ -99,7 +101,7 @@ def run_case(
         result = evaluate(policy, scenario, case.eval_episodes, eval_seed, detail=True)
         _record_episodes(record, result, retrain=0, offset=0)
         _record_policy(log, case, scenario, policy, eval_seed, context.replay_episodes)
-        return CaseOutcome(result.summary(), result)
+        return CaseOutcome(result.summary(), result, robustness=_robustness(case, policy, record))
 
     budget = case.budget
     outcome = hpo.run_study(
@@ -143,7 +145,15 @@ def run_case(
         "best_trial": outcome.best.number,
         "best_hyperparameters": jsonable(outcome.best.hyperparameters),
     }
-    return CaseOutcome(summary, pooled, outcome.trials)
+    return CaseOutcome(summary, pooled, outcome.trials, _robustness(case, first_policy, record))
+
+
+def _robustness(case: Case, policy: Policy | None, record: Callable[[str, dict[str, Any]], None]) -> Any:
+    if case.robustness is None or policy is None:
+        return None
+    from .robustness import evaluate_variations
+
+    return evaluate_variations(case.scenario, policy, case.robustness, case.seed, case.id, record)
 
 
 def _record_episodes(

@@ -81,6 +81,9 @@ class ScenarioSpec:
     """``"module:attr"`` of a callable ``(scenario, policy, episodes, seed, write, start_ns) -> int`` that plays
     ``episodes`` episodes and writes them step by step as Foxglove messages (``write(topic, message, time_ns,
     schema)``) into the case log; returns the number of steps written. None: no step-by-step replay."""
+    strategies: str | None = None
+    """``"module:attr"`` of a ``pytest_marl.strategies.ScenarioStrategies``: Hypothesis strategies of valid parameter
+    sets (conformance checks) and named variation families (robustness checks). None: only the defaults are checked."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, str) or not SCENARIO_ID.match(self.id):
@@ -91,8 +94,9 @@ class ScenarioSpec:
         _check_reference("parallel_env", self.parallel_env, self.id)
         if self.batched_env is not None:
             _check_reference("batched_env", self.batched_env, self.id)
-        if self.replay is not None:
-            _check_reference("replay", self.replay, self.id)
+        for name in ("replay", "strategies"):
+            if getattr(self, name) is not None:
+                _check_reference(name, getattr(self, name), self.id)
         object.__setattr__(self, "tags", tuple(self.tags))
         object.__setattr__(self, "params", dict(self.params))
         object.__setattr__(self, "thresholds", dict(self.thresholds))

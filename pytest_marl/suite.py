@@ -105,6 +105,8 @@ class Case:
     eval_episodes: int
     seed: int
     thresholds: tuple[Threshold, ...]
+    robustness: Any = None
+    """A ``robustness.RobustnessPlan`` when ``[tool.pytest_marl.robustness]`` declares variations for this case."""
 
     @property
     def id(self) -> str:
@@ -157,6 +159,7 @@ class MarlCase(pytest.Item):
                     for metric in GATED
                     if not math.isfinite(result[metric])
                 ]
+                misses += (outcome.robustness or {}).get("failures", [])
                 check = state.check_baseline(case, outcome)
             except Exception as exc:
                 if _interrupted_by_ctrl_c(exc):
@@ -178,6 +181,7 @@ class MarlCase(pytest.Item):
                 "thresholds": [str(t) for t in case.thresholds],
                 "misses": misses,
                 "baseline": check.row(),
+                "robustness": outcome.robustness,
                 "log": str(log_path),
                 **result,
             }
@@ -199,6 +203,44 @@ class MarlCase(pytest.Item):
 
     def reportinfo(self) -> tuple[Any, int, str]:
         return self.path, 0, f"marl case {self.case.id}"
+
+
+def _variation_json(text: str) -> dict[str, Any]:
+    import json
+
+    try:
+        value = json.loads(text)
+    except ValueError as exc:
+        raise pytest.UsageError(
+            f"{plugin.VARIATION_OPTION} {text!r} is not JSON ({exc}); give an object of scenario parameters, "
+            "for example '{\"grid_width\": 15}'"
+        ) from None
+    if not isinstance(value, dict):
+        raise pytest.UsageError(f"{plugin.VARIATION_OPTION} must be a JSON object of scenario parameters, not {text!r}")
+    return value
+
+
+def _robustness_plan(
+    case_id: str, budget: str, settings: Any, count: int | None, explicit: list, scenario: ScenarioSpec
+) -> Any:
+    if not settings and not explicit:
+        return None  # nothing declared: robustness.py (and Hypothesis) stay unimported
+    from .robustness import resolve_plan
+    from .strategies import strategies_of
+
+    if explicit and not settings:
+        settings = {"*": {"vary": ["explicit"]}}
+    plan = resolve_plan(case_id, budget, settings, count, explicit)
+    if plan is not None and not plan.explicit:
+        found = strategies_of(scenario)
+        known = sorted(found.variations) if found is not None else []
+        unknown = [family for family in plan.families if family not in known]
+        if unknown:
+            raise ValueError(
+                f"{plan.source}: scenario {scenario.id} has no variation famil{'ies' if len(unknown) > 1 else 'y'} "
+                f"{', '.join(map(repr, unknown))}; it has: {', '.join(known) or 'none (its spec names no strategies)'}"
+            )
+    return plan
 
 
 def _interrupted_by_ctrl_c(error: BaseException | None) -> bool:
@@ -413,7 +455,13 @@ class MarlSession:
         episodes = config.getoption(plugin.EPISODES_OPTION) or budget.eval_episodes
         if episodes < 1:
             raise pytest.UsageError(f"{plugin.EPISODES_OPTION} must be >= 1 (got {episodes})")
-        overrides = project_settings(config).get("thresholds", {})
+        settings = project_settings(config)
+        overrides = settings.get("thresholds", {})
+        robustness_settings = settings.get("robustness", {})
+        explicit = [_variation_json(text) for text in config.getoption(plugin.VARIATION_OPTION)]
+        count = config.getoption(plugin.VARIATIONS_OPTION)
+        if count is not None and count < 0:
+            raise pytest.UsageError(f"{plugin.VARIATIONS_OPTION} must be >= 0 (got {count})")
         base_seed = config.getoption(plugin.SEED_OPTION)
         cases, skips = [], {}
         for scenario_id in scenarios:
@@ -425,11 +473,11 @@ class MarlSession:
                     try:
                         defaults = scenario.thresholds if budget.gate_learners or not algorithm.learns else {}
                         thresholds = resolve_thresholds(cid, defaults, scenario_id, overrides, budget.name)
+                        plan = _robustness_plan(cid, budget.name, robustness_settings, count, explicit, scenario)
                     except ValueError as exc:
                         raise pytest.UsageError(str(exc)) from None
-                    cases.append(
-                        Case(scenario, algorithm, hpo, budget, episodes, stable_seed(base_seed, cid), tuple(thresholds))
-                    )
+                    seed = stable_seed(base_seed, cid)
+                    cases.append(Case(scenario, algorithm, hpo, budget, episodes, seed, tuple(thresholds), plan))
                     reason = algorithm.skip_reason(scenario)
                     if reason:
                         skips[cid] = reason
@@ -485,6 +533,13 @@ class MarlSession:
                 terminalreporter.write_line(
                     f"wrote {saved} baseline(s): review them with `git diff {self.baselines_dir()}` and commit them"
                 )
+        robust = {row["case"]: row["robustness"] for row in self.rows.values() if row.get("robustness")}
+        if robust:
+            from .robustness import summary_line
+
+            terminalreporter.write_sep("-", "robustness: the evaluated policy on generated scenario variations")
+            for case_id, robustness in sorted(robust.items()):
+                terminalreporter.write_line(f"{case_id}: {summary_line(robustness)}")
         if self.rows:
             log_dir = self.log_dir()
             terminalreporter.write_line(f"case logs (MCAP): {log_dir}")

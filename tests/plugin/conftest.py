@@ -8,9 +8,8 @@ import pytest_marl_algorithms.random_policy
 import pytest_marl_algorithms.sweep  # noqa: F401
 import pytest_marl_scenarios.sar.parallel_env
 import pytest_marl_scenarios.sar.replay
+import pytest_marl_scenarios.sar.strategies
 import pytest_marl_scenarios.sar.torchrl_env  # noqa: F401
 import scipy.stats  # noqa: F401
 import torch  # noqa: F401
 import torchrl.envs  # noqa: F401
-
-import pytest_marl.runner  # noqa: F401
