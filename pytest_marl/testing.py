@@ -95,9 +95,8 @@ class _Subject:
 
     def fail(self, detail: str) -> AssertionError:
         params = repr(self.scenario.params) if self.scenario.params else "{} (its defaults)"
-        return AssertionError(
-            f"{self.check} failed for scenario {self.scenario.id!r} with params {params} and seed {self.seed}: {detail}"
-        )
+        where = f"scenario {self.scenario.id!r} with params {params} and seed {self.seed}"
+        return AssertionError(f"{self.check} failed for {where}: {detail}.")
 
     @contextlib.contextmanager
     def guard(self, doing: str) -> Iterator[None]:
@@ -251,12 +250,12 @@ def check_parallel_api(scenario: Scenario | ScenarioSpec | str, seed: int = 0) -
     def check_step(step: _Step) -> None:
         where = "after the reset" if step.step == 0 else f"at step {step.step}"
         if not isinstance(step.observations, dict) or not isinstance(step.infos, dict):
-            raise subject.fail(f"{where} the observations and infos are not dicts")
+            raise subject.fail(f"{where}, the observations and infos are not dicts")
         for agent in env.agents:
             if agent not in possible:
-                raise subject.fail(f"{where} agent {agent!r} is not one of possible_agents {possible}")
+                raise subject.fail(f"{where}, agent {agent!r} is not one of possible_agents {possible}")
             if agent not in step.observations:
-                raise subject.fail(f"{where} live agent {agent!r} got no observation")
+                raise subject.fail(f"{where}, live agent {agent!r} got no observation")
         for agent, observation in step.observations.items():
             if agent not in possible:
                 continue  # extra keys such as "common" are allowed
@@ -267,18 +266,18 @@ def check_parallel_api(scenario: Scenario | ScenarioSpec | str, seed: int = 0) -
             if not inside:
                 dtype, shape = getattr(observation, "dtype", type(observation).__name__), np.shape(observation)
                 raise subject.fail(
-                    f"{where} agent {agent!r}'s observation (dtype {dtype}, shape {shape}, value "
+                    f"{where}, the observation of agent {agent!r} (dtype {dtype}, shape {shape}, value "
                     f"{_short(observation, 80)}) is not in its observation space {space}"
                 )
         if step.step == 0:
             return
         for agent, reward in step.rewards.items():
             if isinstance(reward, bool) or not isinstance(reward, numbers.Real) or np.ndim(reward) != 0:
-                raise subject.fail(f"{where} agent {agent!r}'s reward {_short(reward)} is not a number")
+                raise subject.fail(f"{where}, the reward of agent {agent!r}, {_short(reward)}, is not a number")
         for name, flags in (("termination", step.terminations), ("truncation", step.truncations)):
             for agent, flag in flags.items():
                 if not isinstance(flag, (bool, np.bool_)):
-                    raise subject.fail(f"{where} agent {agent!r}'s {name} {flag!r} is not a bool")
+                    raise subject.fail(f"{where}, the {name} flag of agent {agent!r}, {flag!r}, is not a bool")
 
     _play(subject, env, 0, cycles, on_step=check_step)
     env.close()
@@ -290,7 +289,7 @@ def check_same_seed_same_episode(
 ) -> str | None:
     """Resetting with the same seed and playing the same seeded random actions replays the same episode: the same
     observations, rewards, terminations, truncations (and ``state()`` where the env has one) on a second reset of
-    the same env and on a fresh env; the same for the batched face (``set_seed`` then ``reset``), if there is one.
+    the same env and on a fresh env; on the batched face, if there is one, two ``set_seed`` and ``reset`` of one env.
     ``steps`` cuts the episodes short (default: play them to the end)."""
     scenario = _as_scenario(scenario)
     subject = _Subject("check_same_seed_same_episode", scenario, seed)
@@ -314,18 +313,18 @@ def _same_episode(subject: _Subject, a: list[_Step], b: list[_Step], how: str) -
             one, two = getattr(x, field), getattr(y, field)
             if set(one) != set(two):
                 raise subject.fail(
-                    f"{where} the agents with {field} differ on {how} with the same seed: "
+                    f"{where}, the agents with {field} differ on {how} with the same seed: "
                     f"{sorted(one)} vs {sorted(two)}"
                 )
             for agent in one:
                 if not _equal(one[agent], two[agent]):
                     raise subject.fail(
-                        f"{where} agent {agent!r}'s {field[:-1]} differs on {how} with the same seed: "
+                        f"{where}, the {field[:-1]} of agent {agent!r} differs on {how} with the same seed: "
                         f"{_short(one[agent])} vs {_short(two[agent])}"
                     )
         if x.state is not None and y.state is not None and not _equal(x.state, y.state):
             raise subject.fail(
-                f"{where} state() differs on {how} with the same seed: {_short(x.state)} vs {_short(y.state)}"
+                f"{where}, state() differs on {how} with the same seed: {_short(x.state)} vs {_short(y.state)}"
             )
     if len(a) != len(b):
         raise subject.fail(f"the episode lasts {len(a) - 1} steps but {len(b) - 1} on {how} with the same seed")
@@ -339,52 +338,86 @@ def _equal(a: Any, b: Any) -> bool:
 
 
 def _same_batched_episode(subject: _Subject, scenario: Scenario, cap: int) -> None:
+    """Two resets of one batched env with the same seed (a fresh env's construction-time randomness shows in the
+    faces check instead, against the parallel face that was just found deterministic)."""
     with subject.guard("building the batched face"):
-        first, second = scenario.make_batched_env(num_envs=1), scenario.make_batched_env(num_envs=1)
-    reference = _play_batched(subject, first, cap)
-    for how, env in (("a fresh batched env", second), ("a second reset of the same batched env", first)):
-        other = _play_batched(subject, env, cap)
-        for t, (x, y) in enumerate(zip(reference, other)):
-            where = "after the reset" if t == 0 else f"at step {t}"
-            keys_x = set(x.keys(include_nested=True, leaves_only=True))
-            keys_y = set(y.keys(include_nested=True, leaves_only=True))
-            if keys_x != keys_y:
-                raise subject.fail(f"{where} the batched face's keys differ on {how} with the same seed")
-            for key in sorted(keys_x, key=str):
-                if not _equal(x.get(key).cpu().numpy(), y.get(key).cpu().numpy()):
-                    raise subject.fail(
-                        f"{where} the batched face's {key!r} differs on {how} with the same seed: "
-                        f"{_short(x.get(key))} vs {_short(y.get(key))}"
-                    )
-        if len(reference) != len(other):
-            raise subject.fail(
-                f"the batched episode lasts {len(reference) - 1} steps but {len(other) - 1} on {how} with the same seed"
-            )
+        env = scenario.make_batched_env(num_envs=1)
+    how = "a second set_seed and reset of the same batched env"
+    reference, other = _play_batched(subject, env, cap), _play_batched(subject, env, cap)
+    for t, (x, y) in enumerate(zip(reference, other)):
+        where = "after the reset" if t == 0 else f"at step {t}"
+        if x.keys() != y.keys():
+            raise subject.fail(f"{where}, the batched face's keys differ on {how} with the same seed")
+        for key in x:
+            if not _equal(x[key], y[key]):
+                raise subject.fail(
+                    f"{where}, the batched face's {key!r} differs on {how} with the same seed: "
+                    f"{_short(x[key])} vs {_short(y[key])}"
+                )
+    if len(reference) != len(other):
+        raise subject.fail(
+            f"the batched episode lasts {len(reference) - 1} steps but {len(other) - 1} on {how} with the same seed"
+        )
+    env.close()
 
 
-def _play_batched(subject: _Subject, env: Any, cap: int) -> list[Any]:
-    """One episode of the batched face (num_envs=1), seeded with the seed, with actions drawn from a fork of torch's
-    global generator seeded per step (so the env's own use of the global generator is not reseeded by us)."""
-    import torch
-
-    generator = np.random.default_rng([subject.seed, 1])
+def _play_batched(subject: _Subject, env: Any, cap: int) -> list[dict[Any, np.ndarray]]:
+    """One episode of the batched face (num_envs=1), seeded with the seed, with seeded random actions; every step's
+    leaves as numpy arrays."""
+    actions = _BatchedActions(env, subject.seed)
     with subject.guard("set_seed and reset of the batched face"):
         env.set_seed(subject.seed)
         td = env.reset()
-    out = [td.clone()]
+    out = [_snapshot(td)]
     for t in range(1, cap + 1):
         with subject.guard(f"step {t} of the batched face"):
-            with torch.random.fork_rng(devices=[]):
-                torch.manual_seed(int(generator.integers(2**62)))
-                td.update(env.full_action_spec.rand())
+            actions.fill(td)
             td = env.step(td).get("next")
-        out.append(td.clone())
+        out.append(_snapshot(td))
         if bool(td.get("done").all()):
             break
     return out
 
 
-def check_faces_agree(scenario: Scenario | ScenarioSpec | str, seed: int = 0, episodes: int = 3) -> str | None:
+def _snapshot(td: Any) -> dict[Any, np.ndarray]:
+    return {key: value.detach().cpu().numpy().copy() for key, value in td.items(include_nested=True, leaves_only=True)}
+
+
+class _BatchedActions:
+    """Seeded random actions for the batched face: categorical actions straight from a numpy generator of our own,
+    other specs through ``spec.rand()`` under a forked, reseeded torch generator (the global one is left as it was,
+    so an env that draws from it is not reseeded by the check)."""
+
+    def __init__(self, env: Any, seed: int) -> None:
+        from torchrl.data import Categorical
+
+        self.rng = np.random.default_rng([seed, 1])
+        self.spec = env.full_action_spec
+        self.categorical = {
+            key: spec
+            for key in self.spec.keys(include_nested=True, leaves_only=True)
+            if isinstance(spec := self.spec[key], Categorical)
+        }
+        self.others = [
+            key for key in self.spec.keys(include_nested=True, leaves_only=True) if key not in self.categorical
+        ]
+
+    def fill(self, td: Any) -> None:
+        """Set one step's actions into ``td``."""
+        import torch
+
+        if self.others:
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(int(self.rng.integers(2**62)))
+                sample = self.spec.rand()
+            for key in self.others:
+                td.set(key, sample.get(key))
+        for key, spec in self.categorical.items():
+            values = self.rng.integers(int(spec.space.n), size=tuple(spec.shape))
+            td.set(key, torch.as_tensor(values, dtype=spec.dtype, device=spec.device))
+
+
+def check_faces_agree(scenario: Scenario | ScenarioSpec | str, seed: int = 0, episodes: int = 2) -> str | None:
     """The batched face (num_envs=1) and the PettingZoo face, both seeded with ``seed + episode`` and driven with the
     same random actions, give every agent the same observation, reward, termination and truncation at every step
     until the episode ends (agents are matched to (group, index) through the batched env's ``group_map``)."""
@@ -398,41 +431,50 @@ def check_faces_agree(scenario: Scenario | ScenarioSpec | str, seed: int = 0, ep
     with subject.guard("building the faces"):
         pz = scenario.make_parallel_env()
         batched = scenario.make_batched_env(num_envs=1)
-    slots = _agent_slots(subject, pz, batched)
-    action_specs = {group: batched.full_action_spec[group, "action"] for group in _groups(batched)}
+    group_map = _group_map(pz, batched)
+    slots = _agent_slots(subject, pz, group_map)
+    groups = list(group_map)
+    action_specs = {group: batched.full_action_spec[group, "action"] for group in groups}
 
     def compare(t: int, episode: int, pz_out: _Step, td: Any) -> None:
         where = f"{'after the reset' if t == 0 else f'at step {t}'} of episode {episode}"
+        batched_obs = {group: td.get((group, "observation"))[0].detach().cpu().numpy() for group in groups}
         for agent, observation in pz_out.observations.items():
             if agent not in slots:
-                continue
+                continue  # extra keys such as "common"
             group, index = slots[agent]
-            mine = np.asarray(observation)
-            theirs = td.get((group, "observation"))[0, index].detach().cpu().numpy()
-            if mine.shape != theirs.shape or not np.allclose(mine, theirs, rtol=REL_TOLERANCE, atol=ABS_TOLERANCE):
+            mine, theirs = np.asarray(observation), batched_obs[group][index]
+            if mine.shape != theirs.shape or not (
+                np.array_equal(mine, theirs) or np.allclose(mine, theirs, rtol=REL_TOLERANCE, atol=ABS_TOLERANCE)
+            ):
                 raise subject.fail(
-                    f"{where} agent {agent!r}'s observation is {_short(mine)} on the parallel face but "
+                    f"{where}, the observation of agent {agent!r} is {_short(mine)} on the parallel face but "
                     f"{_short(theirs)} on the batched face"
                 )
         if t == 0:
             return
-        for agent in pz_out.rewards:
+        rewards = {
+            group: td.get((group, "reward"))[0].detach().cpu().reshape(len(names), -1)[:, 0].tolist()
+            for group, names in group_map.items()
+        }
+        for agent, reward in pz_out.rewards.items():
             group, index = slots[agent]
-            theirs = float(td.get((group, "reward"))[0, index].reshape(-1)[0])
-            if not _close(float(pz_out.rewards[agent]), theirs):
+            theirs = rewards[group][index]
+            if not _close(float(reward), theirs):
                 raise subject.fail(
-                    f"{where} agent {agent!r} gets reward {float(pz_out.rewards[agent])!r} on the parallel face but "
+                    f"{where}, agent {agent!r} gets reward {float(reward)!r} on the parallel face but "
                     f"{theirs!r} on the batched face"
                 )
         for name, flags in (("terminated", pz_out.terminations), ("truncated", pz_out.truncations)):
+            shared = td.get(name).reshape(-1)[0].item()
+            per_group = {group: td.get((group, name), None) for group in group_map}
             for agent, flag in flags.items():
                 group, index = slots[agent]
-                theirs = td.get((group, name), None)
-                theirs = bool(td.get(name).reshape(-1)[0]) if theirs is None else bool(theirs[0, index].reshape(-1)[0])
-                if bool(flag) != theirs:
+                theirs = shared if per_group[group] is None else per_group[group][0, index].reshape(-1)[0].item()
+                if bool(flag) != bool(theirs):
                     raise subject.fail(
-                        f"{where} agent {agent!r} is {name}={bool(flag)} on the parallel face but {name}={theirs} "
-                        "on the batched face"
+                        f"{where}, agent {agent!r} is {name}={bool(flag)} on the parallel face but "
+                        f"{name}={bool(theirs)} on the batched face"
                     )
 
     for episode in range(episodes):
@@ -448,7 +490,7 @@ def check_faces_agree(scenario: Scenario | ScenarioSpec | str, seed: int = 0, ep
                 chosen = actions()
                 step = _Step(t, *pz.step({agent: chosen[agent] for agent in pz.agents}))
                 for group, spec in action_specs.items():
-                    names = batched.group_map[group]
+                    names = group_map[group]
                     values = torch.as_tensor(np.asarray([chosen[name] for name in names]))
                     td.set((group, "action"), values.reshape(spec.shape).to(spec.dtype))
                 td = batched.step(td).get("next")
@@ -457,7 +499,7 @@ def check_faces_agree(scenario: Scenario | ScenarioSpec | str, seed: int = 0, ep
             batched_done = bool(td.get("done").all())
             if pz_done != batched_done:
                 raise subject.fail(
-                    f"at step {t} of episode {episode} the episode is {'over' if pz_done else 'not over'} on the "
+                    f"at step {t} of episode {episode}, the episode is {'over' if pz_done else 'not over'} on the "
                     f"parallel face but {'over' if batched_done else 'not over'} on the batched face (done)"
                 )
             if pz_done:
@@ -467,17 +509,18 @@ def check_faces_agree(scenario: Scenario | ScenarioSpec | str, seed: int = 0, ep
     return None
 
 
-def _groups(batched: Any) -> list[str]:
-    return [key for key in batched.full_action_spec.keys() if isinstance(key, str)]
-
-
-def _agent_slots(subject: _Subject, pz: Any, batched: Any) -> dict[str, tuple[str, int]]:
-    """agent name -> (group, index in the group) on the batched face."""
+def _group_map(pz: Any, batched: Any) -> dict[str, list[str]]:
+    """The batched face's ``group_map``, or torchrl's default grouping: by the name's prefix before the last "_"."""
     group_map = getattr(batched, "group_map", None)
-    if group_map is None:  # torchrl's default grouping: by the name's prefix before the last underscore
+    if group_map is None:
         group_map = {}
         for agent in pz.possible_agents:
             group_map.setdefault(agent.rsplit("_", 1)[0], []).append(agent)
+    return {group: list(names) for group, names in group_map.items()}
+
+
+def _agent_slots(subject: _Subject, pz: Any, group_map: dict[str, list[str]]) -> dict[str, tuple[str, int]]:
+    """agent name -> (group, index in the group) on the batched face."""
     slots = {name: (group, index) for group, names in group_map.items() for index, name in enumerate(names)}
     for agent in pz.possible_agents:
         if agent not in slots:
@@ -509,10 +552,10 @@ def check_episode_limit(scenario: Scenario | ScenarioSpec | str, seed: int = 0, 
                         f"at step {step.step})"
                     )
                 if truncated and step.step < limit:
-                    raise subject.fail(f"{where} agent {agent!r} is truncated before the episode limit of {limit}")
+                    raise subject.fail(f"{where}, agent {agent!r} is truncated before the episode limit of {limit}")
                 if step.step == limit and not (terminated or truncated):
                     raise subject.fail(
-                        f"{where} = the episode limit agent {agent!r} is neither terminated nor truncated "
+                        f"{where}, the episode limit, agent {agent!r} is neither terminated nor truncated "
                         f"(terminated={terminated}, truncated={truncated})"
                     )
     env.close()
@@ -546,7 +589,7 @@ def check_reward_bounds(scenario: Scenario | ScenarioSpec | str, seed: int = 0, 
                 for agent, other in rewards.items():
                     if not _close(value, other):
                         raise subject.fail(
-                            f"at step {step.step} of episode {episode} agent {agent!r} gets reward {other!r} but "
+                            f"at step {step.step} of episode {episode}, agent {agent!r} gets reward {other!r} but "
                             f"{first!r} gets {value!r}, although the scenario declares a team reward"
                         )
                 total += value
@@ -584,13 +627,13 @@ def check_termination_rule(scenario: Scenario | ScenarioSpec | str, seed: int = 
             if step.step == 0:
                 if expected:
                     raise subject.fail(
-                        f"right after the reset of episode {episode} the termination rule says the episode is over"
+                        f"right after the reset of episode {episode}, the termination rule says the episode is over"
                     )
                 return
             for agent, flag in step.terminations.items():
                 if bool(flag) != expected:
                     raise subject.fail(
-                        f"at step {step.step} of episode {episode} agent {agent!r} is terminated={bool(flag)} but "
+                        f"at step {step.step} of episode {episode}, agent {agent!r} is terminated={bool(flag)} but "
                         f"the termination rule says terminated={expected}"
                     )
 
@@ -643,7 +686,12 @@ def check_scenario(
     seeds = st.integers(0, 2**31 - 1) if seed_strategy is None else seed_strategy
     ran: set[str] = set()
 
-    @settings(max_examples=max_examples, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+    @settings(
+        max_examples=max_examples,
+        deadline=None,
+        suppress_health_check=[HealthCheck.too_slow],
+        report_multiple_bugs=False,  # one AssertionError (the simplest failure), not an ExceptionGroup
+    )
     @given(params=strategy, seed=seeds)
     def conformance_example(params: dict[str, Any], seed: int) -> None:
         scenario = Scenario(spec, params)
