@@ -45,6 +45,9 @@ class Baseline:
     """What one sample is: ``episode`` (reference policies) or ``trial`` (learners: one HPO trial's means)."""
     scenario_params: dict[str, Any] = dataclasses.field(default_factory=dict)
     """The scenario's parameter overrides when recorded (a changed default is a mismatch, not a regression)."""
+    variations: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    """Robustness variations (``pytest_marl.robustness``): each ``overrides`` with its per-episode ``rewards``,
+    ``lengths`` and ``successes``; the same seed draws the same variations, so each is compared with its own."""
 
     def samples_for(self, metric: str) -> list[float]:
         return self.samples[SAMPLE_KEYS[metric]]
@@ -93,6 +96,11 @@ def from_log(log: Any) -> Baseline:
         provenance={**log.info("provenance"), "log": log.path.name},
         unit=unit,
         scenario_params=info.get("scenario_params", {}),
+        variations=[
+            {"overrides": v["overrides"], **{key: v[key] for key in ("rewards", "lengths", "successes")}}
+            for v in log.topic("/robustness/variation")
+            if "rewards" in v
+        ],
     )
 
 
@@ -105,6 +113,9 @@ def save(baseline: Baseline, root: str | Path) -> Path:
     """Write the baseline atomically, laid out for review: one line per sample list, so a diff shows what moved."""
     data = {"format": FORMAT, **dataclasses.asdict(baseline)}
     data["samples"] = {k: [_rounded(v) for v in values] for k, values in data["samples"].items()}
+    for variation in data["variations"]:
+        for key in SAMPLE_KEYS.values():
+            variation[key] = [_rounded(v) for v in variation[key]]
     text = json.dumps(data, indent=2, sort_keys=True)
     # json's indent puts every number on its own line; fold flat lists of numbers back onto one line.
     text = re.sub(r"\[\s*\n\s*([-+0-9.eE,\s]*?)\s*\]", lambda m: "[" + " ".join(m.group(1).split()) + "]", text)

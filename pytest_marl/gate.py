@@ -17,7 +17,9 @@ case's false-alarm rate stays at most ``alpha``. The level and the minimum effec
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -77,7 +79,10 @@ def compare(
         p_value = 0.0 if worse_by > 0 else 1.0
     else:
         alternative = "less" if higher else "greater"  # "current is worse"
-        p_value = float(stats.ttest_ind(current, baseline, equal_var=False, alternative=alternative).pvalue)
+        with warnings.catch_warnings():
+            # One side constant (every episode the same): scipy warns about precision, and the test still holds.
+            warnings.simplefilter("ignore", RuntimeWarning)
+            p_value = float(stats.ttest_ind(current, baseline, equal_var=False, alternative=alternative).pvalue)
         p_value = 1.0 if math.isnan(p_value) else p_value
     if worse_by >= effect and p_value < alpha:
         verdict = "regressed"
@@ -175,8 +180,11 @@ def check_case(
     strict: bool = False,
     alpha: float = DEFAULT_ALPHA,
     min_effect: Mapping[str, float] | None = None,
+    variations: Sequence[Mapping[str, Any]] = (),
 ) -> BaselineCheck:
-    """Compare a case's samples (``rewards``, ``lengths``, ``successes``) with its stored baseline."""
+    """Compare a case's samples (``rewards``, ``lengths``, ``successes``) with its stored baseline, and each of its
+    robustness ``variations`` (``overrides`` plus samples) with the baseline's variation of the same overrides, at
+    ``alpha`` split over the variations compared (Bonferroni again)."""
     path = baselines.baseline_path(root, case_id, budget)
     record = "record one with --marl-save-baselines"
     if not path.exists():
@@ -210,4 +218,25 @@ def check_case(
     else:
         note = f"{status} vs {path.name} ({unit}s): " + "; ".join(c.message for c in comparisons if c.verdict == status)
     failures = [c.message for c in comparisons if c.fails]
+    if variations and baseline.variations:
+        stored = {_variation_key(v["overrides"]): v for v in baseline.variations}
+        matched = [
+            (v, stored[_variation_key(v["overrides"])]) for v in variations if _variation_key(v["overrides"]) in stored
+        ]
+        regressed = []
+        for current, base in matched:
+            for c in compare_samples(base, current, alpha=alpha / len(matched), min_effect=min_effect):
+                if c.fails:
+                    regressed.append(f"variation {_variation_key(current['overrides'])}: {c.message}")
+        failures += regressed
+        missing = len(variations) - len(matched)
+        note += f"; {len(matched)} robustness variations compared, {len(regressed)} regressed metric(s)"
+        if missing:
+            note += f", {missing} not in the baseline (drawn with another seed or families: re-record it)"
+        if regressed:
+            status = "regressed"
     return BaselineCheck(status, path, comparisons, note, failures)
+
+
+def _variation_key(overrides: Mapping[str, Any]) -> str:
+    return json.dumps(overrides, sort_keys=True)

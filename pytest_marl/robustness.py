@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import fnmatch
 import json
+import random
 import statistics
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -134,9 +135,13 @@ def draw_variations(spec: Any, plan: RobustnessPlan, seed: int) -> tuple[list[di
 
         return collect
 
+    shuffle = random.Random(seed).shuffle
     for family in plan.families:
         found: list[dict] = []
         collector(family, found)()
+        # Hypothesis starts every run from its simplest example (a family's boundary: the smallest grid, the corner
+        # start), whatever the seed; shuffling what it drew, by the seed, makes other seeds draw other variations.
+        shuffle(found)
         candidates.append(found)
     # Interleave the families, so K variations cover every family even when K is small.
     drawn = [item for group in _zip_longest(candidates) for item in group]
@@ -150,12 +155,26 @@ def _zip_longest(groups: list[list[dict]]) -> list[list[dict]]:
 
 def _keep_valid(spec: Any, drawn: list[dict], count: int, valid_variation: Any) -> tuple[list[dict], list[dict]]:
     kept, filtered = [], []
+    base = _resolved_params(spec, {})
     for item in drawn:
         if len(kept) == count:
             break
         reason = valid_variation(spec, {**spec.params, **item["overrides"]})
+        if reason is None and base is not None and _resolved_params(spec, item["overrides"]) == base:
+            reason = "the same scenario as the base (every override equals its current value)"
         (filtered if reason else kept).append({**item, **({"reason": reason} if reason else {})})
     return kept, filtered
+
+
+def _resolved_params(spec: Any, overrides: Mapping[str, Any]) -> Any:
+    """The env's own resolved parameters (``env.params``) where it exposes them, to spot a no-op variation."""
+    from .api import Scenario
+
+    env = Scenario(spec, {**spec.params, **overrides}).make_parallel_env()
+    try:
+        return getattr(env, "params", None)
+    finally:
+        env.close()
 
 
 def evaluate_variations(
@@ -181,9 +200,16 @@ def evaluate_variations(
         else:
             item.update(result.summary())
             item["misses"] = [miss for t in plan.thresholds if (miss := t.fails(item))]
+            samples = {
+                "rewards": result.rewards,
+                "lengths": result.lengths,
+                "successes": [int(s) for s in result.successes],
+            }
         items.append(item)
         if record is not None:
-            record("/robustness/variation", item)
+            record("/robustness/variation", {**item, **(samples if "error" not in item else {})})
+        if "error" not in item:
+            item["samples"] = samples  # for the baseline gate; stripped from the report row by the suite
     for item in filtered:
         if record is not None:
             record("/robustness/filtered", item)
@@ -195,6 +221,19 @@ def evaluate_variations(
         "failures": [_failure_line(case_id, item) for item in items if item.get("error") or item["misses"]],
         **_median_and_worst(items),
     }
+
+
+def variation_key(overrides: Mapping[str, Any]) -> str:
+    """How a variation is matched with its baseline: its overrides as canonical JSON."""
+    return json.dumps(overrides, sort_keys=True)
+
+
+def without_samples(robustness: Mapping[str, Any] | None) -> dict[str, Any] | None:
+    """The robustness result for the report row: per-episode samples stay in the log and the baseline."""
+    if robustness is None:
+        return None
+    items = [{k: v for k, v in item.items() if k != "samples"} for item in robustness["variations"]]
+    return {**robustness, "variations": items}
 
 
 def _median_and_worst(items: list[dict]) -> dict[str, Any]:

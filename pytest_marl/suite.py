@@ -181,7 +181,7 @@ class MarlCase(pytest.Item):
                 "thresholds": [str(t) for t in case.thresholds],
                 "misses": misses,
                 "baseline": check.row(),
-                "robustness": outcome.robustness,
+                "robustness": _without_samples(outcome.robustness),
                 "log": str(log_path),
                 **result,
             }
@@ -203,6 +203,14 @@ class MarlCase(pytest.Item):
 
     def reportinfo(self) -> tuple[Any, int, str]:
         return self.path, 0, f"marl case {self.case.id}"
+
+
+def _without_samples(robustness: Any) -> Any:
+    if robustness is None:
+        return None
+    from .robustness import without_samples
+
+    return without_samples(robustness)
 
 
 def _variation_json(text: str) -> dict[str, Any]:
@@ -398,6 +406,11 @@ class MarlSession:
             return gate.BaselineCheck("saved", path, note=f"baseline written to {path}")
         alpha, effects = self.gate_settings
         return gate.check_case(
+            variations=[
+                {"overrides": item["overrides"], **item["samples"]}
+                for item in (outcome.robustness or {}).get("variations", [])
+                if "samples" in item
+            ],
             root=root,
             case_id=case.id,
             scenario_id=case.scenario.id,

@@ -16,8 +16,8 @@ A failure is an ``AssertionError`` of one sentence naming the check, the scenari
 falsifying parameters and seed. Each ``check_*`` function also runs on its own on one ``Scenario`` (or a spec, or a
 registered id, with its own parameters) and returns None when it ran, or a one-line reason when it does not apply
 (no batched face, no declared invariant). ``check_conformance`` runs every check and returns the names of those that
-ran. Random actions are drawn from seeded generators of their own, never from the environment's or a global one, so
-a failure replays exactly from (parameters, seed).
+ran. Episode ``e`` of a check is reset with ``seed + e``; random actions are drawn from seeded generators of the
+checks' own, never from the environment's or a global one, so a failure replays exactly from (parameters, seed).
 
 Importing this module imports numpy and Hypothesis only; PettingZoo's test helpers, gymnasium and torch are imported
 when a check needs them.
@@ -193,10 +193,11 @@ def _play(
     def observe(step: _Step) -> None:
         nonlocal use_state
         if use_state:
-            try:
-                step.state = np.array(env.state(), copy=True)
-            except (NotImplementedError, AttributeError):
-                use_state = False
+            with subject.guard(f"state() at step {step.step} of episode {episode}"):
+                try:
+                    step.state = np.array(env.state(), copy=True)
+                except (NotImplementedError, AttributeError):  # state() is optional in PettingZoo
+                    use_state = False
         if on_step is not None:
             on_step(step)
 

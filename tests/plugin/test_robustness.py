@@ -40,7 +40,7 @@ def test_a_case_reports_the_median_and_worst_variation(pytester: pytest.Pytester
     assert re.search(r"reward median [\d.]+, worst [\d.]+ \((grid_size|start_cells|targets|sensors) \{.*\}\)", line)
     log = read_log(pytester.path / "logs" / "sar-v0-sweep.mcap")
     variations = log.topic("/robustness/variation")
-    assert [v["family"] for v in variations] == ["grid_size", "start_cells", "targets", "sensors"]
+    assert len(variations) == 4 and {v["family"] for v in variations} <= set(json.loads(FAMILIES))
     assert all(v["episodes"] == 20 and v["misses"] == [] for v in variations)
     summary = log.topic("/case/summary")[0]["robustness"]
     rewards = sorted(v["mean_episode_reward"] for v in variations)
@@ -109,7 +109,9 @@ def test_variations_drawn_off_a_smaller_grid_are_filtered_not_crashed(pytester: 
     result.assert_outcomes(passed=1)
     filtered = read_log(pytester.path / "logs" / "corner-v0-random.mcap").topic("/robustness/filtered")
     assert filtered, "a grid smaller than 20x20 puts the start cell (19, 19) off the grid"
-    assert all("is off the" in item["reason"] for item in filtered)
+    reasons = {item["reason"] for item in filtered}
+    assert any("lr_start (19, 19) is off the" in reason for reason in reasons), reasons
+    assert all("is off the" in reason or "the same scenario as the base" in reason for reason in reasons), reasons
 
 
 FRAGILE = """
@@ -198,4 +200,28 @@ def test_zero_variations_turns_robustness_off(pytester: pytest.Pytester) -> None
     assert "robustness: the evaluated policy" not in result.stdout.str()
     assert json.dumps([]) == json.dumps(
         read_log(pytester.path / "logs" / "sar-v0-sweep.mcap").topic("/robustness/variation")
+    )
+
+
+def test_each_variation_is_compared_with_its_own_baseline(pytester: pytest.Pytester) -> None:
+    configure(pytester)
+    run(pytester, "--marl-save-baselines").assert_outcomes(passed=1)
+    path = pytester.path / "baselines" / "sar-v0-sweep@smoke.json"
+    stored = json.loads(path.read_text())
+    assert [len(v["rewards"]) for v in stored["variations"]] == [20] * 4
+    unchanged = run(pytester, "--marl-strict-baselines")
+    unchanged.assert_outcomes(passed=1)
+    unchanged.stdout.fnmatch_lines(["sar-v0-sweep: unchanged vs *; 4 robustness variations compared, 0 regressed*"])
+    original = path.read_text()
+    stored["variations"][1]["rewards"] = [1000.0] * 20  # as if this variation used to be solved far better
+    path.write_text(json.dumps(stored))
+    regressed = run(pytester)
+    regressed.assert_outcomes(failed=1)
+    key = json.dumps(stored["variations"][1]["overrides"], sort_keys=True)
+    regressed.stdout.re_match_lines([re.escape(f"sar-v0-sweep: variation {key}: mean_episode_reward regressed: ")])
+    path.write_text(original)
+    other_seed = run(pytester, "--marl-seed", "3")  # draws other variations (Hypothesis' simplest ones may recur)
+    other_seed.assert_outcomes(passed=1)
+    other_seed.stdout.re_match_lines(
+        [r".*robustness variations compared, 0 regressed metric\(s\), [1-4] not in the baseline.*"]
     )
