@@ -673,9 +673,11 @@ def check_scenario(
     ``spec`` is a ``ScenarioSpec`` or a registered scenario id; ``params`` a strategy of parameter sets (or one
     mapping), by default the scenario's own ``scenario_params(spec)`` (just its parameters when it declares no
     strategies); ``seed_strategy`` defaults to ``st.integers(0, 2**31 - 1)``. A generated parameter set that the
-    parallel env factory refuses with a ValueError is rejected (``hypothesis.event("invalid: ...")``), never a
-    failure. The settings keep the active Hypothesis profile's database and derandomization (``CI=true`` loads the
-    ``ci`` profile). Returns the names of the checks that ran in at least one example.
+    parallel env factory refuses with a ValueError, or whose generation itself raises ValueError, is rejected
+    (``hypothesis.event("invalid: ...")``), never a failure; only the simplest failure is reported, as one
+    AssertionError with Hypothesis's failing example (params, seed) in its notes. The settings keep the active
+    Hypothesis profile's database and derandomization (``CI=true`` loads the ``ci`` profile). Returns the names of
+    the checks that ran in at least one example.
     """
     spec = _as_spec(spec)
     if params is None:
@@ -684,6 +686,7 @@ def check_scenario(
         strategy = st.just(dict(params))
     else:
         strategy = params
+    strategy = _invalid_rejected(strategy)
     seeds = st.integers(0, 2**31 - 1) if seed_strategy is None else seed_strategy
     ran: set[str] = set()
 
@@ -709,6 +712,17 @@ def check_scenario(
     )
     conformance_example()
     return [name for name in CHECKS if name in ran]
+
+
+@st.composite
+def _invalid_rejected(draw: st.DrawFn, strategy: st.SearchStrategy[dict[str, Any]]) -> dict[str, Any]:
+    """``strategy``, with a draw that raises ValueError (a strategy that validates what it draws through the
+    scenario's own parameter checks) rejected as an invalid parameter set too."""
+    try:
+        return draw(strategy)
+    except ValueError as exc:
+        event(f"invalid: {exc or type(exc).__name__} (while generating)")
+        reject()
 
 
 def _invalid_reason(scenario: Scenario) -> str | None:
