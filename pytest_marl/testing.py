@@ -485,7 +485,8 @@ def check_faces_agree(scenario: Scenario | ScenarioSpec | str, seed: int = 0, ep
             batched.set_seed(episode_seed)
             td = batched.reset()
             actions = _RandomActions(pz, seed, episode)
-        compare(0, episode, _Step(0, observations, {}, {}, {}, infos), td)
+        with subject.guard(f"reading the faces' output after the reset of episode {episode}"):
+            compare(0, episode, _Step(0, observations, {}, {}, {}, infos), td)
         for t in range(1, cap + 1):
             with subject.guard(f"step {t} of episode {episode}"):
                 chosen = actions()
@@ -495,7 +496,8 @@ def check_faces_agree(scenario: Scenario | ScenarioSpec | str, seed: int = 0, ep
                     values = torch.as_tensor(np.asarray([chosen[name] for name in names]))
                     td.set((group, "action"), values.reshape(spec.shape).to(spec.dtype))
                 td = batched.step(td).get("next")
-            compare(t, episode, step, td)
+            with subject.guard(f"reading the faces' output at step {t} of episode {episode}"):
+                compare(t, episode, step, td)
             pz_done = not pz.agents or step.ended
             batched_done = bool(td.get("done").all())
             if pz_done != batched_done:

@@ -133,6 +133,10 @@ class SARParallelEnv(ParallelEnv):
             for a, agent in enumerate(self.possible_agents)
         }
 
+    def target_cells(self) -> list[tuple[int, int]]:
+        """Ground truth for checks and renderers, never part of an observation: every target's (x, y) cell."""
+        return [self.tables.xy_of(cell) for cell in self._targets]
+
     def state(self) -> np.ndarray:
         """Global state: every agent's scaled (x, y, flag), then every target's scaled (x, y, verified)."""
         xy = self.tables.cell_xy

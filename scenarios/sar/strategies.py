@@ -54,12 +54,25 @@ def _params(
         "hr_reward_weight": draw(st.floats(0.0, 5.0, allow_nan=False)),
         "lr_reward_weight": draw(st.floats(0.0, 2.0, allow_nan=False)),
     }
-    free = width * height - len(SARParams.from_mapping(values).hr_start_view_cells())
+    free = _free_cells(values)
     if free < 1:  # the verifiers' start views cover the grid: no cell left for a target
         values["hr_footprint"] = [1, 1]
-        free = width * height - len(SARParams.from_mapping(values).hr_start_view_cells())
+        free = _free_cells(values)
+    if free < 1:  # every cell holds a verifier (up to max_agents of them on a tiny grid): start them together
+        values["hr_start"] = None
+        free = _free_cells(values)
     values["n_targets"] = draw(st.integers(1, max(1, min(max_targets, free))))
     return values
+
+
+def _free_cells(values: Params) -> int:
+    """Cells outside every UAV_HR start view, where a target can go (n_targets = 1 always validates the rest)."""
+    try:
+        return values["grid_width"] * values["grid_height"] - len(
+            SARParams.from_mapping({**values, "n_targets": 1}).hr_start_view_cells()
+        )
+    except ValueError:  # SARParams itself refuses a set whose start views leave no free cell
+        return 0
 
 
 def params(**ranges: Any) -> st.SearchStrategy[Params]:
@@ -137,7 +150,7 @@ def termination_rule(values: Mapping[str, Any]) -> Callable[[Any, dict], bool]:
     seen: set[tuple[int, int]] = set()
 
     def terminated(env: Any, infos: dict) -> bool:
-        targets = [tuple(env.tables.xy_of(cell)) for cell in env._targets]
+        targets = [tuple(cell) for cell in getattr(env, "unwrapped", env).target_cells()]
         for agent in hr_agents:
             if agent in infos:
                 x, y = infos[agent]["position"]
