@@ -10,7 +10,7 @@ from pytest_marl_algorithms.sweep import SweepAlgorithm
 
 from pytest_marl import get_scenario
 from pytest_marl.evaluation import evaluate
-from pytest_marl.gate import compare
+from pytest_marl.gate import compare, compare_samples
 
 
 def test_a_sabotaged_policy_is_caught() -> None:
@@ -31,8 +31,11 @@ def test_no_false_alarm_on_re_runs_with_other_seeds() -> None:
     scenario = get_scenario("sar-v0")
     policy = RandomAlgorithm(scenario, {}, 0).policy()
     runs = [evaluate(policy, scenario, 200, seed=seed) for seed in range(40)]
-    alarms = sum(compare("mean_episode_reward", a.rewards, b.rewards).fails for a, b in zip(runs, runs[1:]))
-    assert alarms == 0  # 39 comparisons at alpha = 0.01 with a minimum effect of 1.0
+    samples = [{"rewards": r.rewards, "lengths": r.lengths, "successes": [int(s) for s in r.successes]} for r in runs]
+    alarms = sum(any(c.fails for c in compare_samples(a, b)) for a, b in zip(samples, samples[1:]))
+    # 39 case-level comparisons at alpha = 0.01 (Bonferroni over the 3 metrics): about 0.4 alarms expected, and
+    # 3 or more would happen by chance less than 1% of the time (benchmarks/gate_false_alarms.py measures the rate).
+    assert alarms <= 2
 
 
 def test_a_significant_but_tiny_difference_does_not_fail() -> None:
