@@ -72,19 +72,16 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _promote(run_dir: str, root: str) -> int:
-    from pathlib import Path
-
     from . import baselines
-    from .logs import read_log
+    from .logs import log_files, read_log
 
-    path = Path(run_dir)
-    files = (
-        [path]
-        if path.suffix == ".mcap"
-        else sorted((path / "logs" if (path / "logs").is_dir() else path).glob("*.mcap"))
-    )
+    try:
+        files = [file for file in log_files(run_dir) if file.suffix == ".mcap"]
+    except FileNotFoundError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     if not files:
-        print(f"error: no finished case logs (*.mcap) in {path}", file=sys.stderr)
+        print(f"error: no finished case logs (*.mcap) in {run_dir}", file=sys.stderr)
         return 1
     failed = 0
     for file in files:

@@ -264,6 +264,24 @@ def read_log(path: str | os.PathLike[str]) -> CaseLog:
     return log
 
 
+def log_files(path: str | os.PathLike[str]) -> list[Path]:
+    """The case logs of a run: ``path`` is a run folder, its ``logs/`` folder or one ``.mcap`` file. Interrupted
+    ``.mcap.part`` files are listed too (sorted by name); ``read_run`` leaves them out."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path} does not exist: give a run folder, its logs/ folder or a .mcap case log")
+    if path.is_file():
+        return [path]
+    folder = path / "logs" if (path / "logs").is_dir() else path
+    return sorted(p for p in folder.iterdir() if p.name.endswith((".mcap", ".mcap" + PART_SUFFIX)))
+
+
+def read_run(path: str | os.PathLike[str]) -> dict[str, CaseLog]:
+    """Every finished case log of a run, by case id (interrupted ``.part`` files need ``salvage`` first)."""
+    logs = [read_log(p) for p in log_files(path) if p.suffix == ".mcap"]
+    return {log.info().get("case", log.path.stem): log for log in logs}
+
+
 def _records(path: Path) -> Iterator[Any]:
     """Every record that can be decoded, stopping quietly at the first damaged or missing byte."""
     with open(path, "rb") as handle:

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from .files import write_bytes_atomically
-from .logs import PART_SUFFIX, read_log
+from .logs import PART_SUFFIX, log_files, read_log
 from .stats import mean_and_se
 
 LENGTH_COLUMN = "Mean Episode Length ± Standard Error"
@@ -163,15 +163,12 @@ def top_indices(values: Sequence[float], top: int, lower_is_better: bool) -> set
 
 def resolve(path: str | os.PathLike[str]) -> tuple[Path, list[Path]]:
     """(run dir, case log files) for a run dir, its ``logs`` folder, or a single log file."""
+    try:
+        files = log_files(path)
+    except FileNotFoundError as exc:
+        raise ReportError(f"{exc}.") from None
     path = Path(path)
-    if not path.exists():
-        raise ReportError(f"{path} does not exist: give a run folder, its logs/ folder or a .mcap case log.")
-    if path.is_file():
-        folder = path.parent
-        files = [path]
-    else:
-        folder = path / "logs" if (path / "logs").is_dir() else path
-        files = sorted(p for p in folder.iterdir() if p.name.endswith((".mcap", ".mcap" + PART_SUFFIX)))
+    folder = path.parent if path.is_file() else (path / "logs" if (path / "logs").is_dir() else path)
     run_dir = folder.parent if folder.name == "logs" else folder
     return run_dir, files
 

@@ -116,3 +116,24 @@ def test_salvage_refuses_to_overwrite_its_input(tmp_path: Path) -> None:
         log.write("/case/summary", {"x": 1})
     with pytest.raises(ValueError, match="give an output path other than"):
         salvage(path)
+
+
+def test_a_run_reads_back_by_case_leaving_interrupted_files_out(tmp_path: Path) -> None:
+    from pytest_marl.logs import log_files, read_run
+
+    logs = tmp_path / "run" / "logs"
+    for case in ("sar-v0-sweep", "sar-v0-random"):
+        with CaseLogWriter(logs / f"{case}.mcap", metadata={"case": {"case": case}}) as log:
+            log.write("/case/summary", {"case": case})
+    (logs / "sar-v0-ppo-basha.mcap.part").write_bytes(b"")
+    assert [p.name for p in log_files(tmp_path / "run")] == [
+        "sar-v0-ppo-basha.mcap.part",
+        "sar-v0-random.mcap",
+        "sar-v0-sweep.mcap",
+    ]
+    run = read_run(tmp_path / "run")
+    assert sorted(run) == ["sar-v0-random", "sar-v0-sweep"]
+    assert run["sar-v0-sweep"].topic("/case/summary") == [{"case": "sar-v0-sweep"}]
+    assert log_files(logs / "sar-v0-sweep.mcap") == [logs / "sar-v0-sweep.mcap"]
+    with pytest.raises(FileNotFoundError, match="does not exist: give a run folder"):
+        log_files(tmp_path / "nowhere")
