@@ -159,7 +159,7 @@ class MarlCase(pytest.Item):
                     for metric in GATED
                     if not math.isfinite(result[metric])
                 ]
-                misses += (outcome.robustness or {}).get("failures", [])
+                robustness_failures = (outcome.robustness or {}).get("failures", [])
                 check = state.check_baseline(case, outcome)
             except Exception as exc:
                 if _interrupted_by_ctrl_c(exc):
@@ -185,7 +185,7 @@ class MarlCase(pytest.Item):
                 "log": str(log_path),
                 **result,
             }
-            failures = misses + check.failures
+            failures = misses + robustness_failures + check.failures
             log.write("/case/summary", {**row, "verdict": "failed" if failures else "passed", "failures": failures})
         if check.status == "saved":
             from . import baselines
