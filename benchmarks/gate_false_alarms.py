@@ -27,6 +27,7 @@ import torch  # noqa: E402
 
 from pytest_marl import gate  # noqa: E402
 from pytest_marl.api import Scenario  # noqa: E402
+from pytest_marl.baselines import episode_samples  # noqa: E402
 from pytest_marl.budgets import BUDGETS  # noqa: E402
 from pytest_marl.evaluation import evaluate  # noqa: E402
 from pytest_marl.registry import default_registry  # noqa: E402
@@ -62,7 +63,7 @@ def reference_samples(spec, scenario: Scenario, base_seed: int, episodes: int, s
     if sabotage:
         policy = HalfRandomVerifier(policy, seed)
     result = evaluate(policy, scenario, episodes, stable_seed(seed, "evaluation"))
-    return {"rewards": result.rewards, "lengths": result.lengths, "successes": [int(s) for s in result.successes]}
+    return episode_samples(result.rewards, result.lengths, result.successes)
 
 
 def references(pairs: int, episodes: int) -> None:

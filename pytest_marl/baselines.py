@@ -30,6 +30,17 @@ SAMPLE_KEYS = {"mean_episode_reward": "rewards", "mean_episode_length": "lengths
 """Which stored samples each gated metric is computed from."""
 
 
+def episode_samples(rewards: Any, lengths: Any, successes: Any) -> dict[str, list[float]]:
+    """The gate's samples of one evaluation, one per episode (success as 0/1)."""
+    return {"rewards": list(rewards), "lengths": list(lengths), "successes": [int(s) for s in successes]}
+
+
+def trial_samples(summaries: Any) -> dict[str, list[float]]:
+    """The gate's samples of an HPO study, one per trial: each trial's evaluation means."""
+    summaries = list(summaries)
+    return {key: [summary[metric] for summary in summaries] for metric, key in SAMPLE_KEYS.items()}
+
+
 @dataclasses.dataclass
 class Baseline:
     case: str
@@ -65,19 +76,13 @@ def from_log(log: Any) -> Baseline:
         )
     summary = summaries[-1]
     if info.get("learns"):
-        unit, units = "trial", [trial["summary"] for trial in log.topic("/hpo/trial")]
-        samples = {
-            "rewards": [u["mean_episode_reward"] for u in units],
-            "lengths": [u["mean_episode_length"] for u in units],
-            "successes": [u["success_rate"] for u in units],
-        }
+        unit, samples = "trial", trial_samples(trial["summary"] for trial in log.topic("/hpo/trial"))
     else:
-        unit, episodes = "episode", log.topic("/evaluation/episode")
-        samples = {
-            "rewards": [e["reward"] for e in episodes],
-            "lengths": [e["length"] for e in episodes],
-            "successes": [int(e["found"]) for e in episodes],
-        }
+        episodes = log.topic("/evaluation/episode")
+        unit = "episode"
+        samples = episode_samples(
+            (e["reward"] for e in episodes), (e["length"] for e in episodes), (e["found"] for e in episodes)
+        )
     scalars = {
         key: value
         for key, value in summary.items()
@@ -97,7 +102,7 @@ def from_log(log: Any) -> Baseline:
         unit=unit,
         scenario_params=info.get("scenario_params", {}),
         variations=[
-            {"overrides": v["overrides"], **{key: v[key] for key in ("rewards", "lengths", "successes")}}
+            {"overrides": v["overrides"], **{key: v[key] for key in SAMPLE_KEYS.values()}}
             for v in log.topic("/robustness/variation")
             if "rewards" in v
         ],

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterator, Mapping
+from typing import Any
 
 import torch
 
@@ -59,56 +61,74 @@ class EvaluationResult:
         }
 
 
-def evaluate(
-    policy: Policy, scenario: Scenario, episodes: int, seed: int, device: str = "cpu", detail: bool = False
-) -> EvaluationResult:
-    """Play ``episodes`` seeded episodes with ``policy``; same (seed, episodes) gives the same result on CPU.
+@dataclasses.dataclass(frozen=True)
+class Step:
+    """One step of ``play``: every environment stepped once, whether or not its episode was still running."""
 
-    ``detail`` also records each agent's reward and action counts per episode (for the case log).
-    A stochastic policy that samples from torch's global generator gets it seeded with ``seed`` for the duration
-    (and restored afterwards), so its evaluation replays exactly from the weights and the seed alone."""
-    if episodes < 1:
-        raise ValueError(f"evaluation episodes must be >= 1 (got {episodes})")
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        return _evaluate(policy, scenario, episodes, seed, device, detail)
+    td: Any
+    """The env's ``"next"`` tensordict after the step."""
+    actions: Mapping[str, torch.Tensor]
+    reward: torch.Tensor
+    """(N,) the step's episode reward: the team reward once, or every agent's summed."""
+    active: torch.Tensor
+    """(N,) bool: the episodes that were still running when this step was taken (only theirs count)."""
+    done: torch.Tensor
+    """(N,) bool: done after this step."""
 
 
-def _evaluate(
-    policy: Policy, scenario: Scenario, episodes: int, seed: int, device: str, detail: bool
-) -> EvaluationResult:
-    env = scenario.make_batched_env(num_envs=episodes, device=device)
-    env.set_seed(seed)
+def play(policy: Policy, env: Any, seed: int, team_reward: bool, what: str = "the scenario") -> Iterator[Step]:
+    """Drive one episode per environment of the batched ``env`` with ``policy`` until every one has ended.
+
+    The one driving loop of the suite: ``evaluate`` scores what it yields and a scenario's replay draws it, so a
+    replay shows exactly the episodes an evaluation of the same (policy, seed, episodes) scored. The env is seeded
+    with ``seed``, and so is torch's global generator for a stochastic policy that samples from it (restored when
+    the episodes end), so the episodes replay from the weights and the seed alone."""
+    episodes = env.batch_size[0]
     groups = [key for key in env.full_action_spec.keys() if isinstance(key, str)]
     reward_keys = list(env.reward_keys)
-    td = env.reset()
-    policy.reset(episodes)
-    lengths = torch.zeros(episodes, dtype=torch.int64)
-    rewards = torch.zeros(episodes, dtype=torch.float64)
-    successes = torch.zeros(episodes, dtype=torch.bool)
-    active = torch.ones(episodes, dtype=torch.bool)
-    agent_rewards: dict[str, torch.Tensor] = {}
-    action_counts: dict[str, torch.Tensor] = {}
-    with torch.no_grad():
+    with torch.random.fork_rng(devices=[]), torch.no_grad():
+        torch.manual_seed(seed)
+        env.set_seed(seed)
+        td = env.reset()
+        policy.reset(episodes)
+        active = torch.ones(episodes, dtype=torch.bool)
         for _ in range(MAX_STEPS):
             actions = policy.act({g: td.get((g, "observation")) for g in groups})
             for g in groups:
                 td.set((g, "action"), actions[g])
             td = env.step(td).get("next")
-            if detail:
-                _accumulate_detail(env, td, actions, groups, active, agent_rewards, action_counts)
-            if scenario.spec.team_reward:
-                step_reward = td.get(reward_keys[0]).reshape(episodes, -1)[:, 0]
+            if team_reward:
+                reward = td.get(reward_keys[0]).reshape(episodes, -1)[:, 0]
             else:
-                step_reward = sum(td.get(k).reshape(episodes, -1).sum(1) for k in reward_keys)
-            rewards += torch.where(active, step_reward.double(), 0.0)
-            lengths += active
-            successes |= active & td.get("terminated").reshape(episodes)
-            active &= ~td.get("done").reshape(episodes)
+                reward = sum(td.get(k).reshape(episodes, -1).sum(1) for k in reward_keys)
+            done = td.get("done").reshape(episodes)
+            yield Step(td, actions, reward, active.clone(), done)
+            active &= ~done
             if not active.any():
-                break
-        else:
-            raise RuntimeError(f"scenario {scenario.id!r} did not end its episodes within {MAX_STEPS} steps")
+                return
+    raise RuntimeError(f"{what} did not end its episodes within {MAX_STEPS} steps")
+
+
+def evaluate(
+    policy: Policy, scenario: Scenario, episodes: int, seed: int, device: str = "cpu", detail: bool = False
+) -> EvaluationResult:
+    """Play ``episodes`` seeded episodes with ``policy`` (``play``); the same (seed, episodes) gives the same result
+    on CPU. ``detail`` also records each agent's reward and action counts per episode (for the case log)."""
+    if episodes < 1:
+        raise ValueError(f"evaluation episodes must be >= 1 (got {episodes})")
+    env = scenario.make_batched_env(num_envs=episodes, device=device)
+    groups = [key for key in env.full_action_spec.keys() if isinstance(key, str)]
+    lengths = torch.zeros(episodes, dtype=torch.int64)
+    rewards = torch.zeros(episodes, dtype=torch.float64)
+    successes = torch.zeros(episodes, dtype=torch.bool)
+    agent_rewards: dict[str, torch.Tensor] = {}
+    action_counts: dict[str, torch.Tensor] = {}
+    for step in play(policy, env, seed, scenario.spec.team_reward, what=f"scenario {scenario.id!r}"):
+        if detail:
+            _accumulate_detail(env, step.td, step.actions, groups, step.active, agent_rewards, action_counts)
+        rewards += torch.where(step.active, step.reward.double(), 0.0)
+        lengths += step.active
+        successes |= step.active & step.td.get("terminated").reshape(episodes)
     agents = _agent_detail(env, groups, agent_rewards, action_counts, episodes) if detail else []
     return EvaluationResult(lengths.tolist(), rewards.tolist(), successes.tolist(), agents)
 

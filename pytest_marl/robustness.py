@@ -182,6 +182,7 @@ def evaluate_variations(
 ) -> dict[str, Any]:
     """Evaluate ``policy`` on the plan's variations; the result travels on the case's report row."""
     from .api import Scenario
+    from .baselines import episode_samples
     from .evaluation import evaluate
     from .suite import stable_seed
 
@@ -200,11 +201,7 @@ def evaluate_variations(
         else:
             item.update(result.summary())
             item["misses"] = [miss for t in plan.thresholds if (miss := t.fails(item))]
-            samples = {
-                "rewards": result.rewards,
-                "lengths": result.lengths,
-                "successes": [int(s) for s in result.successes],
-            }
+            samples = episode_samples(result.rewards, result.lengths, result.successes)
         items.append(item)
         if record is not None:
             record("/robustness/variation", {**item, **(samples if "error" not in item else {})})

@@ -264,19 +264,12 @@ def _interrupted_by_ctrl_c(error: BaseException | None) -> bool:
 
 def case_samples(case: Case, outcome: Any) -> tuple[str, dict[str, list[float]]]:
     """The gate's samples: per evaluation episode for a reference policy, per HPO trial for a learner."""
+    from .baselines import episode_samples, trial_samples
+
     if case.algorithm.learns:
-        trials = outcome.trials
-        return "trial", {
-            "rewards": [t.summary["mean_episode_reward"] for t in trials],
-            "lengths": [t.summary["mean_episode_length"] for t in trials],
-            "successes": [t.summary["success_rate"] for t in trials],
-        }
+        return "trial", trial_samples(t.summary for t in outcome.trials)
     evaluation = outcome.evaluation
-    return "episode", {
-        "rewards": list(evaluation.rewards),
-        "lengths": list(evaluation.lengths),
-        "successes": [int(s) for s in evaluation.successes],
-    }
+    return "episode", episode_samples(evaluation.rewards, evaluation.lengths, evaluation.successes)
 
 
 def case_metadata(case: Case) -> dict[str, Any]:
@@ -398,12 +391,12 @@ class MarlSession:
         """Save this case's baseline (``--marl-save-baselines``) or compare it with the stored one."""
         from . import baselines, gate
 
-        unit, samples = case_samples(case, outcome)
         root = self.baselines_dir()
         if self.config.getoption(plugin.SAVE_BASELINES_OPTION):
             # Written from the finished log by ``runtest`` once the log is closed: the log is the one source.
             path = baselines.baseline_path(root, case.id, case.budget.name)
             return gate.BaselineCheck("saved", path, note=f"baseline written to {path}")
+        unit, samples = case_samples(case, outcome)
         alpha, effects = self.gate_settings
         return gate.check_case(
             variations=[

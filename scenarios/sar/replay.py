@@ -18,7 +18,7 @@ from typing import Any
 import torch
 
 from pytest_marl.api import Policy, Scenario
-from pytest_marl.evaluation import MAX_STEPS
+from pytest_marl.evaluation import play
 
 from .params import footprint_offsets
 
@@ -200,17 +200,15 @@ def record_replay(
 ) -> int:
     """Play ``episodes`` seeded episodes with ``policy`` and ``write`` them frame by frame; returns the frames written.
 
-    The env is built, seeded and driven as ``evaluate(policy, scenario, episodes, seed)`` does (one env per episode,
-    all side by side), so lengths and rewards are the evaluation's. Frame t (t = 1 .. length) shows the state after
-    step t; an episode with length L has L frames, the last one its final state.
+    The episodes are driven by ``pytest_marl.evaluation.play``, the loop that ``evaluate(policy, scenario,
+    episodes, seed)`` scores (one env per episode, all side by side), so lengths and rewards are the evaluation's.
+    Frame t (t = 1 .. length) shows the state after step t; an episode with length L has L frames, the last one its
+    final state.
     """
     if episodes < 1:
         raise ValueError(f"replay episodes must be >= 1 (got {episodes})")
     env = scenario.make_batched_env(num_envs=episodes, device="cpu")
-    env.set_seed(seed)
     core, params = env.core, env.params
-    groups = [key for key in env.full_action_spec.keys() if isinstance(key, str)]
-    reward_keys = list(env.reward_keys)
     names = [name for group in ("lr", "hr") for name in env.group_map[group]]
     width, height, n_lr, n_agents = params.grid_width, params.grid_height, params.n_lr, params.n_agents
 
@@ -227,75 +225,56 @@ def record_replay(
         hi = (positions + high).view(episodes, n_agents, 2, 1, 1)
         return (xs >= lo[:, :, 0]) & (xs <= hi[:, :, 0]) & (ys >= lo[:, :, 1]) & (ys <= hi[:, :, 1])
 
-    td = env.reset()
-    policy.reset(episodes)
-    start_views = views(core.positions())
+    # Every episode starts on the start cells: what the agents see there counts as seen.
+    starts = torch.tensor([params.start_of(a) for a in range(n_agents)]).expand(episodes, n_agents, 2)
+    start_views = views(starts)
     seen_lr = start_views[:, :n_lr].any(1)
     seen_hr = start_views[:, n_lr:].any(1)
     totals = [0.0] * episodes
-    active = torch.ones(episodes, dtype=torch.bool)
     frames = 0
-    with torch.no_grad():
-        for _ in range(MAX_STEPS):
-            actions = policy.act({g: td.get((g, "observation")) for g in groups})
-            for g in groups:
-                td.set((g, "action"), actions[g])
-            td = env.step(td).get("next")
-            if scenario.spec.team_reward:
-                step_reward = td.get(reward_keys[0]).reshape(episodes, -1)[:, 0]
-            else:
-                step_reward = sum(td.get(k).reshape(episodes, -1).sum(1) for k in reward_keys)
-            done = td.get("done").reshape(episodes)
-
-            positions = core.positions()
-            now = views(positions)
-            seen_lr |= now[:, :n_lr].any(1)
-            seen_hr |= now[:, n_lr:].any(1)
-            coverage = torch.full((episodes, height, width), NEVER_SEEN, dtype=torch.uint8)
-            coverage[seen_lr] = SEEN_BY_LR
-            coverage[seen_hr] = SEEN_BY_HR
-            coverage[now.any(1)] = IN_VIEW
-            frame = _Frame(
-                t=core.t.tolist(),
-                positions=positions.tolist(),
-                targets=core.target_positions().tolist(),
-                verified=core.verified().tolist(),
-                rewards=step_reward.double().tolist(),
-                done=done.tolist(),
-                found=core.terminated.tolist(),
+    for step in play(policy, env, seed, scenario.spec.team_reward, what=f"scenario {scenario.id!r}"):
+        positions = core.positions()
+        now = views(positions)
+        seen_lr |= now[:, :n_lr].any(1)
+        seen_hr |= now[:, n_lr:].any(1)
+        coverage = torch.full((episodes, height, width), NEVER_SEEN, dtype=torch.uint8)
+        coverage[seen_lr] = SEEN_BY_LR
+        coverage[seen_hr] = SEEN_BY_HR
+        coverage[now.any(1)] = IN_VIEW
+        frame = _Frame(
+            t=core.t.tolist(),
+            positions=positions.tolist(),
+            targets=core.target_positions().tolist(),
+            verified=core.verified().tolist(),
+            rewards=step.reward.double().tolist(),
+            done=step.done.tolist(),
+            found=core.terminated.tolist(),
+        )
+        for e in step.active.nonzero().squeeze(1).tolist():
+            totals[e] += frame.rewards[e]
+            t = frame.t[e]
+            time_ns = start_ns + t * FRAME_NS
+            stamp = _stamp(time_ns)
+            topic = f"/replay/episode_{e}"
+            write(f"{topic}/grid", _grid(stamp, width, bytes(coverage[e].view(-1).tolist())), time_ns, GRID_SCHEMA)
+            write(f"{topic}/scene", _scene(params, names, offsets, frame, e, totals[e], stamp), time_ns, SCENE_SCHEMA)
+            write(
+                f"{topic}/step",
+                {
+                    "episode": e,
+                    "step": t,
+                    "positions": dict(zip(names, frame.positions[e])),
+                    "targets": frame.targets[e],
+                    "verified": frame.verified[e],
+                    "reward": frame.rewards[e],
+                    "total_reward": totals[e],
+                    "done": frame.done[e],
+                    "found": frame.found[e],
+                },
+                time_ns,
+                STEP_SCHEMA,
             )
-            for e in active.nonzero().squeeze(1).tolist():
-                totals[e] += frame.rewards[e]
-                t = frame.t[e]
-                time_ns = start_ns + t * FRAME_NS
-                stamp = _stamp(time_ns)
-                topic = f"/replay/episode_{e}"
-                write(f"{topic}/grid", _grid(stamp, width, bytes(coverage[e].view(-1).tolist())), time_ns, GRID_SCHEMA)
-                write(
-                    f"{topic}/scene", _scene(params, names, offsets, frame, e, totals[e], stamp), time_ns, SCENE_SCHEMA
-                )
-                write(
-                    f"{topic}/step",
-                    {
-                        "episode": e,
-                        "step": t,
-                        "positions": dict(zip(names, frame.positions[e])),
-                        "targets": frame.targets[e],
-                        "verified": frame.verified[e],
-                        "reward": frame.rewards[e],
-                        "total_reward": totals[e],
-                        "done": frame.done[e],
-                        "found": frame.found[e],
-                    },
-                    time_ns,
-                    STEP_SCHEMA,
-                )
-                frames += 1
-            active &= ~done
-            if not active.any():
-                break
-        else:
-            raise RuntimeError(f"scenario {scenario.id!r} did not end its episodes within {MAX_STEPS} steps")
+            frames += 1
     return frames
 
 

@@ -261,6 +261,29 @@ def test_replay_shows_the_evaluated_episodes(params, algorithm):
         assert steps[-1]["found"] == result.successes[e] == all(steps[-1]["verified"])
 
 
+class GlobalRngPolicy:
+    """Samples its moves from torch's global generator, as a stochastic learner's policy does."""
+
+    def reset(self, num_envs):
+        pass
+
+    def act(self, observations):
+        return {group: torch.randint(0, 4, obs.shape[:2]) for group, obs in observations.items()}
+
+
+def test_a_stochastic_policy_replays_the_evaluated_episodes():
+    scenario = Scenario(SAR_V0, SMALL)
+    written = []
+    torch.manual_seed(123)  # whatever the caller's generator holds, both runs seed it from the episodes' seed
+    record_replay(scenario, GlobalRngPolicy(), 4, 11, lambda *message: written.append(message), START_NS)
+    torch.manual_seed(456)
+    result = evaluate(GlobalRngPolicy(), scenario, 4, 11)
+    lengths = [len([m for topic, *m in written if topic == f"/replay/episode_{e}/step"]) for e in range(4)]
+    assert lengths == result.lengths
+    rewards = [sum(m["reward"] for topic, m, *_ in written if topic == f"/replay/episode_{e}/step") for e in range(4)]
+    assert rewards == pytest.approx(result.rewards)
+
+
 def test_same_seed_same_messages():
     scenario = Scenario(SAR_V0, SMALL)
     first = record(scenario, RANDOM, seed=3)
