@@ -68,8 +68,6 @@ class PPO:
 
     def __init__(self, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> None:
         self.config = config = build_config(PPOConfig, hyperparameters, "ppo")
-        self.scenario = scenario
-        self.seed = seed
         torch.manual_seed(seed)
         self.env = scenario.make_batched_env(num_envs=config.num_envs)
         self.env.set_seed(seed)
@@ -119,7 +117,6 @@ class PPO:
         self.parameters = [p for loss in self.losses for p in loss.parameters()]
         self.optimizer = torch.optim.Adam(self.parameters, lr=config.learning_rate)
         self.episodes_trained = 0
-        self.frames_trained = 0
 
     def train(self, run: TrainingRun) -> None:
         config = self.config
@@ -153,7 +150,6 @@ class PPO:
                         total.backward()
                         nn.utils.clip_grad_norm_(self.parameters, config.max_grad_norm)
                         self.optimizer.step()
-                self.frames_trained += frames_per_batch
                 self.episodes_trained += episodes_finished(batch)
                 if run.checkpoint(self.episodes_trained, self.policy()):
                     break

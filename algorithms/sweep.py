@@ -7,7 +7,9 @@ cues. UAV_HR agents walk to the nearest uncleared cue cell when there is one and
 cell, so they search the middle of the map while the screener works outwards.
 
 Everything is decoded from the observations (positions scaled to [0, 1] and flags), so the policy sees exactly what a
-learner sees, and it runs on N environments at once.
+learner sees, and it runs on N environments at once. What it knows of the grid (its size, the footprints, the start
+cells, what each action means) it reads from ``Scenario.geometry()``, the scenario's own public description; it
+imports nothing from the scenario's package.
 """
 
 from __future__ import annotations
@@ -16,15 +18,16 @@ from collections.abc import Mapping
 from typing import Any
 
 import torch
-from pytest_marl_scenarios.sar.core import DOWN, LEFT, RIGHT, UP
-from pytest_marl_scenarios.sar.params import SARParams, footprint_offsets
 
 from pytest_marl.api import Scenario, TrainingRun
 
+Geometry = Any
+"""``Scenario.geometry()`` of a ``sar`` scenario: grid, team, footprints, starts, ``ACTIONS``, ``footprint_offsets``."""
 
-def lane_route(params: SARParams, lanes: list[int], start: tuple[int, int]) -> list[tuple[int, int]]:
+
+def lane_route(params: Geometry, lanes: list[int], start: tuple[int, int]) -> list[tuple[int, int]]:
     """Waypoints (x, y) that sweep the given lane columns serpentine, beginning with the lane nearest the start."""
-    _, _, dy_low, dy_high = footprint_offsets(params.lr_footprint)
+    _, _, dy_low, dy_high = params.footprint_offsets(params.lr_footprint)
     top = min(-dy_low, params.grid_height - 1)  # the lowest y that still sees row 0
     bottom = max(params.grid_height - 1 - dy_high, 0)  # the highest y that still sees the last row
     first = min(range(len(lanes)), key=lambda i: abs(lanes[i] - start[0]))
@@ -36,24 +39,24 @@ def lane_route(params: SARParams, lanes: list[int], start: tuple[int, int]) -> l
     return route
 
 
-def lanes_for(params: SARParams) -> list[list[int]]:
+def lanes_for(params: Geometry) -> list[list[int]]:
     """Lane columns split into one contiguous block per UAV_LR."""
     width = params.lr_footprint[0]
-    dx_low = footprint_offsets(params.lr_footprint)[0]
+    dx_low = params.footprint_offsets(params.lr_footprint)[0]
     columns = [min(k * width - dx_low, params.grid_width - 1) for k in range((params.grid_width + width - 1) // width)]
     n = params.n_lr
     return [columns[i * len(columns) // n : (i + 1) * len(columns) // n] or columns[-1:] for i in range(n)]
 
 
-def step_towards(position: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+def step_towards(actions: Mapping[str, int], position: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
     """Action that moves from ``position`` towards ``goal`` ((..., 2) x, y), horizontally first."""
     dx, dy = goal[..., 0] - position[..., 0], goal[..., 1] - position[..., 1]
-    vertical = torch.where(dy > 0, DOWN, UP)
-    return torch.where(dx > 0, RIGHT, torch.where(dx < 0, LEFT, vertical))
+    vertical = torch.where(dy > 0, actions["down"], actions["up"])
+    return torch.where(dx > 0, actions["right"], torch.where(dx < 0, actions["left"], vertical))
 
 
 class SweepPolicy:
-    def __init__(self, params: SARParams) -> None:
+    def __init__(self, params: Geometry) -> None:
         self.params = params
         routes = [lane_route(params, lanes, params.lr_start[i]) for i, lanes in enumerate(lanes_for(params))]
         longest = max(len(r) for r in routes)
@@ -62,7 +65,7 @@ class SweepPolicy:
         self.route_lengths = torch.tensor([len(r) for r in routes])
         ys, xs = torch.meshgrid(torch.arange(params.grid_height), torch.arange(params.grid_width), indexing="ij")
         self.cell_xy = torch.stack((xs.reshape(-1), ys.reshape(-1)), dim=-1)  # (cells, 2)
-        self.footprints = [footprint_offsets(params.footprint_of(a)) for a in range(params.n_agents)]
+        self.footprints = [params.footprint_offsets(params.footprint_of(a)) for a in range(params.n_agents)]
         self.reset(1)
 
     def reset(self, num_envs: int) -> None:
@@ -99,7 +102,7 @@ class SweepPolicy:
         reached = (goal == positions[:, :n_lr]).all(-1)
         self.waypoint = torch.where(reached, (self.waypoint + 1) % self.route_lengths, self.waypoint)
         goal = self.routes[torch.arange(n_lr), self.waypoint]
-        lr_actions = step_towards(positions[:, :n_lr], goal)
+        lr_actions = step_towards(self.params.ACTIONS, positions[:, :n_lr], goal)
 
         # UAV_HR: nearest uncleared cue cell, else nearest uncleared cell.
         cues = self.cued & ~self.cleared
@@ -108,13 +111,13 @@ class SweepPolicy:
         distance = (self.cell_xy.view(1, 1, -1, 2) - hr_positions.unsqueeze(2)).abs().sum(-1)  # (N, n_hr, cells)
         distance = distance.masked_fill(~candidates.unsqueeze(1), torch.iinfo(torch.int64).max)
         hr_goal = self.cell_xy[distance.argmin(-1)]
-        hr_actions = step_towards(hr_positions, hr_goal)
+        hr_actions = step_towards(self.params.ACTIONS, hr_positions, hr_goal)
         return {"lr": lr_actions, "hr": hr_actions}
 
 
 class SweepAlgorithm:
     def __init__(self, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> None:
-        self.params = SARParams.from_mapping(scenario.params)
+        self.params = scenario.geometry()
 
     def train(self, run: TrainingRun) -> None:
         pass

@@ -31,7 +31,7 @@ from pytest_marl.baselines import episode_samples  # noqa: E402
 from pytest_marl.budgets import BUDGETS  # noqa: E402
 from pytest_marl.evaluation import evaluate  # noqa: E402
 from pytest_marl.registry import default_registry  # noqa: E402
-from pytest_marl.suite import Case, case_id, case_samples, stable_seed  # noqa: E402
+from pytest_marl.case import Case, case_id, case_samples, stable_seed  # noqa: E402
 
 
 class HalfRandomVerifier:
@@ -100,7 +100,8 @@ def learners(runs: int) -> None:
             started = time.perf_counter()
             samples = []
             for base_seed in range(runs):
-                case = Case(scenario_spec, spec, hpo, budget, budget.eval_episodes, stable_seed(base_seed, cid), ())
+                method = registry.hpo_methods[hpo]
+                case = Case(scenario_spec, spec, method, budget, budget.eval_episodes, stable_seed(base_seed, cid), ())
                 context = RunContext(Path(tmp) / f"{cid}-{base_seed}", f"bench-{base_seed}", None, 1, 0)
                 samples.append(case_samples(case, run_case(case, context, lambda text: None))[1])
             pairs = [(a, b) for a, b in itertools.permutations(range(runs), 2)]

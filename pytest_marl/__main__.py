@@ -6,6 +6,7 @@ python -m pytest_marl report RUN_DIR [-o OUT_DIR] [--top N]  the paper's Table 3
                                                              OUT_DIR: RUN_DIR/report)
 python -m pytest_marl baselines RUN_DIR [--to DIR]           make the run's finished case logs the stored baselines
                                                              (default DIR: ./baselines), e.g. from a CI artifact
+python -m pytest_marl topics                                 the reference of a case log's topics and records
 """
 
 from __future__ import annotations
@@ -36,7 +37,13 @@ def main(argv: list[str] | None = None) -> int:
     promote = commands.add_parser("baselines", help="write baselines from a run's finished case logs")
     promote.add_argument("run_dir", help="a run folder, its logs/ folder, or one .mcap case log")
     promote.add_argument("--to", default="baselines", help="the baselines folder (default: ./baselines)")
+    commands.add_parser("topics", help="print what a case log holds: its topics, schemas and metadata records")
     args = parser.parse_args(argv)
+    if args.command == "topics":
+        from .topics import reference
+
+        print("\n".join(reference()))
+        return 0
     if args.command == "salvage":
         from .logs import salvage as recover
 

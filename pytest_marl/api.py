@@ -40,7 +40,8 @@ class Algorithm(Protocol):
     """What the factory named by an ``AlgorithmSpec`` returns."""
 
     def train(self, run: TrainingRun) -> None:
-        """Train within ``run``'s budget, reporting intermediate scores through ``run.report``."""
+        """Train within ``run``'s budget, calling ``run.checkpoint(episodes_done, policy)`` after every batch and
+        returning as soon as it is True."""
 
     def policy(self) -> Policy:
         """The policy to evaluate (the trained one, or the scripted one for reference algorithms)."""
@@ -66,10 +67,13 @@ class TrainingRun:
     """Intermediate evaluations per run (the budget's quarters by default)."""
     pruned: bool = False
     """True once the HPO method stopped this run early."""
+    episodes_done: int = 0
+    """Training episodes the learner has reported so far (through ``checkpoint``)."""
     _next_checkpoint: int = dataclasses.field(default=1, repr=False)
 
     def checkpoint(self, episodes_done: int, policy: Policy) -> bool:
         """True when training must stop now: the budget is spent or the trial was pruned."""
+        self.episodes_done = episodes_done
         if episodes_done >= self.episodes:
             return True
         due = self._next_checkpoint * self.episodes / self.checkpoints
@@ -102,6 +106,15 @@ class Scenario:
             )
         factory = resolve(self.spec.batched_env, what=f"scenario {self.id!r}")
         return factory(num_envs=num_envs, device=device, **{**self.params, **overrides})
+
+    def geometry(self) -> Any:
+        """What a scripted policy may read about this scenario (``ScenarioSpec.geometry``)."""
+        if self.spec.geometry is None:
+            raise NotImplementedError(
+                f"scenario {self.id!r} exposes no geometry (ScenarioSpec.geometry); a scripted policy can use only "
+                "its observation and action spaces"
+            )
+        return resolve(self.spec.geometry, what=f"geometry of scenario {self.id!r}")(dict(self.params))
 
     def __repr__(self) -> str:
         return f"Scenario({self.id!r}, params={self.params!r})"

@@ -21,12 +21,14 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from . import topics
 from .files import write_bytes_atomically
+from .metrics import GATED
 
 FORMAT = 1
 """Bumped when the file layout changes; a file of another format is reported, not read."""
 
-SAMPLE_KEYS = {"mean_episode_reward": "rewards", "mean_episode_length": "lengths", "success_rate": "successes"}
+SAMPLE_KEYS = {metric.name: metric.sample_key for metric in GATED}
 """Which stored samples each gated metric is computed from."""
 
 
@@ -68,7 +70,7 @@ def from_log(log: Any) -> Baseline:
     """The baseline a finished case log stands for (``pytest_marl.logs.CaseLog``): what ``--marl-save-baselines``
     writes, and what ``python -m pytest_marl baselines RUN_DIR`` promotes from a run's logs (a CI artifact, say)."""
     info = log.info()
-    summaries = log.topic("/case/summary")
+    summaries = log.topic(topics.SUMMARY)
     if log.status != "complete" or not summaries or summaries[-1].get("verdict") == "error" or "case" not in info:
         raise ValueError(
             f"{log.path} is not the log of a finished case (status {log.status!r}); only a complete run's log "
@@ -76,9 +78,9 @@ def from_log(log: Any) -> Baseline:
         )
     summary = summaries[-1]
     if info.get("learns"):
-        unit, samples = "trial", trial_samples(trial["summary"] for trial in log.topic("/hpo/trial"))
+        unit, samples = "trial", trial_samples(trial["summary"] for trial in log.topic(topics.TRIAL))
     else:
-        episodes = log.topic("/evaluation/episode")
+        episodes = log.topic(topics.EPISODE)
         unit = "episode"
         samples = episode_samples(
             (e["reward"] for e in episodes), (e["length"] for e in episodes), (e["found"] for e in episodes)
@@ -103,10 +105,15 @@ def from_log(log: Any) -> Baseline:
         scenario_params=info.get("scenario_params", {}),
         variations=[
             {"overrides": v["overrides"], **{key: v[key] for key in SAMPLE_KEYS.values()}}
-            for v in log.topic("/robustness/variation")
+            for v in log.topic(topics.VARIATION)
             if "rewards" in v
         ],
     )
+
+
+def variation_key(overrides: Any) -> str:
+    """How a robustness variation is matched with its baseline: its overrides as canonical JSON."""
+    return json.dumps(overrides, sort_keys=True)
 
 
 def baseline_path(root: str | Path, case_id: str, budget: str) -> Path:

@@ -16,6 +16,8 @@ from typing import Any
 import torch
 
 from .api import Policy, Scenario
+from .groups import agent_names, group_names
+from .metrics import BY_NAME
 from .stats import mean_and_se
 
 MAX_STEPS = 1_000_000
@@ -46,19 +48,14 @@ class EvaluationResult:
 
     def summary(self) -> dict[str, float]:
         """Means with standard errors (sample standard deviation / sqrt(E)), as the paper's Table 3 reports them."""
-        length_mean, length_se = mean_and_se(self.lengths)
-        reward_mean, reward_se = mean_and_se(self.rewards)
         n = self.episodes
         success = sum(self.successes) / n
-        return {
-            "episodes": n,
-            "mean_episode_length": length_mean,
-            "mean_episode_length_se": length_se,
-            "mean_episode_reward": reward_mean,
-            "mean_episode_reward_se": reward_se,
-            "success_rate": success,
-            "success_rate_se": math.sqrt(success * (1 - success) / n),
-        }
+        summary: dict[str, float] = {"episodes": n}
+        for metric, values in (("mean_episode_length", self.lengths), ("mean_episode_reward", self.rewards)):
+            summary[BY_NAME[metric].name], summary[BY_NAME[metric].se_key] = mean_and_se(values)
+        summary["success_rate"] = success
+        summary[BY_NAME["success_rate"].se_key] = math.sqrt(success * (1 - success) / n)
+        return summary
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,7 +81,7 @@ def play(policy: Policy, env: Any, seed: int, team_reward: bool, what: str = "th
     with ``seed``, and so is torch's global generator for a stochastic policy that samples from it (restored when
     the episodes end), so the episodes replay from the weights and the seed alone."""
     episodes = env.batch_size[0]
-    groups = [key for key in env.full_action_spec.keys() if isinstance(key, str)]
+    groups = group_names(env)
     reward_keys = list(env.reward_keys)
     with torch.random.fork_rng(devices=[]), torch.no_grad():
         torch.manual_seed(seed)
@@ -117,7 +114,7 @@ def evaluate(
     if episodes < 1:
         raise ValueError(f"evaluation episodes must be >= 1 (got {episodes})")
     env = scenario.make_batched_env(num_envs=episodes, device=device)
-    groups = [key for key in env.full_action_spec.keys() if isinstance(key, str)]
+    groups = group_names(env)
     lengths = torch.zeros(episodes, dtype=torch.int64)
     rewards = torch.zeros(episodes, dtype=torch.float64)
     successes = torch.zeros(episodes, dtype=torch.bool)
@@ -146,11 +143,11 @@ def _accumulate_detail(env, td, actions, groups, active, agent_rewards, action_c
 
 
 def _agent_detail(env, groups, agent_rewards, action_counts, episodes) -> list[dict[str, dict[str, object]]]:
-    group_map = getattr(env, "group_map", {})
+    names_of = agent_names(env)
     out: list[dict[str, dict[str, object]]] = [{} for _ in range(episodes)]
     for g in groups:
         counts = action_counts[g]
-        names = group_map.get(g) or [f"{g}_{i}" for i in range(counts.shape[1])]
+        names = names_of[g]
         rewards = agent_rewards.get(g)
         for e in range(episodes):
             for i, name in enumerate(names):

@@ -17,7 +17,6 @@ case's false-alarm rate stays at most ``alpha``. The level and the minimum effec
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import warnings
 from collections.abc import Mapping, Sequence
@@ -25,13 +24,11 @@ from pathlib import Path
 from typing import Any
 
 from . import baselines
+from .metrics import BY_NAME, GATED
 from .stats import mean_and_se
 
-HIGHER_IS_BETTER = {"mean_episode_reward": True, "success_rate": True, "mean_episode_length": False}
-"""Direction of each gated metric (a shorter episode means the target was found sooner)."""
-
 DEFAULT_ALPHA = 0.01
-DEFAULT_MIN_EFFECT = {"mean_episode_reward": 1.0, "mean_episode_length": 1.0, "success_rate": 0.05}
+DEFAULT_MIN_EFFECT = {metric.name: metric.min_effect for metric in GATED}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,14 +60,14 @@ def compare(
     """Compare two samples of one metric; see the module docstring for the rule."""
     from scipy import stats  # imported when a case is compared, not when the suite starts
 
-    if metric not in HIGHER_IS_BETTER:
-        raise ValueError(f"unknown metric {metric!r}: the gate compares {', '.join(HIGHER_IS_BETTER)}")
+    if metric not in BY_NAME:
+        raise ValueError(f"unknown metric {metric!r}: the gate compares {', '.join(BY_NAME)}")
     if len(baseline) < 2 or len(current) < 2:
         raise ValueError(
             f"{metric}: the gate needs at least 2 samples on each side "
             f"(baseline {len(baseline)}, current {len(current)})"
         )
-    higher = HIGHER_IS_BETTER[metric]
+    higher = BY_NAME[metric].higher_is_better
     effect = DEFAULT_MIN_EFFECT[metric] if min_effect is None else min_effect
     base_mean, base_se = mean_and_se(baseline)
     cur_mean, cur_se = mean_and_se(current)
@@ -136,10 +133,10 @@ def gate_settings(settings: Mapping[str, Any]) -> tuple[float, dict[str, float]]
         raise ValueError(f"[tool.pytest_marl.gate] alpha must be a number between 0 and 1 (got {alpha!r})")
     effects = dict(DEFAULT_MIN_EFFECT)
     for metric, value in dict(settings.get("min_effect", {})).items():
-        if metric not in HIGHER_IS_BETTER:
+        if metric not in BY_NAME:
             raise ValueError(
                 f"[tool.pytest_marl.gate] min_effect names unknown metric {metric!r}; "
-                f"gated metrics: {', '.join(HIGHER_IS_BETTER)}"
+                f"gated metrics: {', '.join(BY_NAME)}"
             )
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
             raise ValueError(f"[tool.pytest_marl.gate] min_effect.{metric} must be a number >= 0 (got {value!r})")
@@ -158,9 +155,9 @@ def compare_samples(
     the m metrics compared), so that a case, which fails when any metric regresses, false-alarms at most ``alpha``."""
     effects = {**DEFAULT_MIN_EFFECT, **(min_effect or {})}
     metrics = [
-        (metric, key)
-        for metric, key in baselines.SAMPLE_KEYS.items()
-        if len(baseline.get(key, ())) >= 2 and len(current.get(key, ())) >= 2
+        (metric.name, metric.sample_key)
+        for metric in GATED
+        if len(baseline.get(metric.sample_key, ())) >= 2 and len(current.get(metric.sample_key, ())) >= 2
     ]
     return [
         compare(metric, baseline[key], current[key], alpha=alpha / len(metrics), min_effect=effects[metric])
@@ -219,15 +216,17 @@ def check_case(
         note = f"{status} vs {path.name} ({unit}s): " + "; ".join(c.message for c in comparisons if c.verdict == status)
     failures = [c.message for c in comparisons if c.fails]
     if variations and baseline.variations:
-        stored = {_variation_key(v["overrides"]): v for v in baseline.variations}
+        stored = {baselines.variation_key(v["overrides"]): v for v in baseline.variations}
         matched = [
-            (v, stored[_variation_key(v["overrides"])]) for v in variations if _variation_key(v["overrides"]) in stored
+            (v, stored[baselines.variation_key(v["overrides"])])
+            for v in variations
+            if baselines.variation_key(v["overrides"]) in stored
         ]
         regressed = []
         for current, base in matched:
             for c in compare_samples(base, current, alpha=alpha / len(matched), min_effect=min_effect):
                 if c.fails:
-                    regressed.append(f"variation {_variation_key(current['overrides'])}: {c.message}")
+                    regressed.append(f"variation {baselines.variation_key(current['overrides'])}: {c.message}")
         failures += regressed
         missing = len(variations) - len(matched)
         note += f"; {len(matched)} robustness variations compared, {len(regressed)} regressed metric(s)"
@@ -236,7 +235,3 @@ def check_case(
         if regressed:
             status = "regressed"
     return BaselineCheck(status, path, comparisons, note, failures)
-
-
-def _variation_key(overrides: Mapping[str, Any]) -> str:
-    return json.dumps(overrides, sort_keys=True)

@@ -1,8 +1,8 @@
 """Hyperparameter optimisation with Optuna, as in the seed paper (sections 2.6, 4.1.3 and 4.2).
 
-- ``random``: ``RandomSampler``, every trial trained to the end.
-- ``basha``: Bayesian optimisation (``TPESampler``, sequential model-based) with asynchronous successive halving
-  (``SuccessiveHalvingPruner``), fed by the evaluations a learner reports at each checkpoint of its training.
+The methods are registered specs (``pytest_marl.spec.HpoMethodSpec``; the built-ins ``random`` and ``basha`` are in
+``pytest_marl.hpo_methods``): a sampler, and a pruner fed by the evaluations a learner reports at each checkpoint of
+its training.
 
 A trial trains one set of hyperparameters for the budget's episodes and is scored by the mean episode reward on
 seeded evaluation episodes (the paper's objective, equation (1)). The study lives in an Optuna storage: by default a
@@ -23,9 +23,14 @@ from typing import Any
 
 import optuna
 
-from .api import Policy, Scenario, TrainingRun
+from . import topics
+from .api import Scenario
+from .case import stable_seed
 from .evaluation import evaluate
 from .files import jsonable
+from .metrics import HPO_OBJECTIVE
+from .spec import HpoMethodSpec
+from .training import train_once
 
 LAYER_SIZES = (64, 128, 256, 512)
 ENTROPY_COEFFICIENT_RANGE = (1e-5, 0.5)
@@ -78,20 +83,6 @@ def suggest_replay(trial: optuna.Trial) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- studies
 
-METHODS = ("random", "basha")
-
-
-def make_sampler(method: str, seed: int) -> optuna.samplers.BaseSampler:
-    if method == "random":
-        return optuna.samplers.RandomSampler(seed=seed)
-    if method == "basha":
-        return optuna.samplers.TPESampler(seed=seed)
-    raise ValueError(f"unknown HPO method {method!r}: known methods are {', '.join(METHODS)}")
-
-
-def make_pruner(method: str) -> optuna.pruners.BasePruner:
-    return optuna.pruners.SuccessiveHalvingPruner() if method == "basha" else optuna.pruners.NopPruner()
-
 
 def make_storage(url: str | None, run_dir: Path) -> optuna.storages.BaseStorage:
     """The study storage: a journal file in ``run_dir`` by default, else the RDB at ``url``."""
@@ -132,15 +123,13 @@ Progress = Callable[[str], None]
 Record = Callable[[str, dict[str, Any]], None]
 """``record(topic, message)``: where the study's structured events go (the case log)."""
 
-TRIAL_TOPIC = "/hpo/trial"
-PROGRESS_TOPIC = "/training/progress"
-
 
 def run_study(
     *,
     scenario: Scenario,
     factory: Any,
-    method: str,
+    name: str,
+    method: HpoMethodSpec,
     study_name: str,
     storage: optuna.storages.BaseStorage,
     trials: int,
@@ -154,9 +143,8 @@ def run_study(
     """Tune ``factory`` on ``scenario`` with ``method``; the same seed gives the same trials on CPU.
 
     ``progress`` gets a line per trial for the terminal; ``record`` gets every checkpoint score
-    (``PROGRESS_TOPIC``) and every finished trial (``TRIAL_TOPIC``) as they happen, so an interrupted case log
+    (``topics.PROGRESS``) and every finished trial (``topics.TRIAL``) as they happen, so an interrupted case log
     still holds the trials done so far."""
-    from .suite import stable_seed  # one seeding rule for the whole suite
 
     suggest = getattr(factory, "suggest", None)
     if suggest is None:
@@ -165,8 +153,8 @@ def run_study(
     study = optuna.create_study(
         study_name=study_name,
         storage=storage,
-        sampler=make_sampler(method, stable_seed(seed, "sampler")),
-        pruner=make_pruner(method),
+        sampler=method.make_sampler(stable_seed(seed, "sampler")),
+        pruner=method.make_pruner(),
         direction="maximize",
         load_if_exists=True,
     )
@@ -174,43 +162,49 @@ def run_study(
     started = time.monotonic()
 
     def objective(trial: optuna.Trial) -> float:
-        trial_started = time.monotonic()
         hyperparameters = suggest(trial)
         trial_seed = stable_seed(seed, "trial", trial.number)
-        checkpoint_seed = stable_seed(seed, "checkpoint")  # the same episodes for every trial: comparable reports
         reports: dict[int, float] = {}
 
-        def on_checkpoint(episodes_done: int, policy: Policy) -> bool:
-            score = evaluate(policy, scenario, checkpoint_eval_episodes, checkpoint_seed).summary()
-            reports[episodes_done] = score["mean_episode_reward"]
+        def report(episodes_done: int, score: dict[str, float]) -> bool:
+            reports[episodes_done] = score[HPO_OBJECTIVE]
             trial.report(reports[episodes_done], step=episodes_done)
             pruned = trial.should_prune()
             if record is not None:
                 record(
-                    PROGRESS_TOPIC,
+                    topics.PROGRESS,
                     {"phase": "hpo", "trial": trial.number, "episodes": episodes_done, "pruned": pruned, **score},
                 )
             return pruned
 
-        run = TrainingRun(episodes=episodes_per_trial, seed=trial_seed, on_checkpoint=on_checkpoint)
-        algorithm = factory(scenario, hyperparameters, trial_seed)
-        algorithm.train(run)
-        summary = evaluate(algorithm.policy(), scenario, trial_eval_episodes, stable_seed(seed, "trial-eval")).summary()
-        value = summary["mean_episode_reward"]
+        trained = train_once(
+            factory,
+            name,
+            scenario,
+            hyperparameters,
+            trial_seed,
+            episodes=episodes_per_trial,
+            checkpoint_episodes=checkpoint_eval_episodes,
+            # the same episodes for every trial: comparable reports
+            checkpoint_seed=stable_seed(seed, "checkpoint"),
+            report=report,
+        )
+        summary = evaluate(trained.policy, scenario, trial_eval_episodes, stable_seed(seed, "trial-eval")).summary()
+        value = summary[HPO_OBJECTIVE]
         trial_record = TrialRecord(
             number=trial.number,
             params=dict(trial.params),
             hyperparameters=dict(hyperparameters),
-            state="pruned" if run.pruned else "complete",
-            episodes_trained=getattr(algorithm, "episodes_trained", episodes_per_trial),
+            state="pruned" if trained.run.pruned else "complete",
+            episodes_trained=trained.run.episodes_done,
             value=value,
             summary=summary,
             intermediate=reports,
-            seconds=time.monotonic() - trial_started,
+            seconds=trained.seconds,
         )
         records.append(trial_record)
         if record is not None:
-            record(TRIAL_TOPIC, jsonable(dataclasses.asdict(trial_record)))
+            record(topics.TRIAL, jsonable(dataclasses.asdict(trial_record)))
         trial.set_user_attr("summary", summary)
         trial.set_user_attr(
             "hyperparameters", {k: list(v) if isinstance(v, tuple) else v for k, v in hyperparameters.items()}
@@ -222,7 +216,7 @@ def run_study(
             progress(
                 f"trial {done}/{trials} ({trial_record.state}) reward {value:.2f}, best {best:.2f}, ~{left:.0f} s left"
             )
-        if run.pruned:
+        if trained.run.pruned:
             raise optuna.TrialPruned()
         return value
 

@@ -16,33 +16,15 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 from torchrl.data.replay_buffers.samplers import Sampler
-from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
+from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.modules import MLP
+
+from .groups import Group, groups_of
+
+__all__ = ["Group", "ModulePolicy", "ProportionalPrioritizedSampler", "build_config", "groups_of", "mlp"]
 
 # torchrl logs an INFO line per replay storage it initialises: noise in a suite that builds hundreds of them.
 logging.getLogger("torchrl").setLevel(logging.WARNING)
-
-
-@dataclasses.dataclass(frozen=True)
-class Group:
-    """One agent group of a batched env (``lr`` or ``hr`` on the SAR scenario)."""
-
-    name: str
-    n_agents: int
-    observation_size: int
-    n_actions: int
-
-
-def groups_of(env: EnvBase) -> list[Group]:
-    """The groups of a batched multi-agent env, read from its specs (discrete actions)."""
-    groups = []
-    for name in env.full_action_spec.keys():
-        if not isinstance(name, str):
-            continue
-        action = env.full_action_spec[name, "action"]
-        observation = env.full_observation_spec[name, "observation"]
-        groups.append(Group(name, action.shape[-1], observation.shape[-1], int(action.space.n)))
-    return groups
 
 
 def mlp(in_features: int, out_features: int, hidden_sizes: Sequence[int], activation: type[nn.Module] = nn.Tanh) -> MLP:

@@ -29,64 +29,9 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from . import __version__
+from .topics import CASE_METADATA, STATUS_METADATA, WEIGHTS_ATTACHMENT, schema_of
 
 PART_SUFFIX = ".part"
-STATUS_KEY = "pytest_marl"
-"""Name of the metadata record that says how the file was closed: complete, interrupted or salvaged."""
-CASE_METADATA = "case"
-"""Metadata record of what the case is: case, scenario, scenario_params, algorithm, hpo, budget, seed, ..."""
-PROVENANCE_METADATA = "provenance"
-"""Metadata record of where it ran: package versions, git commit, machine, time."""
-
-TOPIC_SCHEMAS: dict[str, dict[str, Any]] = {
-    "/hpo/trial": {
-        "title": "pytest_marl.HpoTrial",
-        "type": "object",
-        "properties": {
-            "number": {"type": "integer"},
-            "state": {"type": "string", "description": "complete or pruned"},
-            "params": {"type": "object", "description": "Optuna's sampled values"},
-            "hyperparameters": {"type": "object", "description": "what the algorithm was built with"},
-            "value": {"type": ["number", "null"], "description": "the objective: mean episode reward"},
-            "intermediate": {"type": "object", "description": "episodes trained -> checkpoint score"},
-            "summary": {"type": "object", "description": "the trial's evaluation: means and standard errors"},
-            "episodes_trained": {"type": "integer"},
-            "seconds": {"type": "number"},
-        },
-    },
-    "/training/progress": {
-        "title": "pytest_marl.TrainingProgress",
-        "type": "object",
-        "properties": {
-            "phase": {"type": "string", "description": "hpo (a trial) or retrain (the best trial on a fresh seed)"},
-            "trial": {"type": "integer"},
-            "retrain": {"type": "integer"},
-            "episodes": {"type": "integer", "description": "training episodes done at this checkpoint"},
-            "mean_episode_reward": {"type": "number"},
-            "mean_episode_length": {"type": "number"},
-            "success_rate": {"type": "number"},
-            "pruned": {"type": "boolean"},
-        },
-    },
-    "/evaluation/episode": {
-        "title": "pytest_marl.EvaluationEpisode",
-        "type": "object",
-        "properties": {
-            "episode": {"type": "integer"},
-            "retrain": {
-                "type": "integer",
-                "description": "which re-training seed's policy played it (0 for references)",
-            },
-            "length": {"type": "integer"},
-            "reward": {"type": "number"},
-            "found": {"type": "boolean", "description": "terminated (every target verified) before truncation"},
-            "agents": {"type": "object", "description": "per agent: its summed reward and its action counts"},
-            "last": {"type": "boolean", "description": "the last episode of this evaluation"},
-        },
-    },
-    "/case/summary": {"title": "pytest_marl.CaseSummary", "type": "object"},
-}
-"""The channels a case log has; any other topic gets a plain object schema."""
 
 
 class _DirectFile:
@@ -140,9 +85,7 @@ class CaseLogWriter:
 
     def _channel(self, topic: str, schema: Mapping[str, Any] | None = None) -> int:
         if topic not in self._channels:
-            schema = schema or TOPIC_SCHEMAS.get(
-                topic, {"title": f"pytest_marl{topic.replace('/', '.')}", "type": "object"}
-            )
+            schema = schema or schema_of(topic)
             schema_id = self._writer.register_schema(
                 name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode()
             )
@@ -159,7 +102,7 @@ class CaseLogWriter:
         schema: Mapping[str, Any] | None = None,
     ) -> None:
         """One JSON message. ``schema`` (a JSON schema whose ``title`` names it, e.g. ``foxglove.Grid``) is used
-        when the topic is first written; by default a topic gets its entry of ``TOPIC_SCHEMAS``."""
+        when the topic is first written; by default a topic gets its schema from ``pytest_marl.topics``."""
         stamp = time.time_ns() if time_ns is None else time_ns
         data = json.dumps(message, sort_keys=True, default=str).encode()
         self._writer.add_message(self._channel(topic, schema), log_time=stamp, data=data, publish_time=stamp)
@@ -181,7 +124,7 @@ class CaseLogWriter:
         if self._closed:
             return self.path
         self._closed = True
-        self.metadata(STATUS_KEY, {"status": status})
+        self.metadata(STATUS_METADATA, {"status": status})
         self._writer.finish()
         os.fsync(self._file.fileno())
         self._file.close()
@@ -215,7 +158,7 @@ class CaseLog:
 
     @property
     def status(self) -> str:
-        return self.metadata.get(STATUS_KEY, {}).get("status", "unknown")
+        return self.metadata.get(STATUS_METADATA, {}).get("status", "unknown")
 
     def info(self, name: str = CASE_METADATA) -> dict[str, Any]:
         """A metadata record with its JSON values decoded (``log.info()["seed"]`` is an int, ``["hpo"]`` None)."""
@@ -226,7 +169,7 @@ class CaseLog:
         return self.messages.get(name, [])
 
 
-def load_weights(log: CaseLog, name: str = "policy.pt") -> dict[str, Any]:
+def load_weights(log: CaseLog, name: str = WEIGHTS_ATTACHMENT) -> dict[str, Any]:
     """The policy weights attached to a log, loaded with ``torch.load(weights_only=True)``: tensors only, never
     arbitrary pickled objects."""
     import io
@@ -291,6 +234,15 @@ def _records(path: Path) -> Iterator[Any]:
             return
 
 
+def _salvaged_schema(record: Schema) -> dict[str, Any]:
+    """The schema a salvaged message was written with (a replay's ``foxglove.Grid`` stays a ``foxglove.Grid``)."""
+    try:
+        schema = json.loads(record.data)
+    except ValueError:
+        schema = {}
+    return {**(schema if isinstance(schema, dict) else {}), "title": record.name}
+
+
 def salvage(path: str | os.PathLike[str], output: str | os.PathLike[str] | None = None) -> CaseLog:
     """Recover what an interrupted log holds into a complete ``.mcap`` (default: the name without ``.part``)."""
     path = Path(path)
@@ -311,8 +263,15 @@ def salvage(path: str | os.PathLike[str], output: str | os.PathLike[str] | None 
             elif isinstance(record, Channel):
                 channels[record.id] = record
             elif isinstance(record, Message) and record.channel_id in channels:
-                writer.write(channels[record.channel_id].topic, json.loads(record.data), time_ns=record.log_time)
-            elif isinstance(record, Metadata) and record.name != STATUS_KEY:
+                channel = channels[record.channel_id]
+                schema = schemas.get(channel.schema_id)
+                writer.write(
+                    channel.topic,
+                    json.loads(record.data),
+                    time_ns=record.log_time,
+                    schema=_salvaged_schema(schema) if schema is not None else None,
+                )
+            elif isinstance(record, Metadata) and record.name != STATUS_METADATA:
                 writer.metadata(record.name, dict(record.metadata))
             elif isinstance(record, Attachment):
                 writer.attach(record.name, record.data, record.media_type)

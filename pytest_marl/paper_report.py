@@ -4,7 +4,8 @@ Reads every ``RUN_DIR/logs/*.mcap`` through ``pytest_marl.logs.read_log`` and wr
 table of mean episode length and mean reward ± standard error (learners: over their HPO trials, as the paper's
 Table 3 reports the distribution over all models trained during HPO; reference policies: over their evaluation
 episodes) as ``table3.md``, and box plots of the per-trial values like Figures 7 (length) and 8 (reward) as PNGs.
-Nothing here needs pytest or torch; matplotlib is imported only to draw the figures.
+Nothing here needs pytest or torch; matplotlib (a dependency) is imported only to draw the figures. An HPO method's
+row name comes from its label in the log's metadata (``BASHA PPO``), so a third-party method needs no entry here.
 """
 
 from __future__ import annotations
@@ -19,15 +20,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from . import topics
 from .files import write_bytes_atomically
 from .logs import PART_SUFFIX, log_files, read_log
 from .stats import mean_and_se
+from .tables import column_widths, text_line
 
 LENGTH_COLUMN = "Mean Episode Length ± Standard Error"
 REWARD_COLUMN = "Mean Reward ± Standard Error"
 COLUMNS = ("Algorithm", LENGTH_COLUMN, REWARD_COLUMN, "n")
-HPO_NAMES = {"basha": "BASHA", "random": "Random"}
-HPO_ORDER = ("basha", "random")
 FIGURE_FILES = {"length": "figure7_episode_length", "reward": "figure8_reward"}
 TERMINAL_MARK = "*"
 
@@ -36,13 +37,21 @@ class ReportError(Exception):
     """A run that cannot be reported on; its message is one sentence for the user."""
 
 
-def row_name(algorithm: str, hpo: str | None, learns: bool) -> str:
+def row_name(algorithm: str, hpo: str | None, learns: bool, hpo_label: str | None = None) -> str:
     """The paper's row name: "BASHA PPO", "Random DQN"; a reference policy is "sweep (reference)"."""
     if not learns:
         return f"{algorithm} (reference)"
     if not hpo:
         return algorithm.upper()
-    return f"{HPO_NAMES.get(hpo, hpo.capitalize())} {algorithm.upper()}"
+    return f"{hpo_label or _registered_label(hpo)} {algorithm.upper()}"
+
+
+def _registered_label(hpo: str) -> str:
+    """The label of an installed HPO method, for a log written before logs carried ``hpo_label``."""
+    from .registry import default_registry
+
+    spec = default_registry().hpo_methods.get(hpo)
+    return spec.label if spec is not None else hpo.capitalize()
 
 
 @dataclass
@@ -91,8 +100,7 @@ class Row:
         return f"{self.n} trials" + (f" ({self.pruned} pruned)" if self.pruned else "")
 
     def sort_key(self) -> tuple:
-        hpo = HPO_ORDER.index(self.hpo) if self.hpo in HPO_ORDER else len(HPO_ORDER)
-        return (not self.learns, self.algorithm, hpo, self.hpo or "")
+        return (not self.learns, self.algorithm, self.hpo or "")
 
 
 @dataclass
@@ -209,12 +217,13 @@ def load_rows(files: Sequence[Path], warn: Callable[[str], None]) -> dict[tuple,
         if log.status not in ("complete", "unknown"):
             warn(f"{path} is {log.status}: its values may cover only part of the case")
         algorithm, hpo = str(info["algorithm"]), info.get("hpo") or None
-        trials = log.topic("/hpo/trial")
+        trials = log.topic(topics.TRIAL)
         learns = bool(info.get("learns", hpo is not None or bool(trials)))
         params = info.get("scenario_params") or {}
         group_key = (str(info.get("scenario", "?")), str(info.get("budget", "?")), json.dumps(params, sort_keys=True))
         rows = groups.setdefault(group_key, {})
-        row = rows.setdefault((algorithm, hpo, learns), Row(row_name(algorithm, hpo, learns), algorithm, hpo, learns))
+        name = row_name(algorithm, hpo, learns, info.get("hpo_label"))
+        row = rows.setdefault((algorithm, hpo, learns), Row(name, algorithm, hpo, learns))
         row.cases.append(str(info.get("case", path.stem)))
         before = row.n
         if learns:
@@ -226,16 +235,16 @@ def load_rows(files: Sequence[Path], warn: Callable[[str], None]) -> dict[tuple,
                     row.rewards.append(float(reward))
                     row.pruned += trial.get("state") == "pruned"
         else:
-            for episode in log.topic("/evaluation/episode"):
+            for episode in log.topic(topics.EPISODE):
                 if _finite(episode.get("length")) and _finite(episode.get("reward")):
                     row.lengths.append(float(episode["length"]))
                     row.rewards.append(float(episode["reward"]))
         if row.n == before:
-            what = "/hpo/trial trials with a summary" if learns else "/evaluation/episode episodes"
-            summaries = log.topic("/case/summary")
+            what = f"{topics.TRIAL} trials with a summary" if learns else f"{topics.EPISODE} episodes"
+            summaries = log.topic(topics.SUMMARY)
             if summaries and before == 0:
                 row.fallback = dict(summaries[-1])
-                warn(f"{path} has no {what}: its row uses /case/summary and has no box")
+                warn(f"{path} has no {what}: its row uses {topics.SUMMARY} and has no box")
             else:
                 warn(f"{path} has no {what}: it adds nothing to {row.name}")
     return {key: list(rows.values()) for key, rows in groups.items()}
@@ -298,10 +307,10 @@ def render_text(report: Report) -> str:
     out: list[str] = []
     for table in report.tables:
         body = table_cells(table, lambda text: text + TERMINAL_MARK, lambda text: text + " ")
-        widths = [max(len(r[i]) for r in [COLUMNS, *body]) for i in range(len(COLUMNS))]
+        widths = column_widths(COLUMNS, body)
 
         def line(cells: Sequence[str], widths: list[int] = widths) -> str:
-            return "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
+            return text_line(cells, widths)
 
         out += [f"Table 3: {table.title}", line(COLUMNS), line(["-" * w for w in widths])]
         learners = len(table.learners)
@@ -453,18 +462,13 @@ def build_report(
     tables = [make_table(key, rows, top) for key, rows in sorted(groups.items())]
     target = Path(out_dir) if out_dir is not None else root / "report"
     report = Report(root, target, [f for f in files if not f.name.endswith(PART_SUFFIX)], tables, warnings=warnings)
-    try:
-        import matplotlib  # noqa: F401
-    except ImportError:
-        report.notes.append("The figures need matplotlib (pip install matplotlib); only the table was written.")
-    else:
-        for index, table in enumerate(tables):
-            if not table.learners:
-                continue
-            for metric in FIGURE_FILES:
-                path = target / _figure_name(metric, table, index, len(tables))
-                save_figure_atomically(build_figure(table, metric), path)
-                report.figures[(index, metric)] = path
-                report.files.append(path)
+    for index, table in enumerate(tables):
+        if not table.learners:
+            continue
+        for metric in FIGURE_FILES:
+            path = target / _figure_name(metric, table, index, len(tables))
+            save_figure_atomically(build_figure(table, metric), path)
+            report.figures[(index, metric)] = path
+            report.files.append(path)
     report.files.insert(0, write_text_atomically(target / "table3.md", render_markdown(report)))
     return report

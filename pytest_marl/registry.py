@@ -1,7 +1,12 @@
-"""Collects algorithms and scenarios from entry points and registration hooks, isolating broken plugins.
+"""The registry of algorithms, scenarios and HPO methods, filled from entry points and registration hooks, isolating
+broken plugins.
 
 A plugin that fails to import, raises, or returns something that is not a spec becomes one ``RegistrationError``
 sentence naming the entry point (or hook implementation) and its distribution; the others are still registered.
+Two entry points registering the same name are an error that names both (the first is kept); a registration hook
+(a conftest or a plugin) may replace what an entry point or a lower-priority hook registered, and the replacement
+is reported as a ``Replacement`` (the suite warns with both sources). ``pytest_marl.registration`` fills a registry
+from pytest's hooks; ``default_registry`` is what code outside pytest sees (entry points only).
 """
 
 from __future__ import annotations
@@ -11,12 +16,16 @@ import functools
 from importlib import metadata
 from typing import Any
 
-from .spec import AlgorithmSpec, ScenarioSpec
+from .spec import AlgorithmSpec, HpoMethodSpec, ScenarioSpec
 
 ALGORITHM_GROUP = "pytest_marl.algorithms"
 SCENARIO_GROUP = "pytest_marl.scenarios"
+HPO_METHOD_GROUP = "pytest_marl.hpo_methods"
 
-_KINDS = {"algorithm": AlgorithmSpec, "scenario": ScenarioSpec}
+KINDS = {"algorithm": AlgorithmSpec, "scenario": ScenarioSpec, "hpo_method": HpoMethodSpec}
+"""Each kind of registration and its spec class; the hook of a kind is ``pytest_marl_register_<kind>s``."""
+GROUPS = {"algorithm": ALGORITHM_GROUP, "scenario": SCENARIO_GROUP, "hpo_method": HPO_METHOD_GROUP}
+"""The entry-point group of each kind."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -27,41 +36,81 @@ class RegistrationError:
     """One sentence: what went wrong, naming the source."""
 
 
+@dataclasses.dataclass(frozen=True)
+class Replacement:
+    """A registration hook replaced a spec of the same name registered before it."""
+
+    kind: str
+    key: str
+    source: str
+    """Who registered the spec in use now."""
+    replaced: str
+    """Who had registered the one replaced."""
+
+    @property
+    def message(self) -> str:
+        return f"{self.kind.replace('_', ' ')} {self.key!r} from {self.source} replaces the one from {self.replaced}"
+
+
+def spec_key(spec: Any) -> str:
+    """The name a spec is registered under: an algorithm's or HPO method's name, a scenario's id."""
+    return spec.id if isinstance(spec, ScenarioSpec) else spec.name
+
+
 @dataclasses.dataclass
 class Registry:
     algorithms: dict[str, AlgorithmSpec] = dataclasses.field(default_factory=dict)
     scenarios: dict[str, ScenarioSpec] = dataclasses.field(default_factory=dict)
+    hpo_methods: dict[str, HpoMethodSpec] = dataclasses.field(default_factory=dict)
     sources: dict[tuple[str, str], str] = dataclasses.field(default_factory=dict)
     errors: list[RegistrationError] = dataclasses.field(default_factory=list)
+    replacements: list[Replacement] = dataclasses.field(default_factory=list)
 
-    def add(self, kind: str, registered: Any, source: str) -> None:
-        """Register what a source returned: a spec, a list of specs, or a zero-argument callable returning those."""
-        spec_type = _KINDS[kind]
+    def table(self, kind: str) -> dict[str, Any]:
+        return {"algorithm": self.algorithms, "scenario": self.scenarios, "hpo_method": self.hpo_methods}[kind]
+
+    def specs(self, kind: str, registered: Any, source: str) -> list[Any]:
+        """What a source returned, as a list of specs: a spec, a list of specs, or a zero-argument callable returning
+        those; anything else is recorded as an error naming the source."""
+        spec_type = KINDS[kind]
         if callable(registered) and not isinstance(registered, spec_type):
             try:
                 registered = registered()
             except Exception as exc:  # a broken plugin must not stop the others
                 self._error(source, f"{source} raised {type(exc).__name__} while registering: {exc}")
-                return
+                return []
         if registered is None:
-            return
+            return []
         items = registered if isinstance(registered, (list, tuple)) else [registered]
+        good = []
         for item in items:
-            if not isinstance(item, spec_type):
+            if isinstance(item, spec_type):
+                good.append(item)
+            else:
                 self._error(
                     source,
                     f"{source} returned {_describe(item)}, not a pytest_marl.{spec_type.__name__} (or a list of them)",
                 )
-                continue
-            key = item.name if kind == "algorithm" else item.id
-            table = self.algorithms if kind == "algorithm" else self.scenarios
+        return good
+
+    def add(self, kind: str, registered: Any, source: str, replace: bool = False) -> None:
+        """Register what a source returned. A name already registered by the same source, or by another one when
+        ``replace`` is False (entry points), is an error that keeps the first; with ``replace`` (a registration hook,
+        called in priority order) the new spec wins and the replacement is recorded."""
+        table = self.table(kind)
+        for item in self.specs(kind, registered, source):
+            key = spec_key(item)
             if key in table:
                 first = self.sources[(kind, key)]
-                if first != source:
-                    self._error(
-                        source, f"{kind} {key!r} from {source} is already registered by {first}; kept the first"
-                    )
-                continue
+                if first == source or not replace:
+                    if first != source or table[key] is not item:
+                        self._error(
+                            source,
+                            f"{kind.replace('_', ' ')} {key!r} from {source} is already registered by {first}; "
+                            "kept the first",
+                        )
+                    continue
+                self.replacements.append(Replacement(kind, key, source, first))
             table[key] = item
             self.sources[(kind, key)] = source
 
@@ -69,7 +118,7 @@ class Registry:
         self.errors.append(RegistrationError(source, message))
 
     def load_entry_points(self) -> Registry:
-        for group, kind in ((ALGORITHM_GROUP, "algorithm"), (SCENARIO_GROUP, "scenario")):
+        for kind, group in GROUPS.items():
             for entry_point in sorted(metadata.entry_points(group=group), key=lambda ep: ep.name):
                 source = describe_entry_point(entry_point, group)
                 try:

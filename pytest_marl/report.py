@@ -8,8 +8,10 @@ which is what the paper's Table 3 reports.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
+
+from .tables import text_table
 
 CASE_COLUMNS = ("case", "mean episode length ± SE", "mean reward ± SE", "success", "baseline", "verdict")
 TRIAL_COLUMNS = ("case", "trials", "pruned", "length over trials ± SE", "reward over trials ± SE", "best trial")
@@ -20,15 +22,6 @@ def _pm(row: Mapping[str, Any], key: str) -> str:
     if value is None:
         return "-"
     return f"{value:.2f} ± {se:.2f}" if se is not None and se == se else f"{value:.2f}"
-
-
-def _layout(columns: Sequence[str], body: list[tuple]) -> list[str]:
-    widths = [max(len(str(r[i])) for r in [columns, *body]) for i in range(len(columns))]
-
-    def line(cells: Sequence) -> str:
-        return "  ".join(str(c).ljust(w) if i == 0 else str(c).rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
-
-    return [line(columns), "  ".join("-" * w for w in widths), *(line(r) for r in body)]
 
 
 def format_results_table(rows: Mapping[str, Mapping[str, Any]], outcomes: Mapping[str, str]) -> list[str]:
@@ -45,7 +38,7 @@ def format_results_table(rows: Mapping[str, Mapping[str, Any]], outcomes: Mappin
         body.append(
             (row["case"], _pm(row, "mean_episode_length"), _pm(row, "mean_episode_reward"), success, baseline, verdict)
         )
-    return _layout(CASE_COLUMNS, body)
+    return text_table(CASE_COLUMNS, body)
 
 
 def format_trials_table(rows: Mapping[str, Mapping[str, Any]]) -> list[str]:
@@ -62,4 +55,4 @@ def format_trials_table(rows: Mapping[str, Mapping[str, Any]]) -> list[str]:
         for row in sorted(rows.values(), key=lambda r: r["case"])
         if "trials_mean_episode_length" in row
     ]
-    return _layout(TRIAL_COLUMNS, body) if body else []
+    return text_table(TRIAL_COLUMNS, body) if body else []

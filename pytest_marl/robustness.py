@@ -25,11 +25,11 @@ import statistics
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from . import topics
+from .metrics import BY_NAME, GATED
 from .thresholds import Threshold, parse_threshold
 
 ROBUSTNESS_KEYS = {"vary", "variations", "episodes", "thresholds"}
-METRICS = ("mean_episode_reward", "mean_episode_length", "success_rate")
-HIGHER_IS_BETTER = {"mean_episode_reward": True, "mean_episode_length": False, "success_rate": True}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,8 +81,8 @@ def resolve_plan(
         raise ValueError(f"{source}: thresholds must be a table of metric = '<op> <value>'")
     thresholds = []
     for metric, text in limits.items():
-        if metric not in METRICS:
-            raise ValueError(f"{source}: a variation can be held to {', '.join(METRICS)}, not {metric!r}")
+        if metric not in BY_NAME:
+            raise ValueError(f"{source}: a variation can be held to {', '.join(BY_NAME)}, not {metric!r}")
         threshold = parse_threshold(metric, text, source)
         if threshold is not None:
             thresholds.append(threshold)
@@ -182,9 +182,9 @@ def evaluate_variations(
 ) -> dict[str, Any]:
     """Evaluate ``policy`` on the plan's variations; the result travels on the case's report row."""
     from .api import Scenario
-    from .baselines import episode_samples
+    from .baselines import episode_samples, variation_key
+    from .case import stable_seed
     from .evaluation import evaluate
-    from .suite import stable_seed
 
     kept, filtered = draw_variations(spec, plan, stable_seed(seed, "variations"))
     items = []
@@ -194,7 +194,7 @@ def evaluate_variations(
         try:
             scenario = Scenario(spec, {**spec.params, **overrides})
             # Seeded by the variation itself, not its place in the list: --marl-variation replays it exactly.
-            episodes_seed = stable_seed(seed, "variation", json.dumps(overrides, sort_keys=True))
+            episodes_seed = stable_seed(seed, "variation", variation_key(overrides))
             result = evaluate(policy, scenario, plan.episodes, episodes_seed)
         except Exception as exc:  # the variation broke the algorithm: a failure of this variation only
             item["error"] = f"{type(exc).__name__}: {exc}"
@@ -204,12 +204,12 @@ def evaluate_variations(
             samples = episode_samples(result.rewards, result.lengths, result.successes)
         items.append(item)
         if record is not None:
-            record("/robustness/variation", {**item, **(samples if "error" not in item else {})})
+            record(topics.VARIATION, {**item, **(samples if "error" not in item else {})})
         if "error" not in item:
             item["samples"] = samples  # for the baseline gate; stripped from the report row by the suite
     for item in filtered:
         if record is not None:
-            record("/robustness/filtered", item)
+            record(topics.FILTERED, item)
     return {
         "families": list(plan.families),
         "episodes": plan.episodes,
@@ -218,11 +218,6 @@ def evaluate_variations(
         "failures": [_failure_line(case_id, item) for item in items if item.get("error") or item["misses"]],
         **_median_and_worst(items),
     }
-
-
-def variation_key(overrides: Mapping[str, Any]) -> str:
-    """How a variation is matched with its baseline: its overrides as canonical JSON."""
-    return json.dumps(overrides, sort_keys=True)
 
 
 def without_samples(robustness: Mapping[str, Any] | None) -> dict[str, Any] | None:
@@ -236,11 +231,11 @@ def without_samples(robustness: Mapping[str, Any] | None) -> dict[str, Any] | No
 def _median_and_worst(items: list[dict]) -> dict[str, Any]:
     scored = [item for item in items if "error" not in item]
     out: dict[str, Any] = {}
-    for metric in METRICS:
+    for metric in (m.name for m in GATED):
         values = [item[metric] for item in scored]
         if not values:
             continue
-        worst = (min if HIGHER_IS_BETTER[metric] else max)(scored, key=lambda item: item[metric])
+        worst = (min if BY_NAME[metric].higher_is_better else max)(scored, key=lambda item: item[metric])
         out[f"median_{metric}"] = statistics.median(values)
         out[f"worst_{metric}"] = worst[metric]
         out[f"worst_{metric}_variation"] = {"family": worst["family"], "overrides": worst["overrides"]}

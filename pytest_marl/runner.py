@@ -25,22 +25,21 @@ from typing import Any
 
 import torch
 
-from .api import Algorithm, Policy, Scenario, TrainingRun
+from . import hpo, topics
+from .api import Policy, Scenario
+from .case import Case, stable_seed
 from .evaluation import EvaluationResult, evaluate
 from .files import jsonable
 from .logs import CaseLogWriter
+from .metrics import GATED, TRIALS_PREFIX
 from .spec import resolve
 from .stats import mean_and_se
-from .suite import Case, stable_seed
+from .training import build, train_once
 
 with warnings.catch_warnings():
     # torchrl 0.14 warns at import about its own deprecated weight updaters, which nothing here uses.
     warnings.simplefilter("ignore", DeprecationWarning)
     import torchrl.collectors  # noqa: F401
-
-EPISODE_TOPIC = "/evaluation/episode"
-WEIGHTS_ATTACHMENT = "policy.pt"
-"""Attachment holding the evaluated policy's ``state_dict`` (``torch.save``; read with ``logs.load_weights``)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,16 +67,6 @@ class CaseOutcome:
     """The policy on generated scenario variations (``pytest_marl.robustness``), when the case declares them."""
 
 
-def build(factory: Any, case: Case, scenario: Scenario, hyperparameters: dict, seed: int) -> Algorithm:
-    algorithm = factory(scenario, hyperparameters, seed)
-    if not isinstance(algorithm, Algorithm):
-        raise TypeError(
-            f"algorithm {case.algorithm.name!r}: {case.algorithm.factory} returned {type(algorithm).__name__}, "
-            "which lacks the train(run) and policy() methods of pytest_marl.api.Algorithm"
-        )
-    return algorithm
-
-
 def run_case(
     case: Case, context: RunContext, progress: Callable[[str], None], log: CaseLogWriter | None = None
 ) -> CaseOutcome:
@@ -91,13 +80,11 @@ def run_case(
     def record(topic: str, message: dict[str, Any]) -> None:
         if log is not None:
             log.write(topic, message)
-            if topic == hpo.TRIAL_TOPIC or message.get("last"):
+            if topic == topics.TRIAL or message.get("last"):
                 log.flush()  # a killed worker keeps every finished trial and evaluation
 
-    from . import hpo
-
     if not case.algorithm.learns:
-        policy = build(factory, case, scenario, {}, case.seed).policy()
+        policy = build(factory, case.algorithm.name, scenario, {}, case.seed).policy()
         result = evaluate(policy, scenario, case.eval_episodes, eval_seed, detail=True)
         _record_episodes(record, result, retrain=0, offset=0)
         _record_policy(log, case, scenario, policy, eval_seed, context.replay_episodes)
@@ -107,7 +94,8 @@ def run_case(
     outcome = hpo.run_study(
         scenario=scenario,
         factory=factory,
-        method=case.hpo or "random",
+        name=case.algorithm.name,
+        method=case.hpo_method,
         study_name=f"{context.run_id}/{case.id}",
         storage=hpo.make_storage(context.storage_url, context.run_dir),
         trials=budget.trials,
@@ -119,19 +107,25 @@ def run_case(
         record=record,
     )
     pooled = EvaluationResult([], [], [])
-    checkpoint_seed = stable_seed(case.seed, "checkpoint")
     first_policy: Policy | None = None
     for index in range(budget.retrain_seeds):
-        seed = stable_seed(case.seed, "retrain", index)
-        algorithm = build(factory, case, scenario, outcome.best.hyperparameters, seed)
 
-        def on_checkpoint(episodes_done: int, policy: Policy, index: int = index) -> bool:
-            score = evaluate(policy, scenario, budget.checkpoint_eval_episodes, checkpoint_seed).summary()
-            record(hpo.PROGRESS_TOPIC, {"phase": "retrain", "retrain": index, "episodes": episodes_done, **score})
+        def report(episodes_done: int, score: dict[str, float], index: int = index) -> bool:
+            record(topics.PROGRESS, {"phase": "retrain", "retrain": index, "episodes": episodes_done, **score})
             return False
 
-        algorithm.train(TrainingRun(episodes=budget.episodes_per_trial, seed=seed, on_checkpoint=on_checkpoint))
-        policy = algorithm.policy()
+        trained = train_once(
+            factory,
+            case.algorithm.name,
+            scenario,
+            outcome.best.hyperparameters,
+            stable_seed(case.seed, "retrain", index),
+            episodes=budget.episodes_per_trial,
+            checkpoint_episodes=budget.checkpoint_eval_episodes,
+            checkpoint_seed=stable_seed(case.seed, "checkpoint"),
+            report=report,
+        )
+        policy = trained.policy
         result = evaluate(policy, scenario, case.eval_episodes, stable_seed(eval_seed, index), detail=True)
         _record_episodes(record, result, retrain=index, offset=pooled.episodes)
         pooled = pooled + result
@@ -161,7 +155,7 @@ def _record_episodes(
 ) -> None:
     for i in range(result.episodes):
         record(
-            EPISODE_TOPIC,
+            topics.EPISODE,
             {
                 "episode": offset + i,
                 "retrain": retrain,
@@ -184,7 +178,7 @@ def _record_policy(
     if callable(state_dict):
         buffer = io.BytesIO()
         torch.save(state_dict(), buffer)
-        log.attach(WEIGHTS_ATTACHMENT, buffer.getvalue(), media_type="application/x-pytorch")
+        log.attach(topics.WEIGHTS_ATTACHMENT, buffer.getvalue(), media_type="application/x-pytorch")
     if replay_episodes > 0 and case.scenario.replay is not None:
         replay = resolve(case.scenario.replay, what=f"replay of scenario {case.scenario.id!r}")
         replay(scenario, policy, replay_episodes, seed, log.write, time.time_ns())
@@ -193,7 +187,7 @@ def _record_policy(
 def trials_summary(trials: list[Any]) -> dict[str, float]:
     """Mean ± SE over trials of each trial's mean episode length, reward and success rate."""
     out: dict[str, float] = {"trials": len(trials), "trials_pruned": sum(t.state == "pruned" for t in trials)}
-    for metric in ("mean_episode_length", "mean_episode_reward", "success_rate"):
-        mean, se = mean_and_se([t.summary[metric] for t in trials])
-        out[f"trials_{metric}"], out[f"trials_{metric}_se"] = mean, se
+    for metric in GATED:
+        mean, se = mean_and_se([t.summary[metric.name] for t in trials])
+        out[TRIALS_PREFIX + metric.name], out[TRIALS_PREFIX + metric.se_key] = mean, se
     return out

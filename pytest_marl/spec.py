@@ -1,4 +1,4 @@
-"""Registration records for algorithms and scenarios: what an entry point or a registration hook returns.
+"""Registration records for algorithms, scenarios and HPO methods: what an entry point or a registration hook returns.
 
 A spec is cheap data: names, capability flags and ``"module:attr"`` strings that are imported only when a case
 needs them (PettingZoo's registry does the same). Importing this module imports nothing heavy, so listing or
@@ -15,6 +15,7 @@ from typing import Any
 
 ALGORITHM_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 SCENARIO_ID = re.compile(r"^[a-z][a-z0-9_]*(?:-[a-z0-9_]+)*-v[0-9]+$")
+HPO_METHOD_NAME = ALGORITHM_NAME
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,6 +85,10 @@ class ScenarioSpec:
     strategies: str | None = None
     """``"module:attr"`` of a ``pytest_marl.strategies.ScenarioStrategies``: Hypothesis strategies of valid parameter
     sets (conformance checks) and named variation families (robustness checks). None: only the defaults are checked."""
+    geometry: str | None = None
+    """``"module:attr"`` of a callable ``(params) -> object``: what a scripted policy may read about the scenario
+    under these parameters (``sar-v0``: its ``SARParams``, with the action meanings and footprint offsets), through
+    ``Scenario.geometry()``. None: the scenario exposes nothing beyond its spaces."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, str) or not SCENARIO_ID.match(self.id):
@@ -94,12 +99,55 @@ class ScenarioSpec:
         _check_reference("parallel_env", self.parallel_env, self.id)
         if self.batched_env is not None:
             _check_reference("batched_env", self.batched_env, self.id)
-        for name in ("replay", "strategies"):
+        for name in ("replay", "strategies", "geometry"):
             if getattr(self, name) is not None:
                 _check_reference(name, getattr(self, name), self.id)
         object.__setattr__(self, "tags", tuple(self.tags))
         object.__setattr__(self, "params", dict(self.params))
         object.__setattr__(self, "thresholds", dict(self.thresholds))
+
+
+@dataclasses.dataclass(frozen=True)
+class HpoMethodSpec:
+    """An HPO method: how an Optuna study of a learning case samples hyperparameters and (optionally) prunes trials.
+
+    Registered like algorithms and scenarios (entry-point group ``pytest_marl.hpo_methods`` or the hook
+    ``pytest_marl_register_hpo_methods``); ``random`` and ``basha`` are the built-ins (``pytest_marl.hpo_methods``).
+    """
+
+    name: str
+    """Lower-case identifier used in case ids and ``--marl-hpo`` (for example ``basha``)."""
+    sampler: str
+    """``"module:attr"`` of a callable ``(seed: int) -> optuna.samplers.BaseSampler``."""
+    pruner: str | None = None
+    """``"module:attr"`` of a callable ``() -> optuna.pruners.BasePruner``; None: trials are never pruned."""
+    description: str = ""
+    """One line shown by ``pytest --marl-list``."""
+    label: str = ""
+    """The name of its rows in the paper report ("BASHA PPO"); default: the name capitalised."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not HPO_METHOD_NAME.match(self.name):
+            raise ValueError(
+                f"HPO method name {self.name!r} is not valid: use lower-case letters, digits and underscores, "
+                "starting with a letter (for example 'basha' or 'cma_es')"
+            )
+        _check_reference("sampler", self.sampler, self.name)
+        if self.pruner is not None:
+            _check_reference("pruner", self.pruner, self.name)
+        if not self.label:
+            object.__setattr__(self, "label", self.name.capitalize())
+
+    def make_sampler(self, seed: int) -> Any:
+        return resolve(self.sampler, what=f"HPO method {self.name!r}")(seed)
+
+    def make_pruner(self) -> Any:
+        """The study's pruner; Optuna's ``NopPruner`` when the method does not prune."""
+        if self.pruner is None:
+            import optuna
+
+            return optuna.pruners.NopPruner()
+        return resolve(self.pruner, what=f"HPO method {self.name!r}")()
 
 
 def _check_reference(field: str, value: Any, owner: str) -> None:

@@ -1,8 +1,8 @@
 """Hypothesis strategies for scenario parameters: the generated family of variations a scenario is checked over.
 
 A scenario opts in by naming a ``ScenarioStrategies`` in its spec (``ScenarioSpec.strategies = "module:attr"``);
-``sar-v0``'s lives in ``pytest_marl_scenarios.sar.strategies`` and is re-exported here as ``sar_params`` and
-``sar_variations``. What a scenario provides:
+``sar-v0``'s lives in ``pytest_marl_scenarios.sar.strategies`` (``params(**ranges)`` and ``VARIATIONS``). The framework
+reaches a scenario's strategies only through its spec (``strategies_of``). What a scenario provides:
 
 - ``params()``: a strategy of complete, valid parameter sets (for the conformance checks of ``pytest_marl.testing``);
 - ``variations``: named families (``"grid_size"``, ``"start_cells"``, ...), each ``family(base) -> strategy`` of
@@ -87,19 +87,3 @@ def valid_variation(spec: ScenarioSpec, params: Mapping[str, Any]) -> str | None
     except ValueError as exc:
         return str(exc)
     return None
-
-
-def sar_params(**ranges: Any) -> st.SearchStrategy[Params]:
-    """Valid ``sar-v0`` parameter sets: grids, episode lengths, team sizes, footprints, starts, targets, weights."""
-    from pytest_marl_scenarios.sar.strategies import params
-
-    return params(**ranges)
-
-
-def sar_variations(family: str, base: Mapping[str, Any] | None = None) -> st.SearchStrategy[Params]:
-    """One ``sar-v0`` variation family (see ``pytest_marl_scenarios.sar.strategies.VARIATIONS``)."""
-    from pytest_marl_scenarios.sar.strategies import VARIATIONS
-
-    if family not in VARIATIONS:
-        raise ValueError(f"sar-v0 has no variation family {family!r}; it has: {', '.join(sorted(VARIATIONS))}")
-    return VARIATIONS[family](dict(base or {}))

@@ -22,8 +22,9 @@ import operator
 from collections.abc import Mapping
 from typing import Any
 
-_BASE = ("mean_episode_length", "mean_episode_reward", "success_rate")
-METRICS = {name: f"{name}_se" for name in _BASE} | {f"trials_{name}": f"trials_{name}_se" for name in _BASE}
+from .metrics import thresholdable
+
+METRICS = thresholdable()
 """Gate-able metrics and the key of each one's standard error in a case summary. The ``trials_`` ones (learners
 only) are means over all HPO trials; the others are the best hyperparameters re-trained, or the reference policy."""
 

@@ -14,6 +14,7 @@ SAR_V0 = ScenarioSpec(
     batched_env="pytest_marl_scenarios.sar.torchrl_env:make_batched_env",
     replay="pytest_marl_scenarios.sar.replay:record_replay",
     strategies="pytest_marl_scenarios.sar.strategies:STRATEGIES",
+    geometry="pytest_marl_scenarios.sar.params:geometry",
     params={},
     # Floors that any working policy clears (uniform random: 10% success, reward 3.1 on 200 episodes) and that a
     # degenerate one (an agent stuck against a wall) misses; cases tighten them in [tool.pytest_marl.thresholds].

@@ -24,9 +24,10 @@ from typing import Any
 
 import torch
 
-from .params import SARParams, footprint_offsets
+from .params import DOWN, LEFT, RIGHT, UP, SARParams, footprint_offsets
 
-UP, DOWN, LEFT, RIGHT = 0, 1, 2, 3
+__all__ = ["DOWN", "LEFT", "MOVES", "RIGHT", "UP", "SARBatch", "SARTables"]
+
 MOVES = ((0, -1), (0, 1), (-1, 0), (1, 0))
 """(dx, dy) for each action: up is y - 1, x grows to the right."""
 

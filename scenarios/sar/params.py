@@ -61,6 +61,10 @@ def _check_int(name: str, value: Any, low: int, high: int | None = None, why: st
     return value
 
 
+UP, DOWN, LEFT, RIGHT = 0, 1, 2, 3
+"""The actions: 0 up (y - 1), 1 down (y + 1), 2 left (x - 1), 3 right (x + 1)."""
+
+
 def footprint_offsets(footprint: tuple[int, int]) -> tuple[int, int, int, int]:
     """(dx_low, dx_high, dy_low, dy_high): the inclusive offsets a footprint covers around its agent's cell."""
     width, height = footprint
@@ -156,6 +160,14 @@ class SARParams:
             )
         return cls(**dict(values))
 
+    ACTIONS = {"up": UP, "down": DOWN, "left": LEFT, "right": RIGHT}
+    """What each action index means (``geometry.ACTIONS["up"]``)."""
+
+    @staticmethod
+    def footprint_offsets(footprint: tuple[int, int]) -> tuple[int, int, int, int]:
+        """(dx_low, dx_high, dy_low, dy_high) that a (width, height) footprint covers around its agent's cell."""
+        return footprint_offsets(footprint)
+
     @property
     def agent_names(self) -> tuple[str, ...]:
         """Agents in their fixed order: every UAV_LR, then every UAV_HR."""
@@ -199,3 +211,9 @@ class SARParams:
         for key in ("lr_start", "hr_start"):
             out[key] = [list(c) for c in out[key]]
         return out
+
+
+def geometry(params: Mapping[str, Any]) -> SARParams:
+    """``ScenarioSpec.geometry`` of ``sar-v0``: what a scripted policy may read (``Scenario.geometry()``): the
+    resolved parameters (grid, team, footprints, starts), ``ACTIONS`` and ``footprint_offsets``."""
+    return SARParams.from_mapping(params)

@@ -5,17 +5,21 @@
 gets a ``foxglove.Grid`` of what has been seen (``/replay/episode_<e>/grid``), a ``foxglove.SceneUpdate`` with the
 agents, their footprints, the targets and a status line (``/replay/episode_<e>/scene``), and a plain JSON
 ``pytest_marl.ReplayStep`` (``/replay/episode_<e>/step``) for tests and Python readers. Frame t is at
-``start_ns + t * FRAME_NS``.
+``start_ns + t * FRAME_NS``. The two Foxglove schemas are not copied here: ``foxglove_json_schema`` derives them at
+call time from the official definitions that the foxglove-sdk package ships (``foxglove.messages``).
 """
 
 from __future__ import annotations
 
 import base64
+import copy
 import dataclasses
 from collections.abc import Callable, Mapping
 from typing import Any
 
 import torch
+from foxglove.messages import Grid, LinePrimitiveLineType, PackedElementFieldNumericType, SceneUpdate
+from google.protobuf import descriptor_pb2
 
 from pytest_marl.api import Policy, Scenario
 from pytest_marl.evaluation import play
@@ -29,8 +33,8 @@ NEVER_SEEN, SEEN_BY_LR, SEEN_BY_HR, IN_VIEW = 0, 1, 2, 3
 """Values of the grid's ``coverage`` field: never seen, swept by a UAV_LR, looked at by a UAV_HR, in a current
 footprint. A cell a UAV_HR has looked at shows 2 even when a UAV_LR swept it too."""
 
-UINT8 = 1  # foxglove.NumericType
-LINE_LOOP = 1  # foxglove.LineType
+UINT8 = int(PackedElementFieldNumericType.Uint8)
+LINE_LOOP = int(LinePrimitiveLineType.LineLoop)
 LR_COLOR = {"r": 0.2, "g": 0.45, "b": 1.0, "a": 1.0}
 HR_COLOR = {"r": 1.0, "g": 0.55, "b": 0.1, "a": 1.0}
 UNVERIFIED_COLOR = {"r": 0.9, "g": 0.1, "b": 0.1, "a": 1.0}
@@ -41,93 +45,85 @@ FOREVER = {"sec": 0, "nsec": 0}  # a zero lifetime: shown until the entity is re
 
 # --------------------------------------------------------------------------------------------- JSON schemas
 
-_NUMBER, _INTEGER, _STRING, _BOOLEAN = ({"type": t} for t in ("number", "integer", "string", "boolean"))
-_TIME = {"type": "object", "properties": {"sec": _INTEGER, "nsec": _INTEGER}}
-_VECTOR2 = {"type": "object", "properties": {"x": _NUMBER, "y": _NUMBER}}
-_VECTOR3 = {"type": "object", "properties": {"x": _NUMBER, "y": _NUMBER, "z": _NUMBER}}
-_QUATERNION = {"type": "object", "properties": {"x": _NUMBER, "y": _NUMBER, "z": _NUMBER, "w": _NUMBER}}
-_POSE = {"type": "object", "properties": {"position": _VECTOR3, "orientation": _QUATERNION}}
-_COLOR = {"type": "object", "properties": {"r": _NUMBER, "g": _NUMBER, "b": _NUMBER, "a": _NUMBER}}
+_FIELD = descriptor_pb2.FieldDescriptorProto
+_INTEGER, _UNSIGNED = {"type": "integer"}, {"type": "integer", "minimum": 0}
+_SCALARS: dict[int, dict[str, Any]] = {
+    _FIELD.TYPE_DOUBLE: {"type": "number"},
+    _FIELD.TYPE_FLOAT: {"type": "number"},
+    _FIELD.TYPE_INT32: _INTEGER,
+    _FIELD.TYPE_SINT32: _INTEGER,
+    _FIELD.TYPE_SFIXED32: _INTEGER,
+    _FIELD.TYPE_INT64: _INTEGER,
+    _FIELD.TYPE_SINT64: _INTEGER,
+    _FIELD.TYPE_SFIXED64: _INTEGER,
+    _FIELD.TYPE_UINT32: _UNSIGNED,
+    _FIELD.TYPE_FIXED32: _UNSIGNED,
+    _FIELD.TYPE_UINT64: _UNSIGNED,
+    _FIELD.TYPE_FIXED64: _UNSIGNED,
+    _FIELD.TYPE_BOOL: {"type": "boolean"},
+    _FIELD.TYPE_STRING: {"type": "string"},
+    _FIELD.TYPE_BYTES: {"type": "string", "contentEncoding": "base64"},
+}
+"""Protobuf scalar types as JSON, by the rules of the generator of foxglove-sdk's own jsonschema files."""
 
-
-def _array(**properties: Any) -> dict[str, Any]:
-    return {"type": "array", "items": {"type": "object", "properties": properties}}
-
-
-GRID_SCHEMA: dict[str, Any] = {
-    "title": "foxglove.Grid",
-    "type": "object",
-    "properties": {
-        "timestamp": _TIME,
-        "frame_id": _STRING,
-        "pose": _POSE,
-        "column_count": _INTEGER,
-        "cell_size": _VECTOR2,
-        "row_stride": _INTEGER,
-        "cell_stride": _INTEGER,
-        "fields": _array(name=_STRING, offset=_INTEGER, type=_INTEGER),
-        "data": {"type": "string", "contentEncoding": "base64"},
+_NSEC = {"type": "integer", "minimum": 0, "maximum": 999_999_999}
+_TIMES: dict[str, dict[str, Any]] = {
+    ".google.protobuf.Timestamp": {"type": "object", "title": "time", "properties": {"sec": _UNSIGNED, "nsec": _NSEC}},
+    ".google.protobuf.Duration": {
+        "type": "object",
+        "title": "duration",
+        "properties": {"sec": _INTEGER, "nsec": _NSEC},
     },
 }
-"""foxglove.Grid (https://docs.foxglove.dev/docs/visualization/message-schemas/grid), compacted."""
+"""Foxglove's JSON encoding writes protobuf's Timestamp and Duration as ``{"sec", "nsec"}`` objects."""
 
-_SHAPE = {"pose": _POSE, "size": _VECTOR3, "color": _COLOR}
-SCENE_SCHEMA: dict[str, Any] = {
-    "title": "foxglove.SceneUpdate",
-    "type": "object",
-    "properties": {
-        "deletions": _array(timestamp=_TIME, type=_INTEGER, id=_STRING),
-        "entities": _array(
-            timestamp=_TIME,
-            frame_id=_STRING,
-            id=_STRING,
-            lifetime=_TIME,
-            frame_locked=_BOOLEAN,
-            metadata=_array(key=_STRING, value=_STRING),
-            arrows=_array(
-                pose=_POSE,
-                shaft_length=_NUMBER,
-                shaft_diameter=_NUMBER,
-                head_length=_NUMBER,
-                head_diameter=_NUMBER,
-                color=_COLOR,
-            ),
-            cubes=_array(**_SHAPE),
-            spheres=_array(**_SHAPE),
-            cylinders=_array(**_SHAPE, bottom_scale=_NUMBER, top_scale=_NUMBER),
-            lines=_array(
-                type=_INTEGER,
-                pose=_POSE,
-                thickness=_NUMBER,
-                scale_invariant=_BOOLEAN,
-                points={"type": "array", "items": _VECTOR3},
-                color=_COLOR,
-                colors={"type": "array", "items": _COLOR},
-                indices={"type": "array", "items": _INTEGER},
-            ),
-            triangles=_array(
-                pose=_POSE,
-                points={"type": "array", "items": _VECTOR3},
-                color=_COLOR,
-                colors={"type": "array", "items": _COLOR},
-                indices={"type": "array", "items": _INTEGER},
-            ),
-            texts=_array(
-                pose=_POSE, billboard=_BOOLEAN, font_size=_NUMBER, scale_invariant=_BOOLEAN, color=_COLOR, text=_STRING
-            ),
-            models=_array(
-                pose=_POSE,
-                scale=_VECTOR3,
-                color=_COLOR,
-                override_color=_BOOLEAN,
-                url=_STRING,
-                media_type=_STRING,
-                data={"type": "string", "contentEncoding": "base64"},
-            ),
-        ),
-    },
-}
-"""foxglove.SceneUpdate (https://docs.foxglove.dev/docs/visualization/message-schemas/scene-update), compacted."""
+
+def foxglove_json_schema(message_type: Any) -> dict[str, Any]:
+    """The official JSON schema of a foxglove-sdk message class (``foxglove.messages.Grid``, ...), titled with its
+    official name (``foxglove.Grid``).
+
+    foxglove-sdk ships its schemas as protobuf descriptors (``message_type.get_schema()``, a FileDescriptorSet) and
+    not as JSON; this turns the descriptor into JSON schema as foxglove-sdk's generator does for its jsonschema files
+    (every field required, nested messages titled ``foxglove.<Name>``, enums as ``oneOf`` consts, bytes as base64
+    strings, times as sec/nsec). It differs from those files only in what the descriptor does not carry: no field
+    descriptions, and enums titled by their protobuf names (``foxglove.LinePrimitive.Type`` for ``foxglove.LineType``).
+    """
+    schema = message_type.get_schema()
+    if schema.encoding != "protobuf":
+        raise ValueError(f"{schema.name}: expected a protobuf descriptor from foxglove-sdk, got {schema.encoding!r}")
+    messages: dict[str, descriptor_pb2.DescriptorProto] = {}
+    enums: dict[str, descriptor_pb2.EnumDescriptorProto] = {}
+
+    def collect(scope: str, message_descriptors: Any, enum_descriptors: Any) -> None:
+        enums.update((f"{scope}.{enum.name}", enum) for enum in enum_descriptors)
+        for descriptor in message_descriptors:
+            messages[f"{scope}.{descriptor.name}"] = descriptor
+            collect(f"{scope}.{descriptor.name}", descriptor.nested_type, descriptor.enum_type)
+
+    for file in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
+        collect(f".{file.package}", file.message_type, file.enum_type)
+
+    def of_message(name: str) -> dict[str, Any]:
+        if name in _TIMES:
+            return copy.deepcopy(_TIMES[name])
+        fields = messages[name].field
+        properties = {}
+        for field in fields:
+            if field.type == _FIELD.TYPE_MESSAGE:
+                value = of_message(field.type_name)
+            elif field.type == _FIELD.TYPE_ENUM:
+                constants = [{"title": v.name, "const": v.number} for v in enums[field.type_name].value]
+                value = {"title": field.type_name[1:], "oneOf": constants}
+            else:
+                value = dict(_SCALARS[field.type])
+            properties[field.name] = (
+                {"type": "array", "items": value} if field.label == _FIELD.LABEL_REPEATED else value
+            )
+        required = [field.name for field in fields if not field.proto3_optional]
+        return {"title": name[1:], "type": "object", "properties": properties, "required": required}
+
+    return of_message(f".{schema.name}")
+
 
 _CELL = {"type": "array", "items": _INTEGER, "minItems": 2, "maxItems": 2}
 STEP_SCHEMA: dict[str, Any] = {
@@ -138,15 +134,15 @@ STEP_SCHEMA: dict[str, Any] = {
         "step": _INTEGER,
         "positions": {"type": "object", "additionalProperties": _CELL},
         "targets": {"type": "array", "items": _CELL},
-        "verified": {"type": "array", "items": _BOOLEAN},
-        "reward": _NUMBER,
-        "total_reward": _NUMBER,
-        "done": _BOOLEAN,
-        "found": _BOOLEAN,
+        "verified": {"type": "array", "items": {"type": "boolean"}},
+        "reward": {"type": "number"},
+        "total_reward": {"type": "number"},
+        "done": {"type": "boolean"},
+        "found": {"type": "boolean"},
     },
 }
-"""One frame as plain JSON: (x, y) per agent name and per target after step ``step``, the team reward of that step
-and the episode's reward so far; ``found`` is True once every target is verified."""
+"""One frame as plain JSON (this project's own schema): (x, y) per agent name and per target after step ``step``,
+the team reward of that step and the episode's reward so far; ``found`` is True once every target is verified."""
 
 # --------------------------------------------------------------------------------------------- messages
 
@@ -232,6 +228,7 @@ def record_replay(
     seen_hr = start_views[:, n_lr:].any(1)
     totals = [0.0] * episodes
     frames = 0
+    grid_schema, scene_schema = foxglove_json_schema(Grid), foxglove_json_schema(SceneUpdate)
     for step in play(policy, env, seed, scenario.spec.team_reward, what=f"scenario {scenario.id!r}"):
         positions = core.positions()
         now = views(positions)
@@ -256,8 +253,8 @@ def record_replay(
             time_ns = start_ns + t * FRAME_NS
             stamp = _stamp(time_ns)
             topic = f"/replay/episode_{e}"
-            write(f"{topic}/grid", _grid(stamp, width, bytes(coverage[e].view(-1).tolist())), time_ns, GRID_SCHEMA)
-            write(f"{topic}/scene", _scene(params, names, offsets, frame, e, totals[e], stamp), time_ns, SCENE_SCHEMA)
+            write(f"{topic}/grid", _grid(stamp, width, bytes(coverage[e].view(-1).tolist())), time_ns, grid_schema)
+            write(f"{topic}/scene", _scene(params, names, offsets, frame, e, totals[e], stamp), time_ns, scene_schema)
             write(
                 f"{topic}/step",
                 {

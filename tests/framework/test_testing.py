@@ -18,10 +18,10 @@ from pathlib import Path
 
 import pytest
 from hypothesis import strategies as st
+from pytest_marl_scenarios.sar.strategies import params as sar_params
 
 from pytest_marl.api import Scenario
 from pytest_marl.spec import ScenarioSpec
-from pytest_marl.strategies import sar_params
 from pytest_marl.testing import (
     CHECKS,
     check_conformance,

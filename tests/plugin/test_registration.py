@@ -100,16 +100,54 @@ def test_a_raising_conftest_hook_is_named_and_the_rest_still_runs(pytester: pyte
     result.stdout.fnmatch_lines(["*hook pytest_marl_register_algorithms in *conftest.py* raised RuntimeError: boom*"])
 
 
-def test_a_duplicate_name_is_reported_and_the_first_kept(pytester: pytest.Pytester) -> None:
+def test_a_conftest_replaces_a_built_in_with_a_warning_naming_both(pytester: pytest.Pytester) -> None:
     pytester.makeconftest(
         """
         from pytest_marl.spec import AlgorithmSpec
         def pytest_marl_register_algorithms(config):
-            return AlgorithmSpec(name="sweep", factory="x:y", learns=False)
+            return AlgorithmSpec(
+                name="sweep",
+                factory="pytest_marl_algorithms.random_policy:RandomAlgorithm",
+                description="my own sweep",
+                learns=False,
+            )
         """
     )
+    listing = pytester.runpytest("--marl-list")
+    listing.stdout.fnmatch_lines(
+        [
+            "  sweep *my own sweep*",
+            "replaced registrations:",
+            "  algorithm 'sweep' from hook pytest_marl_register_algorithms in '*conftest.py' replaces the one from "
+            "entry point 'sweep = pytest_marl_algorithms:SWEEP' (group pytest_marl.algorithms) of distribution "
+            "pytest-marl *",
+        ]
+    )
+    assert "broken registrations" not in listing.stdout.str()
+    result = pytester.runpytest("--marl-suite", "--marl-algorithms", "sweep", "--marl-eval-episodes", "100")
+    result.assert_outcomes(passed=1)  # no failing registration item
+    result.stdout.fnmatch_lines(["*PytestMarlRegistrationWarning: algorithm 'sweep' from hook * replaces the one *"])
+    # The replacement is what ran: the built-in sweep finds the target in about 51 steps, a random policy in 67.
+    row = next(line for line in result.outlines if line.startswith("sar-v0-sweep "))
+    assert float(row.split()[1]) > 60
+
+
+def test_two_distributions_with_one_name_are_an_error_naming_both(pytester: pytest.Pytester) -> None:
+    site = pytester.mkdir("site")
+    for name in ("one", "two"):
+        fake_distribution(site, f"marl_{name}", f"[pytest_marl.algorithms]\n{name} = pytest_marl_algorithms:SWEEP\n")
+    pytester.syspathinsert(site)
     result = pytester.runpytest("--marl-list")
-    result.stdout.fnmatch_lines(["*algorithm 'sweep' from entry point 'sweep = *' * is already registered by hook*"])
+    result.stdout.fnmatch_lines(
+        [
+            "broken registrations:",
+            "  algorithm 'sweep' from entry point 'sweep = pytest_marl_algorithms:SWEEP' (group pytest_marl.algorithms)"
+            " of distribution pytest-marl * is already registered by entry point 'one = pytest_marl_algorithms:SWEEP'"
+            " (group pytest_marl.algorithms) of distribution marl_one 1.0; kept the first",
+            "  algorithm 'sweep' from entry point 'two = *) of distribution marl_two 1.0 is already registered by "
+            "entry point 'one = *) of distribution marl_one 1.0; kept the first",
+        ]
+    )
 
 
 @pytest.mark.parametrize(

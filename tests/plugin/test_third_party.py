@@ -65,3 +65,35 @@ def test_a_bad_storage_url_is_a_usage_error(pytester: pytest.Pytester) -> None:
     result = pytester.runpytest("--marl-suite", "--marl-storage", "nosuchdb://x")
     assert result.ret == pytest.ExitCode.USAGE_ERROR
     result.stderr.fnmatch_lines(["*--marl-storage 'nosuchdb://x' is not a usable Optuna RDB storage URL*"])
+
+
+SITE_HPO = Path(__file__).parent.parent / "data" / "site_hpo"
+
+
+def test_a_third_party_hpo_method_registers_by_entry_point_and_tunes(
+    pytester: pytest.Pytester, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # marl-hyperband (TPE + Optuna's HyperbandPruner) installed beside marl-thirdparty, as pip would leave them.
+    paths = [str(SITE), str(SITE_HPO), os.environ.get("PYTHONPATH")]
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, paths)))
+    listing = pytester.runpytest_subprocess("--marl-list")
+    listing.stdout.fnmatch_lines(["HPO methods*", "  basha *", "  hyperband *HyperbandPruner*", "  random *"])
+    collected = pytester.runpytest_subprocess("--marl-suite", "--collect-only", "-q", "--marl-algorithms", "greedy_hr")
+    collected.stdout.fnmatch_lines(["*case[[]sar-v0-greedy_hr-basha[]]", "*case[[]sar-v0-greedy_hr-hyperband[]]"])
+    pytester.makeconftest(
+        """
+        import marl_hyperband
+
+        def pytest_sessionfinish(session):
+            (session.config.rootpath / "made.txt").write_text(",".join(marl_hyperband.MADE))
+        """
+    )
+    args = ["--marl-suite", "--marl-algorithms", "greedy_hr", "--marl-hpo", "hyperband", "--marl-log-dir", "logs"]
+    result = pytester.runpytest_subprocess(*args)
+    result.assert_outcomes(passed=1)
+    result.stdout.fnmatch_lines(["sar-v0-greedy_hr-hyperband * 4 * #*"])
+    assert (pytester.path / "made.txt").read_text() == "sampler,pruner"  # the study was built from the spec
+    from pytest_marl.paper_report import build_report
+
+    report = build_report(pytester.path / "logs")
+    assert [row.name for row in report.tables[0].rows] == ["Hyperband GREEDY_HR"]

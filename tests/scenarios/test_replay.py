@@ -3,6 +3,9 @@
 - through a real CaseLogWriter: per-episode grid/scene/step topics with schemas foxglove.Grid, foxglove.SceneUpdate
   and pytest_marl.ReplayStep, one frame per step of each episode, log times at start_ns + t * FRAME_NS that match the
   messages' timestamp fields, and Grid data that decodes to one byte per cell;
+- the Foxglove topics register foxglove-sdk's own definitions of foxglove.Grid and foxglove.SceneUpdate (field names
+  as in the protobuf descriptors the SDK ships), and every message written validates against its schema (jsonschema,
+  closed to unknown fields), which a misspelled field, an unknown one or a wrong type fails;
 - the grid's coverage values equal an independent computation from the agents' positions and footprints;
 - positions, targets and verified flags equal an independent run of the batched env with the same policy and seed;
 - episode lengths, summed rewards and successes equal pytest_marl.evaluation.evaluate for the same seed;
@@ -16,11 +19,14 @@ import json
 
 import pytest
 import torch
+from foxglove.messages import Grid, SceneUpdate
+from google.protobuf import descriptor_pb2
+from jsonschema import Draft202012Validator
 from mcap.reader import make_reader
 from pytest_marl_algorithms import RANDOM, SWEEP
 from pytest_marl_scenarios.sar import SAR_V0
 from pytest_marl_scenarios.sar.params import SARParams, footprint_offsets
-from pytest_marl_scenarios.sar.replay import FRAME_NS, VERIFIED_COLOR, record_replay
+from pytest_marl_scenarios.sar.replay import FRAME_NS, VERIFIED_COLOR, foxglove_json_schema, record_replay
 
 from pytest_marl.api import Scenario
 from pytest_marl.evaluation import evaluate
@@ -86,13 +92,16 @@ def test_log_topics_schemas_and_frames(tmp_path):
     schemas, log_times = {}, {}
     with open(path, "rb") as handle:
         for schema, channel, message in make_reader(handle).iter_messages(log_time_order=True):
-            schemas[channel.topic] = schema.name
+            schemas[channel.topic] = schema
             log_times.setdefault(channel.topic, []).append(message.log_time)
     for e in range(episodes):
         topic = f"/replay/episode_{e}"
-        assert schemas[f"{topic}/grid"] == "foxglove.Grid"
-        assert schemas[f"{topic}/scene"] == "foxglove.SceneUpdate"
-        assert schemas[f"{topic}/step"] == "pytest_marl.ReplayStep"
+        assert schemas[f"{topic}/grid"].name == "foxglove.Grid"
+        assert schemas[f"{topic}/scene"].name == "foxglove.SceneUpdate"
+        assert schemas[f"{topic}/step"].name == "pytest_marl.ReplayStep"
+        for kind, official in OFFICIAL.items():
+            assert schemas[f"{topic}/{kind}"].encoding == "jsonschema"
+            assert json.loads(schemas[f"{topic}/{kind}"].data) == foxglove_json_schema(official)
         steps = log.topic(f"{topic}/step")
         grids = log.topic(f"{topic}/grid")
         scenes = log.topic(f"{topic}/scene")
@@ -119,48 +128,121 @@ def test_log_topics_schemas_and_frames(tmp_path):
             assert set(data) <= {0, 1, 2, 3}
 
 
-def test_grid_schema_follows_foxglove():
+OFFICIAL = {"grid": Grid, "scene": SceneUpdate}
+"""The foxglove-sdk message class whose official schema each replay topic (by its last path segment) must follow."""
+
+
+def closed(schema):
+    """``schema`` with every object closed to the properties it names: Foxglove's own schemas leave objects open, so
+    without this a misspelled extra field would pass."""
+    if isinstance(schema, list):
+        return [closed(item) for item in schema]
+    if not isinstance(schema, dict):
+        return schema
+    result = {key: closed(value) for key, value in schema.items()}
+    if "properties" in schema:
+        result["properties"] = {name: closed(value) for name, value in schema["properties"].items()}
+        result.setdefault("additionalProperties", False)
+    return result
+
+
+def violations(schema, message):
+    return [
+        f"{'/'.join(map(str, e.absolute_path))}: {e.message}" for e in Draft202012Validator(schema).iter_errors(message)
+    ]
+
+
+def descriptor_fields(message_type):
+    """{official message name: its field names}, read straight from the protobuf descriptors foxglove-sdk ships."""
+    fields = {}
+
+    def collect(scope, descriptors):
+        for descriptor in descriptors:
+            fields[f"{scope}.{descriptor.name}"] = [field.name for field in descriptor.field]
+            collect(f"{scope}.{descriptor.name}", descriptor.nested_type)
+
+    for file in descriptor_pb2.FileDescriptorSet.FromString(message_type.get_schema().data).file:
+        collect(file.package, file.message_type)
+    return fields
+
+
+def object_schemas(schema):
+    """Every object schema inside ``schema`` (itself included)."""
+    if isinstance(schema, dict):
+        if "properties" in schema:
+            yield schema
+        for value in schema.values():
+            yield from object_schemas(value)
+    elif isinstance(schema, list):
+        for value in schema:
+            yield from object_schemas(value)
+
+
+@pytest.mark.parametrize("kind", sorted(OFFICIAL))
+def test_schemas_are_foxglove_sdks(kind):
+    """What replay.py registers is foxglove-sdk's definition, under its official name, field for field."""
+    official = OFFICIAL[kind]
     _, written = record(Scenario(SAR_V0, SMALL), SWEEP, episodes=1)
-    schemas = {topic.rsplit("/", 1)[1]: schema for topic, _, _, schema in written}
-    grid = schemas["grid"]
-    assert grid["title"] == "foxglove.Grid" and grid["type"] == "object"
-    assert set(grid["properties"]) == {
-        "timestamp",
-        "frame_id",
-        "pose",
-        "column_count",
-        "cell_size",
-        "row_stride",
-        "cell_stride",
-        "fields",
-        "data",
-    }
-    assert grid["properties"]["data"] == {"type": "string", "contentEncoding": "base64"}
-    scene = schemas["scene"]
-    assert scene["title"] == "foxglove.SceneUpdate"
-    assert set(scene["properties"]) == {"deletions", "entities"}
-    entity_fields = set(scene["properties"]["entities"]["items"]["properties"])
-    assert entity_fields == {
-        "timestamp",
-        "frame_id",
-        "id",
-        "lifetime",
-        "frame_locked",
-        "metadata",
-        "arrows",
-        "cubes",
-        "spheres",
-        "cylinders",
-        "lines",
-        "triangles",
-        "texts",
-        "models",
-    }
-    # Every message carries exactly the fields its schema names.
+    schemas = [schema for topic, _, _, schema in written if topic.endswith(f"/{kind}")]
+    assert schemas and all(schema == foxglove_json_schema(official) for schema in schemas)
+    schema = schemas[0]
+    Draft202012Validator.check_schema(schema)
+    assert schema["title"] == official.get_schema().name == f"foxglove.{official.__name__}"
+    fields = descriptor_fields(official)
+    objects = list(object_schemas(schema))
+    assert {o["title"] for o in objects} - {"time", "duration"} <= set(fields)
+    for o in objects:
+        expected = ["sec", "nsec"] if o["title"] in ("time", "duration") else fields[o["title"]]
+        assert list(o["properties"]) == expected, o["title"]
+        assert o.get("required", expected) == expected, o["title"]
+    if kind == "grid":  # a few facts of the official foxglove.Grid JSON schema
+        properties = schema["properties"]
+        assert properties["data"] == {"type": "string", "contentEncoding": "base64"}
+        assert properties["column_count"] == {"type": "integer", "minimum": 0}
+        assert properties["timestamp"]["properties"]["nsec"] == {
+            "type": "integer",
+            "minimum": 0,
+            "maximum": 999_999_999,
+        }
+        assert {"title": "UINT8", "const": 1} in properties["fields"]["items"]["properties"]["type"]["oneOf"]
+
+
+@pytest.mark.parametrize("params", [SMALL, TEAMS], ids=["small", "teams"])
+def test_messages_follow_the_official_schemas(params):
+    """Every message written validates against its schema, closed to unknown fields: the official Foxglove schema
+    for grid and scene, pytest_marl.ReplayStep for step."""
+    _, written = record(Scenario(SAR_V0, params), RANDOM, episodes=2)
+    kinds = set()
     for topic, message, _, schema in written:
-        assert set(message) == set(schema["properties"]), topic
-        for entity in message.get("entities", []):
-            assert set(entity) == entity_fields
+        kind = topic.rsplit("/", 1)[1]
+        kinds.add(kind)
+        if kind in OFFICIAL:
+            assert schema == foxglove_json_schema(OFFICIAL[kind]), topic
+        else:
+            assert kind == "step" and schema["title"] == "pytest_marl.ReplayStep"
+            assert set(message) == set(schema["properties"]), topic
+        problems = violations(closed(schema), message)
+        assert not problems, f"{topic}: {problems[:5]}"
+    assert kinds == {"grid", "scene", "step"}
+
+
+def test_the_schema_check_catches_wrong_fields():
+    """The check above is not vacuous: a misspelled field, an unknown one or a wrong type fails it."""
+    _, written = record(Scenario(SAR_V0, SMALL), SWEEP, episodes=1)
+    (grid, grid_schema), (scene, scene_schema) = (
+        next((m, s) for topic, m, _, s in written if topic.endswith(f"/{kind}")) for kind in ("grid", "scene")
+    )
+    grid_schema, scene_schema = closed(grid_schema), closed(scene_schema)
+    assert not violations(grid_schema, grid) and not violations(scene_schema, scene)
+    renamed = {("columns" if k == "column_count" else k): v for k, v in grid.items()}
+    assert violations(grid_schema, renamed)
+    assert violations(grid_schema, {**grid, "cell_size": {"x": "1", "y": 1.0}})
+    assert violations(grid_schema, {**grid, "fields": [{"name": "coverage", "offset": 0, "type": 99}]})
+    entity = scene["entities"][0]
+    assert violations(scene_schema, {**scene, "entities": [{**entity, "colour": {}}]})
+    assert violations(scene_schema, {**scene, "entities": [{**entity, "frame_locked": "no"}]})
+    cube = {**entity["cubes"][0], "color": {"r": 1, "g": 1, "b": 1}}
+    assert violations(scene_schema, {**scene, "entities": [{**entity, "cubes": [cube]}]})
 
 
 def expected_coverage(params, history):

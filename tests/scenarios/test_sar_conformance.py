@@ -13,9 +13,9 @@ from __future__ import annotations
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pytest_marl_scenarios.sar import SAR_V0
+from pytest_marl_scenarios.sar.strategies import params as sar_params
 
 from pytest_marl.api import Scenario
-from pytest_marl.strategies import sar_params
 from pytest_marl.testing import (
     CHECKS,
     check_conformance,

@@ -1,0 +1,51 @@
+"""The agent groups of a batched (torchrl) multi-agent env, read from its specs: the one place that knows how.
+
+A batched face keys each group's entries under the group's name (``("lr", "observation")``, ``("hr", "action")``);
+its ``group_map`` (when it has one) names the agents of each group. torchrl's batched wrappers (``SerialEnv``,
+``ParallelEnv``) forward ``group_map`` from every sub-env as a list: ``agent_names`` reads either form. Nothing here
+imports torch; the env is only read.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+
+@dataclasses.dataclass(frozen=True)
+class Group:
+    """One agent group of a batched env (``lr`` or ``hr`` on the SAR scenario), with discrete actions."""
+
+    name: str
+    n_agents: int
+    observation_size: int
+    n_actions: int
+
+
+def group_names(env: Any) -> list[str]:
+    """The groups of a batched multi-agent env: the top-level string keys of its action spec."""
+    return [key for key in env.full_action_spec.keys() if isinstance(key, str)]
+
+
+def groups_of(env: Any) -> list[Group]:
+    """Every group with its agent count, observation size and number of actions."""
+    groups = []
+    for name in group_names(env):
+        action = env.full_action_spec[name, "action"]
+        observation = env.full_observation_spec[name, "observation"]
+        groups.append(Group(name, action.shape[-1], observation.shape[-1], int(action.space.n)))
+    return groups
+
+
+def agent_names(env: Any) -> dict[str, list[str]]:
+    """Group -> the names of its agents, in the order of the group's agent dimension (``{"lr": ["lr_0"], ...}``);
+    ``<group>_<i>`` where the env names none."""
+    group_map = getattr(env, "group_map", None)
+    if isinstance(group_map, (list, tuple)):  # forwarded from every sub-env by a batched wrapper
+        group_map = group_map[0] if group_map else None
+    out = {}
+    for name in group_names(env):
+        agents = env.full_action_spec[name, "action"].shape[-1]
+        named = list(group_map.get(name, [])) if isinstance(group_map, dict) else []
+        out[name] = named if len(named) == agents else [f"{name}_{i}" for i in range(agents)]
+    return out

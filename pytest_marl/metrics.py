@@ -1,0 +1,60 @@
+"""The metrics a case reports and gates: one table, read by evaluation, thresholds, the gate, baselines, robustness
+checks, the case log's schemas and the reports.
+
+Each metric has a direction (a shorter episode means the target was found sooner), a default minimum effect for the
+regression gate in the metric's own units, the key of its samples in a baseline (``rewards``, ``lengths``,
+``successes``: one per evaluation episode, or one per HPO trial) and the field of an ``/evaluation/episode`` message
+it is computed from. A summary holds ``<name>`` and ``<name>_se``; a learner's also ``trials_<name>`` and
+``trials_<name>_se`` (the mean over its HPO trials, the paper's Table 3 view).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+@dataclasses.dataclass(frozen=True)
+class Metric:
+    name: str
+    higher_is_better: bool
+    """Direction: whether a larger value is an improvement."""
+    min_effect: float
+    """The gate's default minimum effect in the metric's units: smaller differences never fail a case."""
+    sample_key: str
+    """Key of its samples in a baseline and in the gate's inputs."""
+    episode_field: str
+    """Field of an ``/evaluation/episode`` log message it is computed from."""
+    description: str
+
+    @property
+    def se_key(self) -> str:
+        return f"{self.name}_se"
+
+
+GATED = (
+    Metric("mean_episode_reward", True, 1.0, "rewards", "reward", "team reward summed once per step"),
+    Metric("mean_episode_length", False, 1.0, "lengths", "length", "steps until every target was verified, or L_e"),
+    Metric("success_rate", True, 0.05, "successes", "found", "fraction of episodes that terminated before L_e"),
+)
+"""Every metric a case reports and the gate compares, in the order the gate reports them."""
+
+BY_NAME = {metric.name: metric for metric in GATED}
+NAMES = tuple(BY_NAME)
+
+TRIALS_PREFIX = "trials_"
+"""Prefix of a learner's metrics over all its HPO trials (``trials_mean_episode_reward``)."""
+
+HPO_OBJECTIVE = "mean_episode_reward"
+"""What an HPO trial maximises: the paper's objective, equation (1)."""
+
+
+def thresholdable() -> dict[str, str]:
+    """Every metric a threshold may gate, with the key of its standard error in a case summary."""
+    out = {m.name: m.se_key for m in GATED}
+    out |= {TRIALS_PREFIX + m.name: TRIALS_PREFIX + m.se_key for m in GATED}
+    return out
+
+
+def base_metric(name: str) -> Metric:
+    """``trials_success_rate`` -> the ``success_rate`` metric."""
+    return BY_NAME[name.removeprefix(TRIALS_PREFIX)]

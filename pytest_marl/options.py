@@ -1,0 +1,24 @@
+"""The names of pytest-marl's command-line options: one home, imported by the plugin that adds them and by every
+module that reads them (so no module needs to import ``plugin`` back)."""
+
+from __future__ import annotations
+
+SUITE_OPTION = "--marl-suite"
+LIST_OPTION = "--marl-list"
+ALGORITHMS_OPTION = "--marl-algorithms"
+SCENARIOS_OPTION = "--marl-scenarios"
+HPO_OPTION = "--marl-hpo"
+BUDGET_OPTION = "--marl-budget"
+EPISODES_OPTION = "--marl-eval-episodes"
+SEED_OPTION = "--marl-seed"
+THREADS_OPTION = "--marl-torch-threads"
+OUTPUT_OPTION = "--marl-output"
+STORAGE_OPTION = "--marl-storage"
+PROGRESS_OPTION = "--marl-progress"
+LOG_DIR_OPTION = "--marl-log-dir"
+REPLAY_OPTION = "--marl-replay-episodes"
+BASELINES_OPTION = "--marl-baselines"
+SAVE_BASELINES_OPTION = "--marl-save-baselines"
+STRICT_BASELINES_OPTION = "--marl-strict-baselines"
+VARIATIONS_OPTION = "--marl-variations"
+VARIATION_OPTION = "--marl-variation"

@@ -1,0 +1,340 @@
+"""The suite's session: options read once, the cases selected, folders and storage shared with xdist workers, the
+regression gate, progress lines, and the end-of-session summary (the Table-3-style tables).
+
+Registered as a plugin object by ``options.pytest_configure`` only under ``--marl-suite`` / ``--marl-list`` (no
+globals; xdist-safe). Importing this module must stay light (no torch): the heavy work is imported when a case runs.
+"""
+
+from __future__ import annotations
+
+import time
+import uuid
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from . import options, progress
+from .budgets import BUDGETS
+from .case import Case, case_id, case_samples, stable_seed
+from .config import project_settings
+from .items import RESULT_KEY, SUITE_NODE, MarlCase, MarlSuite, RegistrationFailure, short_source
+from .registration import build_registry
+from .registry import Registry
+from .report import format_results_table, format_trials_table
+from .spec import ScenarioSpec
+from .thresholds import resolve_thresholds
+
+
+def _split(values: Iterable[str]) -> list[str]:
+    return [name.strip() for value in values for name in value.split(",") if name.strip()]
+
+
+def _select(option: str, asked: list[str], known: dict[str, Any], what: str) -> list[str]:
+    if not asked:
+        return sorted(known)
+    unknown = [name for name in asked if name not in known]
+    if unknown:
+        raise pytest.UsageError(
+            f"{option}: unknown {what} {', '.join(repr(n) for n in unknown)}; "
+            f"known {what}s: {', '.join(sorted(known)) or 'none registered'}"
+        )
+    return list(dict.fromkeys(asked))
+
+
+def _variation_json(text: str) -> dict[str, Any]:
+    import json
+
+    try:
+        value = json.loads(text)
+    except ValueError as exc:
+        raise pytest.UsageError(
+            f"{options.VARIATION_OPTION} {text!r} is not JSON ({exc}); give an object of scenario parameters, "
+            "for example '{\"grid_width\": 15}'"
+        ) from None
+    if not isinstance(value, dict):
+        raise pytest.UsageError(
+            f"{options.VARIATION_OPTION} must be a JSON object of scenario parameters, not {text!r}"
+        )
+    return value
+
+
+def _robustness_plan(
+    case_id: str, budget: str, settings: Any, count: int | None, explicit: list, scenario: ScenarioSpec
+) -> Any:
+    if not settings and not explicit:
+        return None  # nothing declared: robustness.py (and Hypothesis) stay unimported
+    from .robustness import resolve_plan
+    from .strategies import strategies_of
+
+    if explicit and not settings:
+        settings = {"*": {"vary": ["explicit"]}}
+    plan = resolve_plan(case_id, budget, settings, count, explicit)
+    if plan is not None and not plan.explicit:
+        found = strategies_of(scenario)
+        known = sorted(found.variations) if found is not None else []
+        unknown = [family for family in plan.families if family not in known]
+        if unknown:
+            raise ValueError(
+                f"{plan.source}: scenario {scenario.id} has no variation famil{'ies' if len(unknown) > 1 else 'y'} "
+                f"{', '.join(map(repr, unknown))}; it has: {', '.join(known) or 'none (its spec names no strategies)'}"
+            )
+    return plan
+
+
+class MarlSession:
+    """Per-session state of the suite, registered as a plugin object (no globals, xdist-safe)."""
+
+    def __init__(self, config: pytest.Config) -> None:
+        self.config = config
+        self.rows: dict[str, dict[str, Any]] = {}
+        self.outcomes: dict[str, str] = {}
+        workerinput = getattr(config, "workerinput", None)  # set by pytest-xdist in its workers
+        # One run id for the controller and all workers: it names the run folder and the studies.
+        # The random part keeps two runs started in the same second by one process (pytester) apart.
+        self.run_id = (
+            workerinput["marl_run_id"] if workerinput else f"{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}"
+        )
+        self.is_worker = workerinput is not None
+        if config.pluginmanager.hasplugin("xdist"):
+            config.pluginmanager.register(_XdistRunId(self.run_id), "marl-xdist")
+        if config.getoption(options.SAVE_BASELINES_OPTION) and config.getoption(options.STRICT_BASELINES_OPTION):
+            raise pytest.UsageError(
+                f"{options.SAVE_BASELINES_OPTION} writes the baselines and {options.STRICT_BASELINES_OPTION} compares "
+                "against them: give one or the other"
+            )
+        if config.getoption(options.REPLAY_OPTION) < 0:
+            raise pytest.UsageError(
+                f"{options.REPLAY_OPTION} must be >= 0 (got {config.getoption(options.REPLAY_OPTION)})"
+            )
+        from .gate import gate_settings  # light: scipy and torch are imported only when a case is compared
+
+        try:
+            self.gate_settings = gate_settings(project_settings(config).get("gate", {}))
+        except ValueError as exc:
+            raise pytest.UsageError(str(exc)) from None
+        storage_url = config.getoption(options.STORAGE_OPTION)
+        if storage_url and not self.is_worker and config.getoption(options.SUITE_OPTION):
+            # Create the RDB schema once, here, before any worker starts: several processes creating it at
+            # once race (SQLite: "UNIQUE constraint failed: alembic_version"). Workers then only add studies.
+            import optuna
+
+            try:
+                optuna.storages.RDBStorage(storage_url)
+            except Exception as exc:
+                raise pytest.UsageError(
+                    f"{options.STORAGE_OPTION} {storage_url!r} is not a usable Optuna RDB storage URL ({exc}); "
+                    "give an SQLAlchemy URL such as postgresql://user:password@host/database or sqlite:///file.db"
+                ) from None
+
+    def run_dir(self) -> Path:
+        """This run's folder: ``<--marl-output or marl-runs/>/<run id>``."""
+        return self._folder(options.OUTPUT_OPTION, self.config.rootpath / "marl-runs") / self.run_id
+
+    def log_dir(self) -> Path:
+        """Where the case logs go: ``--marl-log-dir``, or ``logs/`` in the run's folder."""
+        return self._folder(options.LOG_DIR_OPTION, self.run_dir() / "logs")
+
+    def baselines_dir(self) -> Path:
+        return self._folder(options.BASELINES_OPTION, self.config.rootpath / "baselines")
+
+    def _folder(self, option: str, default: Path) -> Path:
+        """A folder option, relative to where pytest was invoked; absolute, so every message names it fully."""
+        value = self.config.getoption(option)
+        return (self.config.invocation_params.dir / value).resolve() if value else default
+
+    def run_context(self) -> Any:
+        from .runner import RunContext  # imports torch: only when a case runs
+
+        return RunContext(
+            run_dir=self.run_dir(),
+            run_id=self.run_id,
+            storage_url=self.config.getoption(options.STORAGE_OPTION),
+            threads=self.config.getoption(options.THREADS_OPTION),
+            replay_episodes=self.config.getoption(options.REPLAY_OPTION),
+        )
+
+    def check_baseline(self, case: Case, outcome: Any) -> Any:
+        """Save this case's baseline (``--marl-save-baselines``) or compare it with the stored one."""
+        from . import baselines, gate
+
+        root = self.baselines_dir()
+        if self.config.getoption(options.SAVE_BASELINES_OPTION):
+            # Written from the finished log by ``runtest`` once the log is closed: the log is the one source.
+            path = baselines.baseline_path(root, case.id, case.budget.name)
+            return gate.BaselineCheck("saved", path, note=f"baseline written to {path}")
+        unit, samples = case_samples(case, outcome)
+        alpha, effects = self.gate_settings
+        return gate.check_case(
+            variations=[
+                {"overrides": item["overrides"], **item["samples"]}
+                for item in (outcome.robustness or {}).get("variations", [])
+                if "samples" in item
+            ],
+            root=root,
+            case_id=case.id,
+            scenario_id=case.scenario.id,
+            scenario_params=dict(case.scenario.params),
+            budget=case.budget.name,
+            unit=unit,
+            samples=samples,
+            strict=self.config.getoption(options.STRICT_BASELINES_OPTION),
+            alpha=alpha,
+            min_effect=effects,
+        )
+
+    def progress_writer(self, case_id: str) -> Any:
+        """Where a case's progress lines go: the terminal, or (in an xdist worker) the run's progress file."""
+        if self.config.getoption(options.PROGRESS_OPTION) == "off":
+            return lambda text: None
+        if self.is_worker:
+            write = progress.file_writer(self.run_dir() / progress.PROGRESS_FILE)
+        else:
+            write = progress.terminal_writer(self.config) or (lambda line: None)
+        return lambda text: write(f"[pytest-marl] {case_id}: {text}")
+
+    def pytest_sessionstart(self, session: pytest.Session) -> None:
+        numprocesses = getattr(self.config.option, "numprocesses", None)
+        emit = progress.terminal_writer(self.config)
+        if (
+            self.is_worker
+            or not numprocesses
+            or emit is None
+            or self.config.getoption(options.PROGRESS_OPTION) == "off"
+        ):
+            return
+        self._tail = progress.ProgressTail(self.run_dir() / progress.PROGRESS_FILE, emit)
+        self._tail.start()
+
+    def pytest_sessionfinish(self, session: pytest.Session) -> None:
+        tail = getattr(self, "_tail", None)
+        if tail is not None:
+            tail.stop()
+
+    def cases(self, registry: Registry) -> tuple[list[Case], dict[str, str]]:
+        """The selected cases, and a skip reason for each incompatible (algorithm, scenario) pair."""
+        config = self.config
+        scenarios = _select(
+            options.SCENARIOS_OPTION, _split(config.getoption(options.SCENARIOS_OPTION)), registry.scenarios, "scenario"
+        )
+        algorithms = _select(
+            options.ALGORITHMS_OPTION,
+            _split(config.getoption(options.ALGORITHMS_OPTION)),
+            registry.algorithms,
+            "algorithm",
+        )
+        hpo_methods = _select(
+            options.HPO_OPTION, _split(config.getoption(options.HPO_OPTION)), registry.hpo_methods, "HPO method"
+        )
+        budget_name = config.getoption(options.BUDGET_OPTION)
+        if budget_name not in BUDGETS:
+            raise pytest.UsageError(
+                f"{options.BUDGET_OPTION}: unknown profile {budget_name!r}; known: {', '.join(BUDGETS)}"
+            )
+        budget = BUDGETS[budget_name]
+        episodes = config.getoption(options.EPISODES_OPTION) or budget.eval_episodes
+        if episodes < 1:
+            raise pytest.UsageError(f"{options.EPISODES_OPTION} must be >= 1 (got {episodes})")
+        settings = project_settings(config)
+        overrides = settings.get("thresholds", {})
+        robustness_settings = settings.get("robustness", {})
+        explicit = [_variation_json(text) for text in config.getoption(options.VARIATION_OPTION)]
+        count = config.getoption(options.VARIATIONS_OPTION)
+        if count is not None and count < 0:
+            raise pytest.UsageError(f"{options.VARIATIONS_OPTION} must be >= 0 (got {count})")
+        base_seed = config.getoption(options.SEED_OPTION)
+        cases, skips = [], {}
+        for scenario_id in scenarios:
+            scenario = registry.scenarios[scenario_id]
+            for name in algorithms:
+                algorithm = registry.algorithms[name]
+                for hpo in hpo_methods if algorithm.learns else [None]:
+                    cid = case_id(scenario_id, name, hpo)
+                    method = registry.hpo_methods[hpo] if hpo else None
+                    try:
+                        defaults = scenario.thresholds if budget.gate_learners or not algorithm.learns else {}
+                        thresholds = resolve_thresholds(cid, defaults, scenario_id, overrides, budget.name)
+                        plan = _robustness_plan(cid, budget.name, robustness_settings, count, explicit, scenario)
+                    except ValueError as exc:
+                        raise pytest.UsageError(str(exc)) from None
+                    seed = stable_seed(base_seed, cid)
+                    cases.append(Case(scenario, algorithm, method, budget, episodes, seed, tuple(thresholds), plan))
+                    reason = algorithm.skip_reason(scenario)
+                    if reason:
+                        skips[cid] = reason
+        return cases, skips
+
+    @pytest.hookimpl(tryfirst=True)  # before -k / -m deselection, so they apply to our items
+    def pytest_collection_modifyitems(self, session: pytest.Session, config: pytest.Config, items: list) -> None:
+        if not config.getoption(options.SUITE_OPTION):
+            return
+        registry = build_registry(config)
+        cases, skips = self.cases(registry)
+        suite = MarlSuite.from_parent(session, name=SUITE_NODE, nodeid=SUITE_NODE)
+        new_items: list[pytest.Item] = [
+            RegistrationFailure.from_parent(
+                suite, name=f"registration[{short_source(error.source)}]", message=error.message
+            )
+            for error in registry.errors
+        ]
+        for case in cases:
+            item = MarlCase.from_parent(suite, name=f"case[{case.id}]", case=case, session_state=self)
+            if case.id in skips:
+                item.add_marker(pytest.mark.skip(reason=skips[case.id]))
+            new_items.append(item)
+        items.extend(new_items)
+        # Report them as collected, so "collected N items" and --collect-only count them like any other test.
+        config.hook.pytest_collectreport(report=pytest.CollectReport(suite.nodeid, "passed", None, new_items))
+
+    def pytest_runtest_logreport(self, report: pytest.TestReport) -> None:
+        for key, value in report.user_properties:
+            if key == RESULT_KEY:
+                self.rows[report.nodeid] = value
+        if report.nodeid.startswith(f"{SUITE_NODE}::case[") and (
+            report.when == "call" or (report.when == "setup" and report.outcome != "passed")
+        ):
+            self.outcomes[report.nodeid] = report.outcome
+
+    def pytest_terminal_summary(self, terminalreporter: Any) -> None:
+        if not self.rows and not self.outcomes:
+            return
+        terminalreporter.write_sep("=", "pytest-marl results")
+        for line in format_results_table(self.rows, self.outcomes):
+            terminalreporter.write_line(line)
+        trials = format_trials_table(self.rows)
+        if trials:
+            terminalreporter.write_sep("-", "HPO trials: distribution over all trials (the paper's Table 3 view)")
+            for line in trials:
+                terminalreporter.write_line(line)
+        checks = {row["case"]: row["baseline"] for row in self.rows.values() if "baseline" in row}
+        if checks:
+            terminalreporter.write_sep("-", f"baselines ({self.baselines_dir()})")
+            for name, check in sorted(checks.items()):
+                terminalreporter.write_line(f"{name}: {check['note']}")
+            saved = sum(check["status"] == "saved" for check in checks.values())
+            if saved:
+                terminalreporter.write_line(
+                    f"wrote {saved} baseline(s): review them with `git diff {self.baselines_dir()}` and commit them"
+                )
+        robust = {row["case"]: row["robustness"] for row in self.rows.values() if row.get("robustness")}
+        if robust:
+            from .robustness import summary_line
+
+            terminalreporter.write_sep("-", "robustness: the evaluated policy on generated scenario variations")
+            for name, robustness in sorted(robust.items()):
+                terminalreporter.write_line(f"{name}: {summary_line(robustness)}")
+        if self.rows:
+            log_dir = self.log_dir()
+            terminalreporter.write_line(f"case logs (MCAP): {log_dir}")
+            terminalreporter.write_line(f"paper report: python -m pytest_marl report {log_dir}")
+
+
+class _XdistRunId:
+    """Hands the controller's run id to every xdist worker (registered only when pytest-xdist is installed)."""
+
+    def __init__(self, run_id: str) -> None:
+        self.run_id = run_id
+
+    def pytest_configure_node(self, node: Any) -> None:
+        node.workerinput["marl_run_id"] = self.run_id
