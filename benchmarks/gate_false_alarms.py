@@ -29,9 +29,9 @@ from pytest_marl import gate  # noqa: E402
 from pytest_marl.api import Scenario  # noqa: E402
 from pytest_marl.baselines import episode_samples  # noqa: E402
 from pytest_marl.budgets import BUDGETS  # noqa: E402
+from pytest_marl.case import Case, case_id, case_samples, stable_seed  # noqa: E402
 from pytest_marl.evaluation import evaluate  # noqa: E402
 from pytest_marl.registry import default_registry  # noqa: E402
-from pytest_marl.case import Case, case_id, case_samples, stable_seed  # noqa: E402
 
 
 class HalfRandomVerifier:

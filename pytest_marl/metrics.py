@@ -48,10 +48,15 @@ HPO_OBJECTIVE = "mean_episode_reward"
 """What an HPO trial maximises: the paper's objective, equation (1)."""
 
 
+TABLE_ORDER = ("mean_episode_length", "mean_episode_reward", "success_rate")
+"""The order tables and messages list the metrics in, as the paper's Table 3 does (length, then reward)."""
+
+
 def thresholdable() -> dict[str, str]:
     """Every metric a threshold may gate, with the key of its standard error in a case summary."""
-    out = {m.name: m.se_key for m in GATED}
-    out |= {TRIALS_PREFIX + m.name: TRIALS_PREFIX + m.se_key for m in GATED}
+    ordered = [BY_NAME[name] for name in TABLE_ORDER]
+    out = {m.name: m.se_key for m in ordered}
+    out |= {TRIALS_PREFIX + m.name: TRIALS_PREFIX + m.se_key for m in ordered}
     return out
 
 

@@ -24,25 +24,48 @@ CORRIDOR = {
 }
 """Target somewhere to the right of both agents: "always right" is optimal, a reactive greedy policy can find it."""
 LEARNERS = [PPO, DQN]
+GROUPS = ("lr", "hr")
 
 
 def small() -> object:
     return get_scenario("sar-v0", **SMALL)
 
 
-def parameters(algorithm) -> dict[str, list[torch.Tensor]]:
-    modules = algorithm.actors if hasattr(algorithm, "actors") else algorithm.q_actors
-    return {group.name: list(m.parameters()) for group, m in zip(algorithm.groups, modules)}
+def driven_groups(policy, scenario) -> dict[str, set[str]]:
+    """For each weight of the policy (its ``state_dict``), the agent types whose actions change when that weight
+    alone is scrambled: the policy's public surface says which network drives which type. A stochastic policy (PPO
+    samples its actions) draws from the same seed every time, so only a changed weight changes its actions."""
+
+    def act() -> dict[str, torch.Tensor]:
+        with torch.random.fork_rng():
+            torch.manual_seed(0)
+            return policy.act(observations)
+
+    generator = torch.Generator().manual_seed(0)
+    reset = scenario.make_batched_env(256).reset()
+    observations = {group: torch.rand(reset[group, "observation"].shape, generator=generator) for group in GROUPS}
+    policy.reset(256)
+    before = act()
+    weights = {name: value.clone() for name, value in policy.state_dict().items()}
+    driven = {}
+    for name, value in weights.items():
+        if value.is_floating_point():
+            policy.load_state_dict({**weights, name: 3 * torch.randn(value.shape, generator=generator)})
+            after = act()
+            driven[name] = {group for group in GROUPS if not torch.equal(before[group], after[group])}
+    policy.load_state_dict(weights)
+    return driven
 
 
 @pytest.mark.parametrize("factory", LEARNERS)
 def test_one_network_per_agent_type(factory) -> None:
     algorithm = factory(small(), {}, seed=0)
     assert isinstance(algorithm, Algorithm)
-    by_group = parameters(algorithm)
-    assert set(by_group) == {"lr", "hr"}
-    lr_ids, hr_ids = {id(p) for p in by_group["lr"]}, {id(p) for p in by_group["hr"]}
-    assert lr_ids and hr_ids and not lr_ids & hr_ids
+    driven = driven_groups(algorithm.policy(), small())
+    # no weight moves both types' actions (no shared network), and each type has weights of its own
+    assert all(len(groups) <= 1 for groups in driven.values()), driven
+    by_group = {group: [name for name, groups in driven.items() if group in groups] for group in GROUPS}
+    assert all(by_group.values()), by_group
 
 
 @pytest.mark.parametrize("factory", LEARNERS)
@@ -79,7 +102,7 @@ def test_training_stops_when_pruned(factory) -> None:
 @pytest.mark.parametrize(
     ("factory", "params", "hyperparameters", "episodes"),
     [
-        (PPO, SMALL, {"learning_rate": 1e-3, "num_envs": 64}, 4000),
+        pytest.param(PPO, SMALL, {"learning_rate": 1e-3, "num_envs": 64}, 4000, marks=pytest.mark.slow),
         # A greedy Q-policy without memory loops on an open grid (see README, "Results"); a corridor it can solve.
         (DQN, CORRIDOR, {"learning_starts": 200, "epsilon_timesteps": 2000}, 600),
     ],

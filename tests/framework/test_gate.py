@@ -10,7 +10,7 @@ from pytest_marl_algorithms.sweep import SweepAlgorithm
 
 from pytest_marl import get_scenario
 from pytest_marl.evaluation import evaluate
-from pytest_marl.gate import compare, compare_samples
+from pytest_marl.gate import DEFAULT_ALPHA, DEFAULT_MIN_EFFECT, compare, compare_samples
 
 
 def test_a_sabotaged_policy_is_caught() -> None:
@@ -20,8 +20,16 @@ def test_a_sabotaged_policy_is_caught() -> None:
     reward = compare("mean_episode_reward", baseline.rewards, sabotaged.rewards)
     length = compare("mean_episode_length", baseline.lengths, sabotaged.lengths)
     assert reward.fails and length.fails
-    assert reward.message.startswith("mean_episode_reward regressed: 3.")
-    assert "in the baseline, worse by" in reward.message and "one-sided Welch p = " in reward.message
+    # the message's numbers are the two evaluations' own, formatted as the gate formats them
+    now, then = sabotaged.summary(), baseline.summary()
+    worse_by = then["mean_episode_reward"] - now["mean_episode_reward"]
+    assert reward.message == (
+        f"mean_episode_reward regressed: {now['mean_episode_reward']:.4g} ± {now['mean_episode_reward_se']:.2g} now "
+        f"vs {then['mean_episode_reward']:.4g} ± {then['mean_episode_reward_se']:.2g} in the baseline, "
+        f"worse by {worse_by:.4g} (one-sided Welch p = {reward.p_value:.2g} for 'worse'; "
+        f"a regression needs p < {DEFAULT_ALPHA:g} and a difference >= {DEFAULT_MIN_EFFECT['mean_episode_reward']:g})"
+    )
+    assert reward.p_value < DEFAULT_ALPHA and worse_by >= DEFAULT_MIN_EFFECT["mean_episode_reward"]
     # the other way round is an improvement, reported but never a failure
     better = compare("mean_episode_reward", sabotaged.rewards, baseline.rewards)
     assert better.verdict == "improved" and not better.fails

@@ -3,14 +3,18 @@
 from __future__ import annotations
 
 import multiprocessing
+import statistics
 from pathlib import Path
 
 import optuna
 import pytest
-from pytest_marl_algorithms.random_policy import RandomPolicy
+import torch
+from pytest_marl_algorithms.sweep import SweepAlgorithm
 
 from pytest_marl import get_scenario, hpo
 from pytest_marl.api import TrainingRun
+from pytest_marl.hpo_methods import BASHA, RANDOM
+from pytest_marl.spec import HpoMethodSpec
 
 
 def sampled(suggest, n: int = 200) -> list[dict]:
@@ -46,14 +50,37 @@ def test_checkpoints_fall_on_the_budget_quarters() -> None:
     assert stops == [False] * 10 + [True]
 
 
+class SkilledPolicy:
+    """Each agent, each step, takes the sweep's action with probability ``skill`` and otherwise moves up (action 0,
+    so an unskilled team ends pressed against the top wall): on the study's scenario the mean episode reward rises
+    steadily with skill, about 1 at skill 0 to 10 at skill 1, clearly so even on the 10 episodes of a checkpoint."""
+
+    def __init__(self, scenario, skill: float) -> None:
+        self.skill = skill
+        self.sweep = SweepAlgorithm(scenario, {}, 0).policy()
+        self.generator = torch.Generator()
+
+    def reset(self, num_envs: int) -> None:
+        self.sweep.reset(num_envs)
+        self.generator.manual_seed(0)
+
+    def act(self, observations):
+        sweep = self.sweep.act(observations)
+        return {
+            group: torch.where(torch.rand(action.shape, generator=self.generator) < self.skill, action, 0)
+            for group, action in sweep.items()
+        }
+
+
 class FakeLearner:
-    """Learns nothing; its intermediate scores depend on its one hyperparameter, so TPE and pruning have signal."""
+    """Learns nothing, but its one hyperparameter sets how good its policy is, so TPE and pruning have real signal."""
 
     @staticmethod
     def suggest(trial):
         return {"skill": trial.suggest_float("skill", 0.0, 1.0)}
 
     def __init__(self, scenario, hyperparameters, seed):
+        self.scenario = scenario
         self.skill = hyperparameters["skill"]
         self.episodes_trained = 0
 
@@ -64,15 +91,18 @@ class FakeLearner:
                 return
 
     def policy(self):
-        policy = RandomPolicy({"lr": 4, "hr": 4}, seed=int(self.skill * 1000))
-        return policy
+        return SkilledPolicy(self.scenario, self.skill)
+
+
+METHODS = {"random": RANDOM, "basha": BASHA}
 
 
 def study(method: str, tmp_path: Path, name: str = "case", trials: int = 12) -> hpo.StudyOutcome:
     return hpo.run_study(
         scenario=get_scenario("sar-v0", grid_width=8, grid_height=8, episode_length=20),
         factory=FakeLearner,
-        method=method,
+        name="fake",
+        method=METHODS[method],
         study_name=name,
         storage=hpo.make_storage(None, tmp_path),
         trials=trials,
@@ -83,6 +113,10 @@ def study(method: str, tmp_path: Path, name: str = "case", trials: int = 12) -> 
     )
 
 
+def skill(trial: hpo.TrialRecord) -> float:
+    return trial.params["skill"]
+
+
 @pytest.mark.parametrize("method", ["random", "basha"])
 def test_same_seed_same_trials(method: str, tmp_path: Path) -> None:
     first, second = study(method, tmp_path / "a"), study(method, tmp_path / "b")
@@ -90,8 +124,22 @@ def test_same_seed_same_trials(method: str, tmp_path: Path) -> None:
     assert first.best.number == second.best.number
 
 
-def test_basha_prunes_and_random_does_not(tmp_path: Path) -> None:
-    assert any(t.state == "pruned" for t in study("basha", tmp_path / "basha", trials=20).trials)
+def test_the_best_trial_is_a_skilled_one_and_tpe_looks_where_skill_is(tmp_path: Path) -> None:
+    outcomes = {method: study(method, tmp_path / method, trials=20) for method in ("random", "basha")}
+    for outcome in outcomes.values():
+        skills = [skill(t) for t in outcome.trials]
+        assert skill(outcome.best) > statistics.median(skills), (skill(outcome.best), skills)
+    # same seed, same first trials; after them TPE (basha's sampler) draws more skill than random search does
+    later = {method: [skill(t) for t in outcome.trials[10:]] for method, outcome in outcomes.items()}
+    assert statistics.mean(later["basha"]) > statistics.mean(later["random"]) + 0.1, later
+
+
+def test_basha_prunes_the_unskilled_and_random_does_not(tmp_path: Path) -> None:
+    trials = study("basha", tmp_path / "basha", trials=20).trials
+    pruned = [skill(t) for t in trials if t.state == "pruned"]
+    complete = [skill(t) for t in trials if t.state == "complete"]
+    assert pruned and complete
+    assert statistics.median(pruned) < statistics.median(complete), (pruned, complete)
     assert all(t.state == "complete" for t in study("random", tmp_path / "random", trials=20).trials)
 
 
@@ -107,6 +155,7 @@ def _worker(path: str, index: int) -> None:
     study("basha", Path(path), name=f"case-{index}", trials=3)
 
 
+@pytest.mark.slow
 def test_journal_storage_is_safe_for_several_processes(tmp_path: Path) -> None:
     context = multiprocessing.get_context("spawn")
     workers = [context.Process(target=_worker, args=(str(tmp_path), i)) for i in range(3)]
@@ -125,6 +174,10 @@ def test_an_rdb_url_is_used_as_storage(tmp_path: Path) -> None:
     assert isinstance(storage, optuna.storages.RDBStorage)
 
 
-def test_unknown_method_is_named() -> None:
-    with pytest.raises(ValueError, match="unknown HPO method 'grid': known methods are random, basha"):
-        hpo.make_sampler("grid", 0)
+def test_an_hpo_method_spec_builds_its_sampler_and_pruner() -> None:
+    # (An unknown --marl-hpo name is a usage error listing the registered ones: tests/plugin/test_suite.py.)
+    assert isinstance(BASHA.make_sampler(0), optuna.samplers.TPESampler)
+    assert isinstance(BASHA.make_pruner(), optuna.pruners.SuccessiveHalvingPruner)
+    assert isinstance(RANDOM.make_pruner(), optuna.pruners.NopPruner)
+    with pytest.raises(ValueError, match="HPO method name 'Grid' is not valid"):
+        HpoMethodSpec(name="Grid", sampler="a:b")

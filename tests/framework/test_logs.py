@@ -71,8 +71,15 @@ def test_bad_name_is_rejected(tmp_path: Path) -> None:
         CaseLogWriter(tmp_path / "case.json")
 
 
+def _default_sigint() -> None:
+    """Run in the child before it starts Python: a background job (``nohup bash .ci/run &``) starts its children with
+    SIGINT ignored, and Python installs its KeyboardInterrupt handler only when SIGINT has its default handler."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_writer(path: Path) -> subprocess.Popen:
-    process = subprocess.Popen([sys.executable, "-c", WRITER_SCRIPT, str(path)], stdout=subprocess.PIPE, text=True)
+    command = [sys.executable, "-c", WRITER_SCRIPT, str(path)]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, preexec_fn=_default_sigint)
     assert process.stdout.readline().strip() == "ready"
     time.sleep(0.2)
     return process
@@ -82,7 +89,10 @@ def test_ctrl_c_leaves_a_complete_or_salvageable_file(tmp_path: Path) -> None:
     path = tmp_path / "case.mcap"
     process = _start_writer(path)
     process.send_signal(signal.SIGINT)
-    process.wait(timeout=30)
+    try:
+        process.wait(timeout=30)
+    finally:
+        process.kill()  # a no-op once it has exited: never leave a writer running after a failure
     if path.exists():  # the usual case: the writer finished the file on its way out
         log = read_log(path)
         assert log.status == "interrupted"

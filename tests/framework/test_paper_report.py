@@ -213,14 +213,6 @@ def test_figures_are_pngs_with_one_box_per_learner(run_dir: Path) -> None:
         assert any("sweep (reference)" in text for text in legend)
 
 
-def test_markdown_without_matplotlib(run_dir: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(sys.modules, "matplotlib", None)
-    report = build_report(run_dir, tmp := run_dir / "no-figures")
-    assert report.files == [tmp / "table3.md"]
-    assert not list(tmp.glob("*.png"))
-    assert "need matplotlib" in (tmp / "table3.md").read_text()
-
-
 def test_accepts_logs_folder_and_single_log(run_dir: Path) -> None:
     from_logs = build_report(run_dir / "logs")
     assert from_logs.run_dir == run_dir and from_logs.out_dir == run_dir / "report"

@@ -4,6 +4,7 @@ A C extension such as torch cannot be imported twice in one process (the second 
 collector), so the heavy modules are imported here, once, before any inner run: pytester then leaves them alone.
 """
 
+import optuna  # noqa: F401  (a second import breaks its distribution classes: "Unexpected distribution")
 import pytest_marl_algorithms.random_policy
 import pytest_marl_algorithms.sweep  # noqa: F401
 import pytest_marl_scenarios.sar.parallel_env

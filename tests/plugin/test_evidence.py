@@ -230,10 +230,10 @@ def test_a_learner_log_holds_trials_progress_and_weights_that_reproduce_it(pytes
     import torch
 
     from pytest_marl.api import Scenario
+    from pytest_marl.case import stable_seed
     from pytest_marl.evaluation import evaluate
     from pytest_marl.logs import load_weights
     from pytest_marl.registry import default_registry
-    from pytest_marl.suite import stable_seed
 
     log = read_log(learner_log_with_weights(pytester))
     trials = log.topic("/hpo/trial")
@@ -262,13 +262,26 @@ def test_a_learner_log_holds_trials_progress_and_weights_that_reproduce_it(pytes
     assert replayed.rewards == [e["reward"] for e in episodes]
 
 
+def _default_sigint() -> None:
+    """Run in the child before it starts Python: a background job (``nohup bash .ci/run &``) starts its children with
+    SIGINT ignored, and Python installs its KeyboardInterrupt handler only when SIGINT has its default handler."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_slow_suite(pytester: pytest.Pytester, *args: str) -> tuple[subprocess.Popen, Path]:
     pytester.makeconftest(SLOW_CONFTEST)
     log_dir = pytester.path / "logs"
     command = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "--marl-suite", "--marl-algorithms", "slow"]
     command += ["--marl-hpo", "random", "--marl-eval-episodes", "20", "--marl-log-dir", str(log_dir), *args]
     env = {**os.environ, "SLOW_SECONDS": "1.0", "PYTHONPATH": str(pytester.path), "PYTHONUNBUFFERED": "1"}
-    process = subprocess.Popen(command, cwd=pytester.path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    process = subprocess.Popen(
+        command,
+        cwd=pytester.path,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        preexec_fn=_default_sigint,
+    )
     return process, log_dir / "sar-v0-slow-random.mcap.part"
 
 
@@ -315,7 +328,9 @@ def test_a_killed_worker_leaves_a_part_file_that_salvage_recovers(pytester: pyte
     for worker in workers:
         os.kill(worker, signal.SIGKILL)
     output = process.communicate(timeout=60)[0].decode()
-    assert "crashed" in output or "worker" in output.lower()
+    lines = output.splitlines()
+    assert "[gw0] node down: Not properly terminated" in lines, output
+    assert "worker 'gw0' crashed while running 'pytest-marl::case[sar-v0-slow-random]'" in lines, output
     assert part.exists() and not part.with_name("sar-v0-slow-random.mcap").exists()
     with pytest.raises(ValueError, match="is not a complete MCAP log"):
         read_log(part)

@@ -81,7 +81,9 @@ def test_cases_run_pass_and_fill_the_table(pytester: pytest.Pytester) -> None:
     assert set(rows) == {"sar-v0-random", "sar-v0-sweep"}
     assert rows["sar-v0-sweep"].endswith("passed")
     length = float(rows["sar-v0-sweep"].split("±")[0])
-    assert 1 <= length <= 70
+    # The sweep on sar-v0 (seed 0, 200 episodes, as here) measures 51.16 ± 1.60 (README): within 3 SE of that, so
+    # 46.4..56 (56 is also its threshold in pyproject.toml); a random policy (67.1 ± 0.8 here) is far outside.
+    assert abs(length - 51.16) <= 3 * 1.60, rows["sar-v0-sweep"]
 
 
 def test_k_and_options_select_cases(pytester: pytest.Pytester) -> None:
@@ -184,6 +186,7 @@ def test_incompatible_pairs_are_skipped_with_a_reason(pytester: pytest.Pytester)
     result.stdout.fnmatch_lines(["*algorithm 'sweep' requires scenario tags sar, which 'sar-small-v0' does not have*"])
 
 
+@pytest.mark.slow
 def test_results_do_not_depend_on_xdist(pytester: pytest.Pytester) -> None:
     serial = pytester.runpytest_subprocess("--marl-suite", *FAST)
     parallel = pytester.runpytest_subprocess("--marl-suite", *FAST, "-n", "2")

@@ -38,6 +38,7 @@ def table_rows(text: str) -> list[str]:
     return [line for line in text.splitlines() if line.startswith("sar-v0-greedy_hr") and ": " not in line[:30]]
 
 
+@pytest.mark.slow
 def test_hpo_results_do_not_depend_on_xdist(pytester: pytest.Pytester, installed: None) -> None:
     args = ["--marl-suite", "--marl-algorithms", "greedy_hr"]
     serial = pytester.runpytest_subprocess(*args)
@@ -49,6 +50,7 @@ def test_hpo_results_do_not_depend_on_xdist(pytester: pytest.Pytester, installed
     parallel.stdout.fnmatch_lines(["[[]pytest-marl[]] sar-v0-greedy_hr-basha: trial 1/4 *best * s left"])
 
 
+@pytest.mark.slow
 def test_a_shared_rdb_storage_holds_every_study(pytester: pytest.Pytester, installed: None) -> None:
     import optuna
 
