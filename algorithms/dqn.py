@@ -6,7 +6,10 @@ learner samples. Here the K actors are K slices of the batched environments step
 this process, each slice with its own epsilon (annealed from 1 to epsilon_i over ``epsilon_timesteps`` frames, the
 paper's "epsilon time-steps"); the learner alternates with collection instead of running concurrently. Kept from
 Ape-X: per-actor exploration rates, one shared prioritized buffer, a target network, double and dueling Q-learning.
-Not kept: actors in separate processes or machines, and actors computing initial priorities.
+Not kept: actors in separate processes or machines, and actors computing initial priorities. Kept too: Ape-X's
+n-step returns (``n_steps``, 3 as in the paper's Ape-X), computed on each collected batch; a transition near the end of
+an episode or of the batch bootstraps after fewer steps (``gamma ** steps``). The policy is evaluated
+epsilon-greedy with a small epsilon (``eval_epsilon``, 0.05), as DQN and Ape-X are.
 
 One Q-network per agent group (UAV_LR and UAV_HR never share parameters), each trained with torchrl's ``DQNLoss``
 on transitions sampled from one torchrl ``TensorDictReplayBuffer`` with proportional prioritization (see
@@ -25,7 +28,6 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torch import nn
-from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
 from torchrl.modules import QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate
@@ -35,12 +37,18 @@ from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.learn import (
     Group,
     ModulePolicy,
+    ObservationFeatures,
     ProportionalPrioritizedSampler,
     build_config,
-    episodes_finished,
-    expand_done_keys,
+    collect,
+    featurised_in_keys,
+    gradient_step,
+    group_keys,
     groups_of,
     mlp,
+    n_step_returns,
+    td_error_magnitude,
+    with_step_count,
 )
 
 
@@ -86,21 +94,31 @@ class DQNConfig:
     """Prioritization exponent."""
     priority_beta: float = 0.4
     """Importance-sampling exponent."""
+    n_steps: int = 3
+    """Ape-X's n-step returns (the paper's Ape-X uses 3): each stored transition bootstraps n steps later."""
+    observation_bins: int = 20
+    """Learner-side transform: each observation entry one-hot over this many bins (0: raw; 20 = sar-v0's side)."""
+    time_feature: int = 70
+    """Learner-side transform: append steps since reset / this (0: off; 70 = sar-v0's L_e)."""
+    eval_epsilon: float = 0.05
+    """Evaluated epsilon-greedy, as DQN's and Ape-X's evaluations are: a memoryless greedy policy that revisits a joint
+    state cycles until truncation."""
 
 
 class QNetwork(nn.Module):
-    """An MLP from observation to one Q-value per action, optionally with a dueling head."""
+    """An MLP from the (transformed) observation to one Q-value per action, optionally with a dueling head."""
 
-    def __init__(self, group: Group, hidden_sizes: tuple[int, ...], dueling: bool) -> None:
+    def __init__(self, group: Group, features: ObservationFeatures, hidden_sizes: tuple[int, ...], dueling: bool):
         super().__init__()
         self.dueling = dueling
         width = hidden_sizes[-1]
-        self.features = mlp(group.observation_size, width, hidden_sizes[:-1], activation=nn.ReLU)
+        self.observation_features = features
+        self.features = mlp(features.out_features, width, hidden_sizes[:-1], activation=nn.ReLU)
         self.advantage = nn.Linear(width, group.n_actions)
         self.value = nn.Linear(width, 1) if dueling else None
 
-    def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        hidden = torch.relu(self.features(observation))
+    def forward(self, observation: torch.Tensor, step_count: torch.Tensor | None = None) -> torch.Tensor:
+        hidden = torch.relu(self.features(self.observation_features(observation, step_count)))
         advantage = self.advantage(hidden)
         if self.value is None:
             return advantage
@@ -121,9 +139,9 @@ class ApeXExploration(TensorDictModuleBase):
         super().__init__()
         self.groups = groups
         self.in_keys = [(g.name, "action") for g in groups]
+        self.anneal_frames = max(anneal_frames, 1)
         self.out_keys = [(g.name, "action") for g in groups]
         self.final_epsilons = final_epsilons
-        self.anneal_frames = max(anneal_frames, 1)
         self.frames = 0
         self.generator = torch.Generator().manual_seed(seed)
 
@@ -153,14 +171,15 @@ class DQN:
     def __init__(self, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> None:
         self.config = config = build_config(DQNConfig, hyperparameters, "dqn")
         torch.manual_seed(seed)
-        self.env = scenario.make_batched_env(num_envs=config.num_actors * config.envs_per_actor)
+        self.env = with_step_count(scenario.make_batched_env(num_envs=config.num_actors * config.envs_per_actor))
         self.env.set_seed(seed)
         self.groups = groups_of(self.env)
         self.q_actors, self.losses, self.target_updates = [], [], []
         for group in self.groups:
+            features = ObservationFeatures(group.observation_size, config.observation_bins, config.time_feature)
             actor = QValueActor(
-                QNetwork(group, tuple(config.hidden_sizes), config.dueling),
-                in_keys=[(group.name, "observation")],
+                QNetwork(group, features, tuple(config.hidden_sizes), config.dueling),
+                in_keys=featurised_in_keys(group, features),
                 action_space="categorical",
                 action_value_key=(group.name, "action_value"),
                 action_key=(group.name, "action"),
@@ -176,19 +195,15 @@ class DQN:
                 use_prioritized_weights=False,
             )
             loss.set_keys(
-                action_value=(group.name, "action_value"),
-                action=(group.name, "action"),
-                value=(group.name, "chosen_action_value"),
-                reward=(group.name, "reward"),
-                done=(group.name, "done"),
-                terminated=(group.name, "terminated"),
-                priority=(group.name, "td_error"),
+                **group_keys(group, action_value="action_value", value="chosen_action_value", priority="td_error")
             )
             loss.make_value_estimator(gamma=config.gamma)
+            # n-step transitions bootstrap gamma ** steps_to_next_obs (fewer than n at an episode's end)
+            loss.value_estimator.set_keys(steps_to_next_obs=(group.name, "steps_to_next_obs"))
             self.q_actors.append(actor)
             self.losses.append(loss)
             self.target_updates.append(HardUpdate(loss, value_network_update_interval=config.target_update_freq))
-        self.exploration = ApeXExploration(self.groups, apex_epsilons(config), config.epsilon_timesteps, seed)
+        self.seed = seed
         self.greedy = TensorDictSequential(*self.q_actors)
         sampler = (
             ProportionalPrioritizedSampler(config.buffer_size, config.priority_alpha, config.priority_beta)
@@ -204,8 +219,6 @@ class DQN:
         )
         self.parameters = [p for actor in self.q_actors for p in actor.parameters()]
         self.optimizer = torch.optim.Adam(self.parameters, lr=config.learning_rate)
-        self.episodes_trained = 0
-        self.frames_trained = 0
 
     def _learn(self) -> None:
         sample = self.buffer.sample()
@@ -214,38 +227,35 @@ class DQN:
         for loss in self.losses:
             per_transition = loss(sample)["loss"].reshape(sample.shape[0], -1).mean(1)
             total = total + (per_transition if weight is None else per_transition * weight).mean()
-        self.optimizer.zero_grad()
-        total.backward()
-        nn.utils.clip_grad_norm_(self.parameters, self.config.max_grad_norm)
-        self.optimizer.step()
+        gradient_step(self.optimizer, total, self.parameters, self.config.max_grad_norm)
         for update in self.target_updates:
             update.step()
         if self.config.prioritized_replay:
             # Not update_tensordict_priority: torchrl's skips any sampler that is not its own PrioritizedSampler.
-            errors = [sample.get((g.name, "td_error")).reshape(sample.shape[0], -1) for g in self.groups]
+            errors = [
+                td_error_magnitude(sample.get((g.name, "td_error"))).reshape(sample.shape[0], -1) for g in self.groups
+            ]
             self.buffer.update_priority(sample.get("index"), torch.cat(errors, dim=1).amax(1).detach())
 
     def train(self, run: TrainingRun) -> None:
         config = self.config
-        frames_per_batch = self.env.batch_size[0] * config.steps_per_batch
-        policy = TensorDictSequential(self.greedy, self.exploration)
-        collector = Collector(
-            self.env, policy, frames_per_batch=frames_per_batch, total_frames=-1, auto_register_policy_transforms=False
+        # Each actor's epsilon anneals over Table 2's "epsilon time-steps", capped at half the run's step budget, so
+        # that a trial shorter than its annealing (the literal paper budget is ~14k steps) still ends exploiting.
+        anneal = config.epsilon_timesteps if run.steps is None else min(config.epsilon_timesteps, run.steps // 2)
+        exploration = ApeXExploration(self.groups, apex_epsilons(config), anneal, self.seed)
+        batches = collect(
+            self.env,
+            TensorDictSequential(self.greedy, exploration),
+            run,
+            frames_per_batch=self.env.batch_size[0] * config.steps_per_batch,
+            groups=self.groups,
+            policy=self.policy,
         )
-        collector.set_seed(run.seed)
-        try:
-            for batch in collector:
-                expand_done_keys(batch, self.groups)
-                self.buffer.extend(batch.reshape(-1))
-                self.frames_trained += frames_per_batch
-                self.episodes_trained += episodes_finished(batch)
-                if self.frames_trained >= config.learning_starts:
-                    for _ in range(config.updates_per_batch):
-                        self._learn()
-                if run.checkpoint(self.episodes_trained, self.policy()):
-                    break
-        finally:
-            collector.shutdown()
+        for batch in batches:
+            self.buffer.extend(n_step_returns(batch, self.groups, config.n_steps, config.gamma).reshape(-1))
+            if run.steps_done + batch.numel() >= config.learning_starts:
+                for _ in range(config.updates_per_batch):
+                    self._learn()
 
     def policy(self) -> ModulePolicy:
-        return ModulePolicy(self.greedy, self.groups, deterministic=True)
+        return ModulePolicy(self.greedy, self.groups, deterministic=True, epsilon=self.config.eval_epsilon)

@@ -6,7 +6,7 @@ Run it from the repository root::
     python benchmarks/training_throughput.py --quick      # shorter runs
     python benchmarks/training_throughput.py --json out.json
 
-One figure is ``frames_trained / wall seconds of algorithm.train(run)``: everything inside ``train`` counts
+One figure is ``run.steps_done / wall seconds of algorithm.train(run)``: everything inside ``train`` counts
 (collection, GAE / replay, gradient steps, the collector's start and shutdown); building the algorithm does not.
 Each learner is timed in two configurations, with ``torch.set_num_threads(1)`` and with 2 threads:
 
@@ -70,9 +70,10 @@ def timed_training(name: str, hyperparameters: dict, episodes: int, seed: int = 
     algo = FACTORIES[name](scenario, hyperparameters, seed)
     build = time.perf_counter() - start
     start, cpu = time.perf_counter(), time.process_time()
-    algo.train(TrainingRun(episodes=episodes, seed=0))
+    run = TrainingRun(episodes=episodes, seed=0)
+    algo.train(run)
     seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
-    frames, done = algo.frames_trained, algo.episodes_trained
+    frames, done = run.steps_done, run.episodes_done
     return dict(
         algo=algo, build_s=build, train_s=seconds, cpu_s=cpu, frames=frames, episodes=done, rate=frames / seconds
     )

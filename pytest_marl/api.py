@@ -40,8 +40,8 @@ class Algorithm(Protocol):
     """What the factory named by an ``AlgorithmSpec`` returns."""
 
     def train(self, run: TrainingRun) -> None:
-        """Train within ``run``'s budget, calling ``run.checkpoint(episodes_done, policy)`` after every batch and
-        returning as soon as it is True."""
+        """Train within ``run``'s budget, calling ``run.collected(policy, steps=..., episodes=...)`` after every batch
+        and returning as soon as it is True."""
 
     def policy(self) -> Policy:
         """The policy to evaluate (the trained one, or the scripted one for reference algorithms)."""
@@ -51,36 +51,78 @@ class Algorithm(Protocol):
 class TrainingRun:
     """The budget and the reporting channel of one training run (one HPO trial, or one re-training).
 
-    A learner calls ``checkpoint(episodes_done, policy)`` after every batch of experience, from whichever thread or
-    process owns the learner, and stops as soon as it returns True: the budget is spent, or the HPO pruner stopped the
-    trial. At each ``1 / checkpoints`` of the budget the suite evaluates ``policy`` and reports the score to the HPO
-    method (asynchronous successive halving prunes on these reports).
+    A learner calls ``collected(policy, steps=..., episodes=...)`` after every batch of experience (the environment
+    steps it took and the episodes that ended in it), from whichever thread or process owns the learner, and stops as
+    soon as it returns True: the budget is spent, or the HPO pruner stopped the trial. The run counts both; at each
+    ``1 / checkpoints`` of the budget the suite evaluates ``policy`` and reports the score to the HPO method
+    (asynchronous successive halving prunes on these reports). An environment step is one step of one environment,
+    every agent acting once (a team transition): a batch of N environments stepped T times is N * T steps.
+    ``checkpoint(episodes_done, policy)`` is the older form, for learners that count finished episodes themselves.
     """
 
-    episodes: int
-    """Training budget in environment episodes (the paper: 200 per trial)."""
-    seed: int
+    episodes: int | None = None
+    """Training budget in finished episodes (the paper: 200 per trial); None: steps alone."""
+    seed: int = 0
     """Seed of this run; the same seed must give the same result on CPU."""
     on_checkpoint: Callable[[int, Policy], bool] | None = None
     """Set by the suite: evaluates and reports; returns True when the trial is pruned."""
     checkpoints: int = 4
     """Intermediate evaluations per run (the budget's quarters by default)."""
+    steps: int | None = None
+    """Training budget in environment steps (see above); None: episodes alone."""
     pruned: bool = False
     """True once the HPO method stopped this run early."""
     episodes_done: int = 0
-    """Training episodes the learner has reported so far (through ``checkpoint``)."""
+    """Training episodes the learner has reported so far."""
+    steps_done: int = 0
+    """Environment steps the learner has reported so far."""
     _next_checkpoint: int = dataclasses.field(default=1, repr=False)
 
+    def __post_init__(self) -> None:
+        if self.steps is None and self.episodes is None:
+            raise ValueError("a TrainingRun needs a budget: steps, episodes or both")
+
+    @property
+    def progress(self) -> float:
+        """The fraction of the budget spent: steps or episodes, whichever is further along."""
+        fractions = [
+            done / budget
+            for done, budget in ((self.steps_done, self.steps), (self.episodes_done, self.episodes))
+            if budget
+        ]
+        return max(fractions)
+
+    @property
+    def position(self) -> int:
+        """Where the run is in the budget's main unit (steps when it has a steps budget): the pruner's step."""
+        return self.steps_done if self.steps is not None else self.episodes_done
+
+    def collected(self, policy: Policy, *, steps: int, episodes: int) -> bool:
+        """Count a batch of ``steps`` environment steps in which ``episodes`` episodes ended; True when training must
+        stop now: the budget is spent or the trial was pruned."""
+        self.steps_done += int(steps)
+        self.episodes_done += int(episodes)
+        return self._due(policy)
+
     def checkpoint(self, episodes_done: int, policy: Policy) -> bool:
-        """True when training must stop now: the budget is spent or the trial was pruned."""
+        """The older form of ``collected``: the learner reports the episodes it has finished in all. Only for a run
+        whose budget includes episodes; a steps budget needs the steps (``collected``)."""
+        if self.episodes is None:
+            raise TypeError(
+                f"this training run's budget is {self.steps:,} environment steps, but the learner reports episodes "
+                "only (run.checkpoint); report each batch with run.collected(policy, steps=..., episodes=...)"
+            )
         self.episodes_done = episodes_done
-        if episodes_done >= self.episodes:
+        return self._due(policy)
+
+    def _due(self, policy: Policy) -> bool:
+        progress = self.progress
+        if progress >= 1:
             return True
-        due = self._next_checkpoint * self.episodes / self.checkpoints
-        if self.on_checkpoint is None or episodes_done < due:
+        if self.on_checkpoint is None or progress < self._next_checkpoint / self.checkpoints:
             return False
-        self._next_checkpoint = int(episodes_done * self.checkpoints / self.episodes) + 1
-        self.pruned = bool(self.on_checkpoint(episodes_done, policy))
+        self._next_checkpoint = int(progress * self.checkpoints) + 1
+        self.pruned = bool(self.on_checkpoint(self.position, policy))
         return self.pruned
 
 

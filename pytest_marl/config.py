@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-KNOWN_KEYS = {"thresholds", "gate", "robustness"}
+KNOWN_KEYS = {"thresholds", "gate", "robustness", "budgets"}
 
 
 def project_settings(config: pytest.Config) -> dict[str, Any]:

@@ -25,6 +25,7 @@ import optuna
 
 from . import topics
 from .api import Scenario
+from .budgets import Budget
 from .case import stable_seed
 from .evaluation import evaluate
 from .files import jsonable
@@ -81,6 +82,15 @@ def suggest_replay(trial: optuna.Trial) -> dict[str, Any]:
     }
 
 
+def suggest_observation(trial: optuna.Trial) -> dict[str, Any]:
+    """The learner-side observation transforms (not in the paper's Table 2): one-hot bins of each entry (off or 20,
+    sar-v0's side) and the elapsed-time feature (off or L_e = 70)."""
+    return {
+        "observation_bins": trial.suggest_categorical("observation_bins", [0, 20]),
+        "time_feature": trial.suggest_categorical("time_feature", [0, 70]),
+    }
+
+
 # --------------------------------------------------------------------------- studies
 
 
@@ -106,6 +116,10 @@ class TrialRecord:
     state: str
     """"complete" or "pruned" (a pruned trial is still evaluated: the paper's distributions include every trial)."""
     episodes_trained: int
+    steps_trained: int
+    """Environment steps of training (team transitions summed over the batched environments)."""
+    steps_per_second: float
+    """Training throughput of the trial, its checkpoint evaluations included."""
     value: float
     """The objective: mean episode reward on the trial's evaluation episodes."""
     summary: dict[str, float]
@@ -132,10 +146,7 @@ def run_study(
     method: HpoMethodSpec,
     study_name: str,
     storage: optuna.storages.BaseStorage,
-    trials: int,
-    episodes_per_trial: int,
-    trial_eval_episodes: int,
-    checkpoint_eval_episodes: int,
+    budget: Budget,
     seed: int,
     progress: Progress | None = None,
     record: Record | None = None,
@@ -166,14 +177,13 @@ def run_study(
         trial_seed = stable_seed(seed, "trial", trial.number)
         reports: dict[int, float] = {}
 
-        def report(episodes_done: int, score: dict[str, float]) -> bool:
-            reports[episodes_done] = score[HPO_OBJECTIVE]
-            trial.report(reports[episodes_done], step=episodes_done)
+        def report(position: int, score: dict[str, float]) -> bool:
+            reports[position] = score[HPO_OBJECTIVE]
+            trial.report(reports[position], step=position)
             pruned = trial.should_prune()
             if record is not None:
                 record(
-                    topics.PROGRESS,
-                    {"phase": "hpo", "trial": trial.number, "episodes": episodes_done, "pruned": pruned, **score},
+                    topics.PROGRESS, {"phase": "hpo", "trial": trial.number, "at": position, "pruned": pruned, **score}
                 )
             return pruned
 
@@ -183,13 +193,17 @@ def run_study(
             scenario,
             hyperparameters,
             trial_seed,
-            episodes=episodes_per_trial,
-            checkpoint_episodes=checkpoint_eval_episodes,
+            steps=budget.steps_per_trial,
+            episodes=budget.episodes_per_trial,
+            checkpoints=budget.checkpoints,
+            checkpoint_episodes=budget.checkpoint_eval_episodes,
             # the same episodes for every trial: comparable reports
             checkpoint_seed=stable_seed(seed, "checkpoint"),
             report=report,
         )
-        summary = evaluate(trained.policy, scenario, trial_eval_episodes, stable_seed(seed, "trial-eval")).summary()
+        summary = evaluate(
+            trained.policy, scenario, budget.trial_eval_episodes, stable_seed(seed, "trial-eval")
+        ).summary()
         value = summary[HPO_OBJECTIVE]
         trial_record = TrialRecord(
             number=trial.number,
@@ -197,6 +211,8 @@ def run_study(
             hyperparameters=dict(hyperparameters),
             state="pruned" if trained.run.pruned else "complete",
             episodes_trained=trained.run.episodes_done,
+            steps_trained=trained.run.steps_done,
+            steps_per_second=trained.steps_per_second,
             value=value,
             summary=summary,
             intermediate=reports,
@@ -212,14 +228,16 @@ def run_study(
         if progress is not None:
             done = len(records)
             best = max(r.value for r in records)
-            left = (time.monotonic() - started) / done * (trials - done)
+            left = (time.monotonic() - started) / done * (budget.trials - done)
             progress(
-                f"trial {done}/{trials} ({trial_record.state}) reward {value:.2f}, best {best:.2f}, ~{left:.0f} s left"
+                f"trial {done}/{budget.trials} ({trial_record.state}) reward {value:.2f}, best {best:.2f}, "
+                f"{trial_record.steps_per_second:,.0f} steps/s, ~{left:.0f} s left"
             )
         if trained.run.pruned:
             raise optuna.TrialPruned()
         return value
 
+    trials = budget.trials
     study.optimize(objective, n_trials=trials, catch=())
     complete = [r for r in records if r.state == "complete"] or records
     best = max(complete, key=lambda r: (r.value if math.isfinite(r.value) else -math.inf, -r.number))

@@ -1,27 +1,56 @@
 """Small building blocks that learning algorithms share: the glue between torchrl's parts and the suite.
 
-Everything here is optional for a third-party algorithm; the built-in PPO and DQN use it so that each of their files
-reads as the algorithm itself. Losses, value estimators, replay buffers and collectors come from torchrl.
+Everything here is optional for a third-party algorithm; the built-in learners use it so that each of their files
+reads as the algorithm itself and none can get the loop wrong. Losses, value estimators, replay buffers and
+collectors come from torchrl. What is here:
+
+- ``collect``: the collection loop (a torchrl ``Collector``, seeded, its batches' done keys per group, every batch's
+  steps and finished episodes reported to the ``TrainingRun``, stop when spent or pruned, shut down);
+- ``group_keys``: the per-group key mapping every torchrl loss needs (``loss.set_keys(**group_keys(group, ...))``);
+- ``gradient_step``: zero-grad, backward, clip, step;
+- ``ObservationFeatures``, ``categorical_actor``, ``value_critic``, ``mlp``: the networks' building blocks, with the
+  learner-side observation transforms (binned one-hot features, elapsed time) that hyperparameters switch on;
+- ``ModulePolicy``: a torchrl module as a ``pytest_marl.api.Policy``; ``ProportionalPrioritizedSampler``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import logging
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
+from torchrl.collectors import Collector
 from torchrl.data.replay_buffers.samplers import Sampler
-from torchrl.envs import ExplorationType, set_exploration_type
-from torchrl.modules import MLP
+from torchrl.envs import EnvBase, ExplorationType, StepCounter, TransformedEnv, set_exploration_type
+from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 
+from .api import Policy, TrainingRun
 from .groups import Group, groups_of
 
-__all__ = ["Group", "ModulePolicy", "ProportionalPrioritizedSampler", "build_config", "groups_of", "mlp"]
+__all__ = [
+    "Group",
+    "ModulePolicy",
+    "ObservationFeatures",
+    "ProportionalPrioritizedSampler",
+    "build_config",
+    "categorical_actor",
+    "collect",
+    "gradient_step",
+    "group_keys",
+    "groups_of",
+    "mlp",
+    "n_step_returns",
+    "td_error_magnitude",
+    "with_step_count",
+]
+
+STEP_COUNT = "step_count"
+"""Root key of the steps since the episode's reset (torchrl's ``StepCounter``; ``ModulePolicy`` keeps its own)."""
 
 # torchrl logs an INFO line per replay storage it initialises: noise in a suite that builds hundreds of them.
 logging.getLogger("torchrl").setLevel(logging.WARNING)
@@ -32,6 +61,162 @@ def mlp(in_features: int, out_features: int, hidden_sizes: Sequence[int], activa
     return MLP(
         in_features=in_features, out_features=out_features, num_cells=list(hidden_sizes), activation_class=activation
     )
+
+
+class ObservationFeatures(nn.Module):
+    """A learner-side transform of one group's observation (the scenario's observation stays the paper's):
+
+    - ``bins > 0``: every observation entry, scaled to [0, 1] as ``sar-v0``'s positions and flags are, becomes a
+      one-hot vector over ``bins`` bins (with ``bins`` = the grid side, a one-hot position per coordinate);
+    - ``time_horizon > 0``: the steps since the episode's reset divided by it is appended (a memoryless policy that
+      knows the time can search systematically; the verification reward L_e - t depends on it).
+    """
+
+    def __init__(self, observation_size: int, bins: int = 0, time_horizon: int = 0) -> None:
+        super().__init__()
+        self.bins, self.time_horizon = int(bins), int(time_horizon)
+        self.out_features = observation_size * (self.bins or 1) + (1 if self.time_horizon else 0)
+
+    def forward(self, observation: torch.Tensor, step_count: torch.Tensor | None = None) -> torch.Tensor:
+        features = observation
+        if self.bins:
+            index = (observation.clamp(0, 1) * (self.bins - 1)).round().long()
+            features = nn.functional.one_hot(index, self.bins).flatten(-2).to(observation.dtype)
+        if self.time_horizon:
+            # step_count is (..., 1) per environment; the observation (..., agents, size)
+            elapsed = (step_count.to(observation.dtype) / self.time_horizon).unsqueeze(-1)
+            features = torch.cat((features, elapsed.expand(*observation.shape[:-1], 1)), -1)
+        return features
+
+
+class _Featurised(nn.Module):
+    def __init__(self, features: ObservationFeatures, network: nn.Module) -> None:
+        super().__init__()
+        self.features, self.network = features, network
+
+    def forward(self, observation: torch.Tensor, step_count: torch.Tensor | None = None) -> torch.Tensor:
+        return self.network(self.features(observation, step_count))
+
+
+def featurised_in_keys(group: Group, features: ObservationFeatures) -> list:
+    return [(group.name, "observation"), *([STEP_COUNT] if features.time_horizon else [])]
+
+
+def categorical_actor(
+    group: Group, hidden_sizes: Sequence[int], features: ObservationFeatures | None = None
+) -> ProbabilisticActor:
+    """A categorical policy over the group's actions: logits from an MLP of the (transformed) observation; samples
+    ``(group, "action")`` with its ``(group, "action_log_prob")``."""
+    from tensordict.nn import TensorDictModule
+
+    features = features or ObservationFeatures(group.observation_size)
+    logits = TensorDictModule(
+        _Featurised(features, mlp(features.out_features, group.n_actions, hidden_sizes)),
+        in_keys=featurised_in_keys(group, features),
+        out_keys=[(group.name, "logits")],
+    )
+    return ProbabilisticActor(
+        logits,
+        in_keys={"logits": (group.name, "logits")},
+        out_keys=[(group.name, "action")],
+        distribution_class=torch.distributions.Categorical,
+        return_log_prob=True,
+        log_prob_key=(group.name, "action_log_prob"),
+    )
+
+
+def value_critic(
+    group: Group, hidden_sizes: Sequence[int], features: ObservationFeatures | None = None
+) -> ValueOperator:
+    """A state-value critic of the group's (transformed) observation, writing ``(group, "state_value")``."""
+    features = features or ObservationFeatures(group.observation_size)
+    return ValueOperator(
+        _Featurised(features, mlp(features.out_features, 1, hidden_sizes)),
+        in_keys=featurised_in_keys(group, features),
+        out_keys=[(group.name, "state_value")],
+    )
+
+
+def group_keys(group: Group, **keys: str) -> dict[str, tuple[str, str]]:
+    """The keys a torchrl loss reads for one agent group: reward, action, done, terminated under the group's name,
+    plus ``keys`` (``value="state_value"`` -> ``value=(group, "state_value")``)."""
+    names = {"reward": "reward", "action": "action", "done": "done", "terminated": "terminated", **keys}
+    return {key: (group.name, name) for key, name in names.items()}
+
+
+def gradient_step(
+    optimizer: torch.optim.Optimizer, loss: torch.Tensor, parameters: Sequence[torch.Tensor], max_grad_norm: float
+) -> None:
+    """One update: zero the gradients, back-propagate ``loss``, clip the global norm, step."""
+    optimizer.zero_grad()
+    loss.backward()
+    nn.utils.clip_grad_norm_(parameters, max_grad_norm)
+    optimizer.step()
+
+
+def with_step_count(env: EnvBase) -> EnvBase:
+    """The env with torchrl's ``StepCounter``: ``step_count`` (steps since reset) for the time feature."""
+    return TransformedEnv(env, StepCounter())
+
+
+def collect(
+    env: EnvBase,
+    module: TensorDictModuleBase,
+    run: TrainingRun,
+    *,
+    frames_per_batch: int,
+    groups: Sequence[Group],
+    policy: Callable[[], Policy],
+) -> Iterator[TensorDictBase]:
+    """Batches of ``frames_per_batch`` environment steps collected by torchrl's ``Collector`` with ``module``, seeded
+    with the run's seed, done keys copied into each group. After the caller has learnt from a batch (the body of its
+    ``for`` loop), the batch's steps and finished episodes are reported to ``run`` with ``policy()``; the loop ends
+    when the budget is spent or the trial was pruned, and the collector is shut down in every case."""
+    collector = Collector(
+        env, module, frames_per_batch=frames_per_batch, total_frames=-1, auto_register_policy_transforms=False
+    )
+    collector.set_seed(run.seed)
+    try:
+        for batch in collector:
+            expand_done_keys(batch, groups)
+            yield batch
+            if run.collected(policy(), steps=batch.numel(), episodes=episodes_finished(batch)):
+                return
+    finally:
+        collector.shutdown()
+
+
+def n_step_returns(batch: TensorDictBase, groups: Sequence[Group], n: int, gamma: float) -> TensorDictBase:
+    """n-step transitions of a collected batch ``(envs, time)``: for each step t, the rewards of steps t .. t+m-1
+    discounted and summed into its ``("next", group, "reward")``, and its ``"next"`` entries (observation, done,
+    terminated) those of step t+m-1, where m <= n stops at the episode's end or the batch's; ``(group,
+    "steps_to_next_obs")`` = m, which torchrl's TD(0) estimator turns into ``gamma ** m``. (torchrl's ``MultiStep``
+    handles a root-level reward only.) n = 1 returns the batch unchanged but for ``steps_to_next_obs``."""
+    envs, horizon = batch.shape
+    done = batch.get(("next", "done")).reshape(envs, horizon)
+    times = torch.arange(horizon).expand(envs, horizon)
+    last = times.clone()
+    alive = torch.ones(envs, horizon, dtype=torch.bool)
+    steps = torch.zeros(envs, horizon, dtype=torch.int64)
+    rewards = {g.name: batch.get(("next", g.name, "reward")) for g in groups}
+    returns = {name: torch.zeros_like(reward) for name, reward in rewards.items()}
+    for k in range(max(int(n), 1)):
+        index = (times + k).clamp(max=horizon - 1)
+        valid = alive & (times + k < horizon)
+        for name, reward in rewards.items():
+            step_reward = reward.gather(1, index.view(envs, horizon, *[1] * (reward.dim() - 2)).expand_as(reward))
+            mask = valid.view(envs, horizon, *[1] * (reward.dim() - 2))
+            returns[name] += torch.where(mask, step_reward * gamma**k, 0.0)
+        steps += valid
+        last = torch.where(valid, index, last)
+        alive = valid & ~done.gather(1, index)
+    out = batch.clone(False)
+    out.set("next", batch.get("next")[torch.arange(envs).unsqueeze(1), last])
+    for group in groups:
+        out.set(("next", group.name, "reward"), returns[group.name])
+        shape = returns[group.name].shape
+        out.set((group.name, "steps_to_next_obs"), steps.view(envs, horizon, *[1] * (len(shape) - 2)).expand(shape))
+    return out
 
 
 def expand_done_keys(batch: TensorDictBase, groups: Sequence[Group]) -> None:
@@ -48,22 +233,42 @@ def episodes_finished(batch: TensorDictBase) -> int:
 
 
 class ModulePolicy:
-    """A ``pytest_marl.api.Policy`` around a torchrl module that maps group observations to group actions."""
+    """A ``pytest_marl.api.Policy`` around a torchrl module that maps group observations to group actions.
 
-    def __init__(self, module: TensorDictModuleBase, groups: Sequence[Group], deterministic: bool = True) -> None:
+    ``mode`` says how it acts: ``greedy`` (the most likely action), ``sampled`` (from the policy's distribution,
+    drawn from torch's global generator, which ``evaluation.play`` seeds, so evaluations replay exactly), or
+    ``epsilon-greedy <e>``: a uniformly random action with probability e, else the greedy one. It counts the steps
+    since ``reset`` itself, for a module that reads ``step_count``."""
+
+    def __init__(
+        self, module: TensorDictModuleBase, groups: Sequence[Group], deterministic: bool = True, epsilon: float = 0.0
+    ) -> None:
         self.module = module
         self.groups = list(groups)
         self.exploration = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
+        self.epsilon = float(epsilon)
+        self.mode = f"epsilon-greedy {self.epsilon:g}" if self.epsilon else "greedy" if deterministic else "sampled"
+        self.steps = torch.zeros(1, 1, dtype=torch.int64)
 
     def reset(self, num_envs: int) -> None:
-        pass
+        self.steps = torch.zeros(num_envs, 1, dtype=torch.int64)
 
     def act(self, observations: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         batch = next(iter(observations.values())).shape[0]
+        if self.steps.shape[0] != batch:
+            self.reset(batch)
         td = TensorDict({(g.name, "observation"): observations[g.name] for g in self.groups}, batch_size=[batch])
+        td.set(STEP_COUNT, self.steps.clone())
         with torch.no_grad(), set_exploration_type(self.exploration):
             td = self.module(td)
-        return {g.name: td.get((g.name, "action")) for g in self.groups}
+        self.steps += 1
+        actions = {g.name: td.get((g.name, "action")) for g in self.groups}
+        if self.epsilon:
+            for g in self.groups:
+                greedy = actions[g.name]
+                explore = torch.rand(greedy.shape) < self.epsilon
+                actions[g.name] = torch.where(explore, torch.randint(g.n_actions, greedy.shape), greedy)
+        return actions
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         """The weights, as the suite attaches them to the case log (``torch.save``; load with weights_only=True)."""
@@ -71,6 +276,11 @@ class ModulePolicy:
 
     def load_state_dict(self, state_dict: Mapping[str, torch.Tensor]) -> None:
         self.module.load_state_dict(state_dict)
+
+
+def td_error_magnitude(td_error: torch.Tensor) -> torch.Tensor:
+    """|delta| from the squared TD error that torchrl's ``DQNLoss`` stores in ``td_error``."""
+    return td_error.clamp_min(0).sqrt()
 
 
 def build_config(config_class: type, hyperparameters: Mapping[str, Any], algorithm: str) -> Any:
@@ -91,7 +301,9 @@ class ProportionalPrioritizedSampler(Sampler):
     torchrl wheels does not load beside the CPU build of torch 2.13 (undefined symbol): this sampler keeps the
     priorities in a tensor and draws with ``torch.multinomial``, O(size) per batch, which at replay sizes up to
     1e5 costs well under a millisecond. Same contract as torchrl's: new transitions get the largest priority seen,
-    ``update_priority`` sets ``|td_error| + eps``, samples carry ``priority_weight`` = (p_i / p_min) ** -beta.
+    ``update_priority(index, |delta|)`` sets ``(|delta| + eps) ** alpha``, samples carry ``priority_weight`` =
+    (p_i / p_min) ** -beta. torchrl's ``DQNLoss`` writes the *squared* TD error into ``td_error``: pass its square
+    root (``td_error_magnitude``), or priorities come out as |delta| ** (2 alpha).
     """
 
     def __init__(self, max_size: int, alpha: float, beta: float, eps: float = 1e-8) -> None:

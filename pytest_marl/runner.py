@@ -98,10 +98,7 @@ def run_case(
         method=case.hpo_method,
         study_name=f"{context.run_id}/{case.id}",
         storage=hpo.make_storage(context.storage_url, context.run_dir),
-        trials=budget.trials,
-        episodes_per_trial=budget.episodes_per_trial,
-        trial_eval_episodes=budget.trial_eval_episodes,
-        checkpoint_eval_episodes=budget.checkpoint_eval_episodes,
+        budget=budget,
         seed=case.seed,
         progress=progress,
         record=record,
@@ -110,8 +107,8 @@ def run_case(
     first_policy: Policy | None = None
     for index in range(budget.retrain_seeds):
 
-        def report(episodes_done: int, score: dict[str, float], index: int = index) -> bool:
-            record(topics.PROGRESS, {"phase": "retrain", "retrain": index, "episodes": episodes_done, **score})
+        def report(position: int, score: dict[str, float], index: int = index) -> bool:
+            record(topics.PROGRESS, {"phase": "retrain", "retrain": index, "at": position, **score})
             return False
 
         trained = train_once(
@@ -120,7 +117,9 @@ def run_case(
             scenario,
             outcome.best.hyperparameters,
             stable_seed(case.seed, "retrain", index),
+            steps=budget.steps_per_trial,
             episodes=budget.episodes_per_trial,
+            checkpoints=budget.checkpoints,
             checkpoint_episodes=budget.checkpoint_eval_episodes,
             checkpoint_seed=stable_seed(case.seed, "checkpoint"),
             report=report,
@@ -130,7 +129,10 @@ def run_case(
         _record_episodes(record, result, retrain=index, offset=pooled.episodes)
         pooled = pooled + result
         first_policy = first_policy or policy
-        progress(f"re-trained best trial {outcome.best.number} on seed {index + 1}/{budget.retrain_seeds}")
+        progress(
+            f"re-trained best trial {outcome.best.number} on seed {index + 1}/{budget.retrain_seeds} "
+            f"({trained.steps_per_second:,.0f} steps/s)"
+        )
     if first_policy is not None:
         _record_policy(log, case, scenario, first_policy, stable_seed(eval_seed, 0), context.replay_episodes)
     summary = {

@@ -30,6 +30,11 @@ class TrainedRun:
     """Its budget and what the learner reported: ``episodes_done``, ``pruned``."""
     seconds: float
 
+    @property
+    def steps_per_second(self) -> float:
+        """Training throughput: environment steps per wall second of the whole run (checkpoint evaluations included)."""
+        return self.run.steps_done / self.seconds if self.seconds > 0 else 0.0
+
 
 def build(factory: Any, name: str, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> Algorithm:
     """``factory(scenario, hyperparameters, seed)``, checked against the ``pytest_marl.api.Algorithm`` protocol."""
@@ -49,13 +54,16 @@ def train_once(
     hyperparameters: Mapping[str, Any],
     seed: int,
     *,
-    episodes: int,
+    steps: int | None,
+    episodes: int | None,
+    checkpoints: int = 4,
     checkpoint_episodes: int,
     checkpoint_seed: int,
     report: Report | None = None,
 ) -> TrainedRun:
-    """Build and train one run of ``episodes`` training episodes, scoring its policy on ``checkpoint_episodes``
-    seeded episodes at each checkpoint and handing each score to ``report``."""
+    """Build and train one run within ``steps`` environment steps and/or ``episodes`` episodes, scoring its policy on
+    ``checkpoint_episodes`` seeded episodes at each of ``checkpoints`` checkpoints and handing each score (with the
+    run's position: steps, or episodes without a steps budget) to ``report``."""
     started = time.monotonic()
     algorithm = build(factory, name, scenario, hyperparameters, seed)
 
@@ -63,6 +71,6 @@ def train_once(
         score = evaluate(policy, scenario, checkpoint_episodes, checkpoint_seed).summary()
         return bool(report(episodes_done, score)) if report is not None else False
 
-    run = TrainingRun(episodes=episodes, seed=seed, on_checkpoint=on_checkpoint)
+    run = TrainingRun(episodes=episodes, steps=steps, seed=seed, on_checkpoint=on_checkpoint, checkpoints=checkpoints)
     algorithm.train(run)
     return TrainedRun(algorithm, algorithm.policy(), run, time.monotonic() - started)

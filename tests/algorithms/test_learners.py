@@ -37,6 +37,7 @@ def driven_groups(policy, scenario) -> dict[str, set[str]]:
     samples its actions) draws from the same seed every time, so only a changed weight changes its actions."""
 
     def act() -> dict[str, torch.Tensor]:
+        policy.reset(256)  # a policy may count the steps since reset (the elapsed-time feature)
         with torch.random.fork_rng():
             torch.manual_seed(0)
             return policy.act(observations)
@@ -86,17 +87,19 @@ def test_same_seed_same_training(factory) -> None:
     results = []
     for _ in range(2):
         algorithm = factory(small(), {}, seed=3)
-        algorithm.train(TrainingRun(episodes=60, seed=3))
+        run = TrainingRun(steps=3000, seed=3)
+        algorithm.train(run)
         results.append(evaluate(algorithm.policy(), small(), 50, seed=1))
-        assert algorithm.episodes_trained >= 60
+        assert run.steps_done >= 3000 and run.episodes_done > 0
     assert results[0] == results[1]
 
 
 @pytest.mark.parametrize("factory", LEARNERS)
 def test_training_stops_when_pruned(factory) -> None:
     algorithm = factory(small(), {}, seed=0)
-    algorithm.train(TrainingRun(episodes=400, seed=0, on_checkpoint=lambda done, policy: True))
-    assert algorithm.episodes_trained < 200
+    run = TrainingRun(steps=400_000, seed=0, on_checkpoint=lambda position, policy: True)
+    algorithm.train(run)
+    assert run.pruned and run.steps_done < 200_000  # stopped at the first checkpoint, a quarter of the budget
 
 
 @pytest.mark.parametrize(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing
 import statistics
 from pathlib import Path
@@ -13,6 +14,7 @@ from pytest_marl_algorithms.sweep import SweepAlgorithm
 
 from pytest_marl import get_scenario, hpo
 from pytest_marl.api import TrainingRun
+from pytest_marl.budgets import SMOKE
 from pytest_marl.hpo_methods import BASHA, RANDOM
 from pytest_marl.spec import HpoMethodSpec
 
@@ -105,10 +107,14 @@ def study(method: str, tmp_path: Path, name: str = "case", trials: int = 12) -> 
         method=METHODS[method],
         study_name=name,
         storage=hpo.make_storage(None, tmp_path),
-        trials=trials,
-        episodes_per_trial=40,
-        trial_eval_episodes=20,
-        checkpoint_eval_episodes=10,
+        budget=dataclasses.replace(
+            SMOKE,
+            trials=trials,
+            steps_per_trial=None,
+            episodes_per_trial=40,
+            trial_eval_episodes=20,
+            checkpoint_eval_episodes=10,
+        ),
         seed=7,
     )
 

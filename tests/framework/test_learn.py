@@ -44,3 +44,62 @@ def test_update_through_the_buffer_with_sampled_indices() -> None:
     rb.update_priority(sample.get("index"), torch.full(sample.shape, 16.0))
     assert rb._sampler.max_priority >= 16.0
     assert torch.allclose(rb._sampler.priorities[sample.get("index")], torch.tensor(4.0, dtype=torch.float64))
+
+
+def test_n_step_returns_stop_at_episode_and_batch_ends() -> None:
+    from pytest_marl.groups import Group
+    from pytest_marl.learn import n_step_returns
+
+    # one env, 5 steps, rewards 1, 2, 3, 4, 5 and the episode ends after step 2 (index 1)
+    reward = torch.tensor([1.0, 2.0, 3.0, 4.0, 5.0]).view(1, 5, 1, 1)
+    done = torch.tensor([False, True, False, False, False]).view(1, 5, 1)
+    observation = torch.arange(5.0).view(1, 5, 1, 1)
+    batch = TensorDict(
+        {
+            ("g", "observation"): observation,
+            ("next", "g", "reward"): reward,
+            ("next", "g", "observation"): observation + 1,
+            ("next", "done"): done,
+        },
+        batch_size=[1, 5],
+    )
+    out = n_step_returns(batch, [Group("g", 1, 1, 4)], n=3, gamma=0.5)
+    assert out.get(("next", "g", "reward")).flatten().tolist() == [
+        1 + 0.5 * 2,
+        2,
+        3 + 0.5 * 4 + 0.25 * 5,
+        4 + 0.5 * 5,
+        5,
+    ]
+    assert out.get(("g", "steps_to_next_obs")).flatten().tolist() == [2, 1, 3, 2, 1]
+    # the bootstrap observation is the one m steps later, and done comes along with it
+    assert out.get(("next", "g", "observation")).flatten().tolist() == [2, 2, 5, 5, 5]
+    assert out.get(("next", "done")).flatten().tolist() == [True, True, False, False, False]
+
+
+def test_a_training_run_counts_steps_and_checkpoints_at_the_budget_fractions() -> None:
+    from pytest_marl.api import TrainingRun
+
+    seen = []
+    run = TrainingRun(steps=1000, seed=0, on_checkpoint=lambda position, policy: seen.append(position) or False)
+    stops = [run.collected(None, steps=100, episodes=1) for _ in range(10)]
+    assert seen == [300, 500, 800]  # the first batch at or past 250, 500 and 750 steps
+    assert stops == [False] * 9 + [True]
+    assert (run.steps_done, run.episodes_done) == (1000, 10)
+    # steps and episodes: whichever is reached first ends the run
+    both = TrainingRun(steps=1000, episodes=3, seed=0)
+    assert [both.collected(None, steps=100, episodes=1) for _ in range(3)] == [False, False, True]
+
+
+def test_project_budgets_take_smoke_for_what_they_leave_out() -> None:
+    import pytest
+
+    from pytest_marl.budgets import SMOKE, project_budgets
+
+    budgets = project_budgets({"quick": {"trials": 2}})
+    assert budgets["quick"].trials == 2 and budgets["quick"].steps_per_trial == SMOKE.steps_per_trial
+    assert {"smoke", "paper", "long", "quick"} <= set(budgets)
+    with pytest.raises(ValueError, match=r"\[tool.pytest_marl.budgets.quick\]: unknown field\(s\) trails"):
+        project_budgets({"quick": {"trails": 2}})
+    with pytest.raises(ValueError, match="trials must be an integer >= 1"):
+        project_budgets({"quick": {"trials": 0}})

@@ -34,7 +34,6 @@ class GreedyHR:
         self.bias = float(hyperparameters.get("bias", 0.5))
         self.seed = seed
         self.direction = 0
-        self.episodes_trained = 0
 
     def _policy(self, direction):
         policy = DirectionPolicy(direction, self.seed)
@@ -44,14 +43,14 @@ class GreedyHR:
     def train(self, run: TrainingRun) -> None:
         from pytest_marl.evaluation import evaluate
 
-        totals = []
-        per_direction = max(run.episodes // 4, 1)
-        for direction in range(4):
-            result = evaluate(self._policy(direction), self.scenario, per_direction, seed=run.seed + direction)
-            totals.append(sum(result.rewards))
-            self.episodes_trained += per_direction
-            self.direction = max(range(len(totals)), key=totals.__getitem__)
-            if run.checkpoint(self.episodes_trained, self.policy()):
+        totals = [0.0] * 4
+        for round_ in range(10_000):
+            direction = round_ % 4
+            result = evaluate(self._policy(direction), self.scenario, 16, seed=run.seed + round_)
+            totals[direction] += sum(result.rewards)
+            self.direction = max(range(4), key=totals.__getitem__)
+            # every episode played is experience: its steps and its (finished) episodes count against the budget
+            if run.collected(self.policy(), steps=sum(result.lengths), episodes=result.episodes):
                 return
 
     def policy(self):
