@@ -53,7 +53,7 @@ class Budget:
     def __post_init__(self) -> None:
         for name in ("trials", "trial_eval_episodes", "checkpoint_eval_episodes", "eval_episodes", "checkpoints"):
             _positive(self.name, name, getattr(self, name))
-        if self.retrain_seeds < 0 or isinstance(self.retrain_seeds, bool) or not isinstance(self.retrain_seeds, int):
+        if isinstance(self.retrain_seeds, bool) or not isinstance(self.retrain_seeds, int) or self.retrain_seeds < 0:
             raise ValueError(
                 f"budget {self.name!r}: retrain_seeds must be an integer >= 0 (got {self.retrain_seeds!r})"
             )
@@ -74,8 +74,10 @@ class Budget:
 
     def line(self) -> str:
         """How ``--marl-list`` shows it."""
+        plural = "" if self.retrain_seeds == 1 else "s"
         text = (
-            f"{self.description}: {self.trials} trials x {self.training()}, {self.retrain_seeds} re-training seeds, "
+            f"{self.description}: {self.trials} trials x {self.training()}, "
+            f"{self.retrain_seeds} re-training seed{plural}, "
             f"{self.trial_eval_episodes}/{self.eval_episodes} trial/final evaluation episodes"
         )
         return text + (f"; {self.case_time}" if self.case_time else "")
@@ -88,7 +90,7 @@ def _positive(budget: str, name: str, value: Any) -> None:
 
 SMOKE = Budget(
     "smoke",
-    "every learner end to end in seconds",
+    "every learner end to end, quickly (CI runs it)",
     trials=4,
     steps_per_trial=20_000,
     episodes_per_trial=None,

@@ -11,6 +11,16 @@ import pytest
 KNOWN_KEYS = {"thresholds", "gate", "robustness", "budgets"}
 
 
+def project_budget_table(config: pytest.Config) -> dict[str, Any]:
+    """The built-in budgets and the project's ``[tool.pytest_marl.budgets]``; a bad table is a usage error."""
+    from .budgets import project_budgets
+
+    try:
+        return project_budgets(project_settings(config).get("budgets", {}))
+    except ValueError as exc:
+        raise pytest.UsageError(str(exc)) from None
+
+
 def project_settings(config: pytest.Config) -> dict[str, Any]:
     """``[tool.pytest_marl]`` from the pyproject.toml pytest used as its config file, or the one at rootdir."""
     candidates = [config.inipath] if config.inipath and config.inipath.name == "pyproject.toml" else []

@@ -17,7 +17,7 @@ import torch
 
 from .api import Policy, Scenario
 from .groups import agent_names, group_names
-from .metrics import BY_NAME
+from .metrics import GATED
 from .stats import mean_and_se
 
 MAX_STEPS = 1_000_000
@@ -49,12 +49,11 @@ class EvaluationResult:
     def summary(self) -> dict[str, float]:
         """Means with standard errors (sample standard deviation / sqrt(E)), as the paper's Table 3 reports them."""
         n = self.episodes
-        success = sum(self.successes) / n
         summary: dict[str, float] = {"episodes": n}
-        for metric, values in (("mean_episode_length", self.lengths), ("mean_episode_reward", self.rewards)):
-            summary[BY_NAME[metric].name], summary[BY_NAME[metric].se_key] = mean_and_se(values)
-        summary["success_rate"] = success
-        summary[BY_NAME["success_rate"].se_key] = math.sqrt(success * (1 - success) / n)
+        for metric in GATED:  # each metric's per-episode values are the attribute named by its sample key
+            summary[metric.name], summary[metric.se_key] = mean_and_se(getattr(self, metric.sample_key))
+        success = summary["success_rate"]
+        summary["success_rate_se"] = math.sqrt(success * (1 - success) / n)  # a proportion's standard error
         return summary
 
 

@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 
-from .budgets import project_budgets
+from .config import project_budget_table
 from .registry import KINDS, RegistrationError, Registry, spec_key
 
 BUILTIN_PLUGIN = "pytest_marl.plugin"
@@ -78,13 +78,7 @@ def list_registry(config: pytest.Config) -> list[str]:
     lines.append("HPO methods (learning algorithms only):")
     lines += [f"  {name:<24} {spec.description}" for name, spec in sorted(registry.hpo_methods.items())]
     lines.append("budgets:")
-    from .config import project_settings
-
-    try:
-        budgets = project_budgets(project_settings(config).get("budgets", {}))
-    except ValueError as exc:
-        raise pytest.UsageError(str(exc)) from None
-    lines += [f"  {b.name:<24} {b.line()}" for b in budgets.values()]
+    lines += [f"  {b.name:<24} {b.line()}" for b in project_budget_table(config).values()]
     if registry.replacements:
         lines.append("replaced registrations:")
         lines += [f"  {replacement.message}" for replacement in registry.replacements]

@@ -16,23 +16,14 @@ from typing import Any
 import pytest
 
 from . import options, progress
-from .budgets import project_budgets
 from .case import Case, case_id, case_samples, stable_seed
-from .config import project_settings
+from .config import project_budget_table, project_settings
 from .items import RESULT_KEY, SUITE_NODE, MarlCase, MarlSuite, RegistrationFailure, short_source
 from .registration import build_registry
 from .registry import Registry
 from .report import format_results_table, format_trials_table
 from .spec import ScenarioSpec
 from .thresholds import resolve_thresholds
-
-
-def session_budgets(config: pytest.Config) -> dict[str, Any]:
-    """The built-in budgets and the project's ``[tool.pytest_marl.budgets]``; a bad table is a usage error."""
-    try:
-        return project_budgets(project_settings(config).get("budgets", {}))
-    except ValueError as exc:
-        raise pytest.UsageError(str(exc)) from None
 
 
 def _split(values: Iterable[str]) -> list[str]:
@@ -236,7 +227,7 @@ class MarlSession:
             options.HPO_OPTION, _split(config.getoption(options.HPO_OPTION)), registry.hpo_methods, "HPO method"
         )
         budget_name = config.getoption(options.BUDGET_OPTION)
-        budgets = session_budgets(config)
+        budgets = project_budget_table(config)
         if budget_name not in budgets:
             raise pytest.UsageError(
                 f"{options.BUDGET_OPTION}: unknown profile {budget_name!r}; known: {', '.join(budgets)}"

@@ -23,7 +23,6 @@ Report = Callable[[int, dict[str, float]], bool]
 
 @dataclasses.dataclass
 class TrainedRun:
-    algorithm: Algorithm
     policy: Policy
     """The policy after training: what gets evaluated."""
     run: TrainingRun
@@ -73,4 +72,4 @@ def train_once(
 
     run = TrainingRun(episodes=episodes, steps=steps, seed=seed, on_checkpoint=on_checkpoint, checkpoints=checkpoints)
     algorithm.train(run)
-    return TrainedRun(algorithm, algorithm.policy(), run, time.monotonic() - started)
+    return TrainedRun(algorithm.policy(), run, time.monotonic() - started)
