@@ -28,10 +28,12 @@ PPO = AlgorithmSpec(
     name="ppo",
     factory="pytest_marl_algorithms.ppo:PPO",
     description="Proximal Policy Optimisation, one actor-critic per agent group (torchrl ClipPPOLoss + GAE)",
+    on_policy=True,
 )
 
 DQN = AlgorithmSpec(
     name="dqn",
     factory="pytest_marl_algorithms.dqn:DQN",
     description="DQN with Ape-X exploration and prioritized replay, one Q-network per agent group (torchrl DQNLoss)",
+    on_policy=False,
 )

@@ -78,7 +78,7 @@ class DQNConfig:
     """Separate state-value and advantage heads."""
     num_actors: int = 4
     """Ape-X actors, each a slice of the environments with its own exploration rate."""
-    envs_per_actor: int = 8
+    envs_per_actor: int = 64
     """Environments stepped by each actor."""
     apex_epsilon: float = 0.4
     """Ape-X's base epsilon."""
@@ -87,8 +87,8 @@ class DQNConfig:
     steps_per_batch: int = 4
     """Steps of every environment between learner phases."""
     updates_per_batch: int = 4
-    """Gradient steps per learner phase."""
-    batch_size: int = 128
+    """Gradient steps per learner phase (with the defaults one sampled transition per collected one)."""
+    batch_size: int = 256
     """Transitions per gradient step."""
     priority_alpha: float = 0.6
     """Prioritization exponent."""

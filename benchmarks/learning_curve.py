@@ -1,27 +1,33 @@
-"""How a learner's score grows with its training budget: is a result limited by the budget or by the algorithm?
+"""Learning curves: mean episode length against environment steps, over several training seeds (the unit of
+replication is the training run), for one or more learners on ``sar-v0``, beside the random and sweep policies and
+the seed paper's best (BASHA DQN with Ape-X, 60.60).
 
-    python benchmarks/learning_curve.py ppo --episodes 200 1000 4000 [--hyperparameters '{"learning_rate": 1e-3}']
+    python benchmarks/learning_curve.py ppo dqn --steps 2000000 --seeds 3 --jobs 2
+    python benchmarks/learning_curve.py ppo --hyperparameters '{"ppo": {"learning_rate": 3e-4}}'
     python benchmarks/learning_curve.py dqn --from-journal marl-runs/<run>/optuna.journal   # the best BASHA trial
 
-Trains one run per seed and reports, at each budget (in training episodes), the mean episode reward and length on
-200 seeded evaluation episodes, beside the random and sweep reference policies on the same episodes.
+Each run trains with its default hyperparameters (or the ones given) for ``--steps`` environment steps and is
+evaluated at ``--points`` evenly spaced checkpoints on the same 200 seeded episodes as the references, twice: as the
+suite evaluates it (``ppo``: sampled; ``dqn``: epsilon-greedy 0.05) and greedily (its most likely action). It prints
+the mean over seeds ± the standard error over seeds at every checkpoint, writes the curves to a PNG (``--png``) and
+the raw numbers to JSON (``--json``). Runs are spread over ``--jobs`` processes, one torch thread each.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import time
 import warnings
+from pathlib import Path
 
 warnings.simplefilter("ignore")
 
-import torch  # noqa: E402
-
-from pytest_marl import get_scenario  # noqa: E402
-from pytest_marl.api import TrainingRun  # noqa: E402
-from pytest_marl.evaluation import evaluate  # noqa: E402
-from pytest_marl.registry import default_registry  # noqa: E402
+PAPER_BEST_LENGTH = 60.60
+"""The seed paper's best mean episode length (Table 3: BASHA DQN with Ape-X, 60.60 +- 1.46)."""
+EVAL_EPISODES = 200
+EVAL_SEED = 1
 
 
 def best_from_journal(path: str, case_suffix: str) -> dict:
@@ -33,52 +39,148 @@ def best_from_journal(path: str, case_suffix: str) -> dict:
     for summary in optuna.get_all_study_summaries(storage):
         if summary.study_name.endswith(case_suffix):
             study = optuna.load_study(study_name=summary.study_name, storage=storage)
-            best = study.best_trial
-            if "hyperparameters" in best.user_attrs:
-                return best.user_attrs["hyperparameters"]
-            params = dict(best.params)  # journals written before hyperparameters were stored: rebuild the network
-            layers = params.pop("hidden_layers")
-            params["hidden_sizes"] = [params.pop(f"layer_{i + 1}_size") for i in range(layers)]
-            return params
+            return dict(study.best_trial.user_attrs["hyperparameters"])
     raise SystemExit(f"no study ending with {case_suffix!r} in {path}")
+
+
+def one_run(job: tuple[str, dict, int, int, int]) -> dict:
+    """Train one (algorithm, seed) for ``steps`` and evaluate it at ``points`` checkpoints: one process's work."""
+    import torch
+
+    from pytest_marl import get_scenario
+    from pytest_marl.api import TrainingRun
+    from pytest_marl.evaluation import evaluate
+    from pytest_marl.learn import ModulePolicy
+    from pytest_marl.registry import default_registry
+
+    name, hyperparameters, seed, steps, points = job
+    torch.set_num_threads(1)
+    scenario = get_scenario("sar-v0")
+    curve = []
+    started = time.perf_counter()
+
+    def greedy(policy):
+        if isinstance(policy, ModulePolicy):
+            return ModulePolicy(policy.module, policy.groups, deterministic=True)
+        return policy
+
+    def checkpoint(position: int, policy) -> bool:
+        evaluated = evaluate(policy, scenario, EVAL_EPISODES, EVAL_SEED).summary()
+        plain = evaluate(greedy(policy), scenario, EVAL_EPISODES, EVAL_SEED).summary()
+        curve.append(
+            {
+                "steps": position,
+                "length": evaluated["mean_episode_length"],
+                "greedy_length": plain["mean_episode_length"],
+                "reward": evaluated["mean_episode_reward"],
+                "seconds": time.perf_counter() - started,
+            }
+        )
+        return False
+
+    algorithm = default_registry().algorithms[name].load()(scenario, hyperparameters, seed)
+    run = TrainingRun(steps=steps, seed=seed, on_checkpoint=checkpoint, checkpoints=points)
+    algorithm.train(run)
+    checkpoint(run.steps_done, algorithm.policy())
+    mode = getattr(algorithm.policy(), "mode", "as evaluated")
+    seconds = time.perf_counter() - started
+    return {"algorithm": name, "seed": seed, "mode": mode, "curve": curve, "steps_per_second": run.steps_done / seconds}
+
+
+def references() -> dict[str, float]:
+    from pytest_marl import get_scenario
+    from pytest_marl.evaluation import evaluate
+    from pytest_marl.registry import default_registry
+
+    scenario = get_scenario("sar-v0")
+    out = {}
+    for name in ("random", "sweep"):
+        policy = default_registry().algorithms[name].load()(scenario, {}, 0).policy()
+        out[name] = evaluate(policy, scenario, EVAL_EPISODES, EVAL_SEED).summary()["mean_episode_length"]
+    return out
+
+
+def mean_and_se(values: list[float]) -> tuple[float, float]:
+    from pytest_marl.stats import mean_and_se as stats
+
+    return stats(values)
+
+
+def plot(runs: list[dict], refs: dict[str, float], path: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(8, 5))
+    FigureCanvasAgg(figure)
+    axes = figure.add_subplot()
+    colors = {"ppo": "tab:blue", "dqn": "tab:orange"}
+    for name in sorted({r["algorithm"] for r in runs}):
+        mine = [r for r in runs if r["algorithm"] == name]
+        color = colors.get(name)
+        for key, style, label in (("length", "-", mine[0]["mode"]), ("greedy_length", ":", "greedy")):
+            steps = [point["steps"] for point in mine[0]["curve"]]
+            stats = [mean_and_se([r["curve"][i][key] for r in mine]) for i in range(len(steps))]
+            means = [m for m, _ in stats]
+            axes.plot(steps, means, style, color=color, label=f"{name} ({label}), {len(mine)} seeds")
+            if key == "length":
+                low = [m - s for m, s in stats]
+                high = [m + s for m, s in stats]
+                axes.fill_between(steps, low, high, color=color, alpha=0.2)
+                for r in mine:
+                    axes.plot(steps, [p[key] for p in r["curve"]], "-", color=color, alpha=0.25, linewidth=0.8)
+    for name, style in (("random", "--"), ("sweep", "-.")):
+        axes.axhline(refs[name], linestyle=style, color="gray", label=f"{name} policy ({refs[name]:.2f})")
+    axes.axhline(PAPER_BEST_LENGTH, linestyle=":", color="black", label=f"paper's best ({PAPER_BEST_LENGTH})")
+    axes.set_xlabel("environment steps of training")
+    axes.set_ylabel(f"mean episode length on {EVAL_EPISODES} seeded episodes (lower is better)")
+    axes.set_title("sar-v0: learning curves (mean ± SE over training seeds)")
+    axes.legend(fontsize=7)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("algorithm", help="a registered learning algorithm, e.g. ppo or dqn")
-    parser.add_argument("--episodes", type=int, nargs="+", default=[200, 1000, 4000])
-    parser.add_argument("--hyperparameters", default="{}", help="JSON object of hyperparameters")
-    parser.add_argument("--from-journal", default=None, help="take the best trial of <run>/optuna.journal")
-    parser.add_argument("--hpo", default="basha", help="with --from-journal: the study's HPO method")
-    parser.add_argument("--seeds", type=int, default=1)
+    parser.add_argument("algorithms", nargs="+", help="registered learning algorithms, e.g. ppo dqn")
+    parser.add_argument("--steps", type=int, default=2_000_000, help="training environment steps per run")
+    parser.add_argument("--points", type=int, default=8, help="evaluations per run")
+    parser.add_argument("--seeds", type=int, default=3, help="training seeds per algorithm (3 or more)")
+    parser.add_argument("--jobs", type=int, default=1, help="processes (one torch thread each)")
+    parser.add_argument("--hyperparameters", default="{}", help='JSON: {"ppo": {...}, "dqn": {...}}')
+    parser.add_argument("--from-journal", default=None, help="take each algorithm's best BASHA trial from a journal")
+    parser.add_argument("--png", default="docs/learning-curves/learning_curve.png")
+    parser.add_argument("--json", default=None, help="also write every run's curve here")
     args = parser.parse_args()
-    torch.set_num_threads(1)
-    hyperparameters = json.loads(args.hyperparameters)
-    if args.from_journal:
-        hyperparameters = {
-            **best_from_journal(args.from_journal, f"sar-v0-{args.algorithm}-{args.hpo}"),
-            **hyperparameters,
-        }
-    registry = default_registry()
-    factory = registry.algorithms[args.algorithm].load()
-    scenario = get_scenario("sar-v0")
-    print(f"{args.algorithm} on sar-v0 with {hyperparameters or 'default hyperparameters'}")
-    for name in ("random", "sweep"):
-        reference = registry.algorithms[name].load()(scenario, {}, 0)
-        summary = evaluate(reference.policy(), scenario, 200, seed=1).summary()
-        print(f"  {name:>8}: reward {summary['mean_episode_reward']:6.2f} ± {summary['mean_episode_reward_se']:.2f}")
-    for episodes in args.episodes:
-        for seed in range(args.seeds):
-            algorithm = factory(scenario, hyperparameters, seed)
-            started = time.perf_counter()
-            algorithm.train(TrainingRun(episodes=episodes, seed=seed))
-            seconds = time.perf_counter() - started
-            summary = evaluate(algorithm.policy(), scenario, 200, seed=1).summary()
+    given = json.loads(args.hyperparameters)
+    jobs = []
+    for name in args.algorithms:
+        hyperparameters = dict(given.get(name, {}))
+        if args.from_journal:
+            hyperparameters = {**best_from_journal(args.from_journal, f"sar-v0-{name}-basha"), **hyperparameters}
+        jobs += [(name, hyperparameters, seed, args.steps, args.points) for seed in range(args.seeds)]
+    started = time.perf_counter()
+    with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
+        refs = pool.apply_async(references)
+        runs = pool.map(one_run, jobs, chunksize=1)
+        refs = refs.get()
+    print(f"sar-v0, {args.steps:,} steps per run, {args.seeds} seeds, {time.perf_counter() - started:.0f} s in all")
+    print(f"references on the same {EVAL_EPISODES} episodes: " + ", ".join(f"{k} {v:.2f}" for k, v in refs.items()))
+    for name in args.algorithms:
+        mine = [r for r in runs if r["algorithm"] == name]
+        rates = ", ".join(f"{r['steps_per_second']:,.0f}" for r in mine)
+        print(f"{name} (evaluated {mine[0]['mode']}; {rates} steps/s)")
+        for i, point in enumerate(mine[0]["curve"]):
+            length = mean_and_se([r["curve"][i]["length"] for r in mine])
+            greedy = mean_and_se([r["curve"][i]["greedy_length"] for r in mine])
+            seeds = " ".join(f"{r['curve'][i]['length']:.2f}" for r in mine)
             print(
-                f"  {episodes:>8} episodes, seed {seed}: reward {summary['mean_episode_reward']:6.2f} ± "
-                f"{summary['mean_episode_reward_se']:.2f}, length {summary['mean_episode_length']:5.2f}, "
-                f"success {summary['success_rate']:.1%} ({seconds:.0f} s)"
+                f"  {point['steps']:>10,} steps: length {length[0]:.2f} ± {length[1]:.2f} (seeds {seeds}); "
+                f"greedy {greedy[0]:.2f} ± {greedy[1]:.2f}"
             )
+    plot(runs, refs, Path(args.png))
+    print(f"wrote {args.png}")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"references": refs, "runs": runs}, indent=1))
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ _LAZY = {
     "AlgorithmSpec": "pytest_marl.spec",
     "ScenarioSpec": "pytest_marl.spec",
     "Algorithm": "pytest_marl.api",
+    "Learner": "pytest_marl.api",
     "Policy": "pytest_marl.api",
     "Scenario": "pytest_marl.api",
     "TrainingRun": "pytest_marl.api",
@@ -24,7 +25,7 @@ _LAZY = {
 __all__ = ["__version__", "get_scenario", "make_env", "make_batched_env", *_LAZY]
 
 if TYPE_CHECKING:
-    from .api import Algorithm, Policy, Scenario, TrainingRun  # noqa: F401
+    from .api import Algorithm, Learner, Policy, Scenario, TrainingRun  # noqa: F401
     from .evaluation import EvaluationResult, evaluate  # noqa: F401
     from .spec import AlgorithmSpec, ScenarioSpec  # noqa: F401
 

@@ -47,6 +47,17 @@ class Algorithm(Protocol):
         """The policy to evaluate (the trained one, or the scripted one for reference algorithms)."""
 
 
+@runtime_checkable
+class Learner(Protocol):
+    """What the factory of a learning algorithm (``AlgorithmSpec.learns``) is: a callable building an ``Algorithm``,
+    with a static ``suggest`` that draws its hyperparameters for one HPO trial (compose the Table 2 regions of
+    ``pytest_marl.hpo``)."""
+
+    def __call__(self, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> Algorithm: ...
+
+    def suggest(self, trial: Any) -> dict[str, Any]: ...
+
+
 @dataclasses.dataclass
 class TrainingRun:
     """The budget and the reporting channel of one training run (one HPO trial, or one re-training).

@@ -122,7 +122,7 @@ BUDGETS = {
         Budget(
             "long",
             "where learning shows (millions of steps per trial)",
-            trials=12,
+            trials=10,
             steps_per_trial=1_500_000,
             episodes_per_trial=None,
             trial_eval_episodes=200,

@@ -59,6 +59,11 @@ def case_metadata(case: Case) -> dict[str, Any]:
         "algorithm": case.algorithm.name,
         "algorithm_factory": str(case.algorithm.factory),
         "learns": case.algorithm.learns,
+        "capabilities": {
+            "on_policy": case.algorithm.on_policy,
+            "asynchronous": case.algorithm.asynchronous,
+            "deterministic": case.algorithm.deterministic,
+        },
         "hpo": case.hpo,
         "hpo_label": case.hpo_method.label if case.hpo_method is not None else None,
         "budget": case.budget.name,

@@ -24,7 +24,7 @@ from typing import Any
 import optuna
 
 from . import topics
-from .api import Scenario
+from .api import Learner, Scenario
 from .budgets import Budget
 from .case import stable_seed
 from .evaluation import evaluate
@@ -157,9 +157,12 @@ def run_study(
     (``topics.PROGRESS``) and every finished trial (``topics.TRIAL``) as they happen, so an interrupted case log
     still holds the trials done so far."""
 
-    suggest = getattr(factory, "suggest", None)
-    if suggest is None:
-        raise TypeError(f"{factory!r} has no suggest(trial) method, so it cannot be tuned; see pytest_marl.api")
+    if not isinstance(factory, Learner):
+        raise TypeError(
+            f"algorithm {name!r}: {factory!r} has no suggest(trial) method, so it cannot be tuned; a learner's factory "
+            "is a pytest_marl.api.Learner"
+        )
+    suggest = factory.suggest
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(
         study_name=study_name,

@@ -90,8 +90,12 @@ def list_registry(config: pytest.Config) -> list[str]:
 
 def _capabilities(spec: Any) -> list[str]:
     flags = ["learning" if spec.learns else "reference"]
+    if spec.on_policy is not None:
+        flags.append("on-policy" if spec.on_policy else "off-policy")
     if spec.asynchronous:
         flags.append("asynchronous")
+    if not spec.deterministic:
+        flags.append("not deterministic under a seed")
     if spec.requires:
         flags.append(f"requires {', '.join(spec.requires)}")
     return flags

@@ -32,6 +32,12 @@ class AlgorithmSpec:
     """False for reference policies (``random``, ``sweep``): no training and no HPO axis in the case ids."""
     asynchronous: bool = False
     """True when training runs several actors or learners concurrently (A3C, APPO, IMPALA, Ape-X)."""
+    on_policy: bool | None = None
+    """True for a learner that trains only on experience of its current policy (PPO, A2C), False for one that learns
+    from a replay of older experience (DQN, SAC); None for a reference policy."""
+    deterministic: bool = True
+    """Whether the same seed gives the same result on CPU. An asynchronous learner whose result depends on how its
+    processes interleave declares False (and says why in its docstring); ``--marl-list`` and the case log show it."""
     requires: tuple[str, ...] = ()
     """Scenario tags the algorithm needs (``("sar",)`` for a scripted SAR policy); other pairs are skipped."""
 

@@ -187,3 +187,21 @@ def test_an_hpo_method_spec_builds_its_sampler_and_pruner() -> None:
     assert isinstance(RANDOM.make_pruner(), optuna.pruners.NopPruner)
     with pytest.raises(ValueError, match="HPO method name 'Grid' is not valid"):
         HpoMethodSpec(name="Grid", sampler="a:b")
+
+
+def test_a_learner_without_suggest_cannot_be_tuned(tmp_path: Path) -> None:
+    class NoSuggest:
+        def __init__(self, scenario, hyperparameters, seed):
+            pass
+
+    with pytest.raises(TypeError, match=r"algorithm 'nosuggest': .* has no suggest\(trial\) method"):
+        hpo.run_study(
+            scenario=get_scenario("sar-v0"),
+            factory=NoSuggest,
+            name="nosuggest",
+            method=RANDOM,
+            study_name="x",
+            storage=hpo.make_storage(None, tmp_path),
+            budget=SMOKE,
+            seed=0,
+        )
