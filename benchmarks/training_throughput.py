@@ -5,6 +5,7 @@ Run it from the repository root::
     python benchmarks/training_throughput.py              # full run (a couple of minutes)
     python benchmarks/training_throughput.py --quick      # shorter runs
     python benchmarks/training_throughput.py --json out.json
+    python benchmarks/training_throughput.py --against 9330775  # throughput configs beside another commit
 
 One figure is ``run.steps_done / wall seconds of algorithm.train(run)``: everything inside ``train`` counts
 (collection, GAE / replay, gradient steps, the collector's start and shutdown); building the algorithm does not.
@@ -19,6 +20,9 @@ Targets (best of the two thread counts): PPO >= 50,000 env steps/s, DQN >= 10,00
 A short warm-up training (one batch of each learner) runs before the timed runs. One run per figure, so the
 numbers move with whatever else uses the CPU: the load average is printed before and after, and ``cpu/wall``
 (this process's CPU seconds per wall second of ``train``) falls below the thread count when it lost the CPU.
+``--against REV`` times only the throughput configurations, of this checkout and of git revision REV (a temporary
+worktree, imported in a subprocess), in turn, ``--repeats`` times each, and prints the medians and their ratio: the
+only comparison that means anything on machines that differ by about 3x from one to the next.
 ``--quick`` times the trial at a quarter of the budget and scales its training time up (an overestimate: the
 fixed start-up cost of ``train`` is counted four times).
 """
@@ -79,6 +83,60 @@ def timed_training(name: str, hyperparameters: dict, episodes: int, seed: int = 
     )
 
 
+def one_throughput(name: str, threads: int) -> float:
+    """env steps/s of ``name``'s throughput configuration (works on older checkouts, whose learners count frames)."""
+    torch.set_num_threads(threads)
+    scenario = pytest_marl.get_scenario("sar-v0")
+    FACTORIES[name](scenario, THROUGHPUT[name], 0).train(TrainingRun(episodes=1, seed=0))  # warm-up
+    algo = FACTORIES[name](scenario, THROUGHPUT[name], 0)
+    run = TrainingRun(episodes=THROUGHPUT_EPISODES[name], seed=0)
+    start = time.perf_counter()
+    algo.train(run)
+    frames = getattr(run, "steps_done", 0) or algo.frames_trained
+    return frames / (time.perf_counter() - start)
+
+
+def side_by_side(revision: str, repeats: int, threads: int) -> None:
+    """The throughput configurations of this checkout and of ``revision``, timed in turn in fresh subprocesses."""
+    import statistics
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory() as tmp:
+        tree, shim = Path(tmp) / "tree", Path(tmp) / "shim"
+        subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", "-q", str(tree), revision], check=True)
+        try:
+            shim.mkdir()  # the installed package names scenarios/ and algorithms/ by their installed names
+            (shim / "pytest_marl_algorithms").symlink_to(tree / "algorithms")
+            (shim / "pytest_marl_scenarios").symlink_to(tree / "scenarios")
+            paths = {"this checkout": [str(root), str(root / "benchmarks")], revision: [str(tree), str(shim)]}
+            rates: dict[tuple[str, str], list[float]] = {}
+            for _ in range(repeats):
+                for name in FACTORIES:
+                    for label, path in paths.items():
+                        env = {**os.environ, "PYTHONPATH": os.pathsep.join(path)}
+                        code = f"import training_throughput as t; print(t.one_throughput({name!r}, {threads}))"
+                        out = subprocess.run(
+                            [sys.executable, "-c", code],
+                            cwd=root / "benchmarks",
+                            env=env,
+                            capture_output=True,
+                            text=True,
+                            check=True,
+                        )
+                        rates.setdefault((name, label), []).append(float(out.stdout.split()[-1]))
+        finally:
+            subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)], check=False)
+    print(f"throughput configurations, {threads} thread(s), median of {repeats} runs in turn (env steps/s):")
+    for name in FACTORIES:
+        here = statistics.median(rates[(name, "this checkout")])
+        there = statistics.median(rates[(name, revision)])
+        print(f"  {name}: this checkout {here:,.0f}, {revision} {there:,.0f}: ratio {here / there:.2f}")
+
+
 def timed_evaluation(algo, episodes: int) -> float:
     start = time.perf_counter()
     evaluate(algo.policy(), pytest_marl.get_scenario("sar-v0"), episodes, seed=0)
@@ -89,7 +147,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="shorter runs (about 1/5), trial at 50 episodes, scaled")
     parser.add_argument("--json", metavar="PATH", help="also write the numbers as JSON to PATH")
+    parser.add_argument("--against", metavar="REV", help="compare the throughput configs with git revision REV")
+    parser.add_argument("--repeats", type=int, default=3, help="with --against: runs of each, in turn")
+    parser.add_argument("--threads", type=int, default=1, help="with --against: torch threads")
     args = parser.parse_args()
+    if args.against:
+        side_by_side(args.against, args.repeats, args.threads)
+        return
     scale = 5 if args.quick else 1
     trial_episodes = PAPER.episodes_per_trial // (4 if args.quick else 1)
     trial_factor = PAPER.episodes_per_trial / trial_episodes  # 1 in a full run
