@@ -55,7 +55,7 @@ class PPOConfig:
     """PPO clip parameter (Table 2: [0, 1], see pytest_marl.hpo.CLIP_RANGE)."""
     gae_lambda: float = 0.95
     """GAE's lambda (not tuned in the paper)."""
-    num_envs: int = 256
+    num_envs: int = 512
     """Environments stepped together by the collector."""
     rollout_steps: int = 16
     """Steps per environment in each collected batch (a batch is num_envs * rollout_steps frames)."""
