@@ -171,7 +171,8 @@ class DQN:
     def __init__(self, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> None:
         self.config = config = build_config(DQNConfig, hyperparameters, "dqn")
         torch.manual_seed(seed)
-        self.env = with_step_count(scenario.make_batched_env(num_envs=config.num_actors * config.envs_per_actor))
+        envs = config.num_actors * config.envs_per_actor
+        self.env = with_step_count(scenario.make_batched_env(num_envs=envs), needed=bool(config.time_feature))
         self.env.set_seed(seed)
         self.groups = groups_of(self.env)
         self.q_actors, self.losses, self.target_updates = [], [], []

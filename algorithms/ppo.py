@@ -88,7 +88,9 @@ class PPO:
     def __init__(self, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> None:
         self.config = config = build_config(PPOConfig, hyperparameters, "ppo")
         torch.manual_seed(seed)
-        self.env = with_step_count(scenario.make_batched_env(num_envs=config.num_envs))
+        self.env = with_step_count(
+            scenario.make_batched_env(num_envs=config.num_envs), needed=bool(config.time_feature)
+        )
         self.env.set_seed(seed)
         self.groups = groups_of(self.env)
         self.actors, self.losses = [], []

@@ -84,16 +84,23 @@ def timed_training(name: str, hyperparameters: dict, episodes: int, seed: int = 
 
 
 def one_throughput(name: str, threads: int) -> float:
-    """env steps/s of ``name``'s throughput configuration (works on older checkouts, whose learners count frames)."""
+    """env steps/s of ``name``'s throughput configuration, counted at the env (works on older checkouts too)."""
     torch.set_num_threads(threads)
     scenario = pytest_marl.get_scenario("sar-v0")
     FACTORIES[name](scenario, THROUGHPUT[name], 0).train(TrainingRun(episodes=1, seed=0))  # warm-up
     algo = FACTORIES[name](scenario, THROUGHPUT[name], 0)
-    run = TrainingRun(episodes=THROUGHPUT_EPISODES[name], seed=0)
+    # Count the env steps at the env itself (both checkouts' learners keep their batched env as ``algo.env``), so
+    # that both are measured the same way whatever their learners count.
+    frames, step = [0], algo.env._step
+
+    def counting(td):
+        frames[0] += td.batch_size[0]
+        return step(td)
+
+    algo.env._step = counting
     start = time.perf_counter()
-    algo.train(run)
-    frames = getattr(run, "steps_done", 0) or algo.frames_trained
-    return frames / (time.perf_counter() - start)
+    algo.train(TrainingRun(episodes=THROUGHPUT_EPISODES[name], seed=0))
+    return frames[0] / (time.perf_counter() - start)
 
 
 def side_by_side(revision: str, repeats: int, threads: int) -> None:

@@ -80,8 +80,9 @@ class ObservationFeatures(nn.Module):
     def forward(self, observation: torch.Tensor, step_count: torch.Tensor | None = None) -> torch.Tensor:
         features = observation
         if self.bins:
-            index = (observation.clamp(0, 1) * (self.bins - 1)).round().long()
-            features = nn.functional.one_hot(index, self.bins).flatten(-2).to(observation.dtype)
+            index = (observation.clamp(0, 1) * (self.bins - 1)).round().unsqueeze(-1)
+            bins = torch.arange(self.bins, dtype=observation.dtype, device=observation.device)
+            features = (index == bins).to(observation.dtype).flatten(-2)  # one-hot, vmap-friendly and cheap
         if self.time_horizon:
             # step_count is (..., 1) per environment; the observation (..., agents, size)
             elapsed = (step_count.to(observation.dtype) / self.time_horizon).unsqueeze(-1)
@@ -154,9 +155,10 @@ def gradient_step(
     optimizer.step()
 
 
-def with_step_count(env: EnvBase) -> EnvBase:
-    """The env with torchrl's ``StepCounter``: ``step_count`` (steps since reset) for the time feature."""
-    return TransformedEnv(env, StepCounter())
+def with_step_count(env: EnvBase, needed: bool = True) -> EnvBase:
+    """The env with torchrl's ``StepCounter`` (``step_count``: steps since reset) when the time feature ``needed``
+    it; otherwise the env itself (the transform costs a few percent of a fast learner's throughput)."""
+    return TransformedEnv(env, StepCounter()) if needed else env
 
 
 def collect(
