@@ -99,7 +99,7 @@ SMOKE = Budget(
     eval_episodes=200,
     retrain_seeds=1,
     gate_learners=False,
-    case_time="measured here: 0.5-2 min per learner case (dqn the slowest) with -n 2",
+    case_time="measured here: 15-20 s per learner case with -n 2 on an idle machine (up to 86 s under load)",
 )
 
 BUDGETS = {
