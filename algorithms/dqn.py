@@ -2,11 +2,16 @@
 
 Ape-X (Horgan et al., 2018) runs many actors, each with its own fixed exploration rate
 ``epsilon_i = apex_epsilon ** (1 + apex_alpha * i / (K - 1))``, feeding one prioritized replay buffer that a single
-learner samples. Here the K actors are K slices of the batched environments stepped by one torchrl ``Collector`` in
-this process, each slice with its own epsilon (annealed from 1 to epsilon_i over ``epsilon_timesteps`` frames, the
-paper's "epsilon time-steps"); the learner alternates with collection instead of running concurrently. Kept from
-Ape-X: per-actor exploration rates, one shared prioritized buffer, a target network, double and dueling Q-learning.
-Not kept: actors in separate processes or machines, and actors computing initial priorities. Kept too: Ape-X's
+learner samples. Here the K actors are K slices of the batched environments, each slice with its own epsilon
+(annealed from 1 to epsilon_i over ``epsilon_timesteps`` frames, the paper's "epsilon time-steps"). By default
+(``actor_processes = 0``) one torchrl ``Collector`` steps them in this process and the learner alternates with
+collection: deterministic under a seed. With ``actor_processes = P`` they run in P processes of their own
+(``pytest_marl.learn.collect_async``, torchrl's ``MultiAsyncCollector``), as Ape-X's actors do: each process steps
+every actor's slice at 1/P of its size and keeps collecting with the weights it last received while the learner
+updates; the learner makes the same number of gradient steps per collected frame as in one process. Such a run is
+**not deterministic under a seed** (batches arrive in the order the processes finish them). Kept from Ape-X:
+per-actor exploration rates, one shared prioritized buffer, a target network, double and dueling Q-learning, actors
+beside the learner. Not kept: actors on other machines, and actors computing initial priorities. Kept too: Ape-X's
 n-step returns (``n_steps``, 3 as in the paper's Ape-X), computed on each collected batch; a transition near the end of
 an episode or of the batch bootstraps after fewer steps (``gamma ** steps``). The policy is evaluated
 epsilon-greedy with a small epsilon (``eval_epsilon``, 0.05), as DQN and Ape-X are.
@@ -20,6 +25,8 @@ larger of the groups' TD errors.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import os
 from collections.abc import Mapping
 from typing import Any
 
@@ -35,12 +42,15 @@ from torchrl.objectives import DQNLoss, HardUpdate
 from pytest_marl import hpo
 from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.learn import (
+    WALL_TIME,
+    AsyncCollection,
     Group,
     ModulePolicy,
     ObservationFeatures,
     ProportionalPrioritizedSampler,
     build_config,
     collect,
+    collect_async,
     featurised_in_keys,
     gradient_step,
     group_keys,
@@ -48,7 +58,7 @@ from pytest_marl.learn import (
     mlp,
     n_step_returns,
     td_error_magnitude,
-    with_step_count,
+    training_env,
 )
 
 
@@ -81,6 +91,10 @@ class DQNConfig:
     """Ape-X actors, each a slice of the environments with its own exploration rate."""
     envs_per_actor: int = 64
     """Environments stepped by each actor."""
+    actor_processes: int = 0
+    """Processes the actors run in beside the learner (0: in the learner's process, taking turns with it, which is
+    deterministic under a seed; P > 0: P processes, each stepping every actor's slice at 1/P of its size, not
+    deterministic). ``envs_per_actor`` must be a multiple of P."""
     apex_epsilon: float = 0.4
     """Ape-X's base epsilon."""
     apex_alpha: float = 7.0
@@ -126,17 +140,28 @@ class QNetwork(nn.Module):
         return self.value(hidden) + advantage - advantage.mean(-1, keepdim=True)
 
 
-def apex_epsilons(config: DQNConfig) -> torch.Tensor:
-    """Each environment's final epsilon: actor i's Ape-X rate, repeated over its environments."""
+def apex_epsilons(config: DQNConfig, envs_per_actor: int | None = None) -> torch.Tensor:
+    """Each environment's final epsilon: actor i's Ape-X rate, repeated over its environments (``envs_per_actor``
+    of them, the config's unless given: one actor process holds a slice of each actor's)."""
     k = config.num_actors
     exponents = torch.tensor([1 + config.apex_alpha * i / max(k - 1, 1) for i in range(k)], dtype=torch.float64)
-    return (config.apex_epsilon**exponents).float().repeat_interleave(config.envs_per_actor)
+    return (config.apex_epsilon**exponents).float().repeat_interleave(envs_per_actor or config.envs_per_actor)
 
 
 class ApeXExploration(TensorDictModuleBase):
-    """Epsilon-greedy over each group's greedy action, with one annealed epsilon per environment."""
+    """Epsilon-greedy over each group's greedy action, with one annealed epsilon per environment. With
+    ``per_process`` the generator is made on first use, in the process that uses it (an actor process), from the
+    seed and that process's id, so that the actor processes do not all explore alike (and no generator has to be
+    pickled: torch cannot send one to a spawned process)."""
 
-    def __init__(self, groups: list[Group], final_epsilons: torch.Tensor, anneal_frames: int, seed: int) -> None:
+    def __init__(
+        self,
+        groups: list[Group],
+        final_epsilons: torch.Tensor,
+        anneal_frames: int,
+        seed: int,
+        per_process: bool = False,
+    ) -> None:
         super().__init__()
         self.groups = groups
         self.in_keys = [(g.name, "action") for g in groups]
@@ -144,13 +169,16 @@ class ApeXExploration(TensorDictModuleBase):
         self.out_keys = [(g.name, "action") for g in groups]
         self.final_epsilons = final_epsilons
         self.frames = 0
-        self.generator = torch.Generator().manual_seed(seed)
+        self.seed = seed
+        self.generator = None if per_process else torch.Generator().manual_seed(seed)
 
     def epsilons(self) -> torch.Tensor:
         progress = min(self.frames / self.anneal_frames, 1.0)
         return 1.0 + (self.final_epsilons - 1.0) * progress
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
+        if self.generator is None:
+            self.generator = torch.Generator().manual_seed(hash((self.seed, os.getpid())) % 2**63)
         epsilon = self.epsilons()
         for group in self.groups:
             greedy = td.get((group.name, "action"))
@@ -172,8 +200,15 @@ class DQN:
     def __init__(self, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> None:
         self.config = config = build_config(DQNConfig, hyperparameters, "dqn")
         torch.manual_seed(seed)
-        envs = config.num_actors * config.envs_per_actor
-        self.env = with_step_count(scenario.make_batched_env(num_envs=envs), needed=bool(config.time_feature))
+        processes = config.actor_processes
+        if processes < 0 or (processes and config.envs_per_actor % processes):
+            raise ValueError(
+                f"dqn: actor_processes = {processes} must be 0 or a positive divisor of envs_per_actor "
+                f"({config.envs_per_actor})"
+            )
+        envs = config.num_actors * config.envs_per_actor // max(processes, 1)  # in this process, or in each actor's
+        self.make_env = functools.partial(training_env, scenario, envs, bool(config.time_feature))
+        self.env = self.make_env()  # the groups' shapes, and (without actor processes) the environments stepped
         self.env.set_seed(seed)
         self.groups = groups_of(self.env)
         self.q_actors, self.losses, self.target_updates = [], [], []
@@ -221,6 +256,7 @@ class DQN:
         )
         self.parameters = [p for actor in self.q_actors for p in actor.parameters()]
         self.optimizer = torch.optim.Adam(self.parameters, lr=config.learning_rate)
+        self.collection: AsyncCollection | None = None
 
     def _learn(self) -> None:
         sample = self.buffer.sample()
@@ -240,24 +276,52 @@ class DQN:
             self.buffer.update_priority(sample.get("index"), torch.cat(errors, dim=1).amax(1).detach())
 
     def train(self, run: TrainingRun) -> None:
-        config = self.config
+        config, processes = self.config, self.config.actor_processes
         # Each actor's epsilon anneals over Table 2's "epsilon time-steps", capped at half the run's step budget, so
         # that a trial shorter than its annealing (the literal paper budget is ~14k steps) still ends exploiting.
         anneal = config.epsilon_timesteps if run.steps is None else min(config.epsilon_timesteps, run.steps // 2)
-        exploration = ApeXExploration(self.groups, apex_epsilons(config), anneal, self.seed)
-        batches = collect(
-            self.env,
-            TensorDictSequential(self.greedy, exploration),
-            run,
-            frames_per_batch=self.env.batch_size[0] * config.steps_per_batch,
-            groups=self.groups,
-            policy=self.policy,
-        )
+        frames = self.env.batch_size[0] * config.steps_per_batch  # one batch of one process
+        if processes:
+            # an actor process counts only its own frames, 1/P of the run's
+            exploration = ApeXExploration(
+                self.groups,
+                apex_epsilons(config, config.envs_per_actor // processes),
+                anneal // processes,
+                self.seed,
+                per_process=True,
+            )
+            stats: list[AsyncCollection] = []
+            batches = collect_async(
+                self.make_env,
+                TensorDictSequential(self.greedy, exploration),
+                run,
+                actors=processes,
+                frames_per_batch=frames,
+                groups=self.groups,
+                policy=self.policy,
+                stats=stats,
+            )
+        else:
+            exploration = ApeXExploration(self.groups, apex_epsilons(config), anneal, self.seed)
+            batches = collect(
+                self.env,
+                TensorDictSequential(self.greedy, exploration),
+                run,
+                frames_per_batch=frames,
+                groups=self.groups,
+                policy=self.policy,
+            )
+        owed = 0.0  # gradient steps due: updates_per_batch per frames of all actors' slices, however many processes
         for batch in batches:
+            if processes:
+                self.collection = stats[0]
+                batch = batch.exclude(WALL_TIME, ("next", WALL_TIME))
             self.buffer.extend(n_step_returns(batch, self.groups, config.n_steps, config.gamma).reshape(-1))
             if run.steps_done + batch.numel() >= config.learning_starts:
-                for _ in range(config.updates_per_batch):
+                owed += config.updates_per_batch / max(processes, 1)
+                while owed >= 1 - 1e-9:
                     self._learn()
+                    owed -= 1
 
     def policy(self) -> ModulePolicy:
         return ModulePolicy(self.greedy, self.groups, deterministic=True, epsilon=self.config.eval_epsilon)
