@@ -3,12 +3,15 @@ catch a sabotaged one? Prints the false-alarm rate and the detection rate.
 
     python benchmarks/gate_false_alarms.py                       # reference policies: 500 seed pairs, 200 episodes
     python benchmarks/gate_false_alarms.py --learners 8          # also 8 smoke runs of each learner case (minutes)
+    python benchmarks/gate_false_alarms.py --pairs 0 --learners 6 --cases ppo-random,dqn-basha   # some of them
 
 Every run is built exactly as the suite builds its case (case seed from ``--marl-seed`` and the case id, evaluation
 seed from the case seed), with base seeds 0, 1, 2, ... standing in for ``--marl-seed``. For a pair (baseline run,
 current run) the gate compares the three gated metrics as ``pytest_marl.gate.check_case`` does
 (``gate.compare_samples``, on the suite's sample unit: episodes for reference policies, HPO trials for learners);
-the pair is a false alarm when any metric "regressed". The sabotaged reference is ``sweep`` whose verifier (UAV_HR)
+the pair is a false alarm when any metric "regressed". For learners it also prints, from the same runs, what the
+gate before issue 12 said (a Welch test over the trial means alone, blind to the evaluation episodes every trial of
+a study shares), so the two rates come from one run. The sabotaged reference is ``sweep`` whose verifier (UAV_HR)
 takes a uniformly random move half of the time, a realistic bug (a broken heuristic branch).
 """
 
@@ -57,6 +60,12 @@ def regressed(baseline: dict, current: dict) -> list[str]:
     return [c.metric for c in gate.compare_samples(baseline, current) if c.fails]
 
 
+def regressed_trials_only(baseline: dict, current: dict) -> list[str]:
+    """The gate before issue 12: the trial means as if independent (no shared evaluation episodes)."""
+    means = ("rewards", "lengths", "successes")
+    return regressed({k: baseline[k] for k in means}, {k: current[k] for k in means})
+
+
 def reference_samples(spec, scenario: Scenario, base_seed: int, episodes: int, sabotage: bool) -> dict:
     seed = stable_seed(base_seed, case_id(scenario.id, spec.name, None))
     policy = spec.load()(scenario, {}, seed).policy()
@@ -85,7 +94,7 @@ def references(pairs: int, episodes: int) -> None:
         print(line + f"  ({time.perf_counter() - started:.0f} s)")
 
 
-def learners(runs: int) -> None:
+def learners(runs: int, cases: list[tuple[str, str]]) -> None:
     from pytest_marl.runner import RunContext, run_case
 
     registry = default_registry()
@@ -94,7 +103,7 @@ def learners(runs: int) -> None:
     print(f"learners at budget smoke ({budget.trials} trials each), {runs} runs per case, base seeds 0..{runs - 1},")
     print(f"every ordered pair of runs compared ({runs * (runs - 1)} comparisons per case, sharing runs):")
     with tempfile.TemporaryDirectory() as tmp:
-        for name, hpo in itertools.product(("ppo", "dqn"), ("random", "basha")):
+        for name, hpo in cases:
             spec = registry.algorithms[name]
             cid = case_id(scenario_spec.id, name, hpo)
             started = time.perf_counter()
@@ -106,9 +115,11 @@ def learners(runs: int) -> None:
                 samples.append(case_samples(case, run_case(case, context, lambda text: None))[1])
             pairs = [(a, b) for a, b in itertools.permutations(range(runs), 2)]
             alarms = sum(bool(regressed(samples[a], samples[b])) for a, b in pairs)
+            before = sum(bool(regressed_trials_only(samples[a], samples[b])) for a, b in pairs)
             means = [sum(s["rewards"]) / len(s["rewards"]) for s in samples]
             print(
-                f"  {cid:<18} false alarms {alarms}/{len(pairs)} = {alarms / len(pairs):.1%}; "
+                f"  {cid:<22} false alarms {alarms}/{len(pairs)} = {alarms / len(pairs):.1%} "
+                f"(trial means alone, the gate before issue 12: {before}/{len(pairs)} = {before / len(pairs):.1%}); "
                 f"reward over trials per run {min(means):.2f}..{max(means):.2f}  "
                 f"({time.perf_counter() - started:.0f} s)"
             )
@@ -119,12 +130,30 @@ def main() -> None:
     parser.add_argument("--pairs", type=int, default=500, help="seed pairs per reference policy (default 500)")
     parser.add_argument("--episodes", type=int, default=200, help="evaluation episodes per run (default 200)")
     parser.add_argument("--learners", type=int, default=0, metavar="RUNS", help="smoke runs per learner case")
+    parser.add_argument(
+        "--cases",
+        default="",
+        metavar="ALGO-HPO,...",
+        help="learner cases to run, e.g. ppo-random,dqn-basha (default: every registered learner x random, basha)",
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     print(f"gate: one-sided Welch, alpha {gate.DEFAULT_ALPHA}, minimum effects {gate.DEFAULT_MIN_EFFECT}")
-    references(args.pairs, args.episodes)
+    if args.pairs:
+        references(args.pairs, args.episodes)
     if args.learners:
-        learners(args.learners)
+        registry = default_registry()
+        every = [
+            (name, hpo)
+            for name, spec in sorted(registry.algorithms.items())
+            if spec.learns
+            for hpo in ("random", "basha")
+        ]
+        asked = [tuple(case.rsplit("-", 1)) for case in args.cases.split(",") if case]
+        unknown = [f"{n}-{h}" for n, h in asked if (n, h) not in every]
+        if unknown:
+            parser.error(f"--cases: unknown {', '.join(unknown)}; known: {', '.join(f'{n}-{h}' for n, h in every)}")
+        learners(args.learners, asked or every)
 
 
 if __name__ == "__main__":

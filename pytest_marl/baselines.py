@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import platform
 import re
 import subprocess
@@ -38,9 +39,14 @@ def episode_samples(rewards: Any, lengths: Any, successes: Any) -> dict[str, lis
 
 
 def trial_samples(summaries: Any) -> dict[str, list[float]]:
-    """The gate's samples of an HPO study, one per trial: each trial's evaluation means."""
+    """The gate's samples of an HPO study, one per trial (a training run): each trial's evaluation means, and their
+    standard errors under ``<key>_se`` (the trials share their evaluation episodes, and the gate counts that)."""
     summaries = list(summaries)
-    return {key: [summary[metric] for summary in summaries] for metric, key in SAMPLE_KEYS.items()}
+    samples = {key: [summary[metric] for summary in summaries] for metric, key in SAMPLE_KEYS.items()}
+    for metric in GATED:
+        if all(metric.se_key in summary for summary in summaries):
+            samples[f"{metric.sample_key}_se"] = [summary[metric.se_key] for summary in summaries]
+    return samples
 
 
 @dataclasses.dataclass
@@ -139,10 +145,16 @@ def _rounded(value: float) -> float | int:
 
 
 def load(path: str | Path) -> Baseline:
-    """Read one baseline file; anything malformed is one sentence naming the file and what is wrong."""
+    """Read one baseline file; anything malformed is one ValueError sentence naming the file, the field, what it
+    holds and what is valid (the gate reports it as a broken baseline)."""
     path = Path(path)
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ValueError(
+            f"baseline {path} is not UTF-8 text (byte {exc.start}: {exc.reason}); a baseline is a JSON file written "
+            "by --marl-save-baselines: restore it from version control or re-record it"
+        ) from None
     except json.JSONDecodeError as exc:
         raise ValueError(f"baseline {path} is not valid JSON ({exc}); restore it from version control") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
@@ -158,13 +170,57 @@ def load(path: str | Path) -> Baseline:
     if missing:
         raise ValueError(f"baseline {path} lacks {', '.join(missing)}; re-record it")
     baseline = Baseline(**{name: data[name] for name in fields if name in data})
+    where = f"baseline {path}"
+    for name in ("case", "scenario", "algorithm", "budget"):
+        _expect(isinstance(getattr(baseline, name), str), where, name, getattr(baseline, name), "a string")
+    _expect(baseline.hpo is None or isinstance(baseline.hpo, str), where, "hpo", baseline.hpo, "a string or null")
+    for name in ("summary", "provenance", "scenario_params"):
+        _expect(isinstance(getattr(baseline, name), dict), where, name, getattr(baseline, name), "an object")
     if baseline.unit not in ("episode", "trial"):
-        raise ValueError(f"baseline {path}: unit must be 'episode' or 'trial' (got {baseline.unit!r})")
-    for key in SAMPLE_KEYS.values():
-        values = baseline.samples.get(key)
-        if not isinstance(values, list) or not all(isinstance(v, (int, float)) for v in values):
-            raise ValueError(f"baseline {path}: samples[{key!r}] must be a list of numbers")
+        raise ValueError(f"{where}: unit must be 'episode' or 'trial' (got {baseline.unit!r})")
+    _check_samples(baseline.samples, where, "samples")
+    _expect(isinstance(baseline.variations, list), where, "variations", baseline.variations, "a list of objects")
+    for index, variation in enumerate(baseline.variations):
+        field = f"variations[{index}]"
+        _expect(isinstance(variation, dict), where, field, variation, "an object with overrides and samples")
+        overrides = variation.get("overrides")
+        _expect(isinstance(overrides, dict), where, f"{field}.overrides", overrides, "an object of scenario parameters")
+        _check_samples(variation, where, field)
     return baseline
+
+
+def _expect(ok: bool, where: str, field: str, value: Any, valid: str) -> None:
+    if not ok:
+        shown = repr(value) if len(repr(value)) <= 60 else repr(value)[:57] + "..."
+        raise ValueError(f"{where}: {field} must be {valid} (got {shown}); re-record it with --marl-save-baselines")
+
+
+def _check_samples(samples: Any, where: str, field: str) -> None:
+    """``rewards``, ``lengths`` and ``successes``: lists of finite numbers (successes in 0..1) of one length; and
+    their standard errors (``rewards_se``...: finite numbers >= 0), where a learner's baseline has them."""
+    keys = list(SAMPLE_KEYS.values())
+    _expect(isinstance(samples, dict), where, field, samples, f"an object with {', '.join(keys)}")
+    present = keys + [f"{key}_se" for key in keys if f"{key}_se" in samples]
+    lengths = set()
+    for key in present:
+        values = samples.get(key)
+        name = f"{field}.{key}" if field != "samples" else f"samples[{key!r}]"
+        _expect(isinstance(values, list), where, name, values, "a list of numbers")
+        for index, value in enumerate(values):
+            number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            _expect(number, where, f"{name}[{index}]", value, "a number")
+            _expect(math.isfinite(value), where, f"{name}[{index}]", value, "a finite number")
+            if key == "successes":
+                _expect(0 <= value <= 1, where, f"{name}[{index}]", value, "a number in 0..1")
+            if key.endswith("_se"):
+                _expect(value >= 0, where, f"{name}[{index}]", value, "a standard error, a number >= 0")
+        lengths.add(len(values))
+    if len(lengths) > 1:
+        counts = ", ".join(f"{key} {len(samples[key])}" for key in present)
+        raise ValueError(
+            f"{where}: {field} must hold one value per episode or trial in each of {', '.join(present)} "
+            f"(got {counts}); re-record it with --marl-save-baselines"
+        )
 
 
 def mismatch(

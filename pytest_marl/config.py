@@ -1,4 +1,8 @@
-"""The ``[tool.pytest_marl]`` table of the project's ``pyproject.toml``, read once per session."""
+"""The ``[tool.pytest_marl]`` table of the project's ``pyproject.toml``, read once per session.
+
+Its shape is checked here, before any case runs: an unknown key, or a key that must be a table and is not
+(``thresholds = 5``), is a usage error of one sentence naming the table and the file.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +13,14 @@ from typing import Any
 import pytest
 
 KNOWN_KEYS = {"thresholds", "gate", "robustness", "budgets"}
+
+TABLE_EXAMPLES = {
+    "thresholds": '"sar-v0-sweep" = { success_rate = ">= 0.5" }',
+    "gate": "alpha = 0.01",
+    "robustness": '"sar-v0-*" = { vary = ["grid_size"] }',
+    "budgets": "quick = { trials = 2 }",
+}
+"""Every key of ``[tool.pytest_marl]`` is a table; a line of each, for the error that says so."""
 
 
 def project_budget_table(config: pytest.Config) -> dict[str, Any]:
@@ -31,12 +43,32 @@ def project_settings(config: pytest.Config) -> dict[str, Any]:
                 data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
             except tomllib.TOMLDecodeError as exc:
                 raise pytest.UsageError(f"{path} is not valid TOML: {exc}") from None
-            settings = data.get("tool", {}).get("pytest_marl", {})
-            unknown = sorted(set(settings) - KNOWN_KEYS)
-            if unknown:
-                raise pytest.UsageError(
-                    f"unknown key(s) {', '.join(unknown)} in [tool.pytest_marl] of {path}: "
-                    f"valid keys are {', '.join(sorted(KNOWN_KEYS))}"
-                )
+            tool = data.get("tool", {})
+            settings = tool.get("pytest_marl", {}) if isinstance(tool, dict) else {}
+            _check_shape(settings, path)
             return settings
     return {}
+
+
+def _check_shape(settings: Any, path: Path) -> None:
+    """``[tool.pytest_marl]`` and each of its keys are tables, with known keys only; else one sentence."""
+    if not isinstance(settings, dict):
+        raise pytest.UsageError(f"tool.pytest_marl in {path} must be a table, [tool.pytest_marl], not {settings!r}")
+    unknown = sorted(set(settings) - KNOWN_KEYS)
+    if unknown:
+        raise pytest.UsageError(
+            f"unknown key(s) {', '.join(unknown)} in [tool.pytest_marl] of {path}: "
+            f"valid keys are {', '.join(sorted(KNOWN_KEYS))}"
+        )
+    for key, example in TABLE_EXAMPLES.items():
+        if key in settings and not isinstance(settings[key], dict):
+            raise pytest.UsageError(
+                f"[tool.pytest_marl] {key} in {path} must be a table, for example [tool.pytest_marl.{key}] with "
+                f"{example} under it (got {key} = {settings[key]!r})"
+            )
+    gate = settings.get("gate", {})
+    if "min_effect" in gate and not isinstance(gate["min_effect"], dict):
+        raise pytest.UsageError(
+            f"[tool.pytest_marl.gate] min_effect in {path} must be a table of metric = number, for example "
+            f"min_effect = {{ mean_episode_reward = 1.0 }} (got min_effect = {gate['min_effect']!r})"
+        )

@@ -1,11 +1,23 @@
 """The regression gate: is a case's result significantly worse than its stored baseline?
 
-The test is a one-sided Welch t-test (``scipy.stats.ttest_ind(equal_var=False)``) on the samples a case produces,
-per-episode rewards or lengths, or per-trial means. A case regresses on a metric when the current mean is worse than
-the baseline's in the metric's direction, with p < ``alpha``, **and** by at least ``min_effect`` in the metric's own
-units, so a large sample cannot fail CI over a difference nobody cares about. Better than the baseline is reported,
-never a failure. Each comparison explains itself in one line with both means, their standard errors, the
-difference and the p-value.
+The test is a one-sided Welch t-test on the samples a case produces: per-episode rewards or lengths for a reference
+policy (its episodes are independent draws), and for a learner one sample per **training run**, each HPO trial's
+evaluation means, because the unit of replication of a learning algorithm is the training run, not the evaluation
+episode (episodes of one trained policy say nothing about how another seed would have trained). The trials of one
+study are all evaluated on the same seeded episodes (so that HPO ranks them on equal terms), so their means share
+that episode set's luck, which their spread cannot show: each side's mean also carries the variance of its episode
+set, bounded above by the mean of its trials' squared standard errors (``<key>_se`` samples; ``stats.worse_p_value``).
+Without that term two studies with different seeds disagree far more often than a Welch test over their trials
+expects (10% false alarms at alpha 0.01 for ``sar-v0-ppo-random`` at smoke, the tracker's issue 12). When the
+current run has the baseline's case seed (CI re-running a change), both sides were evaluated on the same episodes,
+so that luck is common to both and cancels in the difference: the term is then left out, and the gate keeps its
+power to see a regression the episode set's noise would hide.
+
+A case regresses on a metric when the current mean is worse than the baseline's in the metric's direction, with
+p < ``alpha``, **and** by at least ``min_effect`` in the metric's own units, so a large sample cannot fail CI over a
+difference nobody cares about. Better than the baseline is reported, never a failure. Each comparison explains
+itself in one line with both means, their standard errors, the difference, the p-value and how many samples
+(episodes, or training runs) each side had.
 
 ``check_case`` is what a case runs: find its baseline (``pytest_marl.baselines``), refuse to compare across a
 scenario version, parameters, budget or sample unit (reported instead), and compare every gated metric.
@@ -18,14 +30,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from . import baselines
 from .metrics import BY_NAME, GATED
-from .stats import mean_and_se
+from .stats import mean_and_se, worse_p_value
 
 DEFAULT_ALPHA = 0.01
 DEFAULT_MIN_EFFECT = {metric.name: metric.min_effect for metric in GATED}
@@ -43,6 +54,9 @@ class Comparison:
     p_value: float
     """One-sided p-value of "current is worse than baseline"."""
     message: str
+    baseline_n: int = 0
+    """Samples on each side: episodes, or training runs (a learner's HPO trials)."""
+    current_n: int = 0
 
     @property
     def fails(self) -> bool:
@@ -56,10 +70,12 @@ def compare(
     *,
     alpha: float = DEFAULT_ALPHA,
     min_effect: float | None = None,
+    baseline_shared: float = 0.0,
+    current_shared: float = 0.0,
+    unit: str = "sample",
 ) -> Comparison:
-    """Compare two samples of one metric; see the module docstring for the rule."""
-    from scipy import stats  # imported when a case is compared, not when the suite starts
-
+    """Compare two samples of one metric; see the module docstring for the rule. ``*_shared``: the variance a
+    side's samples share (a study's evaluation episodes), added to the variance of its mean."""
     if metric not in BY_NAME:
         raise ValueError(f"unknown metric {metric!r}: the gate compares {', '.join(BY_NAME)}")
     if len(baseline) < 2 or len(current) < 2:
@@ -71,16 +87,12 @@ def compare(
     effect = DEFAULT_MIN_EFFECT[metric] if min_effect is None else min_effect
     base_mean, base_se = mean_and_se(baseline)
     cur_mean, cur_se = mean_and_se(current)
+    base_se, cur_se = math.sqrt(base_se**2 + baseline_shared), math.sqrt(cur_se**2 + current_shared)
     worse_by = (base_mean - cur_mean) if higher else (cur_mean - base_mean)
     if base_se == 0 and cur_se == 0:
         p_value = 0.0 if worse_by > 0 else 1.0
     else:
-        alternative = "less" if higher else "greater"  # "current is worse"
-        with warnings.catch_warnings():
-            # One side constant (every episode the same): scipy warns about precision, and the test still holds.
-            warnings.simplefilter("ignore", RuntimeWarning)
-            p_value = float(stats.ttest_ind(current, baseline, equal_var=False, alternative=alternative).pvalue)
-        p_value = 1.0 if math.isnan(p_value) else p_value
+        p_value = worse_p_value(baseline, current, higher, baseline_shared, current_shared)
     if worse_by >= effect and p_value < alpha:
         verdict = "regressed"
     elif -worse_by >= effect and (1 - p_value) < alpha:
@@ -91,12 +103,16 @@ def compare(
     direction = "worse" if worse_by > 0 else "better"
     # The p-value of the direction the data moved in: "worse" for a regression, "better" for an improvement.
     shown_p = p_value if worse_by > 0 else 1 - p_value
+    shared = " (each side's SE includes its shared evaluation episodes)" if baseline_shared or current_shared else ""
     message = (
         f"{metric} {words}: {cur_mean:.4g} ± {cur_se:.2g} now vs {base_mean:.4g} ± {base_se:.2g} in the baseline, "
+        f"over {len(current)} vs {len(baseline)} {unit}s{shared}, "
         f"{direction} by {abs(worse_by):.4g} (one-sided Welch p = {shown_p:.2g} for '{direction}'; "
         f"a regression needs p < {alpha:g} and a difference >= {effect:g})"
     )
-    return Comparison(metric, verdict, base_mean, base_se, cur_mean, cur_se, p_value, message)
+    return Comparison(
+        metric, verdict, base_mean, base_se, cur_mean, cur_se, p_value, message, len(baseline), len(current)
+    )
 
 
 @dataclasses.dataclass
@@ -144,25 +160,57 @@ def gate_settings(settings: Mapping[str, Any]) -> tuple[float, dict[str, float]]
     return float(alpha), effects
 
 
+def shared_variance(samples: Mapping[str, Sequence[float]], key: str) -> float:
+    """The variance a study's trials share through their common evaluation episodes, bounded above by the mean of
+    the trials' squared standard errors (``<key>_se``; Cov(i, j) <= (Var i + Var j) / 2); 0 without them (reference
+    policies, whose episodes are independent, and baselines recorded before the gate counted it)."""
+    errors = [e for e in samples.get(f"{key}_se", ()) if math.isfinite(e)]
+    return math.fsum(e * e for e in errors) / len(errors) if errors else 0.0
+
+
 def compare_samples(
     baseline: Mapping[str, Sequence[float]],
     current: Mapping[str, Sequence[float]],
     *,
     alpha: float = DEFAULT_ALPHA,
     min_effect: Mapping[str, float] | None = None,
+    unit: str = "sample",
+    same_episodes: bool = False,
 ) -> list[Comparison]:
     """Every gated metric that has at least 2 samples on each side, each tested at ``alpha / m`` (Bonferroni over
-    the m metrics compared), so that a case, which fails when any metric regresses, false-alarms at most ``alpha``."""
+    the m metrics compared), so that a case, which fails when any metric regresses, false-alarms at most ``alpha``.
+    ``same_episodes``: both sides were evaluated on the same seeded episodes, so the variance their trials share
+    cancels and is not counted."""
     effects = {**DEFAULT_MIN_EFFECT, **(min_effect or {})}
     metrics = [
         (metric.name, metric.sample_key)
         for metric in GATED
         if len(baseline.get(metric.sample_key, ())) >= 2 and len(current.get(metric.sample_key, ())) >= 2
     ]
-    return [
-        compare(metric, baseline[key], current[key], alpha=alpha / len(metrics), min_effect=effects[metric])
-        for metric, key in metrics
-    ]
+    comparisons = []
+    for metric, key in metrics:
+        shared = (0.0, 0.0) if same_episodes else (shared_variance(baseline, key), shared_variance(current, key))
+        if not same_episodes and (f"{key}_se" not in baseline or f"{key}_se" not in current):
+            # one side recorded before the gate counted it: the same budget evaluates on as many episodes, so its
+            # shared variance is taken to be the other side's
+            shared = (max(shared),) * 2
+        comparisons.append(
+            compare(
+                metric,
+                baseline[key],
+                current[key],
+                alpha=alpha / len(metrics),
+                min_effect=effects[metric],
+                baseline_shared=shared[0],
+                current_shared=shared[1],
+                unit=unit,
+            )
+        )
+    return comparisons
+
+
+def _unit(unit: str) -> str:
+    return "training run" if unit == "trial" else unit
 
 
 def check_case(
@@ -178,10 +226,12 @@ def check_case(
     alpha: float = DEFAULT_ALPHA,
     min_effect: Mapping[str, float] | None = None,
     variations: Sequence[Mapping[str, Any]] = (),
+    seed: int | None = None,
 ) -> BaselineCheck:
     """Compare a case's samples (``rewards``, ``lengths``, ``successes``) with its stored baseline, and each of its
     robustness ``variations`` (``overrides`` plus samples) with the baseline's variation of the same overrides, at
-    ``alpha`` split over the variations compared (Bonferroni again)."""
+    ``alpha`` split over the variations compared (Bonferroni again). ``seed``: the case seed, which the baseline's
+    provenance also records; the same seed means the same evaluation episodes on both sides."""
     path = baselines.baseline_path(root, case_id, budget)
     record = "record one with --marl-save-baselines"
     if not path.exists():
@@ -199,7 +249,10 @@ def check_case(
         return BaselineCheck(
             "mismatch", path, note=note, failures=[note + " (--marl-strict-baselines)"] if strict else []
         )
-    comparisons = compare_samples(baseline.samples, samples, alpha=alpha, min_effect=min_effect)
+    same_episodes = seed is not None and baseline.provenance.get("seed") == seed
+    comparisons = compare_samples(
+        baseline.samples, samples, alpha=alpha, min_effect=min_effect, unit=_unit(unit), same_episodes=same_episodes
+    )
     if not comparisons:
         note = f"not compared: fewer than 2 {unit}s on one side ({path})"
         return BaselineCheck("mismatch", path, note=note, failures=[note] if strict else [])
@@ -211,7 +264,8 @@ def check_case(
             f"(baseline {c.baseline_mean:.4g} ± {c.baseline_se:.2g})"
             for c in comparisons
         )
-        note = f"unchanged vs {path.name} ({unit}s): {values}; smallest p = {min(c.p_value for c in comparisons):.2g}"
+        counts = f"{comparisons[0].current_n} vs {comparisons[0].baseline_n} {_unit(unit)}s"
+        note = f"unchanged vs {path.name} ({counts}): {values}; smallest p = {min(c.p_value for c in comparisons):.2g}"
     else:
         note = f"{status} vs {path.name} ({unit}s): " + "; ".join(c.message for c in comparisons if c.verdict == status)
     failures = [c.message for c in comparisons if c.fails]
@@ -224,7 +278,7 @@ def check_case(
         ]
         regressed = []
         for current, base in matched:
-            for c in compare_samples(base, current, alpha=alpha / len(matched), min_effect=min_effect):
+            for c in compare_samples(base, current, alpha=alpha / len(matched), min_effect=min_effect, unit="episode"):
                 if c.fails:
                     regressed.append(f"variation {baselines.variation_key(current['overrides'])}: {c.message}")
         failures += regressed

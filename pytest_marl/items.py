@@ -5,11 +5,20 @@ A case's result travels to the controller on ``report.user_properties`` (``RESUL
 the summary works under ``pytest -n``. Importing this module stays light (no torch): ``MarlCase.runtest`` imports
 the runner only when a case runs. The items reach the session's state (folders, storage, progress, the gate) through
 the ``session_state`` object they are given; they never import the session module.
+
+A case's failure is short: a missed threshold or a regression is one line per miss (``CaseFailed``); an error that
+one sentence says in full (``CaseError``, a case log that cannot be written) is that sentence; any other error
+shows the algorithm's own frames and the cause, without the suite's, Optuna's, pytest's and pluggy's frames.
+``--tb=long``, ``-vv`` or ``--full-trace`` show the full traceback.
 """
 
 from __future__ import annotations
 
+import errno
+import logging
 import math
+import os
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -33,6 +42,38 @@ class CaseFailed(Exception):
         self.reasons = reasons
 
 
+class CaseError(Exception):
+    """A case could not run, for a reason this one sentence says in full (what was wrong, what is valid)."""
+
+    sentence = True
+    """Shown alone as the case's failure (the traceback only under ``--tb=long`` or ``-vv``)."""
+
+
+_HIDDEN_PACKAGES = ("pytest_marl", "optuna", "_pytest", "pluggy")
+"""Packages whose frames a case's failure leaves out: the suite's machinery, not the algorithm's code."""
+
+
+def _hidden_dirs() -> tuple[str, ...]:
+    import importlib.util
+
+    dirs = []
+    for name in _HIDDEN_PACKAGES:
+        spec = importlib.util.find_spec(name)
+        if spec is not None and spec.submodule_search_locations:
+            dirs += [os.path.join(os.path.realpath(d), "") for d in spec.submodule_search_locations]
+    return tuple(dirs)
+
+
+class _NoOptunaTraceback(logging.Filter):
+    """Optuna logs a failed trial's whole traceback; the case's failure shows the error already, so the log keeps
+    the one-line warning only (the traceback stays under ``--tb=long`` / ``-vv``)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        record.exc_info = None
+        record.exc_text = None
+        return True
+
+
 class MarlCase(pytest.Item):
     """One evaluation case; its outcome is its thresholds and its baseline, its summary row travels on the report."""
 
@@ -44,12 +85,24 @@ class MarlCase(pytest.Item):
         self.extra_keyword_matches.update({case.scenario.id, case.algorithm.name, *([case.hpo] if case.hpo else [])})
 
     def runtest(self) -> None:
+        case, state = self.case, self.session_state
+        _check_scenario_params(case, state)
+        log_path = state.log_dir() / f"{case.id}.mcap"
+        optuna_log = logging.getLogger("optuna.study._optimize")
+        quiet = _NoOptunaTraceback()
+        if not _full_traceback(state.config):
+            optuna_log.addFilter(quiet)
+        try:
+            self._run(log_path)
+        finally:
+            optuna_log.removeFilter(quiet)
+
+    def _run(self, log_path: Path) -> None:
         from .baselines import provenance
         from .logs import CaseLogWriter
         from .runner import run_case  # torch, optuna and the algorithm are imported only now
 
         case, state = self.case, self.session_state
-        log_path = state.log_dir() / f"{case.id}.mcap"
         metadata = {
             topics.CASE_METADATA: case_metadata(case),
             topics.PROVENANCE_METADATA: provenance(case.seed, state.config.rootpath),
@@ -72,6 +125,15 @@ class MarlCase(pytest.Item):
                     # its own; give pytest back the interruption, so the session stops and the log says so.
                     log.write(topics.SUMMARY, {"case": case.id, "verdict": "interrupted"})
                     raise KeyboardInterrupt from exc
+                if getattr(exc, "sentence", False) and isinstance(exc, OSError):
+                    raise  # the log itself cannot be written: nothing more can go into it
+                full = _no_space(exc)
+                if full is not None:
+                    raise CaseError(
+                        f"no space left on device while writing {full.filename or 'a file of the run'}: that file "
+                        f"is incomplete, everything written before is intact (this case's log {log.partial} keeps "
+                        f"what it recorded); free some space and re-run the case"
+                    ) from exc
                 log.write(
                     topics.SUMMARY, {"case": case.id, "verdict": "error", "error": f"{type(exc).__name__}: {exc}"}
                 )
@@ -96,18 +158,81 @@ class MarlCase(pytest.Item):
             from . import baselines
             from .logs import read_log
 
-            baselines.save(baselines.from_log(read_log(log_path)), state.baselines_dir())
+            target = baselines.baseline_path(state.baselines_dir(), case.id, case.budget.name)
+            try:
+                baselines.save(baselines.from_log(read_log(log_path)), state.baselines_dir())
+            except OSError as exc:
+                raise CaseError(
+                    f"cannot write the baseline {target} ({exc.strerror or exc}): any baseline already there is "
+                    f"unchanged and the case's log {log_path} is complete; free some space, then write the baseline "
+                    f"from the log with `python -m pytest_marl baselines {log_path} --to {state.baselines_dir()}`"
+                ) from exc
         self.user_properties.append((RESULT_KEY, row))
         if failures:
             raise CaseFailed(failures)
 
-    def repr_failure(self, excinfo: pytest.ExceptionInfo[BaseException], style: Any = None) -> str:
+    def repr_failure(self, excinfo: pytest.ExceptionInfo[BaseException], style: Any = None) -> Any:
         if isinstance(excinfo.value, CaseFailed):
             return "\n".join(f"{self.case.id}: {reason}" for reason in excinfo.value.reasons)
+        full = _full_traceback(self.config)
+        if getattr(excinfo.value, "sentence", False) and not full:
+            return f"{self.case.id}: {excinfo.value}"
+        if style is None:
+            # As pytest's own test functions do: --tb=line, short, native... as asked; by default the algorithm's
+            # frames with one line of source each (--tb=long: every frame in full).
+            tbstyle = self.config.getoption("tbstyle", "auto")
+            style = "short" if tbstyle == "auto" and not full else tbstyle
         return super().repr_failure(excinfo, style=style)
+
+    def _traceback_filter(self, excinfo: pytest.ExceptionInfo[BaseException]) -> Any:
+        """The frames of the algorithm (and of the scenario, torch...): those of the suite, Optuna, pytest and
+        pluggy left out; the frame that raised is always kept. Everything under ``--tb=long`` or ``-vv``."""
+        traceback = excinfo.traceback
+        if _full_traceback(self.config):
+            return traceback
+        hidden = _hidden_dirs()
+        kept = traceback.filter(
+            lambda entry: not os.path.realpath(str(entry.path)).startswith(hidden) and not entry.ishidden(excinfo)
+        )
+        if not kept or kept[-1] != traceback[-1]:
+            kept = type(traceback)([*kept, traceback[-1]])
+        return kept
 
     def reportinfo(self) -> tuple[Any, int, str]:
         return self.path, 0, f"marl case {self.case.id}"
+
+
+def _full_traceback(config: pytest.Config) -> bool:
+    """``--tb=long``, ``-vv`` (or more): the user asked for every frame."""
+    return config.getoption("tbstyle", "auto") == "long" or config.get_verbosity() >= 2
+
+
+def _no_space(error: BaseException | None) -> OSError | None:
+    """The "no space left on device" error somewhere in the chain that led to ``error``, if there is one."""
+    seen = set()
+    while error is not None and id(error) not in seen:
+        if isinstance(error, OSError) and error.errno in (errno.ENOSPC, errno.EDQUOT):
+            return error
+        seen.add(id(error))
+        error = error.__cause__ or error.__context__
+    return None
+
+
+def _check_scenario_params(case: Case, state: Any) -> None:
+    """A scenario registered with parameters it rejects fails its cases with the scenario's own sentence (checked
+    once per scenario and session)."""
+    checked = state.scenario_checks
+    spec = case.scenario
+    if spec.id not in checked:
+        from .strategies import valid_variation
+
+        checked[spec.id] = valid_variation(spec, dict(spec.params))
+    reason = checked[spec.id]
+    if reason is not None:
+        raise CaseError(
+            f"scenario {spec.id} is registered with parameters it rejects ({dict(spec.params)}): {reason}; "
+            "fix the parameters of its ScenarioSpec"
+        )
 
 
 def _without_samples(robustness: Any) -> Any:

@@ -8,12 +8,17 @@ progress on disk (the suite calls it after each HPO trial and each evaluation). 
 (MCAP needs its footer); ``salvage`` recovers every record before the chunk that was being written, through mcap's
 ``StreamReader``, into a complete file.
 
+A write that fails (a full disk) raises ``LogWriteError``: one sentence naming the ``.part`` file, which keeps
+every chunk written before (``salvage`` recovers them), so nothing already recorded is lost.
+
 Messages are JSON (schema encoding ``jsonschema``), which Foxglove shows in its raw-message and plot panels.
 Nothing here unpickles: reading a log only parses JSON.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
 import os
 import time
@@ -32,6 +37,26 @@ from . import __version__
 from .topics import CASE_METADATA, STATUS_METADATA, WEIGHTS_ATTACHMENT, schema_of
 
 PART_SUFFIX = ".part"
+
+
+class LogWriteError(OSError):
+    """A case log could not be written (a full disk, say): one sentence naming the file; what was written before
+    stays in the ``.part`` file."""
+
+    sentence = True
+    """Shown alone as a case's failure (``pytest_marl.items``)."""
+
+    def __init__(self, partial: Path, error: OSError) -> None:
+        reason = "no space left on device" if error.errno in (errno.ENOSPC, errno.EDQUOT) else error.strerror or error
+        super().__init__(
+            error.errno,
+            f"cannot write the case log {partial} ({reason}): everything written to it before is intact, recover it "
+            f"with `python -m pytest_marl salvage {partial}`; the run's other files are not affected",
+        )
+        self.filename = str(partial)
+
+    def __str__(self) -> str:
+        return str(self.strerror)
 
 
 class _DirectFile:
@@ -59,7 +84,9 @@ class _DirectFile:
         return self._fd
 
     def close(self) -> None:
-        os.close(self._fd)
+        if self._fd >= 0:  # once: the descriptor's number may be reused by another file afterwards
+            fd, self._fd = self._fd, -1
+            os.close(fd)
 
 
 def _text(value: Any) -> str:
@@ -74,14 +101,26 @@ class CaseLogWriter:
         if self.path.suffix != ".mcap":
             raise ValueError(f"a case log must be named *.mcap (got {self.path.name!r})")
         self.partial = self.path.with_name(self.path.name + PART_SUFFIX)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = _DirectFile(self.partial)
-        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library=f"pytest-marl {__version__}")
         self._channels: dict[str, int] = {}
         self._closed = False
+        with self._writing():
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = _DirectFile(self.partial)
+        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        with self._writing():
+            self._writer.start(profile="", library=f"pytest-marl {__version__}")
         for name, values in (metadata or {}).items():
             self.metadata(name, values)
+
+    @contextlib.contextmanager
+    def _writing(self) -> Iterator[None]:
+        """An OSError while writing (ENOSPC: the disk is full) becomes one sentence naming the file."""
+        try:
+            yield
+        except LogWriteError:
+            raise
+        except OSError as exc:
+            raise LogWriteError(self.partial, exc) from exc
 
     def _channel(self, topic: str, schema: Mapping[str, Any] | None = None) -> int:
         if topic not in self._channels:
@@ -105,30 +144,38 @@ class CaseLogWriter:
         when the topic is first written; by default a topic gets its schema from ``pytest_marl.topics``."""
         stamp = time.time_ns() if time_ns is None else time_ns
         data = json.dumps(message, sort_keys=True, default=str).encode()
-        self._writer.add_message(self._channel(topic, schema), log_time=stamp, data=data, publish_time=stamp)
+        with self._writing():
+            self._writer.add_message(self._channel(topic, schema), log_time=stamp, data=data, publish_time=stamp)
 
     def metadata(self, name: str, values: Mapping[str, Any]) -> None:
         """A metadata record; values that are not strings are stored as JSON text."""
-        self._writer.add_metadata(name, {str(k): _text(v) for k, v in values.items()})
+        with self._writing():
+            self._writer.add_metadata(name, {str(k): _text(v) for k, v in values.items()})
 
     def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
         stamp = time.time_ns()
-        self._writer.add_attachment(create_time=stamp, log_time=stamp, name=name, media_type=media_type, data=data)
+        with self._writing():
+            self._writer.add_attachment(create_time=stamp, log_time=stamp, name=name, media_type=media_type, data=data)
 
     def flush(self) -> None:
         """Write the chunk in progress to disk now: a process killed later cannot lose what was written so far
         (``salvage`` gets it back). Called after each HPO trial and evaluation, not per message."""
-        self._writer.flush()
+        with self._writing():
+            self._writer.flush()
 
     def close(self, status: str = "complete") -> Path:
         if self._closed:
             return self.path
         self._closed = True
-        self.metadata(STATUS_METADATA, {"status": status})
-        self._writer.finish()
-        os.fsync(self._file.fileno())
-        self._file.close()
-        os.replace(self.partial, self.path)
+        try:
+            self.metadata(STATUS_METADATA, {"status": status})
+            with self._writing():
+                self._writer.finish()
+                os.fsync(self._file.fileno())
+        finally:
+            self._file.close()  # on an error too: the .part file keeps what was written, for ``salvage``
+        with self._writing():
+            os.replace(self.partial, self.path)
         return self.path
 
     def __enter__(self) -> CaseLogWriter:
@@ -193,15 +240,15 @@ def read_log(path: str | os.PathLike[str]) -> CaseLog:
     path = Path(path)
     log = CaseLog(path)
     with open(path, "rb") as handle:
-        reader = make_reader(handle)
         try:
+            reader = make_reader(handle)
             for _, channel, message in reader.iter_messages(log_time_order=True):
                 log.messages.setdefault(channel.topic, []).append(json.loads(message.data))
             log.metadata = {record.name: dict(record.metadata) for record in reader.iter_metadata()}
             log.attachments = {record.name: record.data for record in reader.iter_attachments()}
-        except (McapError, EOFError, ValueError) as exc:
+        except (McapError, EOFError, ValueError, KeyError) as exc:
             raise ValueError(
-                f"{path} is not a complete MCAP log ({exc}); recover what it holds with "
+                f"{path} is not a complete MCAP log ({type(exc).__name__}: {exc}); recover what it holds with "
                 f"`python -m pytest_marl salvage {path}`"
             ) from None
     return log
@@ -253,6 +300,12 @@ def salvage(path: str | os.PathLike[str], output: str | os.PathLike[str] | None 
         raise ValueError(f"salvage writes a new file: give an output path other than {path}")
     # Read everything first: the new file's own ".part" may be the very file being salvaged.
     records = list(_records(path))
+    if not any(isinstance(record, (Message, Metadata, Attachment)) for record in records):
+        what = "is empty" if path.stat().st_size == 0 else "holds no MCAP record that can be read"
+        raise ValueError(
+            f"{path} {what}: nothing to recover, and no log was written; salvage takes the .mcap.part file that an "
+            "interrupted case left in its run's logs/ folder"
+        )
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     writer = CaseLogWriter(target)

@@ -22,3 +22,11 @@ SAVE_BASELINES_OPTION = "--marl-save-baselines"
 STRICT_BASELINES_OPTION = "--marl-strict-baselines"
 VARIATIONS_OPTION = "--marl-variations"
 VARIATION_OPTION = "--marl-variation"
+
+MAX_EVAL_EPISODES = 100_000
+"""The most evaluation episodes a case (or a robustness variation) may ask for: an evaluation steps all of its
+episodes side by side, so its memory grows with the count (a ``random`` case on sar-v0 at 100,000 episodes peaked
+at 0.5 GB; 100,000,000 would need over 100 GB)."""
+PATH_OPTIONS = (OUTPUT_OPTION, LOG_DIR_OPTION, BASELINES_OPTION)
+"""Options whose value is a folder: written ``--opt DIR``, pytest takes DIR for a test path when it picks its
+rootdir (before plugins' options are known), so the session insists on ``--opt=DIR`` when that changed anything."""

@@ -4,6 +4,9 @@ Reads every ``RUN_DIR/logs/*.mcap`` through ``pytest_marl.logs.read_log`` and wr
 table of mean episode length and mean reward ± standard error (learners: over their HPO trials, as the paper's
 Table 3 reports the distribution over all models trained during HPO; reference policies: over their evaluation
 episodes) as ``table3.md``, and box plots of the per-trial values like Figures 7 (length) and 8 (reward) as PNGs.
+Beside the paper's view, each learner's trials are treated as what they are, training runs, the way rliable
+(Agarwal et al. 2021) reports RL results: the interquartile mean with a 95% bootstrap confidence interval, and the
+probability that a run of one algorithm beats a run of another (a matrix in ``table3.md`` and a heat map PNG).
 Nothing here needs pytest or torch; matplotlib (a dependency) is imported only to draw the figures. An HPO method's
 row name comes from its label in the log's metadata (``BASHA PPO``), so a third-party method needs no entry here.
 """
@@ -23,13 +26,14 @@ from typing import Any
 from . import topics
 from .files import write_bytes_atomically
 from .logs import PART_SUFFIX, log_files, read_log
-from .stats import mean_and_se
+from .stats import bootstrap_ci, interquartile_mean, mean_and_se, probability_of_improvement
 from .tables import column_widths, text_line
 
 LENGTH_COLUMN = "Mean Episode Length ± Standard Error"
 REWARD_COLUMN = "Mean Reward ± Standard Error"
 COLUMNS = ("Algorithm", LENGTH_COLUMN, REWARD_COLUMN, "n")
 FIGURE_FILES = {"length": "figure7_episode_length", "reward": "figure8_reward"}
+IMPROVEMENT_FIGURE = "probability_of_improvement"
 TERMINAL_MARK = "*"
 
 
@@ -360,8 +364,84 @@ def render_markdown(report: Report) -> str:
             figure = report.figures.get((index, metric))
             if figure is not None:
                 out += [f"![{label}]({figure.name})", ""]
+        out += _training_runs_markdown(table, report.figures.get((index, "improvement")))
     out += [f"_{note}_\n" for note in report.notes]
     return "\n".join(out).rstrip("\n") + "\n"
+
+
+def _iqm_cell(values: Sequence[float]) -> str:
+    if not values:
+        return "–"
+    low, high = bootstrap_ci(values)
+    return f"{interquartile_mean(values):.2f} [{low:.2f}, {high:.2f}]"
+
+
+def improvement_matrix(rows: Sequence[Row], metric: str = "length") -> list[list[float]]:
+    """``[i][j]``: the probability that a training run (trial) of row i beats one of row j on ``metric`` (shorter
+    episodes, or more reward), ties counted half (rliable's probability of improvement)."""
+    values = [row.lengths if metric == "length" else row.rewards for row in rows]
+    return [[probability_of_improvement(a, b, higher_is_better=metric != "length") for b in values] for a in values]
+
+
+def _training_runs_markdown(table: Table, figure: Path | None) -> list[str]:
+    learners = [row for row in table.learners if row.lengths]
+    if not learners:
+        return []
+    out = [
+        "### Training runs: interquartile mean and probability of improvement",
+        "",
+        "Each HPO trial is one training run. IQM: the mean of the middle 50% of the runs' values (rliable's robust "
+        "statistic), with a 95% percentile-bootstrap confidence interval over runs (scipy, 2,000 resamples, seed 0).",
+        "",
+        "| Algorithm | IQM Episode Length [95% CI] | IQM Reward [95% CI] | n |",
+        "|:---|---:|---:|---:|",
+    ]
+    out += [
+        f"| {_md_escape(row.name)} | {_iqm_cell(row.lengths)} | {_iqm_cell(row.rewards)} | {row.count} |"
+        for row in learners
+    ]
+    names = [_md_escape(row.name) for row in learners]
+    matrix = improvement_matrix(learners)
+    out += [
+        "",
+        "Probability of improvement on episode length: the chance that a run of the row's algorithm ends its "
+        "episodes sooner on average than a run of the column's (ties count half; 0.50: neither is better).",
+        "",
+        "| P(row beats column) | " + " | ".join(names) + " |",
+        "|:---|" + "---:|" * len(names),
+    ]
+    out += [
+        f"| {name} | " + " | ".join("–" if i == j else f"{p:.2f}" for j, p in enumerate(line)) + " |"
+        for i, (name, line) in enumerate(zip(names, matrix, strict=True))
+    ]
+    if figure is not None:
+        out += ["", f"![Probability of improvement on episode length]({figure.name})"]
+    return [*out, ""]
+
+
+def build_improvement_figure(table: Table) -> Any:
+    """A heat map of ``improvement_matrix`` on episode length for the table's learners (matplotlib ``Figure``)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    learners = [row for row in table.learners if row.lengths]
+    matrix = improvement_matrix(learners)
+    size = max(5.0, 0.55 * len(learners) + 3.0)
+    figure = Figure(figsize=(size + 1.2, size), layout="constrained")
+    FigureCanvasAgg(figure)
+    axes = figure.add_subplot()
+    image = axes.imshow(matrix, vmin=0, vmax=1, cmap="RdBu")
+    names = [row.name for row in learners]
+    axes.set_xticks(range(len(names)), names, rotation=45, ha="right", fontsize=8)
+    axes.set_yticks(range(len(names)), names, fontsize=8)
+    for i, line in enumerate(matrix):
+        for j, p in enumerate(line):
+            if i != j:
+                axes.text(j, i, f"{p:.2f}", ha="center", va="center", fontsize=7)
+    figure.colorbar(image, ax=axes, label="P(a run of the row beats a run of the column)")
+    figure.suptitle("Probability of improvement on mean episode length (training runs)", fontsize=11)
+    axes.set_title(table.title, fontsize=9)
+    return figure
 
 
 def write_text_atomically(path: Path, text: str) -> Path:
@@ -469,6 +549,11 @@ def build_report(
             path = target / _figure_name(metric, table, index, len(tables))
             save_figure_atomically(build_figure(table, metric), path)
             report.figures[(index, metric)] = path
+            report.files.append(path)
+        if len([row for row in table.learners if row.lengths]) >= 2:
+            name = _figure_name("length", table, index, len(tables)).replace(FIGURE_FILES["length"], IMPROVEMENT_FIGURE)
+            path = save_figure_atomically(build_improvement_figure(table), target / name)
+            report.figures[(index, "improvement")] = path
             report.files.append(path)
     report.files.insert(0, write_text_atomically(target / "table3.md", render_markdown(report)))
     return report

@@ -88,14 +88,15 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         type=int,
         default=None,
         metavar="E",
-        help="evaluation episodes per case (default: the budget profile's, 200 as in the paper).",
+        help="evaluation episodes per case, 1 to 100,000 (default: the budget profile's, 200 as in the paper).",
     )
     group.addoption(SEED_OPTION, type=int, default=0, metavar="SEED", help="base seed of every case (default 0).")
     group.addoption(
         OUTPUT_OPTION,
         default=None,
         metavar="DIR",
-        help="folder for run outputs (Optuna journal, logs), one subfolder per run. Default: marl-runs/ at rootdir.",
+        help="folder for run outputs (Optuna journal, logs), one subfolder per run; write --marl-output=DIR (with "
+        "'=': pytest takes a separate DIR for a test path when it picks its rootdir). Default: marl-runs/ at rootdir.",
     )
     group.addoption(
         STORAGE_OPTION,
@@ -114,7 +115,8 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         LOG_DIR_OPTION,
         default=None,
         metavar="DIR",
-        help="folder for the case logs, one MCAP file per case. Default: logs/ in the run's folder.",
+        help="folder for the case logs, one MCAP file per case; write --marl-log-dir=DIR. Default: logs/ in the run's "
+        "folder.",
     )
     group.addoption(
         REPLAY_OPTION,
@@ -127,7 +129,8 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         BASELINES_OPTION,
         default=None,
         metavar="DIR",
-        help="folder of stored baselines, one JSON file per case and budget. Default: baselines/ at rootdir.",
+        help="folder of stored baselines, one JSON file per case and budget; write --marl-baselines=DIR. Default: "
+        "baselines/ at rootdir.",
     )
     group.addoption(
         SAVE_BASELINES_OPTION,
@@ -161,7 +164,8 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         type=int,
         default=1,
         metavar="N",
-        help="torch threads per pytest process (default 1, so xdist workers do not compete for cores).",
+        help="torch threads per pytest process, a positive integer (default 1, so xdist workers do not compete for "
+        "cores).",
     )
 
 

@@ -27,6 +27,7 @@ from typing import Any
 
 from . import topics
 from .metrics import BY_NAME, GATED
+from .options import MAX_EVAL_EPISODES
 from .thresholds import Threshold, parse_threshold
 
 ROBUSTNESS_KEYS = {"vary", "variations", "episodes", "thresholds"}
@@ -76,6 +77,8 @@ def resolve_plan(
     for name, value in (("variations", variations), ("episodes", episodes)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{source}: {name} must be an integer >= 1 (got {value!r})")
+    if episodes > MAX_EVAL_EPISODES:
+        raise ValueError(f"{source}: episodes must be at most {MAX_EVAL_EPISODES:,} per variation (got {episodes:,})")
     limits = table.get("thresholds", {})
     if not isinstance(limits, Mapping):
         raise ValueError(f"{source}: thresholds must be a table of metric = '<op> <value>'")

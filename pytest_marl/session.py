@@ -3,13 +3,21 @@ regression gate, progress lines, and the end-of-session summary (the Table-3-sty
 
 Registered as a plugin object by ``options.pytest_configure`` only under ``--marl-suite`` / ``--marl-list`` (no
 globals; xdist-safe). Importing this module must stay light (no torch): the heavy work is imported when a case runs.
+
+Bad input is refused before any case runs, as one ``pytest.UsageError`` sentence naming the option and what is
+valid: option values (threads, episodes, variations), a folder that cannot be written, ``--marl-output DIR``
+written with a space where pytest took DIR for a test path, a ``--marl-variation`` the scenario cannot build. A
+threshold key that matches no case is a warning. A case whose xdist worker was killed still gets its row
+("crashed", with the command that recovers its log).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import tempfile
 import time
 import uuid
+import warnings
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -60,6 +68,25 @@ def _variation_json(text: str) -> dict[str, Any]:
     return value
 
 
+def _check_explicit_variations(explicit: list[dict[str, Any]], scenarios: list[ScenarioSpec]) -> None:
+    """A variation the user asked for by hand must be one every selected scenario can build: else a usage error
+    with the scenario's own reason (a drawn variation that cannot be built is filtered instead)."""
+    if not explicit:
+        return
+    import json
+
+    from .strategies import valid_variation
+
+    for overrides in explicit:
+        for scenario in scenarios:
+            reason = valid_variation(scenario, {**scenario.params, **overrides})
+            if reason is not None:
+                raise pytest.UsageError(
+                    f"{options.VARIATION_OPTION} '{json.dumps(overrides, sort_keys=True)}': scenario {scenario.id} "
+                    f"cannot be built with it ({reason}); give only parameters it accepts, with valid values"
+                )
+
+
 def _robustness_plan(
     case_id: str, budget: str, settings: Any, count: int | None, explicit: list, scenario: ScenarioSpec
 ) -> Any:
@@ -83,6 +110,75 @@ def _robustness_plan(
     return plan
 
 
+def _unwritable(folder: Path) -> str | None:
+    """Why ``folder`` cannot be created or written to, or None when a file can be written in it."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return f"cannot be created ({exc.strerror or exc})"
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        return f"cannot be written ({exc.strerror or exc})"
+    return None
+
+
+def _value_taken_as_path(config: pytest.Config) -> tuple[str, str] | None:
+    """``(option, DIR)`` when ``--opt DIR`` (a space, not ``=``) made pytest pick another rootdir or config file.
+
+    pytest picks its rootdir from the command line's paths before it knows the plugins' options, so an existing DIR
+    after ``--marl-output`` counts as a test path there; the project's pyproject.toml and baselines/ may then be
+    missed. Decided by picking the rootdir again without DIR (pytest's own ``determine_setup``)."""
+    args = [str(arg) for arg in config.invocation_params.args]
+    for index, arg in enumerate(args[:-1]):
+        value = args[index + 1]
+        if arg not in options.PATH_OPTIONS or value.startswith("-"):
+            continue
+        if not (config.invocation_params.dir / value).exists():
+            continue  # pytest ignores a path that does not exist when it picks the rootdir
+        try:
+            from _pytest.config.findpaths import determine_setup
+
+            given = config.args if config.args_source == pytest.Config.ArgsSource.ARGS else []
+            rootpath, inipath, *_ = determine_setup(
+                inifile=config.option.inifilename,
+                override_ini=config.option.override_ini,
+                args=[str(a) for a in given],
+                rootdir_cmd_arg=config.option.rootdir or None,
+                invocation_dir=config.invocation_params.dir,
+            )
+            changed = (rootpath, inipath) != (config.rootpath, config.inipath)
+        except Exception:  # another pytest's signature: DIR outside the rootdir is what can mislead
+            changed = not (config.invocation_params.dir / value).resolve().is_relative_to(config.rootpath)
+        if changed:
+            return arg, value
+    return None
+
+
+def _unmatched_keys(settings: dict[str, Any], registry: Registry, budgets: Iterable[str]) -> list[str]:
+    """The keys of a ``[tool.pytest_marl.thresholds]``-style table that match no case of any registered scenario,
+    algorithm and HPO method at any budget (so a key is not reported merely because this run selects fewer)."""
+    import fnmatch
+
+    ids = [
+        case_id(scenario, name, hpo)
+        for scenario in registry.scenarios
+        for name, algorithm in registry.algorithms.items()
+        for hpo in (registry.hpo_methods if algorithm.learns else [None])
+    ]
+    budgets = list(budgets)
+    unmatched = []
+    for pattern in settings:
+        if "@" in pattern:
+            found = any(fnmatch.fnmatchcase(f"{cid}@{budget}", pattern) for cid in ids for budget in budgets)
+        else:
+            found = any(fnmatch.fnmatchcase(cid, pattern) for cid in ids)
+        if not found:
+            unmatched.append(pattern)
+    return unmatched
+
+
 class MarlSession:
     """Per-session state of the suite, registered as a plugin object (no globals, xdist-safe)."""
 
@@ -90,6 +186,10 @@ class MarlSession:
         self.config = config
         self.rows: dict[str, dict[str, Any]] = {}
         self.outcomes: dict[str, str] = {}
+        self.crashed: dict[str, str] = {}
+        """Node id -> the ``.mcap.part`` log of a case whose xdist worker died while running it."""
+        self.scenario_checks: dict[str, str | None] = {}
+        """Scenario id -> why it rejects its registered parameters (None: it accepts them), checked once."""
         workerinput = getattr(config, "workerinput", None)  # set by pytest-xdist in its workers
         # One run id for the controller and all workers: it names the run folder and the studies.
         # The random part keeps two runs started in the same second by one process (pytester) apart.
@@ -108,6 +208,27 @@ class MarlSession:
             raise pytest.UsageError(
                 f"{options.REPLAY_OPTION} must be >= 0 (got {config.getoption(options.REPLAY_OPTION)})"
             )
+        threads = config.getoption(options.THREADS_OPTION)
+        if threads < 1:
+            raise pytest.UsageError(
+                f"{options.THREADS_OPTION} must be a positive integer, the torch threads of each pytest process "
+                f"(got {threads}); the default is 1"
+            )
+        episodes = config.getoption(options.EPISODES_OPTION)
+        if episodes is not None and not 1 <= episodes <= options.MAX_EVAL_EPISODES:
+            raise pytest.UsageError(
+                f"{options.EPISODES_OPTION} must be between 1 and {options.MAX_EVAL_EPISODES:,} evaluation episodes "
+                f"per case (got {episodes:,})"
+            )
+        if config.getoption(options.SUITE_OPTION):
+            misread = _value_taken_as_path(config)
+            if misread is not None:
+                option, value = misread
+                raise pytest.UsageError(
+                    f"{option} {value}: pytest took the existing folder {value} for a test path when it picked its "
+                    f"rootdir, so the project's [tool.pytest_marl] settings and baselines/ may be missed; write "
+                    f"{option}={value} (with '=')"
+                )
         from .gate import gate_settings  # light: scipy and torch are imported only when a case is compared
 
         try:
@@ -127,6 +248,27 @@ class MarlSession:
                     f"{options.STORAGE_OPTION} {storage_url!r} is not a usable Optuna RDB storage URL ({exc}); "
                     "give an SQLAlchemy URL such as postgresql://user:password@host/database or sqlite:///file.db"
                 ) from None
+        if config.getoption(options.SUITE_OPTION) and not self.is_worker and not config.option.collectonly:
+            self._check_folders()
+
+    def _check_folders(self) -> None:
+        """Every folder this run will write can be created and written, or one sentence naming it (before any case
+        runs, so no case fails halfway for it)."""
+        config = self.config
+        folders = [(options.OUTPUT_OPTION, self._folder(options.OUTPUT_OPTION, config.rootpath / "marl-runs"))]
+        if config.getoption(options.LOG_DIR_OPTION):
+            folders.append((options.LOG_DIR_OPTION, self.log_dir()))
+        if config.getoption(options.SAVE_BASELINES_OPTION):
+            folders.append((options.BASELINES_OPTION, self.baselines_dir()))
+        for option, folder in folders:
+            problem = _unwritable(folder)
+            if problem is None:
+                continue
+            given = config.getoption(option)
+            what = f"{option} {given}" if given else f"the default of {option}"
+            raise pytest.UsageError(
+                f"{what}: the folder {folder} {problem}; give a folder this user can create and write, as {option}=DIR"
+            )
 
     def run_dir(self) -> Path:
         """This run's folder: ``<--marl-output or marl-runs/>/<run id>``."""
@@ -182,6 +324,7 @@ class MarlSession:
             strict=self.config.getoption(options.STRICT_BASELINES_OPTION),
             alpha=alpha,
             min_effect=effects,
+            seed=case.seed,
         )
         if check.status == "regressed" and not case.algorithm.deterministic and not case.budget.gate_learners:
             # A learner that is not repeatable under a seed (asynchronous actors) re-runs as if re-seeded; at a
@@ -244,13 +387,20 @@ class MarlSession:
                 f"{options.BUDGET_OPTION}: unknown profile {budget_name!r}; known: {', '.join(budgets)}"
             )
         budget = budgets[budget_name]
-        episodes = config.getoption(options.EPISODES_OPTION) or budget.eval_episodes
-        if episodes < 1:
-            raise pytest.UsageError(f"{options.EPISODES_OPTION} must be >= 1 (got {episodes})")
+        episodes = config.getoption(options.EPISODES_OPTION)
+        if episodes is None:
+            episodes = budget.eval_episodes
+            if not 1 <= episodes <= options.MAX_EVAL_EPISODES:
+                raise pytest.UsageError(
+                    f"budget {budget.name!r} asks for {episodes:,} evaluation episodes per case: it must be between "
+                    f"1 and {options.MAX_EVAL_EPISODES:,} (or give {options.EPISODES_OPTION}=E)"
+                )
         settings = project_settings(config)
         overrides = settings.get("thresholds", {})
         robustness_settings = settings.get("robustness", {})
+        self._warn_unmatched(settings, registry, budgets)
         explicit = [_variation_json(text) for text in config.getoption(options.VARIATION_OPTION)]
+        _check_explicit_variations(explicit, [registry.scenarios[s] for s in scenarios])
         count = config.getoption(options.VARIATIONS_OPTION)
         if count is not None and count < 0:
             raise pytest.UsageError(f"{options.VARIATIONS_OPTION} must be >= 0 (got {count})")
@@ -275,6 +425,23 @@ class MarlSession:
                     if reason:
                         skips[cid] = reason
         return cases, skips
+
+    def _warn_unmatched(self, settings: dict[str, Any], registry: Registry, budgets: Iterable[str]) -> None:
+        """One warning per table key that matches no case (a typo would otherwise be silently ignored); under xdist
+        from the first worker only, so the session shows it once."""
+        workerinput = getattr(self.config, "workerinput", None)
+        if workerinput is not None and workerinput.get("workerid", "gw0") != "gw0":
+            return
+        for table in ("thresholds", "robustness"):
+            for key in _unmatched_keys(settings.get(table, {}), registry, budgets):
+                warnings.warn(
+                    pytest.PytestConfigWarning(
+                        f"[tool.pytest_marl.{table}] key {key!r} matches no case: keys are case ids or fnmatch "
+                        "patterns over them, such as 'sar-v0-sweep' or 'sar-v0-*' ('<pattern>@<budget>' for one "
+                        "budget); see the case ids with --marl-suite --collect-only -q"
+                    ),
+                    stacklevel=1,
+                )
 
     @pytest.hookimpl(tryfirst=True)  # before -k / -m deselection, so they apply to our items
     def pytest_collection_modifyitems(self, session: pytest.Session, config: pytest.Config, items: list) -> None:
@@ -302,10 +469,20 @@ class MarlSession:
         for key, value in report.user_properties:
             if key == RESULT_KEY:
                 self.rows[report.nodeid] = value
+        if report.nodeid in self.crashed:
+            return  # xdist's report of a killed worker: the row says "crashed"
         if report.nodeid.startswith(f"{SUITE_NODE}::case[") and (
             report.when == "call" or (report.when == "setup" and report.outcome != "passed")
         ):
             self.outcomes[report.nodeid] = report.outcome
+
+    @pytest.hookimpl(optionalhook=True)  # a pytest-xdist hook: called on the controller when a worker dies
+    def pytest_handlecrashitem(self, crashitem: str, report: Any, sched: Any) -> None:
+        if not crashitem.startswith(f"{SUITE_NODE}::case["):
+            return
+        case = crashitem.split("case[", 1)[1].rstrip("]")
+        self.crashed[crashitem] = str(self.log_dir() / f"{case}.mcap.part")
+        self.outcomes[crashitem] = "crashed"
 
     def pytest_terminal_summary(self, terminalreporter: Any) -> None:
         if not self.rows and not self.outcomes:
@@ -313,6 +490,12 @@ class MarlSession:
         terminalreporter.write_sep("=", "pytest-marl results")
         for line in format_results_table(self.rows, self.outcomes):
             terminalreporter.write_line(line)
+        for nodeid, part in sorted(self.crashed.items()):
+            case = nodeid.split("case[", 1)[1].rstrip("]")
+            terminalreporter.write_line(
+                f"{case}: crashed (its worker process died); the log it had written so far is {part}: "
+                f"recover it with `python -m pytest_marl salvage {part}`"
+            )
         trials = format_trials_table(self.rows)
         if trials:
             terminalreporter.write_sep("-", "HPO trials: distribution over all trials (the paper's Table 3 view)")

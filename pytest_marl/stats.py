@@ -1,9 +1,12 @@
-"""Summary statistics shared by the evaluator, the gate and the report; pure Python, so importing it is free."""
+"""Summary statistics shared by the evaluator, the gate and the report: mean and standard error, the regression
+gate's one-sided test, and rliable's views of a set of training runs (interquartile mean, bootstrap confidence
+interval, probability of improvement) on scipy. Importing it is free: scipy and numpy are imported when used."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 
 def mean_and_se(values: Sequence[float]) -> tuple[float, float]:
@@ -17,3 +20,90 @@ def mean_and_se(values: Sequence[float]) -> tuple[float, float]:
         return mean, math.nan
     variance = math.fsum((v - mean) ** 2 for v in values) / (n - 1)
     return mean, math.sqrt(variance / n)
+
+
+def interquartile_mean(values: Sequence[float]) -> float:
+    """The mean of the middle 50% of the values (rliable's IQM, Agarwal et al. 2021): as robust as a median to a run
+    that diverged or got lucky, less noisy than one with few runs. scipy's ``trim_mean(values, 0.25)``."""
+    from scipy import stats
+
+    return float(stats.trim_mean(list(values), 0.25)) if len(values) else math.nan
+
+
+def bootstrap_ci(
+    values: Sequence[float], statistic: str = "iqm", confidence: float = 0.95, resamples: int = 2000, seed: int = 0
+) -> tuple[float, float]:
+    """A percentile bootstrap confidence interval of the IQM (or ``"mean"``) of ``values``, over the units given (one
+    value per training run): scipy's ``bootstrap``, seeded, so the same values give the same interval. With one
+    value, or all equal, the interval is that value."""
+    import numpy as np
+    from scipy import stats
+
+    data = np.asarray(list(values), dtype=float)
+    if len(data) < 2 or np.ptp(data) == 0:
+        value = float(data[0]) if len(data) else math.nan
+        return value, value
+    if statistic == "iqm":
+
+        def function(sample: Any, axis: int = -1) -> Any:
+            return stats.trim_mean(sample, 0.25, axis=axis)
+    elif statistic == "mean":
+        function = np.mean
+    else:
+        raise ValueError(f"bootstrap_ci: statistic must be 'iqm' or 'mean' (got {statistic!r})")
+    result = stats.bootstrap(
+        (data,),
+        function,
+        confidence_level=confidence,
+        n_resamples=resamples,
+        method="percentile",
+        random_state=np.random.default_rng(seed),
+    )
+    return float(result.confidence_interval.low), float(result.confidence_interval.high)
+
+
+def probability_of_improvement(x: Sequence[float], y: Sequence[float], higher_is_better: bool = True) -> float:
+    """P(X better than Y) + P(tie) / 2 for one run of X and one of Y drawn at random (rliable's probability of
+    improvement; the Mann-Whitney U statistic over n x m): 0.5 means neither is better."""
+    if not x or not y:
+        return math.nan
+    wins = 0.0
+    for a in x:
+        for b in y:
+            wins += 1.0 if (a > b if higher_is_better else a < b) else 0.5 if a == b else 0.0
+    return wins / (len(x) * len(y))
+
+
+def worse_p_value(
+    baseline: Sequence[float],
+    current: Sequence[float],
+    higher_is_better: bool,
+    baseline_shared: float = 0.0,
+    current_shared: float = 0.0,
+) -> float:
+    """One-sided p-value of "``current`` is worse than ``baseline``" from a Welch t-test on the two samples, where a
+    side's mean may carry a variance its samples share (``*_shared``: the samples are not independent of each
+    other, and their spread cannot show it). With no shared variance this is scipy's Welch test exactly; with it,
+    the shared variances are added to the variances of the means, and the degrees of freedom are Welch-Satterthwaite's
+    for the parts estimated from the samples (the shared parts are taken as known)."""
+    import warnings
+
+    from scipy import stats
+
+    alternative = "less" if higher_is_better else "greater"  # "current is worse"
+    if not baseline_shared and not current_shared:
+        with warnings.catch_warnings():
+            # One side constant (every value the same): scipy warns about precision, and the test still holds.
+            warnings.simplefilter("ignore", RuntimeWarning)
+            p = float(stats.ttest_ind(current, baseline, equal_var=False, alternative=alternative).pvalue)
+        return 1.0 if math.isnan(p) else p
+    (mb, seb), (mc, sec) = mean_and_se(baseline), mean_and_se(current)
+    sampled = [(seb**2, len(baseline) - 1), (sec**2, len(current) - 1)]
+    total = seb**2 + sec**2 + baseline_shared + current_shared
+    if total == 0:
+        return 0.0 if (mc < mb if higher_is_better else mc > mb) else 1.0
+    t = (mc - mb) / math.sqrt(total)
+    estimated = sum(v**2 / df for v, df in sampled if df > 0 and v > 0)
+    df = total**2 / estimated if estimated else math.inf
+    df = max(df, 1.0) if math.isfinite(df) else 1e9
+    return float(stats.t.cdf(t, df) if higher_is_better else stats.t.sf(t, df))

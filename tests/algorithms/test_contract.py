@@ -97,7 +97,7 @@ def test_same_seed_same_result_or_says_why_not(name: str) -> None:
     assert results[0] == results[1]
 
 
-LEARNING_STEPS = {"a2c": 120_000, "dqn": 100_000, "impala": 100_000, "rainbow": 130_000}
+LEARNING_STEPS = {"a2c": 120_000, "a3c": 150_000, "dqn": 100_000, "impala": 100_000, "rainbow": 130_000}
 """Training steps per seed on the small grid (80,000 unless listed): enough for each to beat random clearly."""
 SMALL_GRID_HYPERPARAMETERS = {
     # The defaults are sized for 1.5M steps on sar-v0: hundreds of environments per batch. On a 6x6 grid with an
@@ -105,7 +105,9 @@ SMALL_GRID_HYPERPARAMETERS = {
     # seeds each: ppo 13.1 and 10.9, a3c 13.1 and 14.8, appo 14.8 and 15.1, pg 11.3 and 15.4, against 16.37).
     "ppo": {"num_envs": 32},
     "a2c": {"num_envs": 8},
-    "a3c": {"envs_per_worker": 16},
+    # a3c at 80k steps spread over seeds more than it learnt (16.9, 13.4, 18.9: one run collapsed onto a
+    # near-deterministic policy); a larger entropy bonus and 150k steps: 13.52, 13.47, 13.55 against 16.63
+    "a3c": {"envs_per_worker": 16, "entropy_coef": 0.03},
     "appo": {"envs_per_actor": 16},
     "impala": {"envs_per_actor": 8, "rollout_steps": 20},
     "pg": {"num_envs": 8, "rollout_steps": 20, "learning_rate": 3e-3},

@@ -54,7 +54,7 @@ def test_a_broken_file_is_one_sentence_naming_it(tmp_path: Path, content: str, m
 
 def test_bad_samples_are_rejected(tmp_path: Path) -> None:
     path = save(example(samples={"rewards": ["x"], "lengths": [1], "successes": [1]}), tmp_path)
-    with pytest.raises(ValueError, match=r"samples\['rewards'\] must be a list of numbers"):
+    with pytest.raises(ValueError, match=r"samples\['rewards'\]\[0\] must be a number \(got 'x'\)"):
         load(path)
 
 

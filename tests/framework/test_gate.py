@@ -26,7 +26,7 @@ def test_a_sabotaged_policy_is_caught() -> None:
     assert reward.message == (
         f"mean_episode_reward regressed: {now['mean_episode_reward']:.4g} ± {now['mean_episode_reward_se']:.2g} now "
         f"vs {then['mean_episode_reward']:.4g} ± {then['mean_episode_reward_se']:.2g} in the baseline, "
-        f"worse by {worse_by:.4g} (one-sided Welch p = {reward.p_value:.2g} for 'worse'; "
+        f"over 200 vs 200 samples, worse by {worse_by:.4g} (one-sided Welch p = {reward.p_value:.2g} for 'worse'; "
         f"a regression needs p < {DEFAULT_ALPHA:g} and a difference >= {DEFAULT_MIN_EFFECT['mean_episode_reward']:g})"
     )
     assert reward.p_value < DEFAULT_ALPHA and worse_by >= DEFAULT_MIN_EFFECT["mean_episode_reward"]
@@ -69,3 +69,52 @@ def test_direction_follows_the_metric() -> None:
 def test_bad_input_is_one_sentence(metric: str, baseline: list, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         compare(metric, baseline, [1.0, 0.0])
+
+
+def _study(rng: random.Random, shift: float = 0.0, trials: int = 4) -> dict[str, list[float]]:
+    """One simulated HPO study's trial samples: every trial's mean reward is the algorithm's level, plus its own
+    training noise (sd 0.5), plus the luck of the evaluation episodes that all trials of the study share (sd 1.6,
+    what 50 episodes of sd 11 give); each trial reports that 1.6 as its standard error."""
+    shared = rng.gauss(0, 1.6)
+    rewards = [5.0 + shift + shared + rng.gauss(0, 0.5) for _ in range(trials)]
+    return {"rewards": rewards, "rewards_se": [1.6] * trials}
+
+
+def test_trials_sharing_their_evaluation_episodes_do_not_false_alarm() -> None:
+    """Re-seeded studies of an unchanged learner: a Welch test over trial means alone takes the episode set's luck
+    for a regression (the tracker's issue 12: 10% false alarms); counting the shared variance keeps the rate under
+    alpha. The shared term is what makes the difference: without the ``_se`` samples the rate is far higher."""
+    rng = random.Random(0)
+    studies = [_study(rng) for _ in range(400)]
+    pairs = list(zip(studies[::2], studies[1::2], strict=True))
+    counted = sum(compare_samples(b, c, alpha=0.05)[0].fails for b, c in pairs) / len(pairs)
+    ignored = sum(
+        compare_samples({"rewards": b["rewards"]}, {"rewards": c["rewards"]}, alpha=0.05)[0].fails for b, c in pairs
+    ) / len(pairs)
+    assert counted <= 0.05 < 0.15 < ignored, (counted, ignored)
+
+
+def test_trial_comparisons_say_how_many_training_runs_each_side_had() -> None:
+    rng = random.Random(1)
+    comparison = compare_samples(_study(rng, trials=5), _study(rng, shift=-9.0, trials=4), unit="training run")[0]
+    assert comparison.fails and comparison.current_n == 4 and comparison.baseline_n == 5
+    assert "over 4 vs 5 training runs (each side's SE includes its shared evaluation episodes)" in comparison.message
+
+
+def test_without_shared_variance_the_test_is_scipys_welch() -> None:
+    from scipy import stats
+
+    from pytest_marl.stats import worse_p_value
+
+    a, b = [1.0, 2.0, 3.5, 4.0], [0.0, 1.0, 2.0, 2.5, 1.5]
+    assert worse_p_value(a, b, True) == pytest.approx(stats.ttest_ind(b, a, equal_var=False, alternative="less").pvalue)
+    # a shared variance only widens the comparison
+    assert worse_p_value(a, b, True, 0.5, 0.5) > worse_p_value(a, b, True)
+
+
+def test_a_baseline_recorded_without_standard_errors_is_given_the_current_sides() -> None:
+    rng = random.Random(2)
+    baseline, current = _study(rng), _study(rng)
+    both = compare_samples(baseline, current)[0]
+    old = compare_samples({"rewards": baseline["rewards"]}, current)[0]
+    assert old.p_value == pytest.approx(both.p_value)

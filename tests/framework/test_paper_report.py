@@ -120,12 +120,16 @@ def run_dir(tmp_path: Path) -> Path:
 
 
 def markdown_rows(text: str) -> dict[str, list[str]]:
-    """Table body rows of a Markdown file, by first cell, in order."""
-    rows = {}
+    """Body rows of the Markdown file's Table 3 (the tables after it are the training-runs view), by first cell."""
+    rows, inside = {}, False
     for line in text.splitlines():
-        if line.startswith("| ") and not line.startswith("| Algorithm"):
+        if line.startswith(f"| Algorithm | {LENGTH_COLUMN}"):
+            inside = True
+        elif inside and line.startswith("| "):
             cells = [c.strip() for c in line.strip("|").split(" | ")]
             rows[cells[0]] = cells[1:]
+        elif inside and not line.startswith("|"):
+            inside = False
     return rows
 
 
@@ -227,7 +231,9 @@ def test_one_table_per_scenario_and_budget(run_dir: Path) -> None:
     report = build_report(run_dir)
     assert [(t.scenario, t.budget) for t in report.tables] == [("sar-v0", "smoke"), ("sar-v1", "smoke")]
     assert [row.name for row in report.tables[1].rows] == ["BASHA PPO"]
-    assert len([p for p in report.files if p.suffix == ".png"]) == 4
+    # Figures 7 and 8 of each table, and the probability-of-improvement map of the one with two learners or more
+    figures = sorted(p.name.split("-")[0] for p in report.files if p.suffix == ".png")
+    assert figures == ["figure7_episode_length"] * 2 + ["figure8_reward"] * 2 + ["probability_of_improvement"]
     assert report.text().count("Table 3:") == 2
 
 
@@ -313,3 +319,24 @@ def test_import_is_light() -> None:
     code = "import sys, pytest_marl.paper_report; print('matplotlib' in sys.modules, 'torch' in sys.modules)"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.split() == ["False", "False"]
+
+
+def test_training_runs_view_iqm_and_probability_of_improvement(run_dir: Path) -> None:
+    """Each learner's trials as training runs: IQM with a bootstrap interval that contains it, and a probability
+    of improvement matrix whose mirrored cells add up to 1."""
+    from pytest_marl.paper_report import improvement_matrix
+    from pytest_marl.stats import bootstrap_ci, interquartile_mean
+
+    report = build_report(run_dir)
+    text = (run_dir / "report" / "table3.md").read_text()
+    assert "### Training runs: interquartile mean and probability of improvement" in text
+    learners = [row for row in report.tables[0].learners]
+    for row in learners:
+        iqm, (low, high) = interquartile_mean(row.lengths), bootstrap_ci(row.lengths)
+        assert low <= iqm <= high
+        assert f"| {row.name} | {iqm:.2f} [{low:.2f}, {high:.2f}] |" in text
+    matrix = improvement_matrix(learners)
+    for i in range(len(learners)):
+        for j in range(len(learners)):
+            assert matrix[i][j] + matrix[j][i] == pytest.approx(1.0)
+    assert (run_dir / "report" / "probability_of_improvement.png").is_file()

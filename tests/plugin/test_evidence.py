@@ -132,7 +132,7 @@ def test_the_gate_catches_a_sabotaged_algorithm_but_not_a_re_seed(pytester: pyte
     sabotaged.stdout.re_match_lines(
         [
             r"sar-v0-mine: (success_rate|mean_episode_reward|mean_episode_length) regressed: "
-            r"[\d.]+ ± [\d.]+ now vs [\d.]+ ± [\d.]+ in the baseline, "
+            r"[\d.]+ ± [\d.]+ now vs [\d.]+ ± [\d.]+ in the baseline, over 200 vs 200 episodes, "
             r"worse by [\d.]+ \(one-sided Welch p = [\d.e-]+ for 'worse'; "
             r"a regression needs p < 0.00333\d* and a difference >= .*\)"
         ]
@@ -349,7 +349,7 @@ def test_a_runs_logs_can_be_promoted_to_baselines(pytester: pytest.Pytester, cap
     assert f"wrote {pytester.path / 'baselines' / 'sar-v0-sweep@smoke.json'}" in capsys.readouterr().out
     again = pytester.runpytest(*args, "--marl-strict-baselines")
     again.assert_outcomes(passed=1)
-    again.stdout.fnmatch_lines(["sar-v0-sweep: unchanged vs sar-v0-sweep@smoke.json (episodes): *"])
+    again.stdout.fnmatch_lines(["sar-v0-sweep: unchanged vs sar-v0-sweep@smoke.json (20 vs 20 episodes): *"])
     assert main(["baselines", str(pytester.path / "nowhere")]) == 1
 
 

@@ -76,14 +76,17 @@ def test_a_failing_variation_says_how_to_reproduce_it_and_the_command_does(pytes
     again.stdout.fnmatch_lines([f"sar-v0-sweep: variation 0 (explicit {overrides}): mean_episode_reward {reward} ±*"])
 
 
-def test_an_invalid_variation_is_filtered_with_the_scenarios_reason(pytester: pytest.Pytester) -> None:
+def test_an_explicit_variation_the_scenario_rejects_is_a_usage_error_with_its_reason(pytester: pytest.Pytester) -> None:
     configure(pytester)
     result = run(pytester, "--marl-variation", '{"grid_width": 0}', "--marl-variation", '{"n_targets": 2}')
-    result.assert_outcomes(passed=1)
-    result.stdout.fnmatch_lines(["sar-v0-sweep: 1 variations of * (20 episodes each, 1 filtered, 0 broke the policy)*"])
-    (filtered,) = read_log(pytester.path / "logs" / "sar-v0-sweep.mcap").topic("/robustness/filtered")
-    assert filtered["overrides"] == {"grid_width": 0}
-    assert filtered["reason"].startswith("grid_width must be in 1..1024 (got 0)")
+    assert result.ret == pytest.ExitCode.USAGE_ERROR  # asked for by hand: not filtered, refused before any case runs
+    result.stderr.fnmatch_lines(
+        ["ERROR: --marl-variation '{\"grid_width\": 0}': scenario sar-v0 cannot be built with it (grid_width must be "
+         "in 1..1024 (got 0)*"]
+    )  # fmt: skip
+    valid = run(pytester, "--marl-variation", '{"n_targets": 2}')
+    valid.assert_outcomes(passed=1)
+    valid.stdout.fnmatch_lines(["sar-v0-sweep: 1 variations of * (20 episodes each, 0 filtered, 0 broke the policy)*"])
 
 
 def test_variations_drawn_off_a_smaller_grid_are_filtered_not_crashed(pytester: pytest.Pytester) -> None:
