@@ -122,7 +122,8 @@ BUDGETS = {
             eval_episodes=200,
             retrain_seeds=3,
             gate_learners=True,
-            case_time="8-16 min per learner case with the earlier defaults; not re-measured since",
+            case_time="4-27 min per learner case with -n 2 on a loaded machine (appo and impala longest: their actor "
+            "processes start afresh for each of the 100 trials)",
         ),
         Budget(
             "long",

@@ -552,7 +552,8 @@ def build_report(
             report.files.append(path)
         if len([row for row in table.learners if row.lengths]) >= 2:
             name = _figure_name("length", table, index, len(tables)).replace(FIGURE_FILES["length"], IMPROVEMENT_FIGURE)
-            path = save_figure_atomically(build_improvement_figure(table), target / name)
+            path = target / name
+            save_figure_atomically(build_improvement_figure(table), path)
             report.figures[(index, "improvement")] = path
             report.files.append(path)
     report.files.insert(0, write_text_atomically(target / "table3.md", render_markdown(report)))
