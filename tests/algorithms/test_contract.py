@@ -123,7 +123,8 @@ def test_beats_random_on_a_small_grid_over_seeds(name: str) -> None:
     """Three training runs (the unit of replication), each evaluated on 200 seeded episodes: every run's mean
     episode length is below the random policy's, and the pooled episodes are shorter at p < 0.01 (one-sided Welch).
     Measured (``--run-learning -n 2``, 9.5 min): 7 of the 9 pass; a3c and impala, whose runs are not repeatable,
-    did not on that run (a3c's seeds 16.9, 13.4, 18.9 against random's 16.4)."""
+    did not on that run (a3c's seeds 16.9, 13.4, 18.9 against random's 16.4). a3c's settings since (entropy 0.03,
+    150k steps) gave 13.52, 13.47, 13.55 against 16.63 in the same computation; impala is not re-measured."""
     torch.set_num_threads(1)
     scenario = small()
     random = evaluate(RandomAlgorithm(scenario, {}, 0).policy(), scenario, 200, seed=11)
