@@ -126,6 +126,11 @@ class Table:
         return [row for row in self.rows if row.learns]
 
     @property
+    def learners_with_trials(self) -> list[Row]:
+        """The learners whose trials were read (a row from a summary alone has no runs to compare)."""
+        return [row for row in self.learners if row.lengths]
+
+    @property
     def references(self) -> list[Row]:
         return [row for row in self.rows if not row.learns]
 
@@ -384,7 +389,7 @@ def improvement_matrix(rows: Sequence[Row], metric: str = "length") -> list[list
 
 
 def _training_runs_markdown(table: Table, figure: Path | None) -> list[str]:
-    learners = [row for row in table.learners if row.lengths]
+    learners = table.learners_with_trials
     if not learners:
         return []
     out = [
@@ -424,7 +429,7 @@ def build_improvement_figure(table: Table) -> Any:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    learners = [row for row in table.learners if row.lengths]
+    learners = table.learners_with_trials
     matrix = improvement_matrix(learners)
     size = max(5.0, 0.55 * len(learners) + 3.0)
     figure = Figure(figsize=(size + 1.2, size), layout="constrained")
@@ -550,7 +555,7 @@ def build_report(
             save_figure_atomically(build_figure(table, metric), path)
             report.figures[(index, metric)] = path
             report.files.append(path)
-        if len([row for row in table.learners if row.lengths]) >= 2:
+        if len(table.learners_with_trials) >= 2:
             name = _figure_name("length", table, index, len(tables)).replace(FIGURE_FILES["length"], IMPROVEMENT_FIGURE)
             path = target / name
             save_figure_atomically(build_improvement_figure(table), path)
