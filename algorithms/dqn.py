@@ -115,6 +115,9 @@ class DQNConfig:
     """Learner-side transform: each observation entry one-hot over this many bins (0: raw; 20 = sar-v0's side)."""
     time_feature: int = 70
     """Learner-side transform: append steps since reset / this (0: off; 70 = sar-v0's L_e)."""
+    coverage_memory: int = 0
+    """Learner-side memory: the cells of a grid of this side that each UAV has occupied since the reset, appended to
+    the observation (0: off; 20 = sar-v0's side; ``pytest_marl.learn.CoverageMemory``). Not in the paper's Table 2."""
     eval_epsilon: float = 0.05
     """Evaluated epsilon-greedy, as DQN's and Ape-X's evaluations are: a memoryless greedy policy that revisits a joint
     state cycles until truncation."""
@@ -132,8 +135,8 @@ class QNetwork(nn.Module):
         self.advantage = nn.Linear(width, group.n_actions)
         self.value = nn.Linear(width, 1) if dueling else None
 
-    def forward(self, observation: torch.Tensor, step_count: torch.Tensor | None = None) -> torch.Tensor:
-        hidden = torch.relu(self.features(self.observation_features(observation, step_count)))
+    def forward(self, observation: torch.Tensor, *extra: torch.Tensor) -> torch.Tensor:
+        hidden = torch.relu(self.features(self.observation_features(observation, *extra)))
         advantage = self.advantage(hidden)
         if self.value is None:
             return advantage
@@ -207,13 +210,17 @@ class DQN:
                 f"({config.envs_per_actor})"
             )
         envs = config.num_actors * config.envs_per_actor // max(processes, 1)  # in this process, or in each actor's
-        self.make_env = functools.partial(training_env, scenario, envs, bool(config.time_feature))
+        self.make_env = functools.partial(
+            training_env, scenario, envs, bool(config.time_feature), config.coverage_memory
+        )
         self.env = self.make_env()  # the groups' shapes, and (without actor processes) the environments stepped
         self.env.set_seed(seed)
         self.groups = groups_of(self.env)
         self.q_actors, self.losses, self.target_updates = [], [], []
         for group in self.groups:
-            features = ObservationFeatures(group.observation_size, config.observation_bins, config.time_feature)
+            features = ObservationFeatures(
+                group.observation_size, config.observation_bins, config.time_feature, config.coverage_memory
+            )
             actor = QValueActor(
                 QNetwork(group, features, tuple(config.hidden_sizes), config.dueling),
                 in_keys=featurised_in_keys(group, features),
@@ -324,4 +331,10 @@ class DQN:
                     owed -= 1
 
     def policy(self) -> ModulePolicy:
-        return ModulePolicy(self.greedy, self.groups, deterministic=True, epsilon=self.config.eval_epsilon)
+        return ModulePolicy(
+            self.greedy,
+            self.groups,
+            deterministic=True,
+            epsilon=self.config.eval_epsilon,
+            coverage_bins=self.config.coverage_memory,
+        )

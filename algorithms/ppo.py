@@ -35,9 +35,9 @@ from pytest_marl.learn import (
     groups_of,
     recurrent_categorical_actor,
     summed_loss,
+    training_env,
     value_critic,
     with_recurrent_state,
-    with_step_count,
 )
 
 
@@ -74,6 +74,9 @@ class PPOConfig:
     recurrent_size: int = 0
     """Memory: a GRU of this many units between the actor's first hidden layer and its logits, trained on each
     batch's sequences (0: a memoryless actor). Not in the paper's Table 2; the critic stays memoryless."""
+    coverage_memory: int = 0
+    """Learner-side memory: the cells of a grid of this side that each UAV has occupied since the reset, appended to
+    the observation (0: off; 20 = sar-v0's side; ``pytest_marl.learn.CoverageMemory``). Not in the paper's Table 2."""
     deterministic_evaluation: bool = False
     """Evaluate by sampling the policy (False) or by its most likely action (True)."""
 
@@ -95,16 +98,16 @@ class PPO:
     def __init__(self, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> None:
         self.config = config = build_config(PPOConfig, hyperparameters, "ppo")
         torch.manual_seed(seed)
-        self.env = with_step_count(
-            scenario.make_batched_env(num_envs=config.num_envs), needed=bool(config.time_feature)
-        )
+        self.env = training_env(scenario, config.num_envs, bool(config.time_feature), config.coverage_memory)
         self.groups = groups_of(self.env)
         if config.recurrent_size:
             self.env = with_recurrent_state(self.env, self.groups, config.recurrent_size)
         self.env.set_seed(seed)
         self.actors, self.losses = [], []
         for group in self.groups:
-            features = ObservationFeatures(group.observation_size, config.observation_bins, config.time_feature)
+            features = ObservationFeatures(
+                group.observation_size, config.observation_bins, config.time_feature, config.coverage_memory
+            )
             actor = (
                 recurrent_categorical_actor(group, config.hidden_sizes, features, config.recurrent_size)
                 if config.recurrent_size
@@ -153,4 +156,5 @@ class PPO:
             self.groups,
             deterministic=self.config.deterministic_evaluation,
             recurrent_size=self.config.recurrent_size,
+            coverage_bins=self.config.coverage_memory,
         )

@@ -4,6 +4,7 @@ catch a sabotaged one? Prints the false-alarm rate and the detection rate.
     python benchmarks/gate_false_alarms.py                       # reference policies: 500 seed pairs, 200 episodes
     python benchmarks/gate_false_alarms.py --learners 8          # also 8 smoke runs of each learner case (minutes)
     python benchmarks/gate_false_alarms.py --pairs 0 --learners 6 --cases ppo-random,dqn-basha   # some of them
+    python benchmarks/gate_false_alarms.py --pairs 0 --sabotage 6 --cases ppo-basha   # a sabotaged learner (minutes)
 
 Every run is built exactly as the suite builds its case (case seed from ``--marl-seed`` and the case id, evaluation
 seed from the case seed), with base seeds 0, 1, 2, ... standing in for ``--marl-seed``. For a pair (baseline run,
@@ -13,6 +14,12 @@ the pair is a false alarm when any metric "regressed". For learners it also prin
 gate before issue 12 said (a Welch test over the trial means alone, blind to the evaluation episodes every trial of
 a study shares), so the two rates come from one run. The sabotaged reference is ``sweep`` whose verifier (UAV_HR)
 takes a uniformly random move half of the time, a realistic bug (a broken heuristic branch).
+
+``--sabotage RUNS`` measures the gate on a learner where it has something to lose: on a 6x6 grid (episodes of 20
+steps), at a budget where the learners beat random (``DETECT``), RUNS clean and RUNS sabotaged runs of each case
+in ``--cases``; the sabotaged learner trains as before but 30% of the actions of every policy it hands out (the
+trials' checkpoints, their scores, the final evaluation) are uniformly random ones, a bug in action selection. It
+prints the false alarms among clean pairs and the detections of (clean baseline, sabotaged current) pairs.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ import tempfile
 import time
 import warnings
 from pathlib import Path
+from typing import Any
 
 warnings.simplefilter("ignore")
 
@@ -125,11 +133,124 @@ def learners(runs: int, cases: list[tuple[str, str]]) -> None:
             )
 
 
+SMALL = {"grid_width": 6, "grid_height": 6, "episode_length": 20}
+"""The grid of the sabotage measurement: small enough that every learner beats random within ``DETECT``."""
+SABOTAGE_RATE = 0.3
+"""The share of a sabotaged learner's actions replaced by uniformly random ones."""
+
+
+def detect_budget() -> Any:
+    from pytest_marl.budgets import Budget
+
+    return Budget(
+        "detect",
+        "a budget where learners learn on the 6x6 grid",
+        trials=6,
+        steps_per_trial=60_000,
+        episodes_per_trial=None,
+        trial_eval_episodes=50,
+        checkpoint_eval_episodes=20,
+        eval_episodes=200,
+        retrain_seeds=1,
+        gate_learners=True,
+    )
+
+
+class RandomActions:
+    """Wraps a policy: every action is replaced by a uniformly random one with probability ``rate``."""
+
+    def __init__(self, policy: Any, n_actions: dict[str, int], rate: float, seed: int) -> None:
+        self.policy, self.n_actions, self.rate = policy, n_actions, rate
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def reset(self, num_envs: int) -> None:
+        self.policy.reset(num_envs)
+
+    def act(self, observations):
+        actions = dict(self.policy.act(observations))
+        for group, action in actions.items():
+            noise = torch.randint(0, self.n_actions[group], action.shape, generator=self.generator)
+            actions[group] = torch.where(torch.rand(action.shape, generator=self.generator) < self.rate, noise, action)
+        return actions
+
+
+class Sabotaged:
+    """``LEARNER`` with a bug: the policies it hands out take ``SABOTAGE_RATE`` of their actions at random."""
+
+    LEARNER: Any = None
+
+    def __init__(self, scenario: Scenario, hyperparameters: dict, seed: int) -> None:
+        self.inner = self.LEARNER(scenario, hyperparameters, seed)
+        n_actions = {g.name: g.n_actions for g in self.inner.groups}
+        clean = self.inner.policy
+        # the learner's own loop reports checkpoints with self.policy(): patch it there too
+        self.inner.policy = lambda: RandomActions(clean(), n_actions, SABOTAGE_RATE, seed)
+
+    @staticmethod
+    def suggest(trial: Any) -> dict:
+        return Sabotaged.LEARNER.suggest(trial)
+
+    def train(self, run: Any) -> None:
+        self.inner.train(run)
+
+    def policy(self) -> Any:
+        return self.inner.policy()
+
+
+def sabotage(runs: int, cases: list[tuple[str, str]]) -> None:
+    import dataclasses
+
+    from pytest_marl.runner import RunContext, run_case
+
+    registry = default_registry()
+    scenario_spec = dataclasses.replace(registry.scenarios["sar-v0"], params={**SMALL})
+    budget = detect_budget()
+    print(
+        f"sabotaged learners on sar-v0 at {SMALL}, budget {budget.trials} trials x {budget.training()};"
+        f" {runs} clean and {runs} sabotaged "
+        f"runs per case ({SABOTAGE_RATE:.0%} of the actions random), base seeds 0..{runs - 1}:"
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, hpo in cases:
+            spec = registry.algorithms[name]
+            Sabotaged.LEARNER = spec.load()
+            bad = dataclasses.replace(spec, name=f"{name}_sabotaged", factory=f"{__name__}:Sabotaged")
+            cid = case_id(scenario_spec.id, name, hpo)
+            started = time.perf_counter()
+            samples: dict[str, list[dict]] = {"clean": [], "sabotaged": []}
+            for kind, algorithm in (("clean", spec), ("sabotaged", bad)):
+                for base_seed in range(runs):
+                    method = registry.hpo_methods[hpo]
+                    seed = stable_seed(base_seed, cid)  # the same seeds for both: only the bug differs
+                    case = Case(scenario_spec, algorithm, method, budget, budget.eval_episodes, seed, ())
+                    context = RunContext(
+                        Path(tmp) / f"{cid}-{kind}-{base_seed}", f"bench-{kind}-{base_seed}", None, 1, 0
+                    )
+                    samples[kind].append(case_samples(case, run_case(case, context, lambda text: None))[1])
+            clean, broken = samples["clean"], samples["sabotaged"]
+            pairs = list(itertools.permutations(range(runs), 2))
+            alarms = sum(bool(regressed(clean[a], clean[b])) for a, b in pairs)
+            # a sabotaged run is never compared with the clean run of its own seed: the baseline is another seed's
+            caught_pairs = [(a, b) for a in range(runs) for b in range(runs) if a != b]
+            caught = sum(bool(regressed(clean[a], broken[b])) for a, b in caught_pairs)
+            lengths = {k: [sum(s["lengths"]) / len(s["lengths"]) for s in v] for k, v in samples.items()}
+            print(
+                f"  {cid:<22} false alarms {alarms}/{len(pairs)} = {alarms / len(pairs):.1%}; sabotaged caught "
+                f"{caught}/{len(caught_pairs)} = {caught / len(caught_pairs):.1%}; length over trials per run: clean "
+                f"{min(lengths['clean']):.2f}..{max(lengths['clean']):.2f}, sabotaged "
+                f"{min(lengths['sabotaged']):.2f}..{max(lengths['sabotaged']):.2f}  "
+                f"({time.perf_counter() - started:.0f} s)"
+            )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pairs", type=int, default=500, help="seed pairs per reference policy (default 500)")
     parser.add_argument("--episodes", type=int, default=200, help="evaluation episodes per run (default 200)")
     parser.add_argument("--learners", type=int, default=0, metavar="RUNS", help="smoke runs per learner case")
+    parser.add_argument(
+        "--sabotage", type=int, default=0, metavar="RUNS", help="clean and sabotaged runs per case on the 6x6 grid"
+    )
     parser.add_argument(
         "--cases",
         default="",
@@ -141,7 +262,7 @@ def main() -> None:
     print(f"gate: one-sided Welch, alpha {gate.DEFAULT_ALPHA}, minimum effects {gate.DEFAULT_MIN_EFFECT}")
     if args.pairs:
         references(args.pairs, args.episodes)
-    if args.learners:
+    if args.learners or args.sabotage:
         registry = default_registry()
         every = [
             (name, hpo)
@@ -153,7 +274,10 @@ def main() -> None:
         unknown = [f"{n}-{h}" for n, h in asked if (n, h) not in every]
         if unknown:
             parser.error(f"--cases: unknown {', '.join(unknown)}; known: {', '.join(f'{n}-{h}' for n, h in every)}")
-        learners(args.learners, asked or every)
+        if args.learners:
+            learners(args.learners, asked or every)
+        if args.sabotage:
+            sabotage(args.sabotage, asked or [("ppo", "basha")])
 
 
 if __name__ == "__main__":

@@ -61,7 +61,7 @@ def one_run(job: tuple[str, dict, int, int, int]) -> dict:
 
     def greedy(policy):
         if isinstance(policy, ModulePolicy):
-            return ModulePolicy(policy.module, policy.groups, deterministic=True, recurrent_size=policy.recurrent_size)
+            return policy.greedy()
         return policy
 
     def checkpoint(position: int, policy) -> bool:

@@ -15,6 +15,8 @@ collectors come from torchrl. What is here:
 - ``ObservationFeatures``, ``categorical_actor``, ``value_critic``, ``q_network``, ``mlp``: the networks' building
   blocks, with the learner-side observation transforms (binned one-hot features, elapsed time) that hyperparameters
   switch on;
+- ``CoverageMemory``, ``with_coverage``: a learner-side memory of the cells the team has occupied (frame stacking's
+  kin), kept by the training env and by ``ModulePolicy`` alike;
 - ``recurrent_categorical_actor``, ``with_recurrent_state``: a policy with memory (a GRU between the features and
   the logits), its state carried from step to step by torchrl's ``TensorDictPrimer`` and ``InitTracker``;
 - ``ModulePolicy``: a torchrl module as a ``pytest_marl.api.Policy``; ``ProportionalPrioritizedSampler``.
@@ -51,7 +53,9 @@ from .groups import Group, groups_of
 
 __all__ = [
     "ACTOR_CRITIC_TERMS",
+    "COVERAGE",
     "AsyncCollection",
+    "CoverageMemory",
     "Group",
     "ModulePolicy",
     "ObservationFeatures",
@@ -61,6 +65,7 @@ __all__ = [
     "categorical_actor",
     "collect",
     "collect_async",
+    "coverage_cells",
     "estimate_advantages",
     "gradient_step",
     "group_keys",
@@ -73,6 +78,7 @@ __all__ = [
     "summed_loss",
     "td_error_magnitude",
     "training_env",
+    "with_coverage",
     "with_recurrent_state",
     "with_step_count",
 ]
@@ -99,15 +105,24 @@ class ObservationFeatures(nn.Module):
     - ``bins > 0``: every observation entry, scaled to [0, 1] as ``sar-v0``'s positions and flags are, becomes a
       one-hot vector over ``bins`` bins (with ``bins`` = the grid side, a one-hot position per coordinate);
     - ``time_horizon > 0``: the steps since the episode's reset divided by it is appended (a memoryless policy that
-      knows the time can search systematically; the verification reward L_e - t depends on it).
+      knows the time can search systematically; the verification reward L_e - t depends on it);
+    - ``coverage_bins > 0``: the learner's coverage memory (``CoverageMemory``) is appended: for every agent position
+      in the observation, the cells of a ``coverage_bins`` x ``coverage_bins`` grid it has occupied since the reset.
+
+    ``forward(observation, *extra)`` takes the extra inputs in the order of ``featurised_in_keys``: the step count if
+    ``time_horizon``, then the coverage if ``coverage_bins``.
     """
 
-    def __init__(self, observation_size: int, bins: int = 0, time_horizon: int = 0) -> None:
+    def __init__(self, observation_size: int, bins: int = 0, time_horizon: int = 0, coverage_bins: int = 0) -> None:
         super().__init__()
-        self.bins, self.time_horizon = int(bins), int(time_horizon)
+        self.bins, self.time_horizon, self.coverage_bins = int(bins), int(time_horizon), int(coverage_bins)
         self.out_features = observation_size * (self.bins or 1) + (1 if self.time_horizon else 0)
+        if self.coverage_bins:
+            self.out_features += coverage_size(observation_size, self.coverage_bins)
 
-    def forward(self, observation: torch.Tensor, step_count: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(self, observation: torch.Tensor, *extra: torch.Tensor | None) -> torch.Tensor:
+        step_count = extra[0] if self.time_horizon and extra else None
+        coverage = extra[1 if self.time_horizon else 0] if self.coverage_bins else None
         features = observation
         if self.bins:
             index = (observation.clamp(0, 1) * (self.bins - 1)).round().unsqueeze(-1)
@@ -117,7 +132,73 @@ class ObservationFeatures(nn.Module):
             # step_count is (..., 1) per environment; the observation (..., agents, size)
             elapsed = (step_count.to(observation.dtype) / self.time_horizon).unsqueeze(-1)
             features = torch.cat((features, elapsed.expand(*observation.shape[:-1], 1)), -1)
+        if self.coverage_bins:
+            features = torch.cat((features, coverage.to(observation.dtype)), -1)
         return features
+
+
+COVERAGE = "coverage"
+"""Group key, ``(group, "coverage")``, of the coverage memory that ``CoverageMemory`` and ``ModulePolicy`` keep."""
+
+
+def coverage_size(observation_size: int, bins: int) -> int:
+    """Entries of one agent's coverage memory: a ``bins`` x ``bins`` map per (x, y, flag) triple of its observation."""
+    if observation_size % 3:
+        raise ValueError(
+            f"the coverage memory needs observations of (x, y, flag) per agent, as sar-v0's; got {observation_size} "
+            "entries, not a multiple of 3: set coverage_memory = 0"
+        )
+    return observation_size // 3 * bins * bins
+
+
+def coverage_cells(observation: torch.Tensor, bins: int) -> torch.Tensor:
+    """The cells that the positions in ``observation`` occupy on a ``bins`` x ``bins`` grid, one-hot per position:
+    ``(..., 3 * agents)`` laid out as sar-v0's, (x, y, flag) per agent scaled to [0, 1], -> ``(..., agents * bins**2)``
+    bool."""
+    xy = observation.unflatten(-1, (-1, 3))[..., :2]
+    index = (xy.clamp(0, 1) * (bins - 1)).round().long()
+    return nn.functional.one_hot(index[..., 0] * bins + index[..., 1], bins * bins).bool().flatten(-2)
+
+
+class CoverageMemory(Transform):
+    """A learner-side memory, in the spirit of Atari DQN's frame stacking: writes ``(group, "coverage")``, the cells
+    every agent position of the group's observation has occupied since the episode's reset (``coverage_cells``,
+    or-ed step by step, cleared where an environment resets). It is computed from the observations alone: the
+    scenario's observation stays the paper's, and ``ModulePolicy`` keeps the same memory when the policy is
+    evaluated. A memoryless policy that knows where the team has been can search without revisiting."""
+
+    def __init__(self, groups: Sequence[Group], bins: int) -> None:
+        self.groups, self.bins = list(groups), int(bins)
+        super().__init__(
+            in_keys=[(g.name, "observation") for g in self.groups], out_keys=[(g.name, COVERAGE) for g in self.groups]
+        )
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        reset = None if tensordict is None else tensordict.get("_reset", None)
+        for group in self.groups:
+            cells = coverage_cells(tensordict_reset.get((group.name, "observation")), self.bins)
+            previous = None if tensordict is None else tensordict.get((group.name, COVERAGE), None)
+            if reset is not None and previous is not None:  # a partial reset: the others keep their memory
+                cells = torch.where(reset.reshape(-1, *[1] * (cells.dim() - 1)), cells, previous)
+            tensordict_reset.set((group.name, COVERAGE), cells)
+        return tensordict_reset
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        for group in self.groups:
+            cells = coverage_cells(next_tensordict.get((group.name, "observation")), self.bins)
+            next_tensordict.set((group.name, COVERAGE), tensordict.get((group.name, COVERAGE)) | cells)
+        return next_tensordict
+
+    def transform_observation_spec(self, observation_spec: Any) -> Any:
+        from torchrl.data import Binary
+
+        for group in self.groups:
+            spec = observation_spec[(group.name, "observation")]
+            size = coverage_size(spec.shape[-1], self.bins)
+            observation_spec[(group.name, COVERAGE)] = Binary(
+                n=size, shape=(*spec.shape[:-1], size), dtype=torch.bool, device=spec.device
+            )
+        return observation_spec
 
 
 class _Featurised(nn.Module):
@@ -125,12 +206,17 @@ class _Featurised(nn.Module):
         super().__init__()
         self.features, self.network = features, network
 
-    def forward(self, observation: torch.Tensor, step_count: torch.Tensor | None = None) -> torch.Tensor:
-        return self.network(self.features(observation, step_count))
+    def forward(self, observation: torch.Tensor, *extra: torch.Tensor) -> torch.Tensor:
+        return self.network(self.features(observation, *extra))
 
 
 def featurised_in_keys(group: Group, features: ObservationFeatures) -> list:
-    return [(group.name, "observation"), *([STEP_COUNT] if features.time_horizon else [])]
+    """The keys a featurised module reads, in ``ObservationFeatures.forward``'s order."""
+    return [
+        (group.name, "observation"),
+        *([STEP_COUNT] if features.time_horizon else []),
+        *([(group.name, COVERAGE)] if features.coverage_bins else []),
+    ]
 
 
 def categorical_actor(
@@ -194,8 +280,8 @@ class _RecurrentLogits(nn.Module):
         self.head = mlp(recurrent_size, n_actions, hidden_sizes[1:])
 
     def forward(self, observation: torch.Tensor, *rest: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        step_count, state, is_init = rest if len(rest) == 3 else (None, *rest)
-        x = self.encoder(self.features(observation, step_count))
+        *extra, state, is_init = rest
+        x = self.encoder(self.features(observation, *extra))
         if is_init.dim() == 2:  # one step
             h = self._step(x, state, is_init)
             return self.head(h), h
@@ -318,10 +404,21 @@ def with_step_count(env: EnvBase, needed: bool = True) -> EnvBase:
     return TransformedEnv(env, StepCounter()) if needed else env
 
 
-def training_env(scenario: Any, num_envs: int, step_count: bool) -> EnvBase:
+def with_coverage(env: EnvBase, bins: int) -> EnvBase:
+    """The env with the learner's ``CoverageMemory`` over a ``bins`` x ``bins`` grid (``bins`` 0: the env itself)."""
+    if not bins:
+        return env
+    env = env if isinstance(env, TransformedEnv) else TransformedEnv(env)
+    env.append_transform(CoverageMemory(groups_of(env), bins))
+    return env
+
+
+def training_env(scenario: Any, num_envs: int, step_count: bool, coverage_bins: int = 0) -> EnvBase:
     """The scenario's batched face with ``num_envs`` environments, with ``StepCounter`` when the time feature needs
-    it: a module-level function, so ``functools.partial(training_env, ...)`` can build an actor process's env."""
-    return with_step_count(scenario.make_batched_env(num_envs=num_envs), needed=step_count)
+    it and the coverage memory when ``coverage_bins``: a module-level function, so
+    ``functools.partial(training_env, ...)`` can build an actor process's env."""
+    env = with_step_count(scenario.make_batched_env(num_envs=num_envs), needed=step_count)
+    return with_coverage(env, coverage_bins)
 
 
 def collect(
@@ -522,8 +619,9 @@ class ModulePolicy:
     ``mode`` says how it acts: ``greedy`` (the most likely action), ``sampled`` (from the policy's distribution,
     drawn from torch's global generator, which ``evaluation.play`` seeds, so evaluations replay exactly), or
     ``epsilon-greedy <e>``: a uniformly random action with probability e, else the greedy one. It counts the steps
-    since ``reset`` itself, for a module that reads ``step_count``, and with ``recurrent_size`` carries a recurrent
-    module's state (``recurrent_state_key``) from each step to the next, zeros after ``reset``."""
+    since ``reset`` itself, for a module that reads ``step_count``, with ``recurrent_size`` carries a recurrent
+    module's state (``recurrent_state_key``) from each step to the next, zeros after ``reset``, and with
+    ``coverage_bins`` keeps the coverage memory (``CoverageMemory``) the module was trained with."""
 
     def __init__(
         self,
@@ -532,8 +630,10 @@ class ModulePolicy:
         deterministic: bool = True,
         epsilon: float = 0.0,
         recurrent_size: int = 0,
+        coverage_bins: int = 0,
     ) -> None:
         self.module = module
+        self.coverage_bins = int(coverage_bins)
         self.groups = list(groups)
         self.exploration = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
         self.epsilon = float(epsilon)
@@ -547,6 +647,7 @@ class ModulePolicy:
             recurrent_state_key(g): torch.zeros(num_envs, g.n_agents, self.recurrent_size)
             for g in (self.groups if self.recurrent_size else ())
         }
+        self.coverage: dict[str, torch.Tensor] = {}
 
     def act(self, observations: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         batch = next(iter(observations.values())).shape[0]
@@ -557,6 +658,12 @@ class ModulePolicy:
         if self.recurrent_size:
             td.set(IS_INIT, self.steps == 0)
             td.update(self.state)
+        if self.coverage_bins:
+            for g in self.groups:
+                cells = coverage_cells(observations[g.name], self.coverage_bins)
+                first = (self.steps == 0).reshape(-1, *[1] * (cells.dim() - 1))
+                self.coverage[g.name] = torch.where(first, cells, self.coverage.get(g.name, cells) | cells)
+                td.set((g.name, COVERAGE), self.coverage[g.name])
         with torch.no_grad(), set_exploration_type(self.exploration):
             td = self.module(td)
         self.steps += 1
@@ -568,6 +675,16 @@ class ModulePolicy:
                 explore = torch.rand(greedy.shape) < self.epsilon
                 actions[g.name] = torch.where(explore, torch.randint(g.n_actions, greedy.shape), greedy)
         return actions
+
+    def greedy(self) -> ModulePolicy:
+        """The same module and memories, acting by its most likely action (no sampling, no epsilon)."""
+        return ModulePolicy(
+            self.module,
+            self.groups,
+            deterministic=True,
+            recurrent_size=self.recurrent_size,
+            coverage_bins=self.coverage_bins,
+        )
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         """The weights, as the suite attaches them to the case log (``torch.save``; load with weights_only=True)."""

@@ -186,3 +186,46 @@ def test_a_recurrent_policy_evaluates_the_same_twice_and_its_memory_matters() ->
             td.set((g.name, "action"), a[g.name])
         td = env.step(td).get("next")
     assert differs
+
+
+def test_the_coverage_memory_is_kept_alike_in_training_and_in_evaluation() -> None:
+    """The training env's ``CoverageMemory`` (through a collector, with partial resets) and ``ModulePolicy``'s own
+    copy of it, fed the same observations, hold the same cells at every step; both clear at an episode's start."""
+    from tensordict.nn import TensorDictModule
+
+    from pytest_marl import get_scenario
+    from pytest_marl.learn import COVERAGE, coverage_cells, groups_of, training_env
+
+    scenario = get_scenario("sar-v0", grid_width=6, grid_height=6, episode_length=10)
+    env = training_env(scenario, 6, step_count=False, coverage_bins=6)
+    env.set_seed(0)
+    batch = env.rollout(25, break_when_any_done=False)
+    groups = groups_of(env)
+    done = batch.get(("next", "done")).squeeze(-1)
+    assert done[:, :-1].any(), "the rollout must cross an episode's end"
+    for g in groups:
+        cov = batch.get((g.name, COVERAGE))
+        first_cells = coverage_cells(batch.get((g.name, "observation")), 6)
+        starts = torch.cat((torch.ones(6, 1, dtype=torch.bool), done[:, :-1]), 1)
+        assert torch.equal(cov[starts], first_cells[starts]), "a new episode's memory is its first position only"
+        assert cov[~starts].sum() > first_cells[~starts].sum(), "the memory accumulates within an episode"
+
+    seen: list[torch.Tensor] = []
+
+    def act(*coverage: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        seen.append(coverage[0].clone())
+        return tuple(torch.zeros(c.shape[:-1] + (1,), dtype=torch.int64).squeeze(-1) for c in coverage)
+
+    module = TensorDictModule(
+        act, in_keys=[(g.name, COVERAGE) for g in groups], out_keys=[(g.name, "action") for g in groups]
+    )
+    policy = ModulePolicy(module, groups, coverage_bins=6)
+    policy.reset(1)
+    horizon = int(done[0].nonzero()[0]) + 1  # env 0's first episode
+    for t in range(horizon):
+        policy.act({g.name: batch.get((g.name, "observation"))[0:1, t] for g in groups})
+    expected = batch.get((groups[0].name, COVERAGE))[0, :horizon]
+    assert torch.equal(torch.cat(seen), expected)
+    policy.reset(1)
+    policy.act({g.name: batch.get((g.name, "observation"))[0:1, 0] for g in groups})
+    assert torch.equal(seen[-1], expected[:1]), "reset clears the policy's memory"
