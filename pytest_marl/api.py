@@ -153,12 +153,23 @@ class Scenario:
         return factory(**{**self.params, **overrides})
 
     def make_batched_env(self, num_envs: int, device: str = "cpu", **overrides: Any) -> EnvBase:
+        """``num_envs`` environments as one torchrl env: the spec's ``batched_env``, or, when it names none, the
+        suite's own batched face over ``parallel_env`` (``pytest_marl.vector_env.VectorParallelEnv``)."""
+        params = {**self.params, **overrides}
         if self.spec.batched_env is None:
-            raise NotImplementedError(
-                f"scenario {self.id!r} has no batched face (ScenarioSpec.batched_env); register one to train on it"
+            import functools
+
+            from .vector_env import VectorParallelEnv
+
+            return VectorParallelEnv(
+                functools.partial(self.make_parallel_env, **overrides),
+                num_envs,
+                device,
+                pool_key=(self.spec.parallel_env, repr(sorted(params.items()))),
+                what=f"scenario {self.id!r}",
             )
         factory = resolve(self.spec.batched_env, what=f"scenario {self.id!r}")
-        return factory(num_envs=num_envs, device=device, **{**self.params, **overrides})
+        return factory(num_envs=num_envs, device=device, **params)
 
     def geometry(self) -> Any:
         """What a scripted policy may read about this scenario (``ScenarioSpec.geometry``)."""

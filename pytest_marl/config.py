@@ -12,7 +12,10 @@ from typing import Any
 
 import pytest
 
-KNOWN_KEYS = {"thresholds", "gate", "robustness", "budgets"}
+KNOWN_KEYS = {"thresholds", "gate", "robustness", "budgets", "scenarios", "algorithms"}
+
+SELECTION_KEYS = ("scenarios", "algorithms")
+"""Keys that hold lists: a project's default selection (``--marl-scenarios`` / ``--marl-algorithms`` override it)."""
 
 TABLE_EXAMPLES = {
     "thresholds": '"sar-v0-sweep" = { success_rate = ">= 0.5" }',
@@ -65,6 +68,14 @@ def _check_shape(settings: Any, path: Path) -> None:
             raise pytest.UsageError(
                 f"[tool.pytest_marl] {key} in {path} must be a table, for example [tool.pytest_marl.{key}] with "
                 f"{example} under it (got {key} = {settings[key]!r})"
+            )
+    for key in SELECTION_KEYS:
+        value = settings.get(key)
+        if value is not None and (not isinstance(value, list) or not all(isinstance(v, str) for v in value)):
+            example = '["my-grid-v0"]' if key == "scenarios" else '["ppo", "my_algo"]'
+            raise pytest.UsageError(
+                f"[tool.pytest_marl] {key} in {path} must be a list of names, for example {key} = {example} "
+                f"(got {key} = {value!r})"
             )
     gate = settings.get("gate", {})
     if "min_effect" in gate and not isinstance(gate["min_effect"], dict):

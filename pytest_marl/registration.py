@@ -71,7 +71,8 @@ def list_registry(config: pytest.Config) -> list[str]:
     registry = build_registry(config)
     lines = ["scenarios:"]
     for sid, spec in sorted(registry.scenarios.items()):
-        lines.append(f"  {sid:<24} {spec.description}  [tags: {', '.join(spec.tags) or '-'}]")
+        opt_in = "; runs only when --marl-scenarios names it" if "example" in spec.tags else ""
+        lines.append(f"  {sid:<24} {spec.description}  [tags: {', '.join(spec.tags) or '-'}{opt_in}]")
     lines.append("algorithms:")
     for name, spec in sorted(registry.algorithms.items()):
         lines.append(f"  {name:<24} {spec.description}  [{', '.join(_capabilities(spec))}]")

@@ -39,13 +39,14 @@ def _split(values: Iterable[str]) -> list[str]:
     return [name.strip() for value in values for name in value.split(",") if name.strip()]
 
 
-def _select(option: str, asked: list[str], known: dict[str, Any], what: str) -> list[str]:
+def _select(option: str, asked: list[str], known: dict[str, Any], what: str, source: str | None = None) -> list[str]:
+    """``asked`` (from ``option``, or from the project's ``source`` list) in order, or every known one."""
     if not asked:
         return sorted(known)
     unknown = [name for name in asked if name not in known]
     if unknown:
         raise pytest.UsageError(
-            f"{option}: unknown {what} {', '.join(repr(n) for n in unknown)}; "
+            f"{source or option}: unknown {what} {', '.join(repr(n) for n in unknown)}; "
             f"known {what}s: {', '.join(sorted(known)) or 'none registered'}"
         )
     return list(dict.fromkeys(asked))
@@ -368,14 +369,25 @@ class MarlSession:
     def cases(self, registry: Registry) -> tuple[list[Case], dict[str, str]]:
         """The selected cases, and a skip reason for each incompatible (algorithm, scenario) pair."""
         config = self.config
+        settings = project_settings(config)
+        # what runs without a selection option: the project's [tool.pytest_marl] scenarios / algorithms lists, else
+        # every registered one but the example scenarios (tag "example"), which run only when named
+        default_scenarios = settings.get("scenarios") or [
+            sid for sid, spec in sorted(registry.scenarios.items()) if "example" not in spec.tags
+        ]
         scenarios = _select(
-            options.SCENARIOS_OPTION, _split(config.getoption(options.SCENARIOS_OPTION)), registry.scenarios, "scenario"
+            options.SCENARIOS_OPTION,
+            _split(config.getoption(options.SCENARIOS_OPTION)) or default_scenarios,
+            registry.scenarios,
+            "scenario",
+            source=None if config.getoption(options.SCENARIOS_OPTION) else "[tool.pytest_marl] scenarios",
         )
         algorithms = _select(
             options.ALGORITHMS_OPTION,
-            _split(config.getoption(options.ALGORITHMS_OPTION)),
+            _split(config.getoption(options.ALGORITHMS_OPTION)) or settings.get("algorithms") or [],
             registry.algorithms,
             "algorithm",
+            source=None if config.getoption(options.ALGORITHMS_OPTION) else "[tool.pytest_marl] algorithms",
         )
         hpo_methods = _select(
             options.HPO_OPTION, _split(config.getoption(options.HPO_OPTION)), registry.hpo_methods, "HPO method"
@@ -395,7 +407,6 @@ class MarlSession:
                     f"budget {budget.name!r} asks for {episodes:,} evaluation episodes per case: it must be between "
                     f"1 and {options.MAX_EVAL_EPISODES:,} (or give {options.EPISODES_OPTION}=E)"
                 )
-        settings = project_settings(config)
         overrides = settings.get("thresholds", {})
         robustness_settings = settings.get("robustness", {})
         self._warn_unmatched(settings, registry, budgets)

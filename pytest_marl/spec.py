@@ -81,7 +81,8 @@ class ScenarioSpec:
     description: str = ""
     """One line shown by ``pytest --marl-list``."""
     tags: tuple[str, ...] = ()
-    """Capabilities that algorithms can require (for example ``sar``, ``discrete``)."""
+    """Capabilities that algorithms can require (for example ``sar``, ``discrete``). A scenario tagged ``example``
+    is left out of the default selection: its cases run only when ``--marl-scenarios`` names it."""
     team_reward: bool = True
     """True when every agent gets the same team reward: an episode's reward counts it once per step, not per agent."""
     replay: str | None = None

@@ -134,8 +134,7 @@ def check_same_seed_same_episode(
         _same_episode(subject, reference, _play(subject, env, 0, cap, record_state=True), how)
     first.close()
     second.close()
-    if scenario.spec.batched_env is not None:
-        _same_batched_episode(subject, scenario, cap)
+    _same_batched_episode(subject, scenario, cap)  # the scenario's own batched face, or the one the suite builds
     return None
 
 
@@ -192,8 +191,6 @@ def check_faces_agree(scenario: Scenario | ScenarioSpec | str, seed: int = 0, ep
     same random actions, give every agent the same observation, reward, termination and truncation at every step
     until the episode ends (agents are matched to (group, index) through the batched env's ``group_map``)."""
     scenario = _as_scenario(scenario)
-    if scenario.spec.batched_env is None:
-        return f"scenario {scenario.id!r} has no batched face"
     subject = _Subject("check_faces_agree", scenario, seed)
     import torch
 
@@ -214,6 +211,10 @@ def check_faces_agree(scenario: Scenario | ScenarioSpec | str, seed: int = 0, ep
                 continue  # extra keys such as "common"
             group, index = slots[agent]
             mine, theirs = np.asarray(observation), batched_obs[group][index]
+            if mine.shape != theirs.shape and mine.size == theirs.size:  # a batched face flattens (vector_env)
+                from gymnasium import spaces
+
+                mine = spaces.flatten(pz.observation_space(agent), observation)
             if mine.shape != theirs.shape or not (
                 np.array_equal(mine, theirs) or np.allclose(mine, theirs, rtol=REL_TOLERANCE, atol=ABS_TOLERANCE)
             ):
@@ -240,6 +241,13 @@ def check_faces_agree(scenario: Scenario | ScenarioSpec | str, seed: int = 0, ep
             per_group = {group: td.get((group, name), None) for group in group_map}
             for agent, flag in flags.items():
                 group, index = slots[agent]
+                if per_group[group] is None and pz.agents:
+                    # a team flag cannot say that one agent left while others go on: it must stay down until all end
+                    if shared:
+                        raise subject.fail(
+                            f"{where}, the batched face's team {name} is set while agents {pz.agents} go on"
+                        )
+                    continue
                 theirs = shared if per_group[group] is None else per_group[group][0, index].reshape(-1)[0].item()
                 if bool(flag) != bool(theirs):
                     raise subject.fail(

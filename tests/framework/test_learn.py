@@ -214,7 +214,7 @@ def test_the_coverage_memory_is_kept_alike_in_training_and_in_evaluation() -> No
 
     def act(*coverage: torch.Tensor) -> tuple[torch.Tensor, ...]:
         seen.append(coverage[0].clone())
-        return tuple(torch.zeros(c.shape[:-1] + (1,), dtype=torch.int64).squeeze(-1) for c in coverage)
+        return tuple(torch.zeros(c.shape[:-1], dtype=torch.int64) for c in coverage)
 
     module = TensorDictModule(
         act, in_keys=[(g.name, COVERAGE) for g in groups], out_keys=[(g.name, "action") for g in groups]

@@ -124,7 +124,8 @@ def test_a_scenario_that_raises_fails_with_the_step():
 
 def test_each_broken_scenario_passes_the_checks_it_is_not_about():
     """Each defect is caught by its own check; the checks it is not about still pass (no check fails for all)."""
-    assert check_faces_agree(Scenario(broken("neg", "make_negative_reward", batched=False), SMALL)) is not None
+    # with no batched face of its own, the one the suite builds over the same env agrees with it
+    assert check_faces_agree(Scenario(broken("neg", "make_negative_reward", batched=False), SMALL)) is None
     for check in (check_parallel_api, check_same_seed_same_episode, check_termination_rule, check_episode_limit):
         assert check(Scenario(broken("doubled", "make_doubled_rewards"), SMALL)) is None
     for check in (check_parallel_api, check_same_seed_same_episode, check_reward_bounds, check_termination_rule):
@@ -160,6 +161,7 @@ def test_check_scenario_rejects_invalid_generated_params():
     assert check_scenario(spec, params=lengths, max_examples=15) == [
         "check_parallel_api",
         "check_same_seed_same_episode",
+        "check_faces_agree",
     ]
     assert any(p["length"] < 1 for p in recorder.drawn)  # invalid ones were drawn, and rejected
     assert any(p["length"] >= 1 for p in recorder.drawn)
@@ -178,6 +180,7 @@ def test_check_scenario_rejects_a_draw_whose_generation_raises_valueerror():
     assert check_scenario(spec, params=params, max_examples=20) == [
         "check_parallel_api",
         "check_same_seed_same_episode",
+        "check_faces_agree",
     ]
     assert any(n < 0 for n in recorder.drawn) and any(n == 0 for n in recorder.drawn)
 
@@ -200,16 +203,17 @@ def test_check_scenario_rejects_invalid_sar_params():
             "hr_footprint": st.tuples(footprint, footprint).map(list),
         }
     ).map(recorder)
-    assert check_scenario(spec, params=params, max_examples=10) == [n for n in CHECKS if n != "check_faces_agree"]
+    assert check_scenario(spec, params=params, max_examples=10) == list(CHECKS)
     assert any(p["grid_width"] == 0 for p in recorder.drawn)
     assert any(p["hr_footprint"][0] > p["grid_width"] for p in recorder.drawn)
 
 
 def test_a_users_minimal_scenario_passes_in_one_call():
     spec = ScenarioSpec(id="countdown-v0", parallel_env="broken_scenarios:make_countdown", team_reward=False)
-    assert check_scenario(spec, max_examples=5) == ["check_parallel_api", "check_same_seed_same_episode"]
-    assert check_conformance(spec) == ["check_parallel_api", "check_same_seed_same_episode"]
-    assert "no batched face" in check_faces_agree(spec)
+    ran = ["check_parallel_api", "check_same_seed_same_episode", "check_faces_agree"]  # the suite's own face
+    assert check_scenario(spec, max_examples=5) == ran
+    assert check_conformance(spec) == ran
+    assert check_faces_agree(spec) is None
     for check in (check_episode_limit, check_reward_bounds, check_termination_rule):
         assert "declares no" in check(spec)
 

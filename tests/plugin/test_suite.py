@@ -116,7 +116,7 @@ def test_k_and_options_select_cases(pytester: pytest.Pytester) -> None:
             "*--marl-algorithms: unknown algorithm 'nope'; known algorithms: a2c, a3c, appo, dqn, impala, pg, ppo, "
             "rainbow, random, sac, sweep*",
         ),
-        ("--marl-scenarios", "sar-v9", "*--marl-scenarios: unknown scenario 'sar-v9'; known scenarios: sar-v0*"),
+        ("--marl-scenarios", "sar-v9", "*--marl-scenarios: unknown scenario 'sar-v9'; known scenarios: *sar-v0*"),
         ("--marl-hpo", "grid", "*--marl-hpo: unknown HPO method 'grid'; known HPO methods: basha, random*"),
         ("--marl-budget", "huge", "*--marl-budget: unknown profile 'huge'; known: smoke, paper*"),
     ],
@@ -259,3 +259,33 @@ def test_smoke_learners_are_gated_on_finite_metrics_only(pytester: pytest.Pytest
     # the reference policy is held to the scenario's floor at every budget, the smoke learner is not
     result.assert_outcomes(passed=1, failed=1)
     result.stdout.fnmatch_lines(["*sar-strict-v0-random: success_rate * missed threshold >= 0.99*"])
+
+
+def test_a_project_selects_its_own_scenarios_and_algorithms(pytester: pytest.Pytester) -> None:
+    """``[tool.pytest_marl] scenarios / algorithms`` are the default selection; the options override them."""
+    pytester.makepyprojecttoml('[tool.pytest_marl]\nscenarios = ["sar-v0"]\nalgorithms = ["random"]\n')
+    result = pytester.runpytest("--marl-suite", "--collect-only", "-q")
+    result.stdout.fnmatch_lines(["pytest-marl::case[[]sar-v0-random[]]", "1 test collected*"])
+    result = pytester.runpytest("--marl-suite", "--collect-only", "-q", "--marl-algorithms", "sweep")
+    result.stdout.fnmatch_lines(["pytest-marl::case[[]sar-v0-sweep[]]", "1 test collected*"])
+
+
+@pytest.mark.parametrize(
+    ("line", "expected"),
+    [
+        (
+            'algorithms = "ppo"',
+            "*algorithms in * must be a list of names, for example algorithms = *(got algorithms = 'ppo')",
+        ),
+        (
+            'scenarios = ["nope-v0"]',
+            "*[[]tool.pytest_marl[]] scenarios: unknown scenario 'nope-v0'; known scenarios: *",
+        ),
+    ],
+)
+def test_a_bad_project_selection_is_one_usage_error(pytester: pytest.Pytester, line: str, expected: str) -> None:
+    pytester.makepyprojecttoml(f"[tool.pytest_marl]\n{line}\n")
+    result = pytester.runpytest("--marl-suite", "--collect-only", "-q")
+    assert result.ret == pytest.ExitCode.USAGE_ERROR
+    result.stderr.fnmatch_lines([f"ERROR: {expected}"])
+    assert len(result.stderr.lines) <= 3

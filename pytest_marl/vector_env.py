@@ -1,0 +1,263 @@
+"""The batched face the suite builds for a scenario that registers only a PettingZoo ``ParallelEnv`` (or a
+Gymnasium env, as a one-agent scenario): N copies of the env stepped as one torchrl ``EnvBase``.
+
+A scenario needs nothing but ``parallel_env``; when its spec names no ``batched_env``, ``Scenario.make_batched_env``
+returns a ``VectorParallelEnv`` in the key layout every built-in learner and the evaluator read (the same as
+``sar-v0``'s own face; docs/scenarios.md draws it):
+
+- agents are grouped as torchrl's PettingZoo wrapper groups them, by name prefix (``agent_0``, ``agent_1`` ->
+  group ``agent``; ``lr_0``, ``hr_0`` -> ``lr``, ``hr``), a prefix whose agents differ in their spaces split into one
+  group per agent; ``group_map`` names each group's agents in order;
+- ``(group, "observation")``: ``(N, agents, size)`` float32, each agent's observation flattened
+  (``gymnasium.spaces.flatten``: a Box as its entries, a Discrete one-hot); ``(group, "action")``: ``(N, agents)``
+  int64 over the agents' ``Discrete`` actions; ``("next", group, "reward")``: ``(N, agents, 1)``;
+- ``done``, ``terminated``, ``truncated``: ``(N, 1)``, for the whole team: an environment is done when every agent
+  is; ``terminated`` when it ended and some agent terminated (the evaluator's "success"), ``truncated`` otherwise.
+  An agent that leaves early keeps its last observation and gets reward 0 until the environment is done; stepping a
+  done environment changes nothing (the evaluator steps every environment until all are done).
+
+Seeding (what ``check_faces_agree`` tests): ``set_seed(s)`` makes the next reset of environment i call
+``reset(seed=s + i)``; later resets of it are unseeded and continue that env's own generator, as a PettingZoo env
+does. (torchrl's ``PettingZooWrapper.set_seed`` seeds one reset only, and a batched wrapper over several such envs
+gives them all the same seed.) Sub-envs are built once per (factory, parameters) and lent to each batched face
+(``SUB_ENVS``): an evaluation that builds a 200-env face every time reuses the same 200 envs instead of building
+and closing them again; a face gives its sub-envs back when it is closed or collected.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import defaultdict
+from collections.abc import Callable, Hashable
+from typing import Any
+
+import numpy as np
+import torch
+from pettingzoo import ParallelEnv
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+__all__ = ["SUB_ENVS", "GymnasiumAgent", "VectorParallelEnv", "group_agents", "gymnasium_env"]
+
+SUB_ENVS: dict[Hashable, list[Any]] = defaultdict(list)
+"""Idle sub-envs, per (factory, parameters) key, waiting to be lent to the next batched face."""
+
+
+def group_agents(env: Any) -> dict[str, list[str]]:
+    """Group name -> agents, in ``possible_agents`` order: by name prefix (``name_<i>``, as torchrl groups), a
+    prefix whose agents' observation or action spaces differ split into one group per agent."""
+    prefixes: dict[str, list[str]] = {}
+    for agent in env.possible_agents:
+        match = re.fullmatch(r"(.+?)_?(\d+)", agent)
+        prefixes.setdefault(match.group(1) if match else agent, []).append(agent)
+    groups: dict[str, list[str]] = {}
+    for prefix, agents in prefixes.items():
+        spaces = {(repr(env.observation_space(a)), repr(env.action_space(a))) for a in agents}
+        if len(spaces) == 1:
+            groups[_key(prefix)] = agents
+        else:
+            groups.update({_key(a): [a] for a in agents})
+    return groups
+
+
+def _key(name: str) -> str:
+    return re.sub(r"\W", "_", name)
+
+
+class VectorParallelEnv(EnvBase):
+    """``num_envs`` copies of a PettingZoo ``ParallelEnv`` as one torchrl env; see the module docstring."""
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        make_env: Callable[[], Any],
+        num_envs: int = 1,
+        device: str | torch.device = "cpu",
+        pool_key: Hashable | None = None,
+        what: str = "the scenario",
+    ) -> None:
+        from gymnasium import spaces
+
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self._pool_key = pool_key
+        pool = SUB_ENVS[pool_key] if pool_key is not None else []
+        self.envs = [pool.pop() if pool else make_env() for _ in range(num_envs)]
+        self._lent = pool_key is not None
+        probe = self.envs[0]
+        self.group_map = group_agents(probe)
+        self._agents = list(probe.possible_agents)
+        self._spaces = {a: probe.observation_space(a) for a in self._agents}
+        for agent in self._agents:
+            action_space = probe.action_space(agent)
+            if not isinstance(action_space, spaces.Discrete):
+                raise ValueError(
+                    f"{what}: agent {agent!r} has action space {action_space}, but the suite's learners and "
+                    "evaluator act in Discrete spaces; register the env with discrete actions (MPE: "
+                    "continuous_actions=False) or wrap it"
+                )
+        n = num_envs
+        self._sizes = {a: int(spaces.flatdim(self._spaces[a])) for a in self._agents}
+        self._n_actions = {a: int(probe.action_space(a).n) for a in self._agents}
+        self._obs = {g: np.zeros((n, len(ag), self._sizes[ag[0]]), np.float32) for g, ag in self.group_map.items()}
+        self._done = np.ones(n, dtype=bool)
+        self._ended_terminated = np.zeros(n, dtype=bool)
+        self._pending_seeds: list[int | None] = [None] * n
+        self.observation_spec = Composite(
+            {
+                g: Composite(
+                    observation=Unbounded((n, len(ag), self._sizes[ag[0]]), dtype=torch.float32, device=self.device),
+                    shape=(n, len(ag)),
+                )
+                for g, ag in self.group_map.items()
+            },
+            shape=(n,),
+        )
+        self.action_spec = Composite(
+            {
+                g: Composite(
+                    action=Categorical(self._n_actions[ag[0]], shape=(n, len(ag)), dtype=torch.int64, device=device),
+                    shape=(n, len(ag)),
+                )
+                for g, ag in self.group_map.items()
+            },
+            shape=(n,),
+        )
+        self.reward_spec = Composite(
+            {
+                g: Composite(reward=Unbounded((n, len(ag), 1), device=self.device), shape=(n, len(ag)))
+                for g, ag in self.group_map.items()
+            },
+            shape=(n,),
+        )
+        self.done_spec = Composite(
+            done=Categorical(2, shape=(n, 1), dtype=torch.bool, device=self.device),
+            terminated=Categorical(2, shape=(n, 1), dtype=torch.bool, device=self.device),
+            truncated=Categorical(2, shape=(n, 1), dtype=torch.bool, device=self.device),
+            shape=(n,),
+        )
+
+    # ------------------------------------------------------------------ torchrl's hooks
+
+    def _set_seed(self, seed: int | None) -> None:
+        self._pending_seeds = [None if seed is None else int(seed) + i for i in range(self.batch_size[0])]
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        n = self.batch_size[0]
+        mask = np.ones(n, dtype=bool)
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(n).cpu().numpy()
+        for i in np.flatnonzero(mask):
+            seed, self._pending_seeds[i] = self._pending_seeds[i], None
+            observations, _ = self.envs[i].reset(seed=seed)
+            self._write_observations(i, observations)
+            self._done[i] = self._ended_terminated[i] = False
+        false = torch.zeros((n, 1), dtype=torch.bool, device=self.device)
+        out: dict[str, Any] = {
+            g: self._group_td(g, observation=torch.from_numpy(o.copy())) for g, o in self._obs.items()
+        }
+        out.update(done=false, terminated=false.clone(), truncated=false.clone())
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        n = self.batch_size[0]
+        actions = {g: tensordict.get((g, "action")).reshape(n, -1).cpu().numpy() for g in self.group_map}
+        rewards = {g: np.zeros((n, len(ag), 1), np.float32) for g, ag in self.group_map.items()}
+        was_done = self._done.copy()  # an environment already done stays so, with its ending, and changes nothing
+        terminated = was_done & self._ended_terminated
+        truncated = was_done & ~self._ended_terminated
+        for i, env in enumerate(self.envs):
+            if was_done[i]:
+                continue
+            live = set(env.agents)
+            step = {a: int(actions[g][i, k]) for g, ag in self.group_map.items() for k, a in enumerate(ag) if a in live}
+            observations, reward, terms, truncs, _ = env.step(step)
+            self._write_observations(i, observations)
+            for g, ag in self.group_map.items():
+                for k, agent in enumerate(ag):
+                    rewards[g][i, k, 0] = float(reward.get(agent, 0.0))
+            ended = all(terms.get(a, False) or truncs.get(a, False) for a in live) or not env.agents
+            if ended:
+                self._done[i] = True
+                terminated[i] = self._ended_terminated[i] = any(terms.get(a, False) for a in live)
+                truncated[i] = not terminated[i]
+        out: dict[str, Any] = {
+            g: self._group_td(g, observation=torch.from_numpy(o.copy()), reward=torch.from_numpy(rewards[g]))
+            for g, o in self._obs.items()
+        }
+        term = torch.from_numpy(terminated).unsqueeze(-1)
+        trunc = torch.from_numpy(truncated).unsqueeze(-1)
+        out.update(done=term | trunc, terminated=term, truncated=trunc)
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+
+    def _write_observations(self, i: int, observations: dict[str, Any]) -> None:
+        from gymnasium import spaces
+
+        for g, agents in self.group_map.items():
+            for k, agent in enumerate(agents):
+                if agent in observations:
+                    self._obs[g][i, k] = spaces.flatten(self._spaces[agent], observations[agent])
+
+    def _group_td(self, group: str, **entries: torch.Tensor) -> TensorDict:
+        return TensorDict(entries, batch_size=(*self.batch_size, len(self.group_map[group])), device=self.device)
+
+    # ------------------------------------------------------------------ lending the sub-envs
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        self._give_back()
+        super().close(raise_if_closed=False)
+
+    def _give_back(self) -> None:
+        if self.__dict__.get("_lent") and SUB_ENVS is not None:  # None: the interpreter is shutting down
+            self._lent = False
+            SUB_ENVS[self._pool_key].extend(self.envs)
+
+    def __del__(self) -> None:
+        self._give_back()
+
+
+class GymnasiumAgent(ParallelEnv):
+    """A Gymnasium env as a one-agent PettingZoo ``ParallelEnv`` (agent ``agent_0``): a Gymnasium environment
+    registered as a scenario is played and trained through this, and so through ``VectorParallelEnv``."""
+
+    metadata: dict[str, Any] = {"name": "gymnasium_agent"}
+
+    def __init__(self, env: Any) -> None:
+        self.env = env
+        self.render_mode = getattr(env, "render_mode", None)
+        self.possible_agents = ["agent_0"]
+        self.agents: list[str] = []
+
+    def observation_space(self, agent: str) -> Any:
+        return self.env.observation_space
+
+    def action_space(self, agent: str) -> Any:
+        return self.env.action_space
+
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        observation, info = self.env.reset(seed=seed, options=options)
+        self.agents = list(self.possible_agents)
+        return {"agent_0": observation}, {"agent_0": info}
+
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        observation, reward, terminated, truncated, info = self.env.step(actions["agent_0"])
+        if terminated or truncated:
+            self.agents = []
+        wrap = lambda value: {"agent_0": value}  # noqa: E731
+        return wrap(observation), wrap(float(reward)), wrap(bool(terminated)), wrap(bool(truncated)), wrap(info)
+
+    def render(self) -> Any:
+        return self.env.render()
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def gymnasium_env(env_id: str, **kwargs: Any) -> GymnasiumAgent:
+    """``gymnasium.make(env_id, **kwargs)`` as a one-agent ``ParallelEnv``: the ``parallel_env`` of a Gymnasium
+    scenario, ``ScenarioSpec(id="cartpole-v1", parallel_env="pytest_marl.vector_env:gymnasium_env",
+    params={"env_id": "CartPole-v1"})``."""
+    import gymnasium
+
+    return GymnasiumAgent(gymnasium.make(env_id, **kwargs))

@@ -1,0 +1,91 @@
+"""The example scenarios: PettingZoo environments nobody here wrote, registered with a ``parallel_env`` factory
+only, conform, and every registered learner trains and acts on them through the batched face the suite builds
+(``pytest_marl.vector_env``); random and a learner run on them as suite cases.
+
+These environments step at a few hundred env steps/s (MPE, Butterfly: Python and pygame per step), so the learners
+run here with a handful of environments each and a budget of a few batches; ``pytest --marl-suite --marl-scenarios
+mpe-spread-v0`` runs them at any budget.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import pytest
+
+from pytest_marl import get_scenario
+from pytest_marl.api import TrainingRun
+from pytest_marl.evaluation import evaluate
+from pytest_marl.registry import default_registry
+from pytest_marl.testing import check_scenario
+
+pytest.importorskip("mpe2", reason="the example scenarios need pip install 'pytest-marl[examples]'")
+
+EXAMPLES = {"mpe-spread-v0": {"max_cycles": 10}, "kaz-v0": {"max_cycles": 20}}
+"""Each example, with shorter episodes than its registered ones (the faces and the learners are the same)."""
+FEW_ENVS = {
+    "a2c": {"num_envs": 4, "rollout_steps": 8},
+    "a3c": {"workers": 2, "envs_per_worker": 2, "rollout_steps": 8},
+    "appo": {"actors": 2, "envs_per_actor": 2, "rollout_steps": 8},
+    "dqn": {"num_actors": 2, "envs_per_actor": 2, "learning_starts": 16, "batch_size": 16},
+    "impala": {"actors": 2, "envs_per_actor": 2, "rollout_steps": 8},
+    "pg": {"num_envs": 4, "rollout_steps": 10},
+    "ppo": {"num_envs": 4, "rollout_steps": 8},
+    "rainbow": {"num_envs": 4, "learning_starts": 16, "batch_size": 16},
+    "sac": {"num_envs": 4, "learning_starts": 16, "batch_size": 16},
+}
+"""Hyperparameters that make each learner step a handful of environments (its defaults step up to 512)."""
+LEARNERS = sorted(name for name, spec in default_registry().algorithms.items() if spec.learns)
+
+
+@pytest.fixture(autouse=True)
+def _quiet():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # pygame and mpe2 announce themselves
+        yield
+
+
+@pytest.mark.parametrize("scenario_id", sorted(EXAMPLES))
+def test_an_example_scenario_is_registered_opt_in_and_conforms(scenario_id: str) -> None:
+    spec = default_registry().scenarios[scenario_id]
+    assert spec.batched_env is None and "example" in spec.tags  # the suite builds its batched face
+    ran = check_scenario(spec, params=EXAMPLES[scenario_id], max_examples=2)
+    assert ran == ["check_parallel_api", "check_same_seed_same_episode", "check_faces_agree"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario_id", sorted(EXAMPLES))
+@pytest.mark.parametrize("name", LEARNERS)
+def test_every_learner_trains_and_acts_on_an_example(name: str, scenario_id: str) -> None:
+    assert set(FEW_ENVS) == set(LEARNERS), "give a new learner its few-environment hyperparameters here"
+    scenario = get_scenario(scenario_id, **EXAMPLES[scenario_id])
+    algorithm = default_registry().algorithms[name].load()(scenario, FEW_ENVS[name], seed=0)
+    run = TrainingRun(steps=400, seed=0)
+    algorithm.train(run)
+    assert run.steps_done >= 400 and run.episodes_done > 0
+    summary = evaluate(algorithm.policy(), scenario, 3, seed=1).summary()
+    assert summary["episodes"] == 3 and all(math.isfinite(v) for v in summary.values())
+
+
+@pytest.mark.slow
+def test_random_and_a_learner_run_as_suite_cases_on_an_example(pytester: pytest.Pytester) -> None:
+    pytester.makepyprojecttoml(
+        """
+[tool.pytest_marl.budgets.tiny]
+trials = 1
+steps_per_trial = 8192
+trial_eval_episodes = 4
+checkpoint_eval_episodes = 2
+eval_episodes = 4
+checkpoints = 1
+"""
+    )
+    args = ["--marl-suite", "--marl-budget", "tiny", "--marl-scenarios", "mpe-spread-v0", "-p", "no:xdist"]
+    result = pytester.runpytest_subprocess(*args, "--marl-algorithms", "random,ppo", "--marl-hpo", "random")
+    result.assert_outcomes(passed=2)
+    output = result.stdout.str()
+    assert "mpe-spread-v0-random" in output and "mpe-spread-v0-ppo-random" in output
+    # without --marl-scenarios the examples stay out: only sar-v0's cases are collected
+    collected = pytester.runpytest_subprocess("--marl-suite", "--collect-only", "-q", "-p", "no:xdist")
+    assert "mpe-spread-v0" not in collected.stdout.str() and "sar-v0-random" in collected.stdout.str()
