@@ -119,13 +119,16 @@ def evaluate(
     successes = torch.zeros(episodes, dtype=torch.bool)
     agent_rewards: dict[str, torch.Tensor] = {}
     action_counts: dict[str, torch.Tensor] = {}
-    for step in play(policy, env, seed, scenario.spec.team_reward, what=f"scenario {scenario.id!r}"):
-        if detail:
-            _accumulate_detail(env, step.td, step.actions, groups, step.active, agent_rewards, action_counts)
-        rewards += torch.where(step.active, step.reward.double(), 0.0)
-        lengths += step.active
-        successes |= step.active & step.td.get("terminated").reshape(episodes)
-    agents = _agent_detail(env, groups, agent_rewards, action_counts, episodes) if detail else []
+    try:
+        for step in play(policy, env, seed, scenario.spec.team_reward, what=f"scenario {scenario.id!r}"):
+            if detail:
+                _accumulate_detail(env, step.td, step.actions, groups, step.active, agent_rewards, action_counts)
+            rewards += torch.where(step.active, step.reward.double(), 0.0)
+            lengths += step.active
+            successes |= step.active & step.td.get("terminated").reshape(episodes)
+        agents = _agent_detail(env, groups, agent_rewards, action_counts, episodes) if detail else []
+    finally:
+        env.close(raise_if_closed=False)  # the suite's own batched face lends its sub-envs to the next evaluation
     return EvaluationResult(lengths.tolist(), rewards.tolist(), successes.tolist(), agents)
 
 

@@ -55,14 +55,14 @@ def test_set_seed_seeds_each_environment_with_seed_plus_its_index() -> None:
 
 def test_evaluations_on_reused_sub_envs_replay_exactly() -> None:
     scenario = Scenario(SAR_PARALLEL_ONLY)
+    policy = random_policy(scenario)
     SUB_ENVS.clear()
-    first = evaluate(random_policy(scenario), scenario, 30, seed=2)
-    idle = sum(len(envs) for envs in SUB_ENVS.values())
-    assert idle >= 30  # given back, waiting for the next evaluation
-    second = evaluate(random_policy(scenario), scenario, 30, seed=2)
-    assert sum(len(envs) for envs in SUB_ENVS.values()) == idle  # the same ones, none built anew
+    first = evaluate(policy, scenario, 30, seed=2)
+    assert sum(len(envs) for envs in SUB_ENVS.values()) == 30  # given back, waiting for the next evaluation
+    second = evaluate(policy, scenario, 30, seed=2)
+    assert sum(len(envs) for envs in SUB_ENVS.values()) == 30  # the same 30, none built anew
     assert first == second
-    assert evaluate(random_policy(scenario), scenario, 30, seed=3) != first
+    assert evaluate(policy, scenario, 30, seed=3) != first
 
 
 def test_a_collector_trains_through_partial_resets() -> None:
