@@ -7,6 +7,9 @@ python -m pytest_marl report RUN_DIR [-o OUT_DIR] [--top N]  the paper's Table 3
 python -m pytest_marl baselines RUN_DIR [--to DIR]           make the run's finished case logs the stored baselines
                                                              (default DIR: ./baselines), e.g. from a CI artifact
 python -m pytest_marl topics                                 the reference of a case log's topics and records
+python -m pytest_marl docs [--check]                         regenerate docs/reference/ from the code
+python -m pytest_marl init --scenarios IDS [--algorithms N]  start a project: write [tool.pytest_marl] into
+                                                             ./pyproject.toml, then record its baselines
 """
 
 from __future__ import annotations
@@ -38,7 +41,24 @@ def main(argv: list[str] | None = None) -> int:
     promote.add_argument("run_dir", help="a run folder, its logs/ folder, or one .mcap case log")
     promote.add_argument("--to", default="baselines", help="the baselines folder (default: ./baselines)")
     commands.add_parser("topics", help="print what a case log holds: its topics, schemas and metadata records")
+    docs = commands.add_parser("docs", help="regenerate docs/reference/ (options, log topics) from the code")
+    docs.add_argument("--to", default="docs/reference", help="the folder (default: docs/reference)")
+    docs.add_argument("--check", action="store_true", help="write nothing; fail when a page is stale")
+    init = commands.add_parser("init", help="write a [tool.pytest_marl] table into ./pyproject.toml, record baselines")
+    init.add_argument("--scenarios", required=True, help="comma-separated scenario ids the project's suite runs")
+    init.add_argument("--algorithms", default="", help="comma-separated algorithms (default: every registered one)")
+    init.add_argument("--budget", default="smoke", help="the budget whose baselines to record (default: smoke)")
+    init.add_argument("--no-record", action="store_true", help="write the table only; record no baselines")
     args = parser.parse_args(argv)
+    if args.command == "docs":
+        from .docs import write
+
+        stale = write(args.to, check=args.check)
+        for path in stale:
+            print(f"{'stale' if args.check else 'wrote'} {path}")
+        return 1 if args.check and stale else 0
+    if args.command == "init":
+        return _init(args.scenarios, args.algorithms, args.budget, record=not args.no_record)
     if args.command == "topics":
         from .topics import reference
 
@@ -100,6 +120,55 @@ def _promote(run_dir: str, root: str) -> int:
             continue
         print(f"wrote {written}")
     return 1 if failed else 0
+
+
+def _init(scenarios: str, algorithms: str, budget: str, record: bool) -> int:
+    """Append ``[tool.pytest_marl]`` (scenarios, algorithms) to ./pyproject.toml, then record the baselines of
+    those cases with one run of the suite (``--marl-save-baselines``)."""
+    import subprocess
+    import tomllib
+    from pathlib import Path
+
+    from .files import write_bytes_atomically
+
+    names = {
+        key: [n.strip() for n in text.split(",") if n.strip()]
+        for key, text in (("scenarios", scenarios), ("algorithms", algorithms))
+    }
+    path = Path("pyproject.toml")
+    text = path.read_text(encoding="utf-8") if path.is_file() else ""
+    try:
+        existing = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        print(f"error: {path} is not valid TOML ({exc}); fix it first", file=sys.stderr)
+        return 1
+    if "pytest_marl" in existing.get("tool", {}):
+        print(f"error: {path} already has a [tool.pytest_marl] table; edit it there", file=sys.stderr)
+        return 1
+    table = ["", "[tool.pytest_marl]", "# what pytest --marl-suite runs without --marl-scenarios / --marl-algorithms"]
+    table += [
+        f"{key} = [{', '.join(repr(n).replace(chr(39), chr(34)) for n in value)}]"
+        for key, value in names.items()
+        if value
+    ]
+    write_bytes_atomically(path, (text.rstrip("\n") + "\n" + "\n".join(table) + "\n").lstrip("\n").encode())
+    print(f"wrote [tool.pytest_marl] into {path.resolve()}")
+    if not record:
+        return 0
+    command = [
+        sys.executable,
+        "-m",
+        "pytest",
+        "--marl-suite",
+        "-m",
+        "marl",
+        "--marl-save-baselines",
+        f"--marl-budget={budget}",
+        "-p",
+        "no:cacheprovider",
+    ]
+    print("recording the baselines: " + " ".join(command[2:]))
+    return subprocess.call(command)
 
 
 if __name__ == "__main__":

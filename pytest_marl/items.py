@@ -23,7 +23,7 @@ from typing import Any
 
 import pytest
 
-from . import topics
+from . import shell, topics
 from .case import Case, case_metadata
 from .metrics import NAMES as GATED
 
@@ -165,7 +165,8 @@ class MarlCase(pytest.Item):
                 raise CaseError(
                     f"cannot write the baseline {target} ({exc.strerror or exc}): any baseline already there is "
                     f"unchanged and the case's log {log_path} is complete; free some space, then write the baseline "
-                    f"from the log with `python -m pytest_marl baselines {log_path} --to {state.baselines_dir()}`"
+                    f"from the log with "
+                    f"`{shell.PYTHON} -m pytest_marl baselines {log_path} --to {state.baselines_dir()}`"
                 ) from exc
         self.user_properties.append((RESULT_KEY, row))
         if failures:

@@ -33,7 +33,7 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from . import __version__
+from . import __version__, shell
 from .topics import CASE_METADATA, STATUS_METADATA, WEIGHTS_ATTACHMENT, schema_of
 
 PART_SUFFIX = ".part"
@@ -51,7 +51,7 @@ class LogWriteError(OSError):
         super().__init__(
             error.errno,
             f"cannot write the case log {partial} ({reason}): everything written to it before is intact, recover it "
-            f"with `python -m pytest_marl salvage {partial}`; the run's other files are not affected",
+            f"with `{shell.PYTHON} -m pytest_marl salvage {partial}`; the run's other files are not affected",
         )
         self.filename = str(partial)
 
@@ -249,7 +249,7 @@ def read_log(path: str | os.PathLike[str]) -> CaseLog:
         except (McapError, EOFError, ValueError, KeyError) as exc:
             raise ValueError(
                 f"{path} is not a complete MCAP log ({type(exc).__name__}: {exc}); recover what it holds with "
-                f"`python -m pytest_marl salvage {path}`"
+                f"`{shell.PYTHON} -m pytest_marl salvage {path}`"
             ) from None
     return log
 

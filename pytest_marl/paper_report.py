@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from . import topics
+from . import shell, topics
 from .files import write_bytes_atomically
 from .logs import PART_SUFFIX, log_files, read_log
 from .stats import bootstrap_ci, interquartile_mean, mean_and_se, probability_of_improvement
@@ -214,7 +214,7 @@ def load_rows(files: Sequence[Path], warn: Callable[[str], None]) -> dict[tuple,
     for path in files:
         if path.name.endswith(PART_SUFFIX):
             warn(
-                f"skipped {path}: an interrupted log; recover it with `python -m pytest_marl salvage {path}` "
+                f"skipped {path}: an interrupted log; recover it with `{shell.PYTHON} -m pytest_marl salvage {path}` "
                 "and report again"
             )
             continue

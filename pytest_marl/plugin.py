@@ -61,14 +61,15 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         action="append",
         default=[],
         metavar="NAMES",
-        help="comma-separated algorithms to evaluate (default: all registered).",
+        help="comma-separated algorithms to evaluate (default: [tool.pytest_marl] algorithms, else all registered).",
     )
     group.addoption(
         SCENARIOS_OPTION,
         action="append",
         default=[],
         metavar="IDS",
-        help="comma-separated scenario ids to evaluate on (default: all registered).",
+        help="comma-separated scenario ids to evaluate on (default: [tool.pytest_marl] scenarios, else all registered "
+        "but the example scenarios).",
     )
     group.addoption(
         HPO_OPTION,
@@ -81,7 +82,8 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         BUDGET_OPTION,
         default="smoke",
         metavar="PROFILE",
-        help="budget profile: smoke (minutes on a laptop) or paper (the seed paper's protocol). Default: smoke.",
+        help="budget profile: smoke (seconds per case, CI), paper (the seed paper's protocol), long (where learning "
+        "shows) or one of the project's [tool.pytest_marl.budgets]; --marl-list shows each. Default: smoke.",
     )
     group.addoption(
         EPISODES_OPTION,
@@ -109,7 +111,8 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         PROGRESS_OPTION,
         default="auto",
         choices=("auto", "on", "off"),
-        help="progress lines of long cases (trials done, best so far, time left), under xdist too. Default: on.",
+        help="progress lines of long cases (trials done, best so far, time left), under xdist too; auto and on "
+        "both show them, off hides them. Default: auto.",
     )
     group.addoption(
         LOG_DIR_OPTION,

@@ -25,7 +25,7 @@ import statistics
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from . import topics
+from . import shell, topics
 from .metrics import BY_NAME, GATED
 from .options import MAX_EVAL_EPISODES
 from .thresholds import Threshold, parse_threshold
@@ -246,7 +246,9 @@ def _median_and_worst(items: list[dict]) -> dict[str, Any]:
 
 
 def reproduce_command(case_id: str, overrides: Mapping[str, Any]) -> str:
-    return f"pytest --marl-suite -k {case_id} --marl-variation '{json.dumps(overrides, sort_keys=True)}'"
+    return (
+        f"{shell.PYTHON} -m pytest --marl-suite -k {case_id} --marl-variation '{json.dumps(overrides, sort_keys=True)}'"
+    )
 
 
 def _failure_line(case_id: str, item: dict) -> str:

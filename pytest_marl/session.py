@@ -24,7 +24,7 @@ from typing import Any
 
 import pytest
 
-from . import options, progress
+from . import options, progress, shell
 from .case import Case, case_id, case_samples, stable_seed
 from .config import project_budget_table, project_settings
 from .items import RESULT_KEY, SUITE_NODE, MarlCase, MarlSuite, RegistrationFailure, short_source
@@ -505,7 +505,7 @@ class MarlSession:
             case = nodeid.split("case[", 1)[1].rstrip("]")
             terminalreporter.write_line(
                 f"{case}: crashed (its worker process died); the log it had written so far is {part}: "
-                f"recover it with `python -m pytest_marl salvage {part}`"
+                f"recover it with `{shell.PYTHON} -m pytest_marl salvage {part}`"
             )
         trials = format_trials_table(self.rows)
         if trials:
@@ -532,7 +532,7 @@ class MarlSession:
         if self.rows:
             log_dir = self.log_dir()
             terminalreporter.write_line(f"case logs (MCAP): {log_dir}")
-            terminalreporter.write_line(f"paper report: python -m pytest_marl report {log_dir}")
+            terminalreporter.write_line(f"paper report: {shell.PYTHON} -m pytest_marl report {log_dir}")
 
 
 class _XdistRunId:

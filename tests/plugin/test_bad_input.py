@@ -17,6 +17,7 @@ import pytest
 from pytest_marl import baselines, logs
 from pytest_marl.__main__ import main
 from pytest_marl.logs import read_log, salvage
+from pytest_marl.shell import PYTHON
 
 SWEEP = ["--marl-suite", "--marl-algorithms", "sweep", "--marl-eval-episodes", "20", "--marl-replay-episodes", "0"]
 """One fast case: the scripted sweep on 20 episodes (about a second)."""
@@ -284,7 +285,7 @@ def test_a_full_disk_names_the_log_and_keeps_what_was_written(
     part = pytester.path / "logs" / "sar-v0-sweep.mcap.part"
     assert failure_report(result) == [
         f"sar-v0-sweep: cannot write the case log {part} (no space left on device): everything written to it "
-        f"before is intact, recover it with `python -m pytest_marl salvage {part}`; the run's other files are not "
+        f"before is intact, recover it with `{PYTHON} -m pytest_marl salvage {part}`; the run's other files are not "
         "affected"
     ]
     monkeypatch.undo()
@@ -413,6 +414,6 @@ def test_a_case_whose_worker_was_killed_has_a_crashed_row(pytester: pytest.Pytes
     assert len(rows) == 1 and rows[0].split()[-1] == "crashed", result.stdout.str()
     assert (
         f"sar-v0-killed-random: crashed (its worker process died); the log it had written so far is {part}: "
-        f"recover it with `python -m pytest_marl salvage {part}`"
+        f"recover it with `{PYTHON} -m pytest_marl salvage {part}`"
     ) in result.outlines
     assert read_log(pytester.path / "logs" / "sar-v0-sweep.mcap").status == "complete"  # the other case's log

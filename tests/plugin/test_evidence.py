@@ -95,7 +95,9 @@ def test_every_case_leaves_one_complete_log(pytester: pytest.Pytester) -> None:
     result.assert_outcomes(passed=2)
     logs = sorted((pytester.path / "logs").glob("*"))
     assert [p.name for p in logs] == ["sar-v0-random.mcap", "sar-v0-sweep.mcap"]
-    result.stdout.fnmatch_lines([f"case logs (MCAP): {pytester.path / 'logs'}", "paper report: python -m pytest_marl*"])
+    result.stdout.fnmatch_lines(
+        [f"case logs (MCAP): {pytester.path / 'logs'}", "paper report: *python* -m pytest_marl report *"]
+    )
     log = read_log(logs[1])
     info = log.info()
     assert log.status == "complete"

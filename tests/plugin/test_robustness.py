@@ -65,7 +65,7 @@ def test_a_failing_variation_says_how_to_reproduce_it_and_the_command_does(pytes
     lines = [line for line in failed.outlines if line.startswith("sar-v0-sweep: variation 0 (")]
     assert lines, failed.stdout.str()
     match = re.search(
-        r"mean_episode_reward ([\d.]+) ± .*reproduce: pytest --marl-suite -k sar-v0-sweep "
+        r"mean_episode_reward ([\d.]+) ± .*reproduce: \S*python\S* -m pytest --marl-suite -k sar-v0-sweep "
         r"--marl-variation '(\{.*\})'",
         lines[0],
     )
@@ -162,7 +162,7 @@ def test_a_variation_that_breaks_the_algorithm_fails_that_variation_not_the_sess
     result.stdout.fnmatch_lines(
         [
             "sar-v0-fragile: variation 0 (grid_size *): broke the algorithm: RuntimeError: this policy only knows its "
-            "first evaluation; reproduce: pytest --marl-suite -k sar-v0-fragile --marl-variation *"
+            "first evaluation; reproduce: *python* -m pytest --marl-suite -k sar-v0-fragile --marl-variation *"
         ]
     )
     result.stdout.fnmatch_lines(["sar-v0-fragile: 4 variations of * 4 broke the policy)"])
