@@ -1,0 +1,100 @@
+"""Every example in the README and in docs/ works: each ``python`` block runs (in a project folder where a small
+suite run has just finished, as a reader would have one), each ``toml`` block parses and, where it is a
+``[tool.pytest_marl]`` table, passes the suite's own shape check, and each ``pytest`` command of a ``bash`` block is
+collected with the options it gives. ``docs/reference/`` is what ``python -m pytest_marl docs`` generates."""
+
+from __future__ import annotations
+
+import re
+import shlex
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+BLOCK = re.compile(r"^```(\w*)\n(.*?)^```$", re.S | re.M)
+
+
+def blocks(language: str) -> list:
+    found = []
+    for page in PAGES:
+        for match in BLOCK.finditer(page.read_text(encoding="utf-8")):
+            if match.group(1) == language:
+                line = page.read_text(encoding="utf-8")[: match.start()].count("\n") + 1
+                found.append(pytest.param(match.group(2), id=f"{page.relative_to(ROOT)}:{line}"))
+    return found
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A folder where a small suite run (random and ppo under random search, at a tiny budget) has finished."""
+    folder = tmp_path_factory.mktemp("project")
+    (folder / "pyproject.toml").write_text(
+        "[tool.pytest_marl.budgets.docs]\ntrials = 1\nsteps_per_trial = 8192\ntrial_eval_episodes = 4\n"
+        "checkpoint_eval_episodes = 2\neval_episodes = 10\ncheckpoints = 1\n"
+        '[tool.pytest_marl.thresholds]\n"sar-v0-*" = { success_rate = "off", mean_episode_reward = "off" }\n'
+    )
+    command = [sys.executable, "-m", "pytest", "--marl-suite", "--marl-budget=docs", "--marl-scenarios=sar-v0"]
+    command += ["--marl-algorithms=random,ppo", "--marl-hpo=random", "-p", "no:xdist", "-p", "no:cacheprovider"]
+    done = subprocess.run(command, cwd=folder, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout[-3000:]
+    return folder
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("code", blocks("python"))
+def test_a_python_example_runs(code: str, project: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(project)
+    namespace: dict = {"__name__": "docs_example"}
+    exec(compile(code, "<docs example>", "exec"), namespace)
+    for name, value in list(namespace.items()):
+        if name.startswith("test_") and callable(value):
+            value()  # an example that defines a test: it must pass
+
+
+@pytest.mark.parametrize("code", blocks("toml"))
+def test_a_toml_example_parses_and_its_pytest_marl_table_is_valid(code: str, tmp_path: Path) -> None:
+    from pytest_marl.budgets import project_budgets
+    from pytest_marl.config import _check_shape
+
+    data = tomllib.loads(code)
+    settings = data.get("tool", {}).get("pytest_marl")
+    if settings is not None:
+        _check_shape(settings, tmp_path / "pyproject.toml")
+        project_budgets(settings.get("budgets", {}))
+
+
+def pytest_commands() -> list:
+    commands = []
+    for param in blocks("bash"):
+        for line in param.values[0].replace("\\\n", " ").splitlines():
+            line = line.split("  #")[0].strip()
+            words = shlex.split(line) if line else []
+            if words and words[0].endswith("pytest") and "<" not in line:
+                commands.append(pytest.param(words[1:], id=f"{param.id}: {line[:60]}"))
+    return commands
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("args", pytest_commands())
+def test_a_pytest_command_of_the_docs_is_collected(args: list[str]) -> None:
+    args = [a for a in args if a not in ("--run-slow", "--run-learning")]  # ours: tests, not the suite's options
+    done = subprocess.run(
+        [sys.executable, "-m", "pytest", *args, "--collect-only", "-q", "-p", "no:cacheprovider"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+
+
+def test_the_reference_pages_are_what_the_code_generates() -> None:
+    from pytest_marl.docs import write
+
+    stale = write(ROOT / "docs" / "reference", check=True)
+    assert not stale, f"regenerate them: python -m pytest_marl docs ({', '.join(map(str, stale))} are stale)"
