@@ -5,6 +5,7 @@ Run it from the repository root::
     python benchmarks/env_throughput.py              # full run (under a minute)
     python benchmarks/env_throughput.py --quick      # shorter repeats
     python benchmarks/env_throughput.py --json out.json
+    python benchmarks/env_throughput.py --examples   # the example scenarios: the suite's face beside the raw env
 
 One env step is one environment advanced by one step, so a batched step at N environments counts N.
 What it measures, each beside a "plain reference loop" timed in the same run (the ratio face / reference is printed):
@@ -199,11 +200,73 @@ def python_reference_loop(params: SARParams) -> Callable[[int], None]:
     return run
 
 
+# ---------------------------------------------------------------------------------------------------- examples
+
+
+def raw_pettingzoo_loop(scenario) -> Callable[[int], None]:
+    """The scenario's own PettingZoo env stepped with random actions drawn beforehand, reset when it ends."""
+    env = scenario.make_parallel_env()
+    env.reset(seed=0)
+    rng = torch.Generator().manual_seed(0)
+    n_actions = {a: int(env.action_space(a).n) for a in env.possible_agents}
+    table = {a: torch.randint(n, (4096,), generator=rng).tolist() for a, n in n_actions.items()}
+    t = [0]
+
+    def run(k: int) -> None:
+        for _ in range(k):
+            if not env.agents:
+                env.reset()
+            i = t[0] = (t[0] + 1) % 4096
+            env.step({a: table[a][i] for a in env.agents})
+
+    return run
+
+
+def suite_face_loop(scenario, n: int) -> Callable[[int], None]:
+    """The batched face the suite builds over it (``VectorParallelEnv``), as a collector drives it."""
+    env = scenario.make_batched_env(num_envs=n)
+    td = env.reset()
+    actions = [env.rand_action(td.clone()) for _ in range(16)]
+
+    def run(k: int) -> None:
+        nonlocal td
+        for i in range(k):
+            for key in env.full_action_spec.keys(True, True):
+                td.set(key, actions[i % 16].get(key))
+            _, td = env.step_and_maybe_reset(td)
+
+    return run
+
+
+def examples(seconds: float, results: dict) -> None:
+    import warnings
+
+    from pytest_marl.registry import default_registry
+
+    warnings.simplefilter("ignore")
+    from pytest_marl.api import Scenario
+
+    specs = [s for s in default_registry().scenarios.values() if "example" in s.tags]
+    print("\nExample scenarios: the suite's batched face over a PettingZoo env (env steps/s; ratio = face / raw env)")
+    print(
+        f"{'scenario':<16} {'raw env':>10} {'N=1':>10} {'ratio':>6} {'N=16':>10} {'ratio':>6} {'N=64':>10} {'ratio':>6}"
+    )
+    results["examples"] = {}
+    for spec in sorted(specs, key=lambda s: s.id):
+        scenario = Scenario(spec)
+        raw = best_rate(raw_pettingzoo_loop(scenario), 1, seconds)
+        rates = {n: best_rate(suite_face_loop(scenario, n), n, seconds) for n in (1, 16, 64)}
+        results["examples"][spec.id] = {"raw": raw, **{f"face_{n}": r for n, r in rates.items()}}
+        cells = " ".join(f"{r:>10,.0f} {r / raw:>6.2f}" for r in rates.values())
+        print(f"{spec.id:<16} {raw:>10,.0f} {cells}")
+
+
 # ---------------------------------------------------------------------------------------------------- report
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="shorter repeats (~0.15 s) for a smoke run")
     parser.add_argument("--json", metavar="PATH", help="also write the numbers as JSON to PATH")
+    parser.add_argument("--examples", action="store_true", help="only the example scenarios, beside their raw envs")
     args = parser.parse_args()
     seconds = 0.15 if args.quick else 0.6
     torch.set_num_threads(1)
@@ -215,6 +278,11 @@ def main() -> None:
         f"best of 3 x ~{seconds} s"
     )
     results: dict = {"threads": torch.get_num_threads(), "seconds_per_repeat": seconds, "batched": {}, "parallel": {}}
+    if args.examples:
+        examples(seconds, results)
+        if args.json:
+            print(f"\nwrote {write_json_atomically(args.json, results)}")
+        return
 
     print("\nBatched face (env steps/s; ratio = face / plain torch reference loop)")
     print(

@@ -197,7 +197,11 @@ class VectorParallelEnv(EnvBase):
         for g, agents in self.group_map.items():
             for k, agent in enumerate(agents):
                 if agent in observations:
-                    self._obs[g][i, k] = spaces.flatten(self._spaces[agent], observations[agent])
+                    space, value = self._spaces[agent], observations[agent]
+                    if isinstance(space, spaces.Box):  # the common case, without flatten's dispatch
+                        self._obs[g][i, k] = np.asarray(value).reshape(-1)
+                    else:
+                        self._obs[g][i, k] = spaces.flatten(space, value)
 
     def _group_td(self, group: str, **entries: torch.Tensor) -> TensorDict:
         return TensorDict(entries, batch_size=(*self.batch_size, len(self.group_map[group])), device=self.device)

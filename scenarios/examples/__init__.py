@@ -77,5 +77,9 @@ def _installed(module: str) -> bool:
         return False
 
 
-SPECS = [spec for spec, module in ((MPE_SPREAD_V0, "mpe2"), (KAZ_V0, "pygame")) if _installed(module)]
+SPECS = [
+    spec
+    for spec, module in ((CARTPOLE_V1, "gymnasium"), (MPE_SPREAD_V0, "mpe2"), (KAZ_V0, "pygame"))
+    if _installed(module)
+]
 """What the ``examples`` entry point registers: the examples whose packages are installed."""
