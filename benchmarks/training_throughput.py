@@ -187,6 +187,8 @@ ALL_THROUGHPUT = {
     "sac": {"num_envs": 256, "steps_per_batch": 4, "updates_per_batch": 1, "hidden_sizes": (64, 64)},
 }
 """Throughput configurations of every learner: large batches, small networks, few updates per collected step."""
+VARIANTS = {"dqn_apex": ("dqn", {**THROUGHPUT["dqn"], "actor_processes": 2})}
+"""Beside the nine: dqn with its Ape-X actors in 2 processes of their own (``actor_processes``)."""
 
 
 def all_learners(steps: int) -> dict[str, float]:
@@ -198,9 +200,11 @@ def all_learners(steps: int) -> dict[str, float]:
     rates = {}
     names = sorted(n for n, spec in default_registry().algorithms.items() if spec.learns)
     names.sort(key=lambda n: n != "ppo")  # ppo first: the reference
-    for name in names:
-        factory = default_registry().algorithms[name].load()
-        algo = factory(scenario, ALL_THROUGHPUT.get(name, {}), 0)
+    runs = [(name, name, ALL_THROUGHPUT.get(name, {})) for name in names]
+    runs += [(label, name, config) for label, (name, config) in VARIANTS.items()]
+    for name, learner, config in runs:
+        factory = default_registry().algorithms[learner].load()
+        algo = factory(scenario, config, 0)
         run = TrainingRun(steps=steps, seed=0)
         start = time.perf_counter()
         algo.train(run)
