@@ -236,7 +236,8 @@ def run_study(
         )
         if progress is not None:
             done = len(records)
-            best = max(r.value for r in records)
+            # the best as the case will choose it: among complete trials (a pruned one's score is an early rung's)
+            best = max((r.value for r in records if r.state == "complete"), default=math.nan)
             left = (time.monotonic() - started) / done * (budget.trials - done)
             progress(
                 f"trial {done}/{budget.trials} ({trial_record.state}) reward {value:.2f}, best {best:.2f}, "
