@@ -307,7 +307,7 @@ def test_a_full_disk_while_saving_a_baseline_names_it_and_keeps_the_log(
     assert line == (
         f"sar-v0-sweep: cannot write the baseline {target} (No space left on device): any baseline already there is "
         f"unchanged and the case's log {log} is complete; free some space, then write the baseline from the log with "
-        f"`python -m pytest_marl baselines {log} --to {pytester.path / 'baselines'}`"
+        f"`{PYTHON} -m pytest_marl baselines {log} --to {pytester.path / 'baselines'}`"
     )
     assert read_log(log).status == "complete"
 
