@@ -125,6 +125,7 @@ def _promote(run_dir: str, root: str) -> int:
 def _init(scenarios: str, algorithms: str, budget: str, record: bool) -> int:
     """Append ``[tool.pytest_marl]`` (scenarios, algorithms) to ./pyproject.toml, then record the baselines of
     those cases with one run of the suite (``--marl-save-baselines``)."""
+    import json
     import subprocess
     import tomllib
     from pathlib import Path
@@ -147,7 +148,7 @@ def _init(scenarios: str, algorithms: str, budget: str, record: bool) -> int:
         return 1
     table = ["", "[tool.pytest_marl]", "# what pytest --marl-suite runs without --marl-scenarios / --marl-algorithms"]
     table += [
-        f"{key} = [{', '.join(repr(n).replace(chr(39), chr(34)) for n in value)}]"
+        f"{key} = {json.dumps(value)}"  # a JSON list of strings is a TOML array
         for key, value in names.items()
         if value
     ]
