@@ -17,13 +17,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import optuna
 
-from . import topics
+from . import options, shared, topics
 from .api import Learner, Scenario
 from .budgets import Budget
 from .case import stable_seed
@@ -99,14 +100,67 @@ def suggest_observation(trial: optuna.Trial) -> dict[str, Any]:
 # --------------------------------------------------------------------------- studies
 
 
-def make_storage(url: str | None, run_dir: Path) -> optuna.storages.BaseStorage:
-    """The study storage: a journal file in ``run_dir`` by default, else the RDB at ``url``."""
+HEARTBEAT_SECONDS = options.HEARTBEAT_SECONDS
+"""Default seconds between a running trial's heartbeats in an RDB storage (``--marl-heartbeat``); a trial silent
+for twice that is taken for dead, failed and retried by a live process."""
+
+
+def make_storage(url: str | None, run_dir: Path, heartbeat: int = HEARTBEAT_SECONDS) -> optuna.storages.BaseStorage:
+    """The study storage: a journal file in ``run_dir`` by default, else the RDB at ``url``, with heartbeats and
+    Optuna's retry of failed trials (``pytest_marl.shared``)."""
     if url is None:
         from optuna.storages.journal import JournalFileBackend
 
         run_dir.mkdir(parents=True, exist_ok=True)
         return optuna.storages.JournalStorage(JournalFileBackend(str(run_dir / "optuna.journal")))
-    return optuna.storages.RDBStorage(url)
+    with warnings.catch_warnings():  # Optuna marks its heartbeat experimental; it is what a shared run relies on
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        return optuna.storages.RDBStorage(
+            url,
+            engine_kwargs={"pool_pre_ping": True},
+            heartbeat_interval=heartbeat,
+            grace_period=2 * heartbeat,
+            heartbeat_stale_trial_callback=shared.retry,
+        )
+
+
+class SlotSeededSampler(optuna.samplers.BaseSampler):
+    """A method's sampler built afresh for each trial, seeded from the case seed and the trial's slot.
+
+    With one sampler per process, every process sharing a study would draw the same sequence (the same seed), and
+    its draws would depend on how many trials that process happened to run. Seeded per slot, random search gives
+    slot k the same hyperparameters however many processes share the study and in whatever order they finish; a
+    model-based sampler (TPE) still depends on which trials had finished (and, with its constant liar, which were
+    running) when slot k started, so it is repeatable in one process only."""
+
+    def __init__(self, make: Callable[[int], optuna.samplers.BaseSampler], seed: int) -> None:
+        self._make, self._seed = make, seed
+        self._samplers: dict[int, optuna.samplers.BaseSampler] = {}
+
+    def _for(self, trial: optuna.trial.FrozenTrial) -> optuna.samplers.BaseSampler:
+        slot = shared.slot_of(trial)
+        if slot not in self._samplers:
+            self._samplers[slot] = self._make(stable_seed(self._seed, "slot", slot))
+        return self._samplers[slot]
+
+    def before_trial(self, study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+        self._for(trial).before_trial(study, trial)
+
+    def infer_relative_search_space(self, study: optuna.Study, trial: optuna.trial.FrozenTrial) -> dict[str, Any]:
+        return self._for(trial).infer_relative_search_space(study, trial)
+
+    def sample_relative(
+        self, study: optuna.Study, trial: optuna.trial.FrozenTrial, search_space: dict[str, Any]
+    ) -> dict[str, Any]:
+        return self._for(trial).sample_relative(study, trial, search_space)
+
+    def sample_independent(
+        self, study: optuna.Study, trial: optuna.trial.FrozenTrial, param_name: str, param_distribution: Any
+    ) -> Any:
+        return self._for(trial).sample_independent(study, trial, param_name, param_distribution)
+
+    def after_trial(self, study: optuna.Study, trial: optuna.trial.FrozenTrial, state: Any, values: Any) -> None:
+        self._samplers.pop(shared.slot_of(trial), self._for(trial)).after_trial(study, trial, state, values)
 
 
 @dataclasses.dataclass
@@ -158,9 +212,13 @@ def run_study(
 ) -> StudyOutcome:
     """Tune ``factory`` on ``scenario`` with ``method``; the same seed gives the same trials on CPU.
 
+    The study's ``budget.trials`` slots are shared by every process that runs this case on ``storage``
+    (``pytest_marl.shared``): this one runs slots until none is left, waits for slots running elsewhere (retrying
+    any whose process died), and returns every slot's trial, its own and the others'.
+
     ``progress`` gets a line per trial for the terminal; ``record`` gets every checkpoint score
     (``topics.PROGRESS``) and every finished trial (``topics.TRIAL``) as they happen, so an interrupted case log
-    still holds the trials done so far."""
+    still holds the trials done so far (the other processes' trials are recorded at the end)."""
 
     if not isinstance(factory, Learner):
         raise TypeError(
@@ -169,21 +227,22 @@ def run_study(
         )
     suggest = factory.suggest
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = optuna.create_study(
-        study_name=study_name,
-        storage=storage,
-        sampler=method.make_sampler(stable_seed(seed, "sampler")),
+    study = shared.open_study(
+        study_name,
+        storage,
+        budget.trials,
+        fingerprint(budget, seed),
+        sampler=SlotSeededSampler(method.make_sampler, stable_seed(seed, "sampler")),
         pruner=method.make_pruner(),
-        direction="maximize",
-        load_if_exists=True,
     )
-    records: list[TrialRecord] = []
-    started = time.monotonic()
+    mine: set[int] = set()
+    started, finished_before = time.monotonic(), shared.counts(study)["finished"]
 
-    def objective(trial: optuna.Trial) -> float:
-        # trial 0 of a budget with first_trial_defaults trains the defaults: no draw, so no params in the study
-        hyperparameters = {} if budget.first_trial_defaults and trial.number == 0 else suggest(trial)
-        trial_seed = stable_seed(seed, "trial", trial.number)
+    def objective(trial: optuna.Trial) -> tuple[float | None, TrialRecord]:
+        slot = shared.trial_slot(trial)
+        # slot 0 of a budget with first_trial_defaults trains the defaults: no draw, so no params in the study
+        hyperparameters = {} if budget.first_trial_defaults and slot == 0 else suggest(trial)
+        trial_seed = stable_seed(seed, "trial", slot)
         reports: dict[int, float] = {}
 
         def report(position: int, score: dict[str, float]) -> bool:
@@ -191,9 +250,7 @@ def run_study(
             trial.report(reports[position], step=position)
             pruned = trial.should_prune()
             if record is not None:
-                record(
-                    topics.PROGRESS, {"phase": "hpo", "trial": trial.number, "at": position, "pruned": pruned, **score}
-                )
+                record(topics.PROGRESS, {"phase": "hpo", "trial": slot, "at": position, "pruned": pruned, **score})
             return pruned
 
         trained = train_once(
@@ -213,42 +270,102 @@ def run_study(
         summary = evaluate(
             trained.policy, scenario, budget.trial_eval_episodes, stable_seed(seed, "trial-eval")
         ).summary()
-        value = summary[HPO_OBJECTIVE]
         trial_record = TrialRecord(
-            number=trial.number,
+            number=slot,
             params=dict(trial.params),
             hyperparameters=dict(hyperparameters),
             state="pruned" if trained.run.pruned else "complete",
             episodes_trained=trained.run.episodes_done,
             steps_trained=trained.run.steps_done,
             steps_per_second=trained.steps_per_second,
-            value=value,
+            value=summary[HPO_OBJECTIVE],
             summary=summary,
             intermediate=reports,
             seconds=trained.seconds,
         )
-        records.append(trial_record)
-        if record is not None:
-            record(topics.TRIAL, jsonable(dataclasses.asdict(trial_record)))
-        trial.set_user_attr("summary", summary)
-        trial.set_user_attr(
-            "hyperparameters", {k: list(v) if isinstance(v, tuple) else v for k, v in hyperparameters.items()}
-        )
-        if progress is not None:
-            done = len(records)
-            # the best as the case will choose it: among complete trials (a pruned one's score is an early rung's)
-            best = max((r.value for r in records if r.state == "complete"), default=math.nan)
-            left = (time.monotonic() - started) / done * (budget.trials - done)
-            progress(
-                f"trial {done}/{budget.trials} ({trial_record.state}) reward {value:.2f}, best {best:.2f}, "
-                f"{trial_record.steps_per_second:,.0f} steps/s, ~{left:.0f} s left"
-            )
-        if trained.run.pruned:
-            raise optuna.TrialPruned()
-        return value
+        return (None if trained.run.pruned else trial_record.value), trial_record
 
-    trials = budget.trials
-    study.optimize(objective, n_trials=trials, catch=())
+    waiting_line = ""
+    while True:
+        shared.fail_dead(study)
+        trial = shared.claim(study)
+        if trial is None:
+            now = shared.counts(study)
+            if now["running"] == 0 and now["waiting"] == 0:
+                break
+            line = f"{now['finished']}/{budget.trials} trials done, {now['running']} running elsewhere: waiting"
+            if progress is not None and line != waiting_line:
+                progress(line)
+            waiting_line = line
+            time.sleep(shared.POLL_SECONDS)
+            continue
+        try:
+            with shared.heartbeat(study, trial):
+                value, trial_record = objective(trial)
+                message = jsonable(dataclasses.asdict(trial_record))
+                trial.set_user_attr(RECORD_ATTR, message)
+                # shown by optuna-dashboard beside each trial
+                trial.set_user_attr("summary", message["summary"])
+                trial.set_user_attr("hyperparameters", message["hyperparameters"])
+                if value is None:
+                    study.tell(trial, state=optuna.trial.TrialState.PRUNED)
+                else:
+                    study.tell(trial, value)
+        except BaseException as exc:
+            shared.fail(study, trial, exc)
+            raise
+        mine.add(trial_record.number)
+        if record is not None:
+            record(topics.TRIAL, message)
+        if progress is not None:
+            _progress_line(progress, study, budget, trial_record, started, finished_before)
+    if shared.counts(study)["lost"]:
+        raise shared.SlotFailed(shared.lost_error(study))
+    records = trial_records(study)
+    if record is not None:
+        for other in records:
+            if other.number not in mine:  # run by another process (or an earlier run of this name)
+                record(topics.TRIAL, jsonable(dataclasses.asdict(other)))
     complete = [r for r in records if r.state == "complete"] or records
     best = max(complete, key=lambda r: (r.value if math.isfinite(r.value) else -math.inf, -r.number))
     return StudyOutcome(records, best)
+
+
+RECORD_ATTR = "pytest_marl.trial"
+"""User attribute of a finished trial: its ``TrialRecord`` as JSON, so any process can rebuild every trial."""
+
+
+def fingerprint(budget: Budget, seed: int) -> dict[str, Any]:
+    """What a shared study must agree on to be resumed or joined: the budget's name and trial count, the seed."""
+    return {"budget": budget.name, "seed": seed}
+
+
+def trial_records(study: optuna.Study) -> list[TrialRecord]:
+    """Every finished slot's trial, in slot order, as the process that ran it recorded it."""
+    out = {}
+    for trial in study.get_trials(deepcopy=False, states=shared.FINISHED):
+        message = dict(trial.user_attrs[RECORD_ATTR])
+        message["hyperparameters"] = {
+            k: tuple(v) if isinstance(v, list) else v for k, v in message["hyperparameters"].items()
+        }
+        message["intermediate"] = {int(k): v for k, v in message["intermediate"].items()}
+        out[message["number"]] = TrialRecord(**message)
+    return [out[slot] for slot in sorted(out)]
+
+
+def _progress_line(
+    progress: Progress, study: optuna.Study, budget: Budget, last: TrialRecord, started: float, before: int
+) -> None:
+    """Trials done across every process sharing the study, the best so far (among complete trials: a pruned one's
+    score is an early rung's), and the time left at the rate seen since this process started."""
+    now = shared.counts(study)
+    finished = [t for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))]
+    best = max((t.value for t in finished if t.value is not None), default=math.nan)
+    done = now["finished"]
+    rate = (done - before) / max(time.monotonic() - started, 1e-9)
+    left = (budget.trials - done) / rate if rate > 0 else math.nan
+    elsewhere = f", {now['running']} running" if now["running"] else ""
+    progress(
+        f"trial {done}/{budget.trials} ({last.state}) reward {last.value:.2f}, best {best:.2f}, "
+        f"{last.steps_per_second:,.0f} steps/s{elsewhere}, ~{left:.0f} s left"
+    )

@@ -23,7 +23,7 @@ from typing import Any
 
 import pytest
 
-from . import shell, topics
+from . import options, shell, topics
 from .case import Case, case_metadata
 from .metrics import NAMES as GATED
 
@@ -87,7 +87,7 @@ class MarlCase(pytest.Item):
     def runtest(self) -> None:
         case, state = self.case, self.session_state
         _check_scenario_params(case, state)
-        log_path = state.log_dir() / f"{case.id}.mcap"
+        log_path = state.case_log(case.id)
         optuna_log = logging.getLogger("optuna.study._optimize")
         quiet = _NoOptunaTraceback()
         if not _full_traceback(state.config):
@@ -110,6 +110,8 @@ class MarlCase(pytest.Item):
         with CaseLogWriter(log_path, metadata=metadata) as log:
             try:
                 outcome = run_case(case, state.run_context(), state.progress_writer(case.id), log)
+                if outcome.ran_finale:  # in a shared run, the complete log takes the case's own name
+                    log.path = log_path = state.case_log(case.id, final=True)
                 result = outcome.summary
                 misses = [miss for threshold in case.thresholds if (miss := threshold.fails(result))]
                 misses += [
@@ -127,6 +129,19 @@ class MarlCase(pytest.Item):
                     raise KeyboardInterrupt from exc
                 if getattr(exc, "sentence", False) and isinstance(exc, OSError):
                     raise  # the log itself cannot be written: nothing more can go into it
+                lost = _storage_lost(exc)
+                if lost is not None:
+                    run = state.config.getoption(options.RUN_OPTION)
+                    again = (
+                        f"run the same command again ({options.RUN_OPTION} {run}) to resume"
+                        if run
+                        else f"run again with {options.RUN_OPTION} NAME to make a run that can be resumed"
+                    )
+                    raise CaseError(
+                        f"the Optuna storage {shell.redacted(state.config.getoption(options.STORAGE_OPTION))} stopped "
+                        f"answering during this case ({lost}); its studies are intact (every write is a transaction), "
+                        f"this case's log {log.partial} keeps what it recorded; when the database is back, {again}"
+                    ) from exc
                 full = _no_space(exc)
                 if full is not None:
                     raise CaseError(
@@ -214,6 +229,19 @@ def _no_space(error: BaseException | None) -> OSError | None:
     while error is not None and id(error) not in seen:
         if isinstance(error, OSError) and error.errno in (errno.ENOSPC, errno.EDQUOT):
             return error
+        seen.add(id(error))
+        error = error.__cause__ or error.__context__
+    return None
+
+
+def _storage_lost(error: BaseException | None) -> str | None:
+    """The first line of a database connection error somewhere in the chain that led to ``error``, if any."""
+    seen = set()
+    while error is not None and id(error) not in seen:
+        if type(error).__name__ in ("OperationalError", "InterfaceError", "StorageInternalError") and (
+            type(error).__module__.startswith(("sqlalchemy", "optuna", "psycopg"))
+        ):
+            return shell.first_line(error)
         seen.add(id(error))
         error = error.__cause__ or error.__context__
     return None

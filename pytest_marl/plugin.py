@@ -16,12 +16,15 @@ from .options import (
     BASELINES_OPTION,
     BUDGET_OPTION,
     EPISODES_OPTION,
+    HEARTBEAT_OPTION,
+    HEARTBEAT_SECONDS,
     HPO_OPTION,
     LIST_OPTION,
     LOG_DIR_OPTION,
     OUTPUT_OPTION,
     PROGRESS_OPTION,
     REPLAY_OPTION,
+    RUN_OPTION,
     SAVE_BASELINES_OPTION,
     SCENARIOS_OPTION,
     SEED_OPTION,
@@ -106,6 +109,22 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         metavar="URL",
         help="Optuna RDB storage URL shared by processes or machines (e.g. postgresql://user@host/db). "
         "Default: a journal file in the run's folder, no server needed.",
+    )
+    group.addoption(
+        RUN_OPTION,
+        default=None,
+        metavar="NAME",
+        help="name this run, to share it: every process started with the same NAME (and --marl-storage, on other "
+        "machines) draws trials from the same studies until each case's trials are done, and a later run of the "
+        "same NAME resumes what is missing. Default: a new name per session.",
+    )
+    group.addoption(
+        HEARTBEAT_OPTION,
+        type=int,
+        default=HEARTBEAT_SECONDS,
+        metavar="SECONDS",
+        help="seconds between a running trial's heartbeats in an RDB storage; a trial silent for twice that is taken "
+        "for dead and retried by a live process (default %(default)s).",
     )
     group.addoption(
         PROGRESS_OPTION,

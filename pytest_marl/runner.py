@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import json
 import time
 import warnings
 from collections.abc import Callable
@@ -25,7 +26,7 @@ from typing import Any
 
 import torch
 
-from . import hpo, topics
+from . import hpo, shared, topics
 from .api import Policy, Scenario
 from .case import Case, stable_seed
 from .evaluation import EvaluationResult, evaluate
@@ -53,6 +54,8 @@ class RunContext:
     threads: int
     replay_episodes: int = 3
     """Evaluation episodes recorded step by step for Foxglove (0: none)."""
+    heartbeat: int = hpo.HEARTBEAT_SECONDS
+    """``--marl-heartbeat``: seconds between a running trial's heartbeats in an RDB storage."""
 
 
 @dataclasses.dataclass
@@ -65,6 +68,9 @@ class CaseOutcome:
     """``hpo.TrialRecord`` of every trial (learners only)."""
     robustness: dict[str, Any] | None = None
     """The policy on generated scenario variations (``pytest_marl.robustness``), when the case declares them."""
+    ran_finale: bool = True
+    """False when another process sharing the case re-trained and evaluated the best trial (``--marl-run``): this
+    process's log then holds the trials and the final episodes, but not the weights, replays or variations."""
 
 
 def run_case(
@@ -91,57 +97,79 @@ def run_case(
         return CaseOutcome(result.summary(), result, robustness=_robustness(case, policy, record))
 
     budget = case.budget
+    storage = hpo.make_storage(context.storage_url, context.run_dir, context.heartbeat)
+    study_name = f"{context.run_id}/{case.id}"
     outcome = hpo.run_study(
         scenario=scenario,
         factory=factory,
         name=case.algorithm.name,
         method=case.hpo_method,
-        study_name=f"{context.run_id}/{case.id}",
-        storage=hpo.make_storage(context.storage_url, context.run_dir),
+        study_name=study_name,
+        storage=storage,
         budget=budget,
         seed=case.seed,
         progress=progress,
         record=record,
     )
-    pooled = EvaluationResult([], [], [])
-    first_policy: Policy | None = None
-    for index in range(budget.retrain_seeds):
 
-        def report(position: int, score: dict[str, float], index: int = index) -> bool:
-            record(topics.PROGRESS, {"phase": "retrain", "retrain": index, "at": position, **score})
-            return False
+    def finale() -> dict[str, Any]:
+        """Re-train the best trial on fresh seeds and evaluate it: run by one of the processes sharing the case."""
+        pooled = EvaluationResult([], [], [])
+        first_policy: Policy | None = None
+        for index in range(budget.retrain_seeds):
 
-        trained = train_once(
-            factory,
-            case.algorithm.name,
-            scenario,
-            outcome.best.hyperparameters,
-            stable_seed(case.seed, "retrain", index),
-            steps=budget.steps_per_trial,
-            episodes=budget.episodes_per_trial,
-            checkpoints=budget.checkpoints,
-            checkpoint_episodes=budget.checkpoint_eval_episodes,
-            checkpoint_seed=stable_seed(case.seed, "checkpoint"),
-            report=report,
-        )
-        policy = trained.policy
-        result = evaluate(policy, scenario, case.eval_episodes, stable_seed(eval_seed, index), detail=True)
-        _record_episodes(record, result, retrain=index, offset=pooled.episodes)
-        pooled = pooled + result
-        first_policy = first_policy or policy
-        progress(
-            f"re-trained best trial {outcome.best.number} on seed {index + 1}/{budget.retrain_seeds} "
-            f"({trained.steps_per_second:,.0f} steps/s)"
-        )
-    if first_policy is not None:
-        _record_policy(log, case, scenario, first_policy, stable_seed(eval_seed, 0), context.replay_episodes)
+            def report(position: int, score: dict[str, float], index: int = index) -> bool:
+                record(topics.PROGRESS, {"phase": "retrain", "retrain": index, "at": position, **score})
+                return False
+
+            trained = train_once(
+                factory,
+                case.algorithm.name,
+                scenario,
+                outcome.best.hyperparameters,
+                stable_seed(case.seed, "retrain", index),
+                steps=budget.steps_per_trial,
+                episodes=budget.episodes_per_trial,
+                checkpoints=budget.checkpoints,
+                checkpoint_episodes=budget.checkpoint_eval_episodes,
+                checkpoint_seed=stable_seed(case.seed, "checkpoint"),
+                report=report,
+            )
+            policy = trained.policy
+            result = evaluate(policy, scenario, case.eval_episodes, stable_seed(eval_seed, index), detail=True)
+            _record_episodes(record, result, retrain=index, offset=pooled.episodes)
+            pooled = pooled + result
+            first_policy = first_policy or policy
+            progress(
+                f"re-trained best trial {outcome.best.number} on seed {index + 1}/{budget.retrain_seeds} "
+                f"({trained.steps_per_second:,.0f} steps/s)"
+            )
+        if first_policy is not None:
+            _record_policy(log, case, scenario, first_policy, stable_seed(eval_seed, 0), context.replay_episodes)
+        robustness = _robustness(case, first_policy, record)
+        # through JSON here too, so the process that ran the finale reports exactly what the others read back
+        return json.loads(json.dumps(jsonable({"evaluation": dataclasses.asdict(pooled), "robustness": robustness})))
+
+    result, ran_finale = shared.once(
+        f"{study_name}:final",
+        storage,
+        {**hpo.fingerprint(budget, case.seed), "eval_episodes": case.eval_episodes, "best_trial": outcome.best.number},
+        finale,
+        progress,
+    )
+    pooled = EvaluationResult(**result["evaluation"])
+    if not ran_finale:  # this process's log gets the episodes the finale evaluated, so every log can be gated
+        size = case.eval_episodes
+        for index, offset in enumerate(range(0, pooled.episodes, size)):
+            part = EvaluationResult(**{k: v[offset : offset + size] for k, v in result["evaluation"].items()})
+            _record_episodes(record, part, retrain=index, offset=offset)
     summary = {
         **pooled.summary(),
         **trials_summary(outcome.trials),
         "best_trial": outcome.best.number,
         "best_hyperparameters": jsonable(outcome.best.hyperparameters),
     }
-    return CaseOutcome(summary, pooled, outcome.trials, _robustness(case, first_policy, record))
+    return CaseOutcome(summary, pooled, outcome.trials, result["robustness"], ran_finale=ran_finale)
 
 
 def _robustness(case: Case, policy: Policy | None, record: Callable[[str, dict[str, Any]], None]) -> Any:

@@ -14,6 +14,9 @@ threshold key that matches no case is a warning. A case whose xdist worker was k
 from __future__ import annotations
 
 import dataclasses
+import os
+import re
+import socket
 import tempfile
 import time
 import uuid
@@ -33,6 +36,8 @@ from .registry import Registry
 from .report import format_results_table, format_trials_table
 from .spec import ScenarioSpec
 from .thresholds import resolve_thresholds
+
+RUN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
 
 
 def _split(values: Iterable[str]) -> list[str]:
@@ -194,12 +199,30 @@ class MarlSession:
         workerinput = getattr(config, "workerinput", None)  # set by pytest-xdist in its workers
         # One run id for the controller and all workers: it names the run folder and the studies.
         # The random part keeps two runs started in the same second by one process (pytester) apart.
+        named = config.getoption(options.RUN_OPTION)
+        if named is not None and not RUN_NAME.fullmatch(named):
+            raise pytest.UsageError(
+                f"{options.RUN_OPTION} {named!r} is not a run name; use letters, digits, '.', '_' and '-' "
+                "(up to 64, starting with a letter or digit), for example --marl-run=paper-protocol-1"
+            )
         self.run_id = (
-            workerinput["marl_run_id"] if workerinput else f"{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}"
+            workerinput["marl_run_id"]
+            if workerinput
+            else named or f"{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}"
         )
+        self.shared_run = named is not None
+        self.process_tag = workerinput["marl_process_tag"] if workerinput else f"{socket.gethostname()}-{os.getpid()}"
+        """This session's host and controller pid: names its logs in a shared run, where several sessions on one
+        host write into the same run folder."""
+        """``--marl-run NAME``: other processes may share this run's studies (and its folder, on this host)."""
+        if config.getoption(options.HEARTBEAT_OPTION) < 1:
+            raise pytest.UsageError(
+                f"{options.HEARTBEAT_OPTION} must be a whole number of seconds >= 1 "
+                f"(got {config.getoption(options.HEARTBEAT_OPTION)})"
+            )
         self.is_worker = workerinput is not None
         if config.pluginmanager.hasplugin("xdist"):
-            config.pluginmanager.register(_XdistRunId(self.run_id), "marl-xdist")
+            config.pluginmanager.register(_XdistRunId(self.run_id, self.process_tag), "marl-xdist")
         if config.getoption(options.SAVE_BASELINES_OPTION) and config.getoption(options.STRICT_BASELINES_OPTION):
             raise pytest.UsageError(
                 f"{options.SAVE_BASELINES_OPTION} writes the baselines and {options.STRICT_BASELINES_OPTION} compares "
@@ -246,8 +269,9 @@ class MarlSession:
                 optuna.storages.RDBStorage(storage_url)
             except Exception as exc:
                 raise pytest.UsageError(
-                    f"{options.STORAGE_OPTION} {storage_url!r} is not a usable Optuna RDB storage URL ({exc}); "
-                    "give an SQLAlchemy URL such as postgresql://user:password@host/database or sqlite:///file.db"
+                    f"{options.STORAGE_OPTION} {shell.redacted(storage_url)}: cannot use it as an Optuna storage "
+                    f"({shell.first_line(exc)}); give the URL of a database this user can reach, such as "
+                    "postgresql://user:password@host/database (pip install psycopg2-binary) or sqlite:///file.db"
                 ) from None
         if config.getoption(options.SUITE_OPTION) and not self.is_worker and not config.option.collectonly:
             self._check_folders()
@@ -279,6 +303,14 @@ class MarlSession:
         """Where the case logs go: ``--marl-log-dir``, or ``logs/`` in the run's folder."""
         return self._folder(options.LOG_DIR_OPTION, self.run_dir() / "logs")
 
+    def case_log(self, case_id: str, final: bool = False) -> Path:
+        """Where a case's log is written: ``<logs>/<case>.mcap``. In a shared run (``--marl-run``) a log is written
+        as ``<logs>/joined/<case>.<host>-<pid>.mcap`` (one per session, so sessions on one host never write the same
+        file), and the session that ran the case's finale renames its own to ``<logs>/<case>.mcap`` (``final``)."""
+        if self.shared_run and not final:
+            return self.log_dir() / "joined" / f"{case_id}.{self.process_tag}.mcap"
+        return self.log_dir() / f"{case_id}.mcap"
+
     def baselines_dir(self) -> Path:
         return self._folder(options.BASELINES_OPTION, self.config.rootpath / "baselines")
 
@@ -296,6 +328,7 @@ class MarlSession:
             storage_url=self.config.getoption(options.STORAGE_OPTION),
             threads=self.config.getoption(options.THREADS_OPTION),
             replay_episodes=self.config.getoption(options.REPLAY_OPTION),
+            heartbeat=self.config.getoption(options.HEARTBEAT_OPTION),
         )
 
     def check_baseline(self, case: Case, outcome: Any) -> Any:
@@ -492,7 +525,7 @@ class MarlSession:
         if not crashitem.startswith(f"{SUITE_NODE}::case["):
             return
         case = crashitem.split("case[", 1)[1].rstrip("]")
-        self.crashed[crashitem] = str(self.log_dir() / f"{case}.mcap.part")
+        self.crashed[crashitem] = str(self.case_log(case).with_name(self.case_log(case).name + ".part"))
         self.outcomes[crashitem] = "crashed"
 
     def pytest_terminal_summary(self, terminalreporter: Any) -> None:
@@ -538,8 +571,9 @@ class MarlSession:
 class _XdistRunId:
     """Hands the controller's run id to every xdist worker (registered only when pytest-xdist is installed)."""
 
-    def __init__(self, run_id: str) -> None:
-        self.run_id = run_id
+    def __init__(self, run_id: str, process_tag: str) -> None:
+        self.run_id, self.process_tag = run_id, process_tag
 
     def pytest_configure_node(self, node: Any) -> None:
         node.workerinput["marl_run_id"] = self.run_id
+        node.workerinput["marl_process_tag"] = self.process_tag

@@ -1,6 +1,6 @@
 """Commands the suite prints for a user to paste (salvage a log, build the report, reproduce a variation): they
 start with the interpreter that is running, so they work whether or not the user's virtual environment is
-activated."""
+activated. Also how a database URL and a driver's error are shown in one line (no password, no traceback)."""
 
 from __future__ import annotations
 
@@ -14,3 +14,28 @@ PYTHON = shlex.quote(sys.executable or "python")
 def command(*words: str) -> str:
     """``python -m ...`` with this interpreter: ``command("-m", "pytest_marl", "report", path)``."""
     return " ".join([PYTHON, *words])
+
+
+def redacted(url: str | None) -> str:
+    """A storage URL as it may be printed: ``postgresql://user:***@host/db`` (no password)."""
+    if not url:
+        return "(the journal file)"
+    scheme, sep, rest = url.partition("://")
+    if not sep or "@" not in rest:
+        return url
+    credentials, _, host = rest.rpartition("@")
+    user = credentials.split(":", 1)[0]
+    return f"{scheme}://{user}{':***' if ':' in credentials else ''}@{host}"
+
+
+def first_line(error: BaseException) -> str:
+    """An exception's first meaningful line, without SQLAlchemy's "(Background on this error ...)" tail or the
+    driver's class-name prefix: ``connection to server at "127.0.0.1", port 5432 failed: Connection refused``."""
+    text = str(getattr(error, "orig", None) or error)
+    for line in text.splitlines():
+        line = line.strip()
+        if line and not line.startswith("(Background on this error"):
+            if line.startswith("(") and ")" in line:
+                line = line.split(")", 1)[1].strip()
+            return line.replace("FATAL:  ", "")
+    return type(error).__name__

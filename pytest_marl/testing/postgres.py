@@ -1,0 +1,111 @@
+"""A throw-away PostgreSQL server from the distribution's own binaries, for tests and benchmarks of shared runs.
+
+``local_server()`` makes a cluster in a temporary folder (``initdb``), starts it on a free port of 127.0.0.1
+(``pg_ctl``), creates a database, yields its SQLAlchemy URL and removes everything on exit. As root it runs the
+server as the ``postgres`` user (``initdb`` refuses root). ``find_binaries()`` says where ``initdb`` and ``pg_ctl``
+are, or why not; ``pip install 'pytest-marl[postgres]'`` brings the Python driver (``psycopg2``)::
+
+    from pytest_marl.testing.postgres import local_server
+
+    with local_server() as url:  # postgresql://marl@127.0.0.1:PORT/marl
+        ...  # pytest --marl-suite --marl-storage <url> --marl-run NAME, in as many processes as you like
+"""
+
+from __future__ import annotations
+
+import contextlib
+import glob
+import os
+import shlex
+import shutil
+import socket
+import subprocess
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+USER = "marl"
+DATABASE = "marl"
+
+
+def find_binaries() -> tuple[Path, Path]:
+    """``(initdb, pg_ctl)`` from PATH or ``/usr/lib/postgresql/<version>/bin``; FileNotFoundError with what to
+    install when they are missing."""
+    folders = [None, *sorted(glob.glob("/usr/lib/postgresql/*/bin"), reverse=True)]
+    for folder in folders:
+        initdb, pg_ctl = shutil.which("initdb", path=folder), shutil.which("pg_ctl", path=folder)
+        if initdb and pg_ctl:
+            return Path(initdb), Path(pg_ctl)
+    raise FileNotFoundError(
+        "no PostgreSQL server binaries (initdb and pg_ctl on PATH or in /usr/lib/postgresql/*/bin); install them "
+        "with `apt-get install postgresql` (or your system's package)"
+    )
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _run(args: list[str], as_postgres: bool) -> None:
+    command = ["su", "postgres", "-s", "/bin/sh", "-c", shlex.join(args)] if as_postgres else args
+    done = subprocess.run(command, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"{shlex.join(args)} failed ({done.returncode}): {(done.stderr or done.stdout).strip()}")
+
+
+@contextlib.contextmanager
+def local_server(password: str | None = None) -> Iterator[str]:
+    """A running server with database ``marl`` owned by user ``marl``; with ``password``, the server asks for it
+    (``scram-sha-256``), else it trusts local connections. Yields the URL (with the password, when given)."""
+    initdb, pg_ctl = find_binaries()
+    as_postgres = hasattr(os, "geteuid") and os.geteuid() == 0
+    root = Path(tempfile.mkdtemp(prefix="pytest-marl-pg-"))
+    data = root / "data"
+    port = free_port()
+    try:
+        args = [str(initdb), "-D", str(data), "-U", USER, "-E", "UTF8", "--no-sync"]
+        if password is None:
+            args += ["--auth=trust"]
+        else:
+            (root / "password").write_text(password + "\n")
+            args += ["--auth=scram-sha-256", f"--pwfile={root / 'password'}"]
+        if as_postgres:
+            import pwd
+
+            entry = pwd.getpwnam("postgres")
+            for path in (root, *root.iterdir()):
+                os.chown(path, entry.pw_uid, entry.pw_gid)
+        _run(args, as_postgres)
+        settings = f"-p {port} -c listen_addresses=127.0.0.1 -c unix_socket_directories={data} -c fsync=off"
+        _run([str(pg_ctl), "-D", str(data), "-o", settings, "-l", str(root / "server.log"), "-w", "start"], as_postgres)
+        try:
+            import psycopg2
+
+            connection = psycopg2.connect(host="127.0.0.1", port=port, user=USER, password=password, dbname="postgres")
+            connection.autocommit = True
+            with connection.cursor() as cursor:
+                cursor.execute(f"CREATE DATABASE {DATABASE} OWNER {USER}")
+            connection.close()
+            secret = f":{password}" if password is not None else ""
+            yield f"postgresql+psycopg2://{USER}{secret}@127.0.0.1:{port}/{DATABASE}"
+        finally:
+            with contextlib.suppress(RuntimeError):
+                _run([str(pg_ctl), "-D", str(data), "-m", "immediate", "-w", "stop"], as_postgres)
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+
+
+def stop(url: str) -> None:
+    """Stop the server behind ``url`` now (a database that goes away mid-run), found by its port."""
+    port = url.rsplit(":", 1)[1].split("/")[0]
+    for folder in glob.glob(os.path.join(tempfile.gettempdir(), "pytest-marl-pg-*")):
+        config = Path(folder) / "data" / "postmaster.opts"
+        if config.exists() and f"-p {port} " in config.read_text() + " ":
+            _run(
+                [str(find_binaries()[1]), "-D", str(Path(folder) / "data"), "-m", "immediate", "-w", "stop"],
+                hasattr(os, "geteuid") and os.geteuid() == 0,
+            )
+            return
+    raise FileNotFoundError(f"no server started by local_server() listens on port {port}")
