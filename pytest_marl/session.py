@@ -266,7 +266,15 @@ class MarlSession:
             import optuna
 
             try:
-                optuna.storages.RDBStorage(storage_url)
+                for attempt in range(3):
+                    try:
+                        optuna.storages.RDBStorage(storage_url)
+                        break
+                    except Exception as exc:
+                        # several processes creating the tables at once: one wins, the others try again
+                        if type(exc).__name__ not in ("IntegrityError", "ProgrammingError") or attempt == 2:
+                            raise
+                        time.sleep(1.0)
             except Exception as exc:
                 raise pytest.UsageError(
                     f"{options.STORAGE_OPTION} {shell.redacted(storage_url)}: cannot use it as an Optuna storage "
@@ -371,12 +379,18 @@ class MarlSession:
             )
         return check
 
+    def progress_file(self) -> Path:
+        """Where xdist workers write progress lines for the controller to show: one file per session (a shared run's
+        folder may hold several sessions of this host)."""
+        name = progress.PROGRESS_FILE
+        return self.run_dir() / (f"{Path(name).stem}.{self.process_tag}{Path(name).suffix}" if self.shared_run else name)
+
     def progress_writer(self, case_id: str) -> Any:
         """Where a case's progress lines go: the terminal, or (in an xdist worker) the run's progress file."""
         if self.config.getoption(options.PROGRESS_OPTION) == "off":
             return lambda text: None
         if self.is_worker:
-            write = progress.file_writer(self.run_dir() / progress.PROGRESS_FILE)
+            write = progress.file_writer(self.progress_file())
         else:
             write = progress.terminal_writer(self.config) or (lambda line: None)
         return lambda text: write(f"[pytest-marl] {case_id}: {text}")
@@ -391,7 +405,7 @@ class MarlSession:
             or self.config.getoption(options.PROGRESS_OPTION) == "off"
         ):
             return
-        self._tail = progress.ProgressTail(self.run_dir() / progress.PROGRESS_FILE, emit)
+        self._tail = progress.ProgressTail(self.progress_file(), emit)
         self._tail.start()
 
     def pytest_sessionfinish(self, session: pytest.Session) -> None:

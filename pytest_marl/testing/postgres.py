@@ -26,6 +26,13 @@ from pathlib import Path
 
 USER = "marl"
 DATABASE = "marl"
+_RUNNING: dict[str, Path] = {}
+"""URL -> data folder of the servers this process started (for ``stop``)."""
+
+
+def _as_postgres() -> bool:
+    """As root, the server runs as the ``postgres`` user (``initdb`` and ``postgres`` refuse root)."""
+    return hasattr(os, "geteuid") and os.geteuid() == 0
 
 
 def find_binaries() -> tuple[Path, Path]:
@@ -60,7 +67,7 @@ def local_server(password: str | None = None) -> Iterator[str]:
     """A running server with database ``marl`` owned by user ``marl``; with ``password``, the server asks for it
     (``scram-sha-256``), else it trusts local connections. Yields the URL (with the password, when given)."""
     initdb, pg_ctl = find_binaries()
-    as_postgres = hasattr(os, "geteuid") and os.geteuid() == 0
+    as_postgres = _as_postgres()
     root = Path(tempfile.mkdtemp(prefix="pytest-marl-pg-"))
     data = root / "data"
     port = free_port()
@@ -89,7 +96,12 @@ def local_server(password: str | None = None) -> Iterator[str]:
                 cursor.execute(f"CREATE DATABASE {DATABASE} OWNER {USER}")
             connection.close()
             secret = f":{password}" if password is not None else ""
-            yield f"postgresql+psycopg2://{USER}{secret}@127.0.0.1:{port}/{DATABASE}"
+            url = f"postgresql+psycopg2://{USER}{secret}@127.0.0.1:{port}/{DATABASE}"
+            _RUNNING[url] = data
+            try:
+                yield url
+            finally:
+                _RUNNING.pop(url, None)
         finally:
             with contextlib.suppress(RuntimeError):
                 _run([str(pg_ctl), "-D", str(data), "-m", "immediate", "-w", "stop"], as_postgres)
@@ -98,14 +110,9 @@ def local_server(password: str | None = None) -> Iterator[str]:
 
 
 def stop(url: str) -> None:
-    """Stop the server behind ``url`` now (a database that goes away mid-run), found by its port."""
-    port = url.rsplit(":", 1)[1].split("/")[0]
-    for folder in glob.glob(os.path.join(tempfile.gettempdir(), "pytest-marl-pg-*")):
-        config = Path(folder) / "data" / "postmaster.opts"
-        if config.exists() and f"-p {port} " in config.read_text() + " ":
-            _run(
-                [str(find_binaries()[1]), "-D", str(Path(folder) / "data"), "-m", "immediate", "-w", "stop"],
-                hasattr(os, "geteuid") and os.geteuid() == 0,
-            )
-            return
-    raise FileNotFoundError(f"no server started by local_server() listens on port {port}")
+    """Stop the server behind ``url`` now (to test a database that goes away mid-run); ``url`` is one that
+    ``local_server()`` yielded in this process."""
+    data = _RUNNING.get(url)
+    if data is None:
+        raise KeyError(f"{url} is not a server local_server() started in this process")
+    _run([str(find_binaries()[1]), "-D", str(data), "-m", "immediate", "-w", "stop"], _as_postgres())

@@ -1,0 +1,150 @@
+"""A case's HPO shared through its storage (``pytest_marl.shared``), on the journal file: slots claimed once each,
+samplers seeded per slot, dead processes' trials retried, the finale run once. The same through a real PostgreSQL
+and several pytest processes is in ``tests/plugin/test_shared_run.py``."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import optuna
+import pytest
+from optuna.storages.journal import JournalFileBackend
+from optuna.trial import TrialState
+
+from pytest_marl import hpo, shared, shell
+from pytest_marl.hpo_methods import random_sampler, tpe_sampler
+
+FINGERPRINT = {"budget": "tiny", "seed": 0}
+
+
+@pytest.fixture
+def storage(tmp_path):
+    return optuna.storages.JournalStorage(JournalFileBackend(str(tmp_path / "optuna.journal")))
+
+
+def test_the_creator_enqueues_the_slots_and_a_second_process_loads_them(storage) -> None:
+    first = shared.open_study("run/case", storage, 5, FINGERPRINT)
+    second = shared.open_study("run/case", storage, 5, FINGERPRINT)
+    assert [t.number for t in second.get_trials(states=(TrialState.WAITING,))] == [0, 1, 2, 3, 4]
+    assert len(first.get_trials()) == 5  # loading enqueued nothing more
+
+
+def test_a_study_made_for_another_budget_is_refused_in_one_sentence(storage) -> None:
+    shared.open_study("run/case", storage, 5, FINGERPRINT)
+    with pytest.raises(shared.StudyMismatch, match=r"slots 5 there, 6 here.*another --marl-run name"):
+        shared.open_study("run/case", storage, 6, FINGERPRINT)
+    with pytest.raises(shared.StudyMismatch, match=r"seed 0 there, 1 here"):
+        shared.open_study("run/case", storage, 5, {**FINGERPRINT, "seed": 1})
+
+
+def test_each_slot_is_claimed_once_whichever_process_asks(storage) -> None:
+    a = shared.open_study("run/case", storage, 6, FINGERPRINT)
+    b = shared.open_study("run/case", storage, 6, FINGERPRINT)
+    claimed = []
+    for study in (a, b, b, a, a, b, a, b):
+        trial = shared.claim(study)
+        if trial is not None:
+            claimed.append(shared.trial_slot(trial))
+    assert sorted(claimed) == [0, 1, 2, 3, 4, 5]
+    assert shared.counts(a) == {"finished": 0, "running": 6, "waiting": 0, "lost": 0}
+
+
+def _draws(storage, name: str, order_of_studies: list[int], make) -> dict[int, float]:
+    """Run every slot of a random-search study, alternating between study handles as ``order_of_studies`` says."""
+    studies = [
+        shared.open_study(
+            name, storage, 6, FINGERPRINT, sampler=hpo.SlotSeededSampler(make, 7), pruner=optuna.pruners.NopPruner()
+        )
+        for _ in range(max(order_of_studies) + 1)
+    ]
+    draws = {}
+    for index in order_of_studies:
+        trial = shared.claim(studies[index])
+        if trial is None:
+            break
+        draws[shared.trial_slot(trial)] = trial.suggest_float("x", 0.0, 1.0)
+        studies[index].tell(trial, draws[shared.trial_slot(trial)])
+    return draws
+
+
+def test_random_search_gives_each_slot_the_same_draw_however_many_processes_share_it(storage) -> None:
+    alone = _draws(storage, "alone", [0] * 6, random_sampler)
+    shared_by_three = _draws(storage, "three", [2, 0, 1, 1, 2, 0], random_sampler)
+    assert alone == shared_by_three
+    assert len(set(alone.values())) == 6  # and the slots differ from one another
+
+
+def test_tpe_is_repeatable_in_one_process(storage) -> None:
+    assert _draws(storage, "one", [0] * 6, tpe_sampler) == _draws(storage, "again", [0] * 6, tpe_sampler)
+
+
+def _dead_pid() -> int:
+    process = subprocess.Popen([sys.executable, "-c", "pass"])
+    process.wait()
+    return process.pid
+
+
+def test_a_trial_whose_process_died_is_failed_and_retried_with_its_slot_and_params(storage) -> None:
+    study = shared.open_study("run/case", storage, 2, FINGERPRINT)
+    trial = shared.claim(study)
+    x = trial.suggest_float("x", 0.0, 1.0)
+    storage.set_trial_system_attr(trial._trial_id, shared.OWNER_ATTR, {"host": shared.HOST, "pid": _dead_pid()})
+    shared.fail_dead(study)
+    states = {t.number: t.state for t in study.get_trials()}
+    assert states == {0: TrialState.FAIL, 1: TrialState.WAITING, 2: TrialState.WAITING}
+    retried = shared.claim(study)
+    assert shared.trial_slot(retried) == 0  # the first waiting slot in slot order is the retry of slot 0
+    assert retried.suggest_float("x", 0.0, 1.0) == x
+
+
+def test_a_live_process_trial_is_left_alone(storage) -> None:
+    study = shared.open_study("run/case", storage, 1, FINGERPRINT)
+    shared.claim(study)
+    shared.fail_dead(study)
+    assert [t.state for t in study.get_trials()] == [TrialState.RUNNING]
+
+
+def test_a_slot_that_keeps_failing_is_lost_after_the_retries(storage) -> None:
+    study = shared.open_study("run/case", storage, 1, FINGERPRINT)
+    for _ in range(shared.MAX_RETRY + 1):
+        shared.fail(study, shared.claim(study), ValueError("the learner broke"))
+    assert shared.claim(study) is None
+    assert shared.counts(study)["lost"] == 1
+    assert shared.lost_error(study) == (
+        "trial slot 0 of study 'run/case' failed 4 times (last: ValueError: the learner broke), so the case cannot "
+        "finish; fix the cause and run again with a new --marl-run name"
+    )
+
+
+def test_the_finale_runs_once_and_every_process_gets_its_result(storage) -> None:
+    calls = []
+
+    def work() -> dict:
+        calls.append(1)
+        return {"reward": 1.5}
+
+    assert shared.once("run/case:final", storage, FINGERPRINT, work) == ({"reward": 1.5}, True)
+    assert shared.once("run/case:final", storage, FINGERPRINT, work) == ({"reward": 1.5}, False)
+    assert calls == [1]
+
+
+def test_a_finale_that_raised_is_retried_by_the_next_process(storage) -> None:
+    def broken() -> dict:
+        raise RuntimeError("interrupted")
+
+    with pytest.raises(RuntimeError):
+        shared.once("run/case:final", storage, FINGERPRINT, broken)
+    assert shared.once("run/case:final", storage, FINGERPRINT, lambda: {"ok": True}) == ({"ok": True}, True)
+
+
+def test_storage_urls_and_errors_are_shown_in_one_line_without_the_password() -> None:
+    assert shell.redacted("postgresql://marl:secret@db:5432/runs") == "postgresql://marl:***@db:5432/runs"
+    assert shell.redacted("postgresql://marl@db/runs") == "postgresql://marl@db/runs"
+    error = Exception(
+        '(psycopg2.OperationalError) connection to server at "db", port 5432 failed: FATAL:  password '
+        'authentication failed for user "marl"\n\n(Background on this error at: https://sqlalche.me/e/21/e3q8)'
+    )
+    assert shell.first_line(error) == (
+        'connection to server at "db", port 5432 failed: password authentication failed for user "marl"'
+    )

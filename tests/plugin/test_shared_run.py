@@ -1,0 +1,231 @@
+"""Several pytest processes sharing one case's HPO through a real PostgreSQL server (``--marl-storage``,
+``--marl-run``): trials drawn by whichever process is free, each slot once; a killed process's trial retried; an
+interrupted run resumed; a wrong password and a server that goes away, each in one line.
+
+The server is the distribution's own (``pytest_marl.testing.postgres``); without its binaries these tests skip,
+unless ``PYTEST_MARL_REQUIRE_POSTGRES=1`` (CI sets it) makes that a failure. The learner is a test double that
+sleeps through its training, so a trial lasts a known time; everything else is the real suite.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import optuna
+import pytest
+from optuna.trial import TrialState
+
+from pytest_marl import shared
+from pytest_marl.testing import postgres
+
+pytestmark = pytest.mark.slow
+
+CASE = "sar-v0-sleepy-random"
+TRIALS = 6
+PROJECT = {
+    "pyproject.toml": f"""
+[tool.pytest_marl]
+scenarios = ["sar-v0"]
+
+[tool.pytest_marl.budgets.tiny]
+trials = {TRIALS}
+steps_per_trial = 1000
+trial_eval_episodes = 10
+checkpoint_eval_episodes = 10
+eval_episodes = 40
+checkpoints = 1
+retrain_seeds = 1
+""",
+    "sleepy.py": '''
+import os
+import time
+
+from pytest_marl.spec import AlgorithmSpec
+from pytest_marl_algorithms.random_policy import RandomAlgorithm
+
+
+class Sleepy(RandomAlgorithm):
+    """The random policy, after sleeping through its "training" (SLEEPY_SECONDS): a trial of known length."""
+
+    @staticmethod
+    def suggest(trial):
+        return {"x": trial.suggest_float("x", 0.0, 1.0)}
+
+    def train(self, run):
+        time.sleep(float(os.environ.get("SLEEPY_SECONDS", "1")))
+
+
+SPEC = AlgorithmSpec(name="sleepy", factory="sleepy:Sleepy", description="sleeps, then acts at random")
+''',
+    "conftest.py": """
+def pytest_marl_register_algorithms(config):
+    from sleepy import SPEC
+    return [SPEC]
+""",
+}
+
+
+@pytest.fixture(scope="module")
+def server():
+    try:
+        postgres.find_binaries()
+        import psycopg2  # noqa: F401
+    except (FileNotFoundError, ImportError) as exc:
+        if os.environ.get("PYTEST_MARL_REQUIRE_POSTGRES") == "1":
+            raise
+        pytest.skip(f"no PostgreSQL here: {exc}")
+    with postgres.local_server() as url:
+        yield url
+
+
+@pytest.fixture
+def project(tmp_path: Path) -> Path:
+    for name, text in PROJECT.items():
+        (tmp_path / name).write_text(text)
+    return tmp_path
+
+
+def start(project: Path, url: str | None, run: str, seconds: float = 1.0, *extra: str) -> subprocess.Popen:
+    storage = ["--marl-storage", url] if url else []
+    command = [
+        sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "--marl-suite", "--marl-budget", "tiny",
+        "--marl-algorithms", "sleepy", "--marl-hpo", "random", *storage, "--marl-run", run,
+        "--marl-output=runs", "--marl-replay-episodes", "0", "--marl-heartbeat", "1", "--marl-progress", "on", *extra,
+    ]  # fmt: skip
+    env = {**os.environ, "SLEEPY_SECONDS": str(seconds), "PYTHONPATH": str(project)}
+    return subprocess.Popen(command, cwd=project, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def finish(process: subprocess.Popen, timeout: float = 240) -> str:
+    output, _ = process.communicate(timeout=timeout)
+    return output
+
+
+def row(output: str) -> str:
+    """The case's row of the results table."""
+    match = re.search(rf"^{CASE}\s{{2,}}(.*)$", output, re.MULTILINE)
+    assert match, output[-3000:]
+    return match.group(1).strip()
+
+
+def study(url: str, run: str, suffix: str = "") -> optuna.Study:
+    return optuna.load_study(study_name=f"{run}/{CASE}{suffix}", storage=url)
+
+
+def wait_for(condition, timeout: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.3)
+
+
+def owners(trials: list[optuna.trial.FrozenTrial]) -> set[int]:
+    return {t.system_attrs[shared.OWNER_ATTR]["pid"] for t in trials}
+
+
+@pytest.mark.parametrize("processes", [2, 3])
+def test_processes_share_one_case_each_slot_once_and_agree_on_the_result(server, project, processes) -> None:
+    run = f"share{processes}"
+    started = [start(project, server, run, seconds=2.0) for _ in range(processes)]
+    outputs = [finish(p) for p in started]
+    for process, output in zip(started, outputs, strict=True):
+        assert process.returncode == 0, output[-3000:]
+    hpo = study(server, run)
+    trials = hpo.get_trials()
+    assert sorted(t.number for t in trials) == list(range(TRIALS))  # each slot once, no extra trial
+    assert all(t.state == TrialState.COMPLETE for t in trials)
+    assert len(owners(trials)) >= 2, "the trials were not shared"
+    final = study(server, run, ":final").get_trials()
+    assert [t.state for t in final] == [TrialState.COMPLETE]  # the re-training and evaluation ran once
+    assert len({row(output) for output in outputs}) == 1  # every terminal shows the same result
+    logs = project / "runs" / run / "logs"
+    assert (logs / f"{CASE}.mcap").exists() and len(list((logs / "joined").glob("*.mcap"))) == processes - 1
+    assert any(re.search(rf"trial \d/{TRIALS} .*, \d running", output) for output in outputs)  # counts all processes
+
+
+def test_a_killed_process_trial_is_retried_by_a_live_one(server, project) -> None:
+    run = "killed"
+    victim = start(project, server, run, seconds=30.0)
+    wait_for(lambda: _running(server, run))
+    victim.send_signal(signal.SIGKILL)
+    victim.wait()
+    survivor = start(project, server, run, seconds=0.5)
+    output = finish(survivor)
+    assert survivor.returncode == 0, output[-3000:]
+    trials = study(server, run).get_trials()
+    failed = [t for t in trials if t.state == TrialState.FAIL]
+    assert len(failed) == 1 and owners(failed) == {victim.pid}
+    retries = [t for t in trials if t.system_attrs.get("retry_history")]
+    assert [shared.slot_of(t) for t in retries] == [failed[0].number]
+    assert retries[0].state == TrialState.COMPLETE and retries[0].params == failed[0].params
+    assert sorted({shared.slot_of(t) for t in trials if t.state == TrialState.COMPLETE}) == list(range(TRIALS))
+    assert CASE in output and "passed" in output
+
+
+def test_an_interrupted_run_resumes_the_missing_trials(server, project) -> None:
+    run = "resumed"
+    first = start(project, server, run, seconds=1.5)
+    wait_for(lambda: len(study_or_none(server, run, TrialState.COMPLETE)) >= 2)
+    first.send_signal(signal.SIGINT)  # Ctrl-C
+    finish(first)
+    done_before = {t.number for t in study_or_none(server, run, TrialState.COMPLETE)}
+    second = start(project, server, run, seconds=0.2)
+    output = finish(second)
+    assert second.returncode == 0, output[-3000:]
+    trials = study(server, run).get_trials()
+    complete = [t for t in trials if t.state == TrialState.COMPLETE]
+    assert sorted(shared.slot_of(t) for t in complete) == list(range(TRIALS))
+    assert owners([t for t in complete if t.number in done_before]) == {first.pid}  # kept, not run again
+    assert owners([t for t in complete if t.number not in done_before]) == {second.pid}
+
+
+def test_a_wrong_password_is_one_line(project) -> None:
+    try:
+        postgres.find_binaries()
+    except FileNotFoundError as exc:
+        pytest.skip(str(exc))
+    with postgres.local_server(password="right") as url:
+        process = start(project, url.replace(":right@", ":wrong@"), "password")
+        output = finish(process)
+    assert process.returncode == 4  # a usage error: no case ran
+    errors = [line for line in output.splitlines() if line.startswith("ERROR:")]
+    assert errors == [
+        f"ERROR: --marl-storage {url.replace(':right@', ':***@')}: cannot use it as an Optuna storage (connection to "
+        f'server at "127.0.0.1", port {url.rsplit(":", 1)[1].split("/")[0]} failed: password authentication failed '
+        'for user "marl"); give the URL of a database this user can reach, such as '
+        "postgresql://user:password@host/database (pip install psycopg2-binary) or sqlite:///file.db"
+    ], output[-2000:]
+    assert "wrong" not in output
+
+
+def test_a_database_that_goes_away_mid_run_is_one_line_and_the_study_survives(project) -> None:
+    try:
+        postgres.find_binaries()
+    except FileNotFoundError as exc:
+        pytest.skip(str(exc))
+    with postgres.local_server() as url:
+        process = start(project, url, "gone", seconds=4.0)
+        wait_for(lambda: _running(url, "gone"))
+        postgres.stop(url)
+        output = finish(process)
+    assert process.returncode == 1
+    failure = [line for line in output.splitlines() if "stopped answering" in line]
+    assert len(failure) == 1 and "run the same command again (--marl-run gone) to resume" in failure[0], output[-3000:]
+    assert "Traceback" not in output
+
+
+def study_or_none(url: str, run: str, state: TrialState) -> list[optuna.trial.FrozenTrial]:
+    try:
+        return study(url, run).get_trials(states=(state,))
+    except KeyError:
+        return []
+
+
+def _running(url: str, run: str) -> bool:
+    return bool(study_or_none(url, run, TrialState.RUNNING))
