@@ -382,8 +382,8 @@ class MarlSession:
     def progress_file(self) -> Path:
         """Where xdist workers write progress lines for the controller to show: one file per session (a shared run's
         folder may hold several sessions of this host)."""
-        name = progress.PROGRESS_FILE
-        return self.run_dir() / (f"{Path(name).stem}.{self.process_tag}{Path(name).suffix}" if self.shared_run else name)
+        name = Path(progress.PROGRESS_FILE)
+        return self.run_dir() / (f"{name.stem}.{self.process_tag}{name.suffix}" if self.shared_run else name.name)
 
     def progress_writer(self, case_id: str) -> Any:
         """Where a case's progress lines go: the terminal, or (in an xdist worker) the run's progress file."""

@@ -98,7 +98,8 @@ def start(project: Path, url: str | None, run: str, seconds: float = 1.0, *extra
         "--marl-algorithms", "sleepy", "--marl-hpo", "random", *storage, "--marl-run", run,
         "--marl-output=runs", "--marl-replay-episodes", "0", "--marl-heartbeat", "1", "--marl-progress", "on", *extra,
     ]  # fmt: skip
-    env = {**os.environ, "SLEEPY_SECONDS": str(seconds), "PYTHONPATH": str(project)}
+    path = os.pathsep.join(filter(None, [str(project), os.environ.get("PYTHONPATH")]))
+    env = {**os.environ, "SLEEPY_SECONDS": str(seconds), "PYTHONPATH": path}
     return subprocess.Popen(command, cwd=project, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
