@@ -73,7 +73,7 @@ def pytest_commands() -> list:
     for param in blocks("bash"):
         for line in param.values[0].replace("\\\n", " ").splitlines():
             line = line.split("  #")[0].strip()
-            words = shlex.split(line) if line else []
+            words = shlex.split(line, comments=True) if line else []
             if words and words[0].endswith("pytest") and "<" not in line:
                 commands.append(pytest.param(words[1:], id=f"{param.id}: {line[:60]}"))
     return commands
