@@ -69,8 +69,8 @@ class CaseOutcome:
     robustness: dict[str, Any] | None = None
     """The policy on generated scenario variations (``pytest_marl.robustness``), when the case declares them."""
     ran_finale: bool = True
-    """False when another process sharing the case re-trained and evaluated the best trial (``--marl-run``): this
-    process's log then holds the trials and the final episodes, but not the weights, replays or variations."""
+    """False when another process sharing the case (``--marl-run``) re-trained the best trial on the first seed:
+    this process's log then holds the trials and the final episodes, but not the weights, replays or variations."""
 
 
 def run_case(
@@ -112,64 +112,64 @@ def run_case(
         record=record,
     )
 
-    def finale() -> dict[str, Any]:
-        """Re-train the best trial on fresh seeds and evaluate it: run by one of the processes sharing the case."""
-        pooled = EvaluationResult([], [], [])
-        first_policy: Policy | None = None
-        for index in range(budget.retrain_seeds):
+    def retrain(index: int) -> dict[str, Any]:
+        """Re-train the best trial on fresh seed ``index`` and evaluate it: each seed in one of the processes sharing
+        the case. Seed 0's process also saves the policy, records its replays and evaluates the variations."""
+        if index >= budget.retrain_seeds:  # a budget without re-training: one empty slot, so the case still ends
+            return {"evaluation": dataclasses.asdict(EvaluationResult([], [], [])), "robustness": None}
 
-            def report(position: int, score: dict[str, float], index: int = index) -> bool:
-                record(topics.PROGRESS, {"phase": "retrain", "retrain": index, "at": position, **score})
-                return False
+        def report(position: int, score: dict[str, float]) -> bool:
+            record(topics.PROGRESS, {"phase": "retrain", "retrain": index, "at": position, **score})
+            return False
 
-            trained = train_once(
-                factory,
-                case.algorithm.name,
-                scenario,
-                outcome.best.hyperparameters,
-                stable_seed(case.seed, "retrain", index),
-                steps=budget.steps_per_trial,
-                episodes=budget.episodes_per_trial,
-                checkpoints=budget.checkpoints,
-                checkpoint_episodes=budget.checkpoint_eval_episodes,
-                checkpoint_seed=stable_seed(case.seed, "checkpoint"),
-                report=report,
-            )
-            policy = trained.policy
-            result = evaluate(policy, scenario, case.eval_episodes, stable_seed(eval_seed, index), detail=True)
-            _record_episodes(record, result, retrain=index, offset=pooled.episodes)
-            pooled = pooled + result
-            first_policy = first_policy or policy
-            progress(
-                f"re-trained best trial {outcome.best.number} on seed {index + 1}/{budget.retrain_seeds} "
-                f"({trained.steps_per_second:,.0f} steps/s)"
-            )
-        if first_policy is not None:
-            _record_policy(log, case, scenario, first_policy, stable_seed(eval_seed, 0), context.replay_episodes)
-        robustness = _robustness(case, first_policy, record)
-        # through JSON here too, so the process that ran the finale reports exactly what the others read back
-        return json.loads(json.dumps(jsonable({"evaluation": dataclasses.asdict(pooled), "robustness": robustness})))
+        trained = train_once(
+            factory,
+            case.algorithm.name,
+            scenario,
+            outcome.best.hyperparameters,
+            stable_seed(case.seed, "retrain", index),
+            steps=budget.steps_per_trial,
+            episodes=budget.episodes_per_trial,
+            checkpoints=budget.checkpoints,
+            checkpoint_episodes=budget.checkpoint_eval_episodes,
+            checkpoint_seed=stable_seed(case.seed, "checkpoint"),
+            report=report,
+        )
+        result = evaluate(trained.policy, scenario, case.eval_episodes, stable_seed(eval_seed, index), detail=True)
+        _record_episodes(record, result, retrain=index, offset=index * case.eval_episodes)
+        progress(
+            f"re-trained best trial {outcome.best.number} on seed {index + 1}/{budget.retrain_seeds} "
+            f"({trained.steps_per_second:,.0f} steps/s)"
+        )
+        robustness = None
+        if index == 0:
+            _record_policy(log, case, scenario, trained.policy, stable_seed(eval_seed, 0), context.replay_episodes)
+            robustness = _robustness(case, trained.policy, record)
+        # through JSON here too, so the process that ran a seed reports exactly what the others read back
+        return json.loads(json.dumps(jsonable({"evaluation": dataclasses.asdict(result), "robustness": robustness})))
 
-    result, ran_finale = shared.once(
+    seeds = shared.each_slot(
         f"{study_name}:final",
         storage,
+        max(1, budget.retrain_seeds),
         {**hpo.fingerprint(budget, case.seed), "eval_episodes": case.eval_episodes, "best_trial": outcome.best.number},
-        finale,
+        retrain,
         progress,
     )
-    pooled = EvaluationResult(**result["evaluation"])
-    if not ran_finale:  # this process's log gets the episodes the finale evaluated, so every log can be gated
-        size = case.eval_episodes
-        for index, offset in enumerate(range(0, pooled.episodes, size)):
-            part = EvaluationResult(**{k: v[offset : offset + size] for k, v in result["evaluation"].items()})
-            _record_episodes(record, part, retrain=index, offset=offset)
+    pooled = EvaluationResult([], [], [])
+    for index, (result, mine) in enumerate(seeds):
+        evaluation = EvaluationResult(**result["evaluation"])
+        if not mine:  # this process's log gets the episodes of the seeds others ran, so every log can be gated
+            _record_episodes(record, evaluation, retrain=index, offset=pooled.episodes)
+        pooled = pooled + evaluation
+    robustness, ran_finale = seeds[0][0]["robustness"], seeds[0][1]
     summary = {
         **pooled.summary(),
         **trials_summary(outcome.trials),
         "best_trial": outcome.best.number,
         "best_hyperparameters": jsonable(outcome.best.hyperparameters),
     }
-    return CaseOutcome(summary, pooled, outcome.trials, result["robustness"], ran_finale=ran_finale)
+    return CaseOutcome(summary, pooled, outcome.trials, robustness, ran_finale=ran_finale)
 
 
 def _robustness(case: Case, policy: Policy | None, record: Callable[[str, dict[str, Any]], None]) -> Any:

@@ -16,10 +16,10 @@ module adds what a *case* needs on top of it, using Optuna's own primitives:
   (``slot_of``), so its seeds are the ones the dead attempt had.
 - **Resume.** A second run with the same ``--marl-run`` name loads the studies: finished slots stay finished, the
   missing ones run, and a finished case's result is read back instead of recomputed.
-- **The finale, once.** When every slot has finished, the best trial's re-training and the final evaluation run in
-  one process: whichever claims the one slot of the case's finale study (``<study>:final``, same mechanics, so a
-  finale whose process dies is retried elsewhere). Its result is stored on that trial as JSON, and every other
-  process waits for it and reports the same numbers.
+- **The finale, once per seed.** When every slot has finished, the best trial is re-trained on each of the budget's
+  fresh seeds and evaluated: each seed is a slot of the case's finale study (``<study>:final``, same mechanics, so
+  seeds run in parallel and one whose process dies is retried elsewhere). Each seed's result is stored on its trial
+  as JSON, and every process waits for all of them and reports the same numbers.
 """
 
 from __future__ import annotations
@@ -264,37 +264,46 @@ def lost_error(study: optuna.Study) -> str:
 # --------------------------------------------------------------------------- the finale
 
 
-def once(
+def each_slot(
     study_name: str,
     storage: optuna.storages.BaseStorage,
+    slots: int,
     fingerprint: dict[str, Any],
-    work: Callable[[], dict[str, Any]],
+    work: Callable[[int], dict[str, Any]],
     progress: Progress | None = None,
-) -> tuple[dict[str, Any], bool]:
-    """Run ``work`` in exactly one of the processes sharing ``storage`` (re-run elsewhere if that process dies) and
-    return its JSON result to all of them, with whether this process ran it."""
-    final = open_study(study_name, storage, 1, fingerprint)
-    told = False
+) -> list[tuple[dict[str, Any], bool]]:
+    """Run ``work(slot)`` for each of ``slots`` slots, each in exactly one of the processes sharing ``storage``
+    (again elsewhere if that process dies), and return every slot's JSON result to all of them, in slot order, each
+    with whether this process ran it. A process works on free slots, then waits for the ones running elsewhere."""
+    study = open_study(study_name, storage, slots, fingerprint)
+    mine: set[int] = set()
+    waiting_line = ""
     while True:
-        fail_dead(final)
-        for trial in final.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
-            return trial.user_attrs[RESULT_ATTR], False
-        trial = claim(final)
+        fail_dead(study)
+        trial = claim(study)
         if trial is not None:
+            slot = trial_slot(trial)
             try:
-                with heartbeat(final, trial):
-                    result = work()
+                with heartbeat(study, trial):
+                    result = work(slot)
                     storage.set_trial_user_attr(trial._trial_id, RESULT_ATTR, result)
             except BaseException as exc:
-                fail(final, trial, exc)
+                fail(study, trial, exc)
                 raise
-            final.tell(trial, 0.0)
-            return result, True
-        running = final.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
-        if not running and not final.get_trials(deepcopy=False, states=(TrialState.WAITING,)):
-            raise SlotFailed(lost_error(final))
-        if progress is not None and not told:
-            who = owner_text(running[0].system_attrs.get(OWNER_ATTR)) if running else "another process"
-            progress(f"waiting for {who} to re-train the best trial and evaluate it")
-            told = True
+            study.tell(trial, 0.0)
+            mine.add(slot)
+            continue
+        now = counts(study)
+        if now["running"] == 0 and now["waiting"] == 0:
+            break
+        running = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
+        who = ", ".join(sorted({owner_text(t.system_attrs.get(OWNER_ATTR)) for t in running})) or "another process"
+        line = f"waiting for {who} ({now['finished']}/{slots} done)"
+        if progress is not None and line != waiting_line:
+            progress(line)
+        waiting_line = line
         time.sleep(POLL_SECONDS)
+    if counts(study)["lost"]:
+        raise SlotFailed(lost_error(study))
+    results = {slot_of(t): t.user_attrs[RESULT_ATTR] for t in study.get_trials(states=(TrialState.COMPLETE,))}
+    return [(results[slot], slot in mine) for slot in range(slots)]

@@ -1,6 +1,6 @@
 """A case's HPO shared through its storage (``pytest_marl.shared``), on the journal file: slots claimed once each,
-samplers seeded per slot, dead processes' trials retried, the finale run once. The same through a real PostgreSQL
-and several pytest processes is in ``tests/plugin/test_shared_run.py``."""
+samplers seeded per slot, dead processes' trials retried, each re-training seed run once. The same through a real
+PostgreSQL and several pytest processes is in ``tests/plugin/test_shared_run.py``."""
 
 from __future__ import annotations
 
@@ -117,25 +117,30 @@ def test_a_slot_that_keeps_failing_is_lost_after_the_retries(storage) -> None:
     )
 
 
-def test_the_finale_runs_once_and_every_process_gets_its_result(storage) -> None:
+def test_each_finale_slot_runs_once_and_every_process_gets_every_result(storage) -> None:
     calls = []
 
-    def work() -> dict:
-        calls.append(1)
-        return {"reward": 1.5}
+    def work(slot: int) -> dict:
+        calls.append(slot)
+        return {"reward": 1.5 + slot}
 
-    assert shared.once("run/case:final", storage, FINGERPRINT, work) == ({"reward": 1.5}, True)
-    assert shared.once("run/case:final", storage, FINGERPRINT, work) == ({"reward": 1.5}, False)
-    assert calls == [1]
+    first = shared.each_slot("run/case:final", storage, 3, FINGERPRINT, work)
+    assert first == [({"reward": 1.5}, True), ({"reward": 2.5}, True), ({"reward": 3.5}, True)]
+    again = shared.each_slot("run/case:final", storage, 3, FINGERPRINT, work)
+    assert again == [({"reward": 1.5}, False), ({"reward": 2.5}, False), ({"reward": 3.5}, False)]
+    assert calls == [0, 1, 2]
 
 
-def test_a_finale_that_raised_is_retried_by_the_next_process(storage) -> None:
-    def broken() -> dict:
-        raise RuntimeError("interrupted")
+def test_a_finale_slot_that_raised_is_retried_by_the_next_process(storage) -> None:
+    def broken(slot: int) -> dict:
+        if slot == 1:
+            raise RuntimeError("interrupted")
+        return {"slot": slot}
 
     with pytest.raises(RuntimeError):
-        shared.once("run/case:final", storage, FINGERPRINT, broken)
-    assert shared.once("run/case:final", storage, FINGERPRINT, lambda: {"ok": True}) == ({"ok": True}, True)
+        shared.each_slot("run/case:final", storage, 2, FINGERPRINT, broken)
+    results = shared.each_slot("run/case:final", storage, 2, FINGERPRINT, lambda slot: {"slot": slot, "again": True})
+    assert results == [({"slot": 0}, False), ({"slot": 1, "again": True}, True)]
 
 
 def test_storage_urls_and_errors_are_shown_in_one_line_without_the_password() -> None:

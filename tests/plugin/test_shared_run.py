@@ -40,7 +40,7 @@ trial_eval_episodes = 10
 checkpoint_eval_episodes = 10
 eval_episodes = 40
 checkpoints = 1
-retrain_seeds = 1
+retrain_seeds = 2
 """,
     "sleepy.py": '''
 import os
@@ -143,7 +143,7 @@ def test_processes_share_one_case_each_slot_once_and_agree_on_the_result(server,
     assert all(t.state == TrialState.COMPLETE for t in trials)
     assert len(owners(trials)) >= 2, "the trials were not shared"
     final = study(server, run, ":final").get_trials()
-    assert [t.state for t in final] == [TrialState.COMPLETE]  # the re-training and evaluation ran once
+    assert [t.state for t in final] == [TrialState.COMPLETE] * 2  # each re-training seed ran once
     assert len({row(output) for output in outputs}) == 1  # every terminal shows the same result
     logs = project / "runs" / run / "logs"
     assert (logs / f"{CASE}.mcap").exists() and len(list((logs / "joined").glob("*.mcap"))) == processes - 1
