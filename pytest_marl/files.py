@@ -10,6 +10,9 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+JOURNAL_NAME = "optuna.journal"
+"""The run's Optuna journal file, in its folder (``hpo.make_storage``); its writes are rolled back when they fail."""
+
 
 def write_json_atomically(path: str | os.PathLike[str], data: Any) -> Path:
     """Write ``data`` as JSON to a temporary file beside ``path``, then rename it over ``path``."""

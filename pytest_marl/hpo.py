@@ -14,8 +14,11 @@ The search regions of Table 2 are the ``suggest_*`` helpers below; algorithms co
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import json
 import math
+import os
 import time
 import warnings
 from collections.abc import Callable
@@ -23,13 +26,15 @@ from pathlib import Path
 from typing import Any
 
 import optuna
+from optuna.storages.journal import JournalFileBackend
+from optuna.storages.journal._file import get_lock_file
 
 from . import options, shared, topics
 from .api import Learner, Scenario
 from .budgets import Budget
 from .case import stable_seed
 from .evaluation import evaluate
-from .files import jsonable
+from .files import JOURNAL_NAME, jsonable
 from .metrics import HPO_OBJECTIVE
 from .spec import HpoMethodSpec
 from .training import train_once
@@ -109,10 +114,8 @@ def make_storage(url: str | None, run_dir: Path, heartbeat: int = HEARTBEAT_SECO
     """The study storage: a journal file in ``run_dir`` by default, else the RDB at ``url``, with heartbeats and
     Optuna's retry of failed trials (``pytest_marl.shared``)."""
     if url is None:
-        from optuna.storages.journal import JournalFileBackend
-
         run_dir.mkdir(parents=True, exist_ok=True)
-        return optuna.storages.JournalStorage(JournalFileBackend(str(run_dir / "optuna.journal")))
+        return optuna.storages.JournalStorage(_JournalFile(str(run_dir / JOURNAL_NAME)))
     with warnings.catch_warnings():  # Optuna marks its heartbeat experimental; it is what a shared run relies on
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         return optuna.storages.RDBStorage(
@@ -122,6 +125,26 @@ def make_storage(url: str | None, run_dir: Path, heartbeat: int = HEARTBEAT_SECO
             grace_period=2 * heartbeat,
             heartbeat_stale_trial_callback=shared.retry,
         )
+
+
+class _JournalFile(JournalFileBackend):
+    """Optuna's journal file, except that a write that fails (a full disk) is rolled back and names the file.
+
+    Optuna's reader skips a torn last line only while it is the last: a resumed run appending after it would make
+    the journal unreadable, so the torn write is truncated away (truncating needs no space)."""
+
+    def append_logs(self, logs: list[dict[str, Any]]) -> None:
+        with get_lock_file(self._lock):
+            size = os.path.getsize(self._file_path)
+            try:
+                with open(self._file_path, "ab") as file:
+                    file.write(("\n".join(json.dumps(log, separators=(",", ":")) for log in logs) + "\n").encode())
+                    file.flush()
+                    os.fsync(file.fileno())
+            except OSError as exc:
+                with contextlib.suppress(OSError):
+                    os.truncate(self._file_path, size)
+                raise OSError(exc.errno, exc.strerror, self._file_path) from exc
 
 
 class SlotSeededSampler(optuna.samplers.BaseSampler):

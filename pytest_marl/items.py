@@ -25,6 +25,7 @@ import pytest
 
 from . import options, shell, topics
 from .case import Case, case_metadata
+from .files import JOURNAL_NAME
 from .metrics import NAMES as GATED
 
 RESULT_KEY = "marl"
@@ -143,6 +144,13 @@ class MarlCase(pytest.Item):
                         f"this case's log {log.partial} keeps what it recorded; when the database is back, {again}"
                     ) from exc
                 full = _no_space(exc)
+                if full is not None and str(full.filename).endswith(JOURNAL_NAME):
+                    raise CaseError(
+                        f"no space left on device while writing the Optuna journal {full.filename}: that write was "
+                        f"rolled back, so the journal holds every trial finished before it (this case's log "
+                        f"{log.partial} keeps what it recorded); free some space and run the same command with "
+                        f"{options.RUN_OPTION} {state.run_id} to resume"
+                    ) from exc
                 if full is not None:
                     raise CaseError(
                         f"no space left on device while writing {full.filename or 'a file of the run'}: that file "
@@ -235,16 +243,19 @@ def _no_space(error: BaseException | None) -> OSError | None:
 
 
 def _storage_lost(error: BaseException | None) -> str | None:
-    """The first line of a database connection error somewhere in the chain that led to ``error``, if any."""
-    seen = set()
+    """The first line of a database connection error somewhere in the chain that led to ``error``, if any: the
+    driver's own (``OperationalError``: "connection refused") rather than Optuna's wrapper of it."""
+    seen, found = set(), []
     while error is not None and id(error) not in seen:
         if type(error).__name__ in ("OperationalError", "InterfaceError", "StorageInternalError") and (
             type(error).__module__.startswith(("sqlalchemy", "optuna", "psycopg"))
         ):
-            return shell.first_line(error)
+            found.append(error)
         seen.add(id(error))
         error = error.__cause__ or error.__context__
-    return None
+    if not found:
+        return None
+    return shell.first_line(next((e for e in found if type(e).__name__ != "StorageInternalError"), found[0]))
 
 
 def _check_scenario_params(case: Case, state: Any) -> None:

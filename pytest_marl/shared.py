@@ -47,8 +47,11 @@ OWNER_ATTR = "pytest_marl.owner"
 ERROR_ATTR = "pytest_marl.error"
 POLL_SECONDS = 2.0
 """How often a process with nothing to claim looks again (for retried slots, or the finale's result)."""
-READY_TIMEOUT = 120.0
-"""How long a process waits for a study's creator to enqueue its slots before saying so."""
+READY_TIMEOUT = 30.0
+"""How long a process waits for a study's creator (on another host) to enqueue its slots before it finishes the
+enqueueing itself; a creator on this host whose pid is gone is not waited for."""
+CREATOR_ATTR = "pytest_marl.creator"
+"""Study user attribute: the process that created the study (``host``, ``pid``)."""
 
 HOST = socket.gethostname()
 FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
@@ -122,17 +125,17 @@ def open_study(
     except optuna.exceptions.DuplicatedStudyError:
         study = optuna.load_study(study_name=study_name, storage=storage, sampler=sampler, pruner=pruner)
     else:
-        for slot in range(slots):
-            study.enqueue_trial({}, user_attrs={"slot": slot})
-        study.set_user_attr(READY_ATTR, {"slots": slots, **fingerprint})
+        study.set_user_attr(CREATOR_ATTR, owner())
+        _enqueue(study, slots, fingerprint)
     deadline = time.monotonic() + READY_TIMEOUT
     while (ready := study.user_attrs.get(READY_ATTR)) is None:
-        if time.monotonic() > deadline:
-            raise StudyMismatch(
-                f"the study {study_name!r} exists but its slots were never enqueued (the process that created it "
-                f"stopped within {READY_TIMEOUT:.0f} s of it); delete the study or choose another --marl-run name"
-            )
-        time.sleep(0.2)
+        creator = study.user_attrs.get(CREATOR_ATTR)
+        gone = creator is not None and creator["host"] == HOST and not _alive(int(creator["pid"]))
+        if gone or time.monotonic() > deadline:
+            # its creator stopped before it enqueued every slot (killed, a full disk): finish what it began
+            _enqueue(study, slots, fingerprint)
+        else:
+            time.sleep(0.2)
     wanted = {"slots": slots, **fingerprint}
     differs = [
         f"{key} {ready.get(key)!r} there, {value!r} here" for key, value in wanted.items() if ready.get(key) != value
@@ -143,6 +146,16 @@ def open_study(
             "budget and seed, or choose another --marl-run name"
         )
     return study
+
+
+def _enqueue(study: optuna.Study, slots: int, fingerprint: dict[str, Any]) -> None:
+    """Enqueue the slots the study lacks, then mark it ready (by its creator; or by a process that found the creator
+    gone before it finished)."""
+    present = {t.user_attrs.get("slot", t.number) for t in study.get_trials(deepcopy=False)}
+    for slot in range(slots):
+        if slot not in present:
+            study.enqueue_trial({}, user_attrs={"slot": slot})
+    study.set_user_attr(READY_ATTR, {"slots": slots, **fingerprint})
 
 
 # --------------------------------------------------------------------------- slots

@@ -30,6 +30,15 @@ def test_the_creator_enqueues_the_slots_and_a_second_process_loads_them(storage)
     assert len(first.get_trials()) == 5  # loading enqueued nothing more
 
 
+def test_a_study_whose_creator_died_while_enqueueing_is_finished_by_the_next_process(storage) -> None:
+    study = optuna.create_study(study_name="run/case", storage=storage, direction="maximize")
+    study.set_user_attr(shared.CREATOR_ATTR, {"host": shared.HOST, "pid": _dead_pid()})
+    for slot in range(2):  # 2 of 5 slots enqueued, never marked ready
+        study.enqueue_trial({}, user_attrs={"slot": slot})
+    resumed = shared.open_study("run/case", storage, 5, FINGERPRINT)
+    assert sorted(t.user_attrs["slot"] for t in resumed.get_trials(states=(TrialState.WAITING,))) == [0, 1, 2, 3, 4]
+
+
 def test_a_study_made_for_another_budget_is_refused_in_one_sentence(storage) -> None:
     shared.open_study("run/case", storage, 5, FINGERPRINT)
     with pytest.raises(shared.StudyMismatch, match=r"slots 5 there, 6 here.*another --marl-run name"):

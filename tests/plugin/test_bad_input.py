@@ -46,10 +46,16 @@ class Killed(Boom):
         os.kill(os.getpid(), 9)
 
 
+class Calm(Boom):
+    def train(self, run):
+        pass
+
+
 def pytest_marl_register_algorithms(config):
     return [
         AlgorithmSpec(name="boom", factory="conftest:Boom", description="raises in train"),
         AlgorithmSpec(name="killed", factory="conftest:Killed", description="killed by the OS in train"),
+        AlgorithmSpec(name="calm", factory="conftest:Calm", description="a learner that learns nothing"),
     ]
 
 
@@ -291,6 +297,38 @@ def test_a_full_disk_names_the_log_and_keeps_what_was_written(
     monkeypatch.undo()
     recovered = salvage(part)
     assert recovered.info()["case"] == "sar-v0-sweep"  # what was written before the disk filled
+
+
+def test_a_full_disk_while_writing_the_journal_names_it_and_rolls_the_write_back(
+    pytester: pytest.Pytester, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import optuna
+
+    pytester.makeconftest(LEARNERS)
+    fsync = os.fsync
+    journal = pytester.path / "runs" / "full" / "optuna.journal"
+    state = {"writes": 0}
+
+    def full(fd: int) -> None:  # the journal's 10th write (in the first trial) is torn by a full disk
+        if os.path.realpath(f"/proc/self/fd/{fd}") == str(journal):
+            state["writes"] += 1
+            if state["writes"] == 10:
+                os.ftruncate(fd, os.fstat(fd).st_size - 5)
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", full)
+    args = ["--marl-suite", "--marl-algorithms", "calm", "--marl-hpo", "random", "--marl-scenarios", "sar-v0"]
+    result = pytester.runpytest(*args, "--marl-output=runs", "--marl-run", "full", "--marl-replay-episodes", "0")
+    monkeypatch.setattr(os, "fsync", fsync)  # (not undo(): that would undo pytester's chdir too)
+    result.assert_outcomes(failed=1)
+    (line,) = failure_report(result)
+    assert line.startswith(f"sar-v0-calm-random: no space left on device while writing the Optuna journal {journal}: ")
+    assert line.endswith("free some space and run the same command with --marl-run full to resume"), line
+    storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(journal)))
+    assert optuna.get_all_study_names(storage) == ["full/sar-v0-calm-random"]  # readable: the torn write is gone
+    resumed = pytester.runpytest(*args, "--marl-output=runs", "--marl-run", "full", "--marl-replay-episodes", "0")
+    assert resumed.parseoutcomes().get("passed") == 1, resumed.stdout.str()[-3000:]
 
 
 def test_a_full_disk_while_saving_a_baseline_names_it_and_keeps_the_log(

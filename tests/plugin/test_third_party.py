@@ -60,13 +60,24 @@ def test_a_shared_rdb_storage_holds_every_study(pytester: pytest.Pytester, insta
     )
     result.assert_outcomes(passed=2)
     names = sorted(s.study_name.split("/")[-1] for s in optuna.get_all_study_summaries(url))
-    assert names == ["sar-v0-greedy_hr-basha", "sar-v0-greedy_hr-random"]
+    # each case's study, and its finale (one slot per re-training seed of the best trial)
+    assert names == [
+        "sar-v0-greedy_hr-basha",
+        "sar-v0-greedy_hr-basha:final",
+        "sar-v0-greedy_hr-random",
+        "sar-v0-greedy_hr-random:final",
+    ]
 
 
 def test_a_bad_storage_url_is_a_usage_error(pytester: pytest.Pytester) -> None:
     result = pytester.runpytest("--marl-suite", "--marl-storage", "nosuchdb://x")
     assert result.ret == pytest.ExitCode.USAGE_ERROR
-    result.stderr.fnmatch_lines(["*--marl-storage 'nosuchdb://x' is not a usable Optuna RDB storage URL*"])
+    result.stderr.fnmatch_lines(
+        [
+            "ERROR: --marl-storage nosuchdb://x: cannot use it as an Optuna storage (Can't load plugin: "
+            "sqlalchemy.dialects:nosuchdb); give the URL of a database this user can reach, such as *"
+        ]
+    )
 
 
 SITE_HPO = Path(__file__).parent.parent / "data" / "site_hpo"
@@ -94,7 +105,8 @@ def test_a_third_party_hpo_method_registers_by_entry_point_and_tunes(
     result = pytester.runpytest_subprocess(*args)
     result.assert_outcomes(passed=1)
     result.stdout.fnmatch_lines(["sar-v0-greedy_hr-hyperband * 4 * #*"])
-    assert (pytester.path / "made.txt").read_text() == "sampler,pruner"  # the study was built from the spec
+    # the study was built from the spec: its pruner once, its sampler once per trial slot (seeded by the slot)
+    assert (pytester.path / "made.txt").read_text() == "pruner,sampler,sampler,sampler,sampler"
     from pytest_marl.paper_report import build_report
 
     report = build_report(pytester.path / "logs")
