@@ -1,7 +1,9 @@
 """Every example in the README and in docs/ works: each ``python`` block runs (in a project folder where a small
 suite run has just finished, as a reader would have one), each ``toml`` block parses and, where it is a
-``[tool.pytest_marl]`` table, passes the suite's own shape check, and each ``pytest`` command of a ``bash`` block is
-collected with the options it gives. ``docs/reference/`` is what ``python -m pytest_marl docs`` generates."""
+``[tool.pytest_marl]`` table, passes the suite's own shape check, each ``pytest`` command of a ``bash`` block is
+collected with the options it gives, and each ``python benchmarks/...`` or ``python -m pytest_marl ...`` command
+names a script or subcommand that exists and whose ``--help`` lists every option it gives (running them would take
+hours: they are the benchmarks). ``docs/reference/`` is what ``python -m pytest_marl docs`` generates."""
 
 from __future__ import annotations
 
@@ -98,3 +100,34 @@ def test_the_reference_pages_are_what_the_code_generates() -> None:
 
     stale = write(ROOT / "docs" / "reference", check=True)
     assert not stale, f"regenerate them: python -m pytest_marl docs ({', '.join(map(str, stale))} are stale)"
+
+
+def python_commands() -> list:
+    """``python benchmarks/X.py ...`` and ``python -m pytest_marl SUB ...`` lines of the bash blocks: (script or
+    subcommand, the ``--options`` they give)."""
+    commands = []
+    for param in blocks("bash"):
+        for line in param.values[0].replace("\\\n", " ").splitlines():
+            words = shlex.split(line, comments=True)
+            while words and not words[0].endswith("python"):
+                words = words[1:]  # "x && python ..." or "VAR=1 python ..."
+            if len(words) < 2 or "&&" in words:
+                continue
+            if words[1].startswith("benchmarks/") and words[1].endswith(".py"):
+                target = [words[1]]
+            elif words[1:3] == ["-m", "pytest_marl"] and len(words) > 3:
+                target = ["-m", "pytest_marl", words[3]]
+            else:
+                continue
+            flags = sorted({w.split("=")[0] for w in words if w.startswith("--")})
+            commands.append(pytest.param(target, flags, id=f"{param.id}: {' '.join(words[1:])[:60]}"))
+    return commands
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("target", "flags"), python_commands())
+def test_a_python_command_of_the_docs_exists_with_its_options(target: list[str], flags: list[str]) -> None:
+    done = subprocess.run([sys.executable, *target, "--help"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    unknown = [flag for flag in flags if flag not in done.stdout]
+    assert not unknown, f"{' '.join(target)} has no option {', '.join(unknown)}; its --help:\n{done.stdout}"
