@@ -26,8 +26,8 @@ from pathlib import Path
 
 USER = "marl"
 DATABASE = "marl"
-_RUNNING: dict[str, Path] = {}
-"""URL -> data folder of the servers this process started (for ``stop``)."""
+_RUNNING: dict[str, tuple[Path, str]] = {}
+"""URL -> (data folder, server settings) of the servers this process started (for ``stop`` and ``start``)."""
 
 
 def _as_postgres() -> bool:
@@ -97,7 +97,7 @@ def local_server(password: str | None = None) -> Iterator[str]:
             connection.close()
             secret = f":{password}" if password is not None else ""
             url = f"postgresql+psycopg2://{USER}{secret}@127.0.0.1:{port}/{DATABASE}"
-            _RUNNING[url] = data
+            _RUNNING[url] = (data, settings)
             try:
                 yield url
             finally:
@@ -112,7 +112,18 @@ def local_server(password: str | None = None) -> Iterator[str]:
 def stop(url: str) -> None:
     """Stop the server behind ``url`` now (to test a database that goes away mid-run); ``url`` is one that
     ``local_server()`` yielded in this process."""
-    data = _RUNNING.get(url)
-    if data is None:
-        raise KeyError(f"{url} is not a server local_server() started in this process")
+    data, _ = _server(url)
     _run([str(find_binaries()[1]), "-D", str(data), "-m", "immediate", "-w", "stop"], _as_postgres())
+
+
+def start(url: str) -> None:
+    """Start again a server that ``stop`` stopped, on the same port and data (the database comes back)."""
+    data, settings = _server(url)
+    log = data.parent / "server.log"
+    _run([str(find_binaries()[1]), "-D", str(data), "-o", settings, "-l", str(log), "-w", "start"], _as_postgres())
+
+
+def _server(url: str) -> tuple[Path, str]:
+    if url not in _RUNNING:
+        raise KeyError(f"{url} is not a server local_server() started in this process")
+    return _RUNNING[url]

@@ -205,7 +205,7 @@ def test_a_wrong_password_is_one_line(project) -> None:
     assert "wrong" not in output
 
 
-def test_a_database_that_goes_away_mid_run_is_one_line_and_the_study_survives(project) -> None:
+def test_a_database_that_goes_away_mid_run_is_one_line_and_the_study_survives_to_resume(project) -> None:
     try:
         postgres.find_binaries()
     except FileNotFoundError as exc:
@@ -215,6 +215,12 @@ def test_a_database_that_goes_away_mid_run_is_one_line_and_the_study_survives(pr
         wait_for(lambda: _running(url, "gone"))
         postgres.stop(url)
         output = finish(process)
+        postgres.start(url)  # the database is back: the same command resumes the same study
+        again = start(project, url, "gone", seconds=0.2)
+        resumed = finish(again)
+        assert again.returncode == 0, resumed[-3000:]
+        complete = study(url, "gone").get_trials(states=(TrialState.COMPLETE,))
+        assert sorted({shared.slot_of(t) for t in complete}) == list(range(TRIALS))
     assert process.returncode == 1
     failure = [line for line in output.splitlines() if line.startswith(f"{CASE}: the Optuna storage")]
     assert len(failure) == 1, output[-3000:]  # the case's whole failure report is this one line
