@@ -105,14 +105,12 @@ def suggest_observation(trial: optuna.Trial) -> dict[str, Any]:
 # --------------------------------------------------------------------------- studies
 
 
-HEARTBEAT_SECONDS = options.HEARTBEAT_SECONDS
-"""Default seconds between a running trial's heartbeats in an RDB storage (``--marl-heartbeat``); a trial silent
-for twice that is taken for dead, failed and retried by a live process."""
-
-
-def make_storage(url: str | None, run_dir: Path, heartbeat: int = HEARTBEAT_SECONDS) -> optuna.storages.BaseStorage:
+def make_storage(
+    url: str | None, run_dir: Path, heartbeat: int = options.HEARTBEAT_SECONDS
+) -> optuna.storages.BaseStorage:
     """The study storage: a journal file in ``run_dir`` by default, else the RDB at ``url``, with heartbeats and
-    Optuna's retry of failed trials (``pytest_marl.shared``)."""
+    Optuna's retry of failed trials (``pytest_marl.shared``): a trial silent for twice ``heartbeat`` seconds is taken
+    for dead, failed and retried by a live process."""
     if url is None:
         run_dir.mkdir(parents=True, exist_ok=True)
         return optuna.storages.JournalStorage(_JournalFile(str(run_dir / JOURNAL_NAME)))
@@ -382,8 +380,8 @@ def _progress_line(
     """Trials done across every process sharing the study, the best so far (among complete trials: a pruned one's
     score is an early rung's), and the time left at the rate seen since this process started."""
     now = shared.counts(study)
-    finished = [t for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))]
-    best = max((t.value for t in finished if t.value is not None), default=math.nan)
+    complete = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+    best = max((t.value for t in complete if t.value is not None), default=math.nan)
     done = now["finished"]
     rate = (done - before) / max(time.monotonic() - started, 1e-9)
     left = (budget.trials - done) / rate if rate > 0 else math.nan

@@ -132,16 +132,11 @@ class MarlCase(pytest.Item):
                     raise  # the log itself cannot be written: nothing more can go into it
                 lost = _storage_lost(exc)
                 if lost is not None:
-                    run = state.config.getoption(options.RUN_OPTION)
-                    again = (
-                        f"run the same command again ({options.RUN_OPTION} {run}) to resume"
-                        if run
-                        else f"run again with {options.RUN_OPTION} NAME to make a run that can be resumed"
-                    )
                     raise CaseError(
                         f"the Optuna storage {shell.redacted(state.config.getoption(options.STORAGE_OPTION))} stopped "
                         f"answering during this case ({lost}); its studies are intact (every write is a transaction), "
-                        f"this case's log {log.partial} keeps what it recorded; when the database is back, {again}"
+                        f"this case's log {log.partial} keeps what it recorded; when the database is back, run the "
+                        f"same command with {options.RUN_OPTION} {state.run_id} to resume"
                     ) from exc
                 full = _no_space(exc)
                 if full is not None and str(full.filename).endswith(JOURNAL_NAME):

@@ -26,7 +26,7 @@ from typing import Any
 
 import torch
 
-from . import hpo, shared, topics
+from . import hpo, options, shared, topics
 from .api import Policy, Scenario
 from .case import Case, stable_seed
 from .evaluation import EvaluationResult, evaluate
@@ -54,7 +54,7 @@ class RunContext:
     threads: int
     replay_episodes: int = 3
     """Evaluation episodes recorded step by step for Foxglove (0: none)."""
-    heartbeat: int = hpo.HEARTBEAT_SECONDS
+    heartbeat: int = options.HEARTBEAT_SECONDS
     """``--marl-heartbeat``: seconds between a running trial's heartbeats in an RDB storage."""
 
 

@@ -211,10 +211,10 @@ class MarlSession:
             else named or f"{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}"
         )
         self.shared_run = named is not None
+        """``--marl-run NAME``: other processes may share this run's studies (and its folder, on this host)."""
         self.process_tag = workerinput["marl_process_tag"] if workerinput else f"{socket.gethostname()}-{os.getpid()}"
         """This session's host and controller pid: names its logs in a shared run, where several sessions on one
         host write into the same run folder."""
-        """``--marl-run NAME``: other processes may share this run's studies (and its folder, on this host)."""
         if config.getoption(options.HEARTBEAT_OPTION) < 1:
             raise pytest.UsageError(
                 f"{options.HEARTBEAT_OPTION} must be a whole number of seconds >= 1 "

@@ -225,7 +225,7 @@ def test_a_database_that_goes_away_mid_run_is_one_line_and_the_study_survives_to
     failure = [line for line in output.splitlines() if line.startswith(f"{CASE}: the Optuna storage")]
     assert len(failure) == 1, output[-3000:]  # the case's whole failure report is this one line
     assert "stopped answering during this case (" in failure[0] and "connection" in failure[0], failure[0]
-    assert "run the same command again (--marl-run gone) to resume" in failure[0]
+    assert "run the same command with --marl-run gone to resume" in failure[0]
     assert "Traceback" not in output
 
 
