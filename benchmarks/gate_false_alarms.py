@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import statistics
 import tempfile
 import time
 import warnings
@@ -134,25 +135,31 @@ def learners(runs: int, cases: list[tuple[str, str]]) -> None:
 
 
 SMALL = {"grid_width": 6, "grid_height": 6, "episode_length": 20}
-"""The grid of the sabotage measurement: small enough that every learner beats random within ``DETECT``."""
+"""The grid of the sabotage measurement: small enough that the learner's configuration learns within ``DETECT``."""
+SMALL_GRID_HYPERPARAMETERS = {"ppo": {"num_envs": 32}}
+"""Under every trial's hyperparameters on the small grid (the defaults are sized for 1.5M steps on 20x20): the
+contract tests' settings (``tests/algorithms/test_contract.py``), with which the learner beats random there."""
 SABOTAGE_RATE = 0.3
-"""The share of a sabotaged learner's actions replaced by uniformly random ones."""
+"""The share of a sabotaged learner's actions replaced by uniformly random ones (``--sabotage-kind actions``)."""
+LR_FACTOR = 0.01
+"""A sabotaged learner's learning rate, as a fraction of the configured one (``--sabotage-kind lr``)."""
 
 
-def detect_budget() -> Any:
+def detect_budget(retrain_seeds: int) -> Any:
     from pytest_marl.budgets import Budget
 
     return Budget(
         "detect",
-        "a budget where learners learn on the 6x6 grid",
-        trials=6,
-        steps_per_trial=60_000,
+        "the learner's configuration re-trained on several seeds, on the 6x6 grid",
+        trials=1,
+        steps_per_trial=80_000,
         episodes_per_trial=None,
         trial_eval_episodes=50,
         checkpoint_eval_episodes=20,
         eval_episodes=200,
-        retrain_seeds=1,
+        retrain_seeds=retrain_seeds,
         gate_learners=True,
+        first_trial_defaults=True,
     )
 
 
@@ -174,21 +181,30 @@ class RandomActions:
         return actions
 
 
-class Sabotaged:
-    """``LEARNER`` with a bug: the policies it hands out take ``SABOTAGE_RATE`` of their actions at random."""
+class Configured:
+    """``LEARNER`` on the small grid: ``SMALL_GRID_HYPERPARAMETERS`` under each trial's own; with ``KIND`` set, a
+    bug: ``"actions"``, the policies it hands out (checkpoints, trial scores, the final evaluation) take
+    ``SABOTAGE_RATE`` of their actions at random; ``"lr"``, it trains at ``LR_FACTOR`` of its learning rate."""
 
     LEARNER: Any = None
+    NAME = ""
+    KIND: str | None = None
 
     def __init__(self, scenario: Scenario, hyperparameters: dict, seed: int) -> None:
+        hyperparameters = {**SMALL_GRID_HYPERPARAMETERS.get(self.NAME, {}), **hyperparameters}
         self.inner = self.LEARNER(scenario, hyperparameters, seed)
-        n_actions = {g.name: g.n_actions for g in self.inner.groups}
-        clean = self.inner.policy
-        # the learner's own loop reports checkpoints with self.policy(): patch it there too
-        self.inner.policy = lambda: RandomActions(clean(), n_actions, SABOTAGE_RATE, seed)
+        if self.KIND == "lr":
+            rate = self.inner.config.learning_rate * LR_FACTOR
+            self.inner = self.LEARNER(scenario, {**hyperparameters, "learning_rate": rate}, seed)
+        if self.KIND == "actions":
+            n_actions = {g.name: g.n_actions for g in self.inner.groups}
+            clean = self.inner.policy
+            # the learner's own loop reports checkpoints with self.policy(): patch it there too
+            self.inner.policy = lambda: RandomActions(clean(), n_actions, SABOTAGE_RATE, seed)
 
     @staticmethod
     def suggest(trial: Any) -> dict:
-        return Sabotaged.LEARNER.suggest(trial)
+        return Configured.LEARNER.suggest(trial)
 
     def train(self, run: Any) -> None:
         self.inner.train(run)
@@ -197,50 +213,70 @@ class Sabotaged:
         return self.inner.policy()
 
 
-def sabotage(runs: int, cases: list[tuple[str, str]]) -> None:
+def sabotage(runs: int, cases: list[tuple[str, str]], kinds: list[str], retrain_seeds: int) -> None:
     import dataclasses
 
     from pytest_marl.runner import RunContext, run_case
 
     registry = default_registry()
     scenario_spec = dataclasses.replace(registry.scenarios["sar-v0"], params={**SMALL})
-    budget = detect_budget()
+    budget = detect_budget(retrain_seeds)
+    bugs = {"actions": f"{SABOTAGE_RATE:.0%} of its actions random", "lr": f"its learning rate x {LR_FACTOR:g}"}
     print(
-        f"sabotaged learners on sar-v0 at {SMALL}, budget {budget.trials} trials x {budget.training()};"
-        f" {runs} clean and {runs} sabotaged "
-        f"runs per case ({SABOTAGE_RATE:.0%} of the actions random), base seeds 0..{runs - 1}:"
+        f"sabotaged learners on sar-v0 at {SMALL}, budget {budget.trials} trial (the configuration) x "
+        f"{budget.training()}, its best re-trained on {budget.retrain_seeds} seeds; {runs} clean runs and {runs} "
+        f"sabotaged runs of each kind ({'; '.join(bugs[k] for k in kinds)}), base seeds 0..{runs - 1}:"
     )
+
+    def compared(base: dict, cur: dict) -> list[str]:
+        """What the suite's gate finds for a (baseline, current) pair: its trials and its re-training seeds."""
+        comparisons = gate.compare_case(
+            base["samples"],
+            cur["samples"],
+            baseline_final=base["final"],
+            current_final=cur["final"],
+            unit="trial",
+            same_episodes=False,
+        )
+        return [f"{c.family} {c.metric}" for c in comparisons if c.fails]
+
     with tempfile.TemporaryDirectory() as tmp:
         for name, hpo in cases:
             spec = registry.algorithms[name]
-            Sabotaged.LEARNER = spec.load()
-            bad = dataclasses.replace(spec, name=f"{name}_sabotaged", factory=f"{__name__}:Sabotaged")
+            Configured.LEARNER, Configured.NAME = spec.load(), name
             cid = case_id(scenario_spec.id, name, hpo)
+            configured = dataclasses.replace(spec, factory=f"{__name__}:Configured")
             started = time.perf_counter()
-            samples: dict[str, list[dict]] = {"clean": [], "sabotaged": []}
-            for kind, algorithm in (("clean", spec), ("sabotaged", bad)):
+            runs_of: dict[str, list[dict]] = {}
+            for kind in ("clean", *kinds):
+                Configured.KIND = None if kind == "clean" else kind
+                runs_of[kind] = []
                 for base_seed in range(runs):
                     method = registry.hpo_methods[hpo]
-                    seed = stable_seed(base_seed, cid)  # the same seeds for both: only the bug differs
-                    case = Case(scenario_spec, algorithm, method, budget, budget.eval_episodes, seed, ())
-                    context = RunContext(
-                        Path(tmp) / f"{cid}-{kind}-{base_seed}", f"bench-{kind}-{base_seed}", None, 1, 0
-                    )
-                    samples[kind].append(case_samples(case, run_case(case, context, lambda text: None))[1])
-            clean, broken = samples["clean"], samples["sabotaged"]
+                    seed = stable_seed(base_seed, cid)  # the same seeds for every kind: only the bug differs
+                    case = Case(scenario_spec, configured, method, budget, budget.eval_episodes, seed, ())
+                    folder = Path(tmp) / f"{cid}-{kind}-{base_seed}"
+                    context = RunContext(folder, f"bench-{kind}-{base_seed}", None, 1, 0)
+                    outcome = run_case(case, context, lambda text: None)
+                    runs_of[kind].append({"samples": case_samples(case, outcome)[1], "final": outcome.final})
+            clean = runs_of["clean"]
             pairs = list(itertools.permutations(range(runs), 2))
-            alarms = sum(bool(regressed(clean[a], clean[b])) for a, b in pairs)
-            # a sabotaged run is never compared with the clean run of its own seed: the baseline is another seed's
-            caught_pairs = [(a, b) for a in range(runs) for b in range(runs) if a != b]
-            caught = sum(bool(regressed(clean[a], broken[b])) for a, b in caught_pairs)
-            lengths = {k: [sum(s["lengths"]) / len(s["lengths"]) for s in v] for k, v in samples.items()}
+            alarms = sum(bool(compared(clean[a], clean[b])) for a, b in pairs)
+            seeds = [round(m, 2) for run in clean for m in run["final"]["lengths"]]
             print(
-                f"  {cid:<22} false alarms {alarms}/{len(pairs)} = {alarms / len(pairs):.1%}; sabotaged caught "
-                f"{caught}/{len(caught_pairs)} = {caught / len(caught_pairs):.1%}; length over trials per run: clean "
-                f"{min(lengths['clean']):.2f}..{max(lengths['clean']):.2f}, sabotaged "
-                f"{min(lengths['sabotaged']):.2f}..{max(lengths['sabotaged']):.2f}  "
-                f"({time.perf_counter() - started:.0f} s)"
+                f"  {cid:<22} false alarms {alarms}/{len(pairs)} = {alarms / len(pairs):.1%}; clean re-trained "
+                f"lengths {min(seeds):.2f}..{max(seeds):.2f} (mean {statistics.fmean(seeds):.2f})"
             )
+            for kind in kinds:
+                broken = runs_of[kind]
+                # a sabotaged run is never compared with the clean run of its own seed: the baseline is another seed's
+                caught = sum(bool(compared(clean[a], broken[b])) for a, b in pairs)
+                lengths = [m for run in broken for m in run["final"]["lengths"]]
+                print(
+                    f"    sabotaged ({bugs[kind]}): caught {caught}/{len(pairs)} = {caught / len(pairs):.1%}; "
+                    f"re-trained lengths {min(lengths):.2f}..{max(lengths):.2f} (mean {statistics.fmean(lengths):.2f})"
+                )
+            print(f"    ({time.perf_counter() - started:.0f} s)", flush=True)
 
 
 def main() -> None:
@@ -250,6 +286,15 @@ def main() -> None:
     parser.add_argument("--learners", type=int, default=0, metavar="RUNS", help="smoke runs per learner case")
     parser.add_argument(
         "--sabotage", type=int, default=0, metavar="RUNS", help="clean and sabotaged runs per case on the 6x6 grid"
+    )
+    parser.add_argument(
+        "--sabotage-kind",
+        default="lr,actions",
+        metavar="KINDS",
+        help="the bugs to plant, comma-separated: lr (learning rate x 0.01), actions (30%% random actions)",
+    )
+    parser.add_argument(
+        "--retrain-seeds", type=int, default=5, metavar="N", help="re-training seeds per sabotage run (default 5)"
     )
     parser.add_argument(
         "--cases",
@@ -277,7 +322,10 @@ def main() -> None:
         if args.learners:
             learners(args.learners, asked or every)
         if args.sabotage:
-            sabotage(args.sabotage, asked or [("ppo", "basha")])
+            kinds = [k for k in args.sabotage_kind.split(",") if k]
+            if not kinds or set(kinds) - {"lr", "actions"}:
+                parser.error(f"--sabotage-kind: {args.sabotage_kind!r}; give lr, actions or both (lr,actions)")
+            sabotage(args.sabotage, asked or [("ppo", "random")], kinds, args.retrain_seeds)
 
 
 if __name__ == "__main__":

@@ -5,8 +5,11 @@ provenance of the run that made it (seed, package versions, git commit, machine)
 episode for a reference policy (``unit = "episode"``) and per HPO trial for a learner (``unit = "trial"``): a
 re-run of a learner with another seed trains other networks, so its independent units are its trials, not the
 episodes of one trained policy. Files are written atomically and read as JSON only: nothing is ever unpickled.
-A baseline recorded for another scenario version, scenario parameters, budget or unit is never compared
-silently: ``mismatch`` says what differs.
+A learner's baseline also keeps ``final``: one sample per **re-training seed** of the best trial (that seed's mean
+over its final evaluation episodes, each seed on episodes of its own), which the gate compares as a second family
+of training runs where both sides have two or more (budgets with ``retrain_seeds >= 2``). A baseline recorded for
+another scenario version, scenario parameters, budget or unit is never compared silently: ``mismatch`` says what
+differs.
 """
 
 from __future__ import annotations
@@ -49,6 +52,23 @@ def trial_samples(summaries: Any) -> dict[str, list[float]]:
     return samples
 
 
+def final_samples(episodes: Any) -> dict[str, list[float]]:
+    """The gate's samples of a learner's finale, one per re-training seed: the means of that seed's final episodes
+    (``/evaluation/episode`` messages with their ``retrain`` index). No standard errors: each seed is evaluated on
+    episodes of its own, so the spread over seeds already holds the episodes' noise."""
+    by_seed: dict[int, list[dict[str, Any]]] = {}
+    for episode in episodes:
+        by_seed.setdefault(int(episode.get("retrain", 0)), []).append(episode)
+    if not by_seed:
+        return {}
+    return {
+        metric.sample_key: [
+            math.fsum(float(e[metric.episode_field]) for e in seed) / len(seed) for _, seed in sorted(by_seed.items())
+        ]
+        for metric in GATED
+    }
+
+
 @dataclasses.dataclass
 class Baseline:
     case: str
@@ -67,6 +87,9 @@ class Baseline:
     variations: list[dict[str, Any]] = dataclasses.field(default_factory=list)
     """Robustness variations (``pytest_marl.robustness``): each ``overrides`` with its per-episode ``rewards``,
     ``lengths`` and ``successes``; the same seed draws the same variations, so each is compared with its own."""
+    final: dict[str, list[float]] = dataclasses.field(default_factory=dict)
+    """A learner's re-trained best, one sample per re-training seed (``final_samples``); empty for a reference
+    policy and in baselines recorded before the gate compared it."""
 
     def samples_for(self, metric: str) -> list[float]:
         return self.samples[SAMPLE_KEYS[metric]]
@@ -83,8 +106,10 @@ def from_log(log: Any) -> Baseline:
             "can become a baseline"
         )
     summary = summaries[-1]
+    final: dict[str, list[float]] = {}
     if info.get("learns"):
         unit, samples = "trial", trial_samples(trial["summary"] for trial in log.topic(topics.TRIAL))
+        final = final_samples(log.topic(topics.EPISODE))
     else:
         episodes = log.topic(topics.EPISODE)
         unit = "episode"
@@ -114,6 +139,7 @@ def from_log(log: Any) -> Baseline:
             for v in log.topic(topics.VARIATION)
             if "rewards" in v
         ],
+        final=final,
     )
 
 
@@ -131,6 +157,7 @@ def save(baseline: Baseline, root: str | Path) -> Path:
     """Write the baseline atomically, laid out for review: one line per sample list, so a diff shows what moved."""
     data = {"format": FORMAT, **dataclasses.asdict(baseline)}
     data["samples"] = {k: [_rounded(v) for v in values] for k, values in data["samples"].items()}
+    data["final"] = {k: [_rounded(v) for v in values] for k, values in data["final"].items()}
     for variation in data["variations"]:
         for key in SAMPLE_KEYS.values():
             variation[key] = [_rounded(v) for v in variation[key]]
@@ -179,6 +206,8 @@ def load(path: str | Path) -> Baseline:
     if baseline.unit not in ("episode", "trial"):
         raise ValueError(f"{where}: unit must be 'episode' or 'trial' (got {baseline.unit!r})")
     _check_samples(baseline.samples, where, "samples")
+    if baseline.final != {}:
+        _check_samples(baseline.final, where, "final")
     _expect(isinstance(baseline.variations, list), where, "variations", baseline.variations, "a list of objects")
     for index, variation in enumerate(baseline.variations):
         field = f"variations[{index}]"

@@ -19,6 +19,13 @@ difference nobody cares about. Better than the baseline is reported, never a fai
 itself in one line with both means, their standard errors, the difference, the p-value and how many samples
 (episodes, or training runs) each side had.
 
+A learner has a second family of training runs: its best trial's hyperparameters re-trained on fresh seeds (the
+budget's ``retrain_seeds``), one sample per seed, each seed's mean over final episodes of its own (so their spread
+holds the episodes' noise and no shared term is added). Where both sides have two or more such seeds, the gate
+compares them too, at ``alpha`` split over the two families: this is the family that sees a learner whose best
+configuration got worse even when most of a study's trials (drawn from wide regions) learn nothing and so have
+nothing to lose (``benchmarks/gate_false_alarms.py --sabotage``).
+
 ``check_case`` is what a case runs: find its baseline (``pytest_marl.baselines``), refuse to compare across a
 scenario version, parameters, budget or sample unit (reported instead), and compare every gated metric.
 A case fails when any of its m gated metrics regresses, so each is tested at ``alpha / m`` (Bonferroni): the
@@ -55,8 +62,10 @@ class Comparison:
     """One-sided p-value of "current is worse than baseline"."""
     message: str
     baseline_n: int = 0
-    """Samples on each side: episodes, or training runs (a learner's HPO trials)."""
+    """Samples on each side: episodes, or training runs (a learner's HPO trials or re-training seeds)."""
     current_n: int = 0
+    family: str = ""
+    """Which of a learner's samples: "trials" (its HPO trials) or "final" (its re-trained best, one per seed)."""
 
     @property
     def fails(self) -> bool:
@@ -213,6 +222,45 @@ def _unit(unit: str) -> str:
     return "training run" if unit == "trial" else unit
 
 
+FINAL_UNIT = "re-training seed"
+"""How the gate's messages count a learner's re-trained best: one sample per seed."""
+
+
+def _comparable(baseline: Mapping[str, Sequence[float]], current: Mapping[str, Sequence[float]]) -> bool:
+    return any(len(baseline.get(m.sample_key, ())) >= 2 and len(current.get(m.sample_key, ())) >= 2 for m in GATED)
+
+
+def compare_case(
+    baseline: Mapping[str, Sequence[float]],
+    current: Mapping[str, Sequence[float]],
+    *,
+    baseline_final: Mapping[str, Sequence[float]] | None = None,
+    current_final: Mapping[str, Sequence[float]] | None = None,
+    alpha: float = DEFAULT_ALPHA,
+    min_effect: Mapping[str, float] | None = None,
+    unit: str = "episode",
+    same_episodes: bool = False,
+) -> list[Comparison]:
+    """Every comparison of one case: its samples (episodes, or a learner's HPO trials) and, where both sides have
+    2+ re-training seeds of a learner's best, those seeds, with ``alpha`` split over the families compared
+    (Bonferroni), so that the case false-alarms at most ``alpha``."""
+    families = []
+    if _comparable(baseline, current):
+        families.append(("trials" if unit == "trial" else "", baseline, current, _unit(unit), same_episodes))
+    if unit == "trial" and _comparable(baseline_final or {}, current_final or {}):
+        # each seed's episodes are its own, so the spread over seeds holds their noise: nothing shared to add
+        families.append(("final", baseline_final or {}, current_final or {}, FINAL_UNIT, True))
+    comparisons = []
+    for family, base, cur, unit_name, same in families:
+        for c in compare_samples(
+            base, cur, alpha=alpha / len(families), min_effect=min_effect, unit=unit_name, same_episodes=same
+        ):
+            if family == "final":
+                c = dataclasses.replace(c, message=f"re-trained best: {c.message}")
+            comparisons.append(dataclasses.replace(c, family=family))
+    return comparisons
+
+
 def check_case(
     *,
     root: str | Path,
@@ -227,11 +275,13 @@ def check_case(
     min_effect: Mapping[str, float] | None = None,
     variations: Sequence[Mapping[str, Any]] = (),
     seed: int | None = None,
+    final: Mapping[str, Sequence[float]] | None = None,
 ) -> BaselineCheck:
     """Compare a case's samples (``rewards``, ``lengths``, ``successes``) with its stored baseline, and each of its
     robustness ``variations`` (``overrides`` plus samples) with the baseline's variation of the same overrides, at
     ``alpha`` split over the variations compared (Bonferroni again). ``seed``: the case seed, which the baseline's
-    provenance also records; the same seed means the same evaluation episodes on both sides."""
+    provenance also records; the same seed means the same evaluation episodes on both sides. ``final``: a learner's
+    re-trained best, one sample per re-training seed (``compare_case``)."""
     path = baselines.baseline_path(root, case_id, budget)
     record = "record one with --marl-save-baselines"
     if not path.exists():
@@ -250,8 +300,15 @@ def check_case(
             "mismatch", path, note=note, failures=[note + " (--marl-strict-baselines)"] if strict else []
         )
     same_episodes = seed is not None and baseline.provenance.get("seed") == seed
-    comparisons = compare_samples(
-        baseline.samples, samples, alpha=alpha, min_effect=min_effect, unit=_unit(unit), same_episodes=same_episodes
+    comparisons = compare_case(
+        baseline.samples,
+        samples,
+        baseline_final=baseline.final,
+        current_final=final,
+        alpha=alpha,
+        min_effect=min_effect,
+        unit=unit,
+        same_episodes=same_episodes,
     )
     if not comparisons:
         note = f"not compared: fewer than 2 {unit}s on one side ({path})"
@@ -260,11 +317,15 @@ def check_case(
     status = "regressed" if "regressed" in verdicts else "improved" if "improved" in verdicts else "unchanged"
     if status == "unchanged":
         values = ", ".join(
-            f"{c.metric} {c.current_mean:.4g} ± {c.current_se:.2g} "
+            f"{'re-trained best ' if c.family == 'final' else ''}{c.metric} {c.current_mean:.4g} ± {c.current_se:.2g} "
             f"(baseline {c.baseline_mean:.4g} ± {c.baseline_se:.2g})"
             for c in comparisons
         )
-        counts = f"{comparisons[0].current_n} vs {comparisons[0].baseline_n} {_unit(unit)}s"
+        per_family = {
+            c.family: f"{c.current_n} vs {c.baseline_n} {FINAL_UNIT if c.family == 'final' else _unit(unit)}s"
+            for c in comparisons
+        }
+        counts = ", ".join(per_family.values())
         note = f"unchanged vs {path.name} ({counts}): {values}; smallest p = {min(c.p_value for c in comparisons):.2g}"
     else:
         note = f"{status} vs {path.name} ({unit}s): " + "; ".join(c.message for c in comparisons if c.verdict == status)

@@ -68,6 +68,9 @@ class CaseOutcome:
     """``hpo.TrialRecord`` of every trial (learners only)."""
     robustness: dict[str, Any] | None = None
     """The policy on generated scenario variations (``pytest_marl.robustness``), when the case declares them."""
+    final: dict[str, list[float]] = dataclasses.field(default_factory=dict)
+    """A learner's re-trained best, one sample per re-training seed (``baselines.final_samples``): the gate's second
+    family of training runs."""
     ran_finale: bool = True
     """False when another process sharing the case (``--marl-run``) re-trained the best trial on the first seed:
     this process's log then holds the trials and the final episodes, but not the weights, replays or variations."""
@@ -157,11 +160,15 @@ def run_case(
         progress,
     )
     pooled = EvaluationResult([], [], [])
+    final: dict[str, list[float]] = {metric.sample_key: [] for metric in GATED}
     for index, (result, mine) in enumerate(seeds):
         evaluation = EvaluationResult(**result["evaluation"])
         if not mine:  # this process's log gets the episodes of the seeds others ran, so every log can be gated
             _record_episodes(record, evaluation, retrain=index, offset=pooled.episodes)
         pooled = pooled + evaluation
+        if evaluation.episodes:
+            for metric in GATED:
+                final[metric.sample_key].append(evaluation.summary()[metric.name])
     robustness, ran_finale = seeds[0][0]["robustness"], seeds[0][1]
     summary = {
         **pooled.summary(),
@@ -169,7 +176,8 @@ def run_case(
         "best_trial": outcome.best.number,
         "best_hyperparameters": jsonable(outcome.best.hyperparameters),
     }
-    return CaseOutcome(summary, pooled, outcome.trials, robustness, ran_finale=ran_finale)
+    final = final if final["rewards"] else {}
+    return CaseOutcome(summary, pooled, outcome.trials, robustness, final=final, ran_finale=ran_finale)
 
 
 def _robustness(case: Case, policy: Policy | None, record: Callable[[str, dict[str, Any]], None]) -> Any:

@@ -363,6 +363,7 @@ class MarlSession:
             budget=case.budget.name,
             unit=unit,
             samples=samples,
+            final=outcome.final,
             strict=self.config.getoption(options.STRICT_BASELINES_OPTION),
             alpha=alpha,
             min_effect=effects,

@@ -83,9 +83,10 @@ def _case_log(path: Path, learns: bool, status_summary: str = "passed"):
         for number, reward in enumerate([1.5, 2.5, 0.5]):
             summary = {"mean_episode_reward": reward, "mean_episode_length": 70 - reward, "success_rate": reward / 10}
             log.write("/hpo/trial", {"number": number, "summary": summary})
-        for episode, (length, reward) in enumerate([(70, 0.0), (20, 50.0)]):
+        for episode, (length, reward, retrain) in enumerate([(70, 0.0, 0), (20, 50.0, 1), (30, 40.0, 1)]):
             log.write(
-                "/evaluation/episode", {"episode": episode, "length": length, "reward": reward, "found": length < 70}
+                "/evaluation/episode",
+                {"episode": episode, "retrain": retrain, "length": length, "reward": reward, "found": length < 70},
             )
         log.write("/case/summary", {"verdict": status_summary, "mean_episode_reward": 25.0, "misses": []})
     return path
@@ -102,11 +103,14 @@ def test_a_finished_log_becomes_a_baseline_of_the_right_unit(tmp_path: Path) -> 
         "lengths": [68.5, 67.5, 69.5],
         "successes": [0.15, 0.25, 0.05],
     }
+    # the re-trained best: one sample per re-training seed, that seed's mean over its own final episodes
+    assert learner.final == {"rewards": [0.0, 45.0], "lengths": [70.0, 25.0], "successes": [0.0, 1.0]}
     assert learner.scenario_params == {"grid_width": 8} and learner.provenance["seed"] == 3
     assert learner.summary == {"mean_episode_reward": 25.0}
+    assert load(save(learner, tmp_path / "b")) == learner
     reference = from_log(read_log(_case_log(tmp_path / "r.mcap", learns=False)))
-    assert reference.unit == "episode" and reference.hpo is None
-    assert reference.samples == {"rewards": [0.0, 50.0], "lengths": [70, 20], "successes": [0, 1]}
+    assert reference.unit == "episode" and reference.hpo is None and reference.final == {}
+    assert reference.samples == {"rewards": [0.0, 50.0, 40.0], "lengths": [70, 20, 30], "successes": [0, 1, 1]}
     assert load(save(reference, tmp_path / "b")) == reference
 
 

@@ -118,3 +118,48 @@ def test_a_baseline_recorded_without_standard_errors_is_given_the_current_sides(
     both = compare_samples(baseline, current)[0]
     old = compare_samples({"rewards": baseline["rewards"]}, current)[0]
     assert old.p_value == pytest.approx(both.p_value)
+
+
+def _seeds(rng: random.Random, mean: float, n: int) -> dict:
+    """A learner's re-trained best on ``n`` seeds: each seed's mean episode length (spread 0.6 between seeds)."""
+    return {"lengths": [rng.gauss(mean, 0.6) for _ in range(n)]}
+
+
+def test_a_learners_re_trained_best_is_a_second_family_at_half_the_level() -> None:
+    """Trials that learn nothing (as most of a wide search region's draws do) cannot show that the best
+    configuration got worse; its re-training seeds can. The gate compares both, each at alpha / 2."""
+    from pytest_marl.gate import compare_case
+
+    rng = random.Random(3)
+    trials = {"lengths": [16.4, 16.6, 16.5, 16.3], "lengths_se": [0.2] * 4}
+    worse = compare_case(
+        trials, trials, baseline_final=_seeds(rng, 11.0, 5), current_final=_seeds(rng, 14.0, 5), unit="trial"
+    )
+    assert [(c.family, c.fails) for c in worse] == [("trials", False), ("final", True)]
+    assert worse[1].message.startswith("re-trained best: mean_episode_length regressed:")
+    assert "over 5 vs 5 re-training seeds" in worse[1].message and "p < 0.005 " in worse[1].message
+    # one seed on a side (the smoke budget's): only the trials are compared, at the full level
+    alone = compare_case(
+        trials, trials, baseline_final=_seeds(rng, 11.0, 1), current_final=_seeds(rng, 14.0, 5), unit="trial"
+    )
+    assert [c.family for c in alone] == ["trials"] and "p < 0.01 " in alone[0].message
+    # a reference policy has no re-trained best, whatever it is handed
+    assert [c.family for c in compare_case(trials, trials, current_final=_seeds(rng, 14.0, 5))] == [""]
+
+
+def test_re_training_seeds_of_an_unchanged_learner_do_not_false_alarm() -> None:
+    from pytest_marl.gate import compare_case
+
+    rng = random.Random(4)
+    trials = {"lengths": [16.4, 16.6, 16.5], "lengths_se": [0.2] * 3}
+    pairs = 400
+    alarms = sum(
+        any(
+            c.fails
+            for c in compare_case(
+                trials, trials, baseline_final=_seeds(rng, 12.0, 3), current_final=_seeds(rng, 12.0, 3), unit="trial"
+            )
+        )
+        for _ in range(pairs)
+    )
+    assert alarms / pairs <= DEFAULT_ALPHA, alarms
