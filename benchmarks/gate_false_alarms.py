@@ -4,7 +4,7 @@ catch a sabotaged one? Prints the false-alarm rate and the detection rate.
     python benchmarks/gate_false_alarms.py                       # reference policies: 500 seed pairs, 200 episodes
     python benchmarks/gate_false_alarms.py --learners 8          # also 8 smoke runs of each learner case (minutes)
     python benchmarks/gate_false_alarms.py --pairs 0 --learners 6 --cases ppo-random,dqn-basha   # some of them
-    python benchmarks/gate_false_alarms.py --pairs 0 --sabotage 6 --cases ppo-basha   # a sabotaged learner (minutes)
+    python benchmarks/gate_false_alarms.py --pairs 0 --sabotage 6 --cases ppo-random   # sabotaged learners (~2 h)
 
 Every run is built exactly as the suite builds its case (case seed from ``--marl-seed`` and the case id, evaluation
 seed from the case seed), with base seeds 0, 1, 2, ... standing in for ``--marl-seed``. For a pair (baseline run,
@@ -16,10 +16,13 @@ a study shares), so the two rates come from one run. The sabotaged reference is 
 takes a uniformly random move half of the time, a realistic bug (a broken heuristic branch).
 
 ``--sabotage RUNS`` measures the gate on a learner where it has something to lose: on a 6x6 grid (episodes of 20
-steps), at a budget where the learners beat random (``DETECT``), RUNS clean and RUNS sabotaged runs of each case
-in ``--cases``; the sabotaged learner trains as before but 30% of the actions of every policy it hands out (the
-trials' checkpoints, their scores, the final evaluation) are uniformly random ones, a bug in action selection. It
-prints the false alarms among clean pairs and the detections of (clean baseline, sabotaged current) pairs.
+steps), a budget of one trial (the learner's configuration: its defaults under ``SMALL_GRID_HYPERPARAMETERS``,
+with which it beats random there) re-trained on ``--retrain-seeds`` seeds (default 5), RUNS clean runs and RUNS
+sabotaged runs of each ``--sabotage-kind``: ``lr``, the learner trains at 1/100 of its learning rate (a units bug);
+``actions``, it trains as before but 30% of the actions of every policy it hands out (checkpoints, trial scores, the
+final evaluation) are uniformly random, a bug in action selection. The gate compares what the suite compares:
+the trials and the re-trained best's seeds (``gate.compare_case``). It prints the false alarms among (clean,
+clean) pairs and the detections among (clean baseline, sabotaged current) pairs of different base seeds.
 """
 
 from __future__ import annotations
@@ -248,6 +251,7 @@ def sabotage(runs: int, cases: list[tuple[str, str]], kinds: list[str], retrain_
             configured = dataclasses.replace(spec, factory=f"{__name__}:Configured")
             started = time.perf_counter()
             runs_of: dict[str, list[dict]] = {}
+            pairs = list(itertools.permutations(range(runs), 2))
             for kind in ("clean", *kinds):
                 Configured.KIND = None if kind == "clean" else kind
                 runs_of[kind] = []
@@ -259,24 +263,19 @@ def sabotage(runs: int, cases: list[tuple[str, str]], kinds: list[str], retrain_
                     context = RunContext(folder, f"bench-{kind}-{base_seed}", None, 1, 0)
                     outcome = run_case(case, context, lambda text: None)
                     runs_of[kind].append({"samples": case_samples(case, outcome)[1], "final": outcome.final})
-            clean = runs_of["clean"]
-            pairs = list(itertools.permutations(range(runs), 2))
-            alarms = sum(bool(compared(clean[a], clean[b])) for a, b in pairs)
-            seeds = [round(m, 2) for run in clean for m in run["final"]["lengths"]]
-            print(
-                f"  {cid:<22} false alarms {alarms}/{len(pairs)} = {alarms / len(pairs):.1%}; clean re-trained "
-                f"lengths {min(seeds):.2f}..{max(seeds):.2f} (mean {statistics.fmean(seeds):.2f})"
-            )
-            for kind in kinds:
-                broken = runs_of[kind]
-                # a sabotaged run is never compared with the clean run of its own seed: the baseline is another seed's
-                caught = sum(bool(compared(clean[a], broken[b])) for a, b in pairs)
-                lengths = [m for run in broken for m in run["final"]["lengths"]]
-                print(
-                    f"    sabotaged ({bugs[kind]}): caught {caught}/{len(pairs)} = {caught / len(pairs):.1%}; "
+                clean, lengths = runs_of["clean"], [m for run in runs_of[kind] for m in run["final"]["lengths"]]
+                spread = (
                     f"re-trained lengths {min(lengths):.2f}..{max(lengths):.2f} (mean {statistics.fmean(lengths):.2f})"
                 )
-            print(f"    ({time.perf_counter() - started:.0f} s)", flush=True)
+                if kind == "clean":
+                    alarms = sum(bool(compared(clean[a], clean[b])) for a, b in pairs)
+                    line = f"  {cid:<22} false alarms {alarms}/{len(pairs)} = {alarms / len(pairs):.1%}; clean {spread}"
+                else:
+                    # a sabotaged run is never compared with the clean run of its own seed: the baseline is another's
+                    caught = sum(bool(compared(clean[a], runs_of[kind][b])) for a, b in pairs)
+                    rate = f"{caught}/{len(pairs)} = {caught / len(pairs):.1%}"
+                    line = f"    sabotaged ({bugs[kind]}): caught {rate}; {spread}"
+                print(f"{line}  ({time.perf_counter() - started:.0f} s)", flush=True)
 
 
 def main() -> None:
