@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import json
 import statistics
 import tempfile
 import time
@@ -216,7 +217,59 @@ class Configured:
         return self.inner.policy()
 
 
-def sabotage(runs: int, cases: list[tuple[str, str]], kinds: list[str], retrain_seeds: int) -> None:
+SEED_COUNTS = (3, 5, 8, 10)
+"""Re-training seeds per side for which ``by_seed_count`` estimates the gate's rates."""
+BUGS = {"actions": f"{SABOTAGE_RATE:.0%} of its actions random", "lr": f"its learning rate x {LR_FACTOR:g}"}
+
+
+def by_seed_count(runs_of: dict[str, list[dict]], draws: int = 2000) -> None:
+    """The gate's rates against the number of re-training seeds per side, from the training runs already made: every
+    re-training seed of every run is one training run of the configuration with a seed of its own, so a run with k
+    seeds is k of them. For each k, ``draws`` times: k clean runs as the baseline against k other clean runs (a
+    false alarm if the gate fails it) and against k sabotaged runs of each kind (caught if it fails it), compared as
+    the gate compares a re-trained best (``gate.compare_case``; with one trial per run only this family is tested)."""
+    import random
+
+    pools = {
+        kind: [
+            {key: [values[i]] for key, values in run["final"].items()}
+            for run in runs
+            for i in range(len(run["final"]["lengths"]))
+        ]
+        for kind, runs in runs_of.items()
+    }
+
+    def fails(base: list[dict], cur: list[dict]) -> bool:
+        joined = [{key: [v for s in side for v in s[key]] for key in side[0]} for side in (base, cur)]
+        comparisons = gate.compare_case({}, {}, baseline_final=joined[0], current_final=joined[1], unit="trial")
+        return any(c.fails for c in comparisons)
+
+    rng = random.Random(0)
+    clean = pools["clean"]
+    print(f"    by re-training seeds per side ({len(clean)} clean training runs pooled, {draws} draws each):")
+    for k in SEED_COUNTS:
+        if 2 * k > len(clean):
+            break
+        alarms = 0
+        hits = dict.fromkeys(pools, 0)
+        for _ in range(draws):
+            drawn = rng.sample(clean, 2 * k)
+            alarms += fails(drawn[:k], drawn[k:])
+            for kind in pools:
+                if kind != "clean" and len(pools[kind]) >= k:
+                    hits[kind] += fails(drawn[:k], rng.sample(pools[kind], k))
+        parts = [f"false alarms {alarms / draws:.1%}"]
+        parts += [
+            f"caught ({BUGS[kind]}) {hits[kind] / draws:.1%}" if len(pools[kind]) >= k else f"({kind}: too few runs)"
+            for kind in pools
+            if kind != "clean"
+        ]
+        print(f"      {k:>2} seeds: " + "; ".join(parts), flush=True)
+
+
+def sabotage(
+    runs: int, cases: list[tuple[str, str]], kinds: list[str], retrain_seeds: int, json_path: str | None = None
+) -> None:
     import dataclasses
 
     from pytest_marl.runner import RunContext, run_case
@@ -224,7 +277,7 @@ def sabotage(runs: int, cases: list[tuple[str, str]], kinds: list[str], retrain_
     registry = default_registry()
     scenario_spec = dataclasses.replace(registry.scenarios["sar-v0"], params={**SMALL})
     budget = detect_budget(retrain_seeds)
-    bugs = {"actions": f"{SABOTAGE_RATE:.0%} of its actions random", "lr": f"its learning rate x {LR_FACTOR:g}"}
+    bugs = BUGS
     print(
         f"sabotaged learners on sar-v0 at {SMALL}, budget {budget.trials} trial (the configuration) x "
         f"{budget.training()}, its best re-trained on {budget.retrain_seeds} seeds; {runs} clean runs and {runs} "
@@ -276,6 +329,9 @@ def sabotage(runs: int, cases: list[tuple[str, str]], kinds: list[str], retrain_
                     rate = f"{caught}/{len(pairs)} = {caught / len(pairs):.1%}"
                     line = f"    sabotaged ({bugs[kind]}): caught {rate}; {spread}"
                 print(f"{line}  ({time.perf_counter() - started:.0f} s)", flush=True)
+                if json_path:
+                    Path(json_path).write_text(json.dumps({"case": cid, "runs": runs_of}, indent=1))
+            by_seed_count(runs_of)
 
 
 def main() -> None:
@@ -295,6 +351,10 @@ def main() -> None:
     parser.add_argument(
         "--retrain-seeds", type=int, default=5, metavar="N", help="re-training seeds per sabotage run (default 5)"
     )
+    parser.add_argument("--json", metavar="PATH", help="with --sabotage: write every run's samples here as they come")
+    parser.add_argument(
+        "--replay", metavar="PATH", help="print the sabotage rates by seed count from a --json file (no training)"
+    )
     parser.add_argument(
         "--cases",
         default="",
@@ -302,6 +362,13 @@ def main() -> None:
         help="learner cases to run, e.g. ppo-random,dqn-basha (default: every registered learner x random, basha)",
     )
     args = parser.parse_args()
+    if args.replay:
+        saved = json.loads(Path(args.replay).read_text(encoding="utf-8"))
+        print(
+            f"{saved['case']}: {', '.join(f'{len(v)} {k} runs' for k, v in saved['runs'].items())} from {args.replay}"
+        )
+        by_seed_count(saved["runs"])
+        return
     torch.set_num_threads(1)
     print(f"gate: one-sided Welch, alpha {gate.DEFAULT_ALPHA}, minimum effects {gate.DEFAULT_MIN_EFFECT}")
     if args.pairs:
@@ -324,7 +391,7 @@ def main() -> None:
             kinds = [k for k in args.sabotage_kind.split(",") if k]
             if not kinds or set(kinds) - {"lr", "actions"}:
                 parser.error(f"--sabotage-kind: {args.sabotage_kind!r}; give lr, actions or both (lr,actions)")
-            sabotage(args.sabotage, asked or [("ppo", "random")], kinds, args.retrain_seeds)
+            sabotage(args.sabotage, asked or [("ppo", "random")], kinds, args.retrain_seeds, args.json)
 
 
 if __name__ == "__main__":
