@@ -171,7 +171,10 @@ def test_a_killed_process_trial_is_retried_by_a_live_one(server, project) -> Non
 
 def test_an_interrupted_run_resumes_the_missing_trials(server, project) -> None:
     run = "resumed"
-    first = start(project, server, run, seconds=1.5)
+    # trials of 5 s: after the second completes, the first process has 20 s of trials left before it would finish
+    # them all, time enough for the poll and the signal on a loaded machine (with 1.5 s trials CI once saw the
+    # first process complete every slot before its Ctrl-C took effect, leaving the second nothing to resume)
+    first = start(project, server, run, seconds=5.0)
     wait_for(lambda: len(study_or_none(server, run, TrialState.COMPLETE)) >= 2)
     first.send_signal(signal.SIGINT)  # Ctrl-C
     finish(first)
