@@ -100,7 +100,22 @@ def start(project: Path, url: str | None, run: str, seconds: float = 1.0, *extra
     ]  # fmt: skip
     path = os.pathsep.join(filter(None, [str(project), os.environ.get("PYTHONPATH")]))
     env = {**os.environ, "SLEEPY_SECONDS": str(seconds), "PYTHONPATH": path}
-    return subprocess.Popen(command, cwd=project, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(
+        command,
+        cwd=project,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        # a shell without job control starts background jobs with SIGINT ignored, and a child inherits that: Python
+        # then installs no KeyboardInterrupt handler and the Ctrl-C test's signal does nothing (seen when CI itself
+        # ran in the background); give each process the default, as a terminal would
+        preexec_fn=_default_sigint,
+    )
+
+
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def finish(process: subprocess.Popen, timeout: float = 240) -> str:
@@ -171,10 +186,7 @@ def test_a_killed_process_trial_is_retried_by_a_live_one(server, project) -> Non
 
 def test_an_interrupted_run_resumes_the_missing_trials(server, project) -> None:
     run = "resumed"
-    # trials of 5 s: after the second completes, the first process has 20 s of trials left before it would finish
-    # them all, time enough for the poll and the signal on a loaded machine (with 1.5 s trials CI once saw the
-    # first process complete every slot before its Ctrl-C took effect, leaving the second nothing to resume)
-    first = start(project, server, run, seconds=5.0)
+    first = start(project, server, run, seconds=1.5)
     wait_for(lambda: len(study_or_none(server, run, TrialState.COMPLETE)) >= 2)
     first.send_signal(signal.SIGINT)  # Ctrl-C
     finish(first)
