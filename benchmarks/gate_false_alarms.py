@@ -222,6 +222,15 @@ SEED_COUNTS = (3, 5, 8, 10)
 BUGS = {"actions": f"{SABOTAGE_RATE:.0%} of its actions random", "lr": f"its learning rate x {LR_FACTOR:g}"}
 
 
+def gate_finds(base: dict, cur: dict) -> list[str]:
+    """What the suite's gate fails a (baseline, current) pair of learner runs for (each ``{"samples", "final"}``): its
+    trials and its re-trained best's seeds, as ``gate.check_case`` compares them."""
+    comparisons = gate.compare_case(
+        base["samples"], cur["samples"], baseline_final=base["final"], current_final=cur["final"], unit="trial"
+    )
+    return [f"{c.family} {c.metric}" for c in comparisons if c.fails]
+
+
 def by_seed_count(runs_of: dict[str, list[dict]], draws: int = 2000) -> None:
     """The gate's rates against the number of re-training seeds per side, from the training runs already made: every
     re-training seed of every run is one training run of the configuration with a seed of its own, so a run with k
@@ -241,8 +250,7 @@ def by_seed_count(runs_of: dict[str, list[dict]], draws: int = 2000) -> None:
 
     def fails(base: list[dict], cur: list[dict]) -> bool:
         joined = [{key: [v for s in side for v in s[key]] for key in side[0]} for side in (base, cur)]
-        comparisons = gate.compare_case({}, {}, baseline_final=joined[0], current_final=joined[1], unit="trial")
-        return any(c.fails for c in comparisons)
+        return bool(gate_finds({"samples": {}, "final": joined[0]}, {"samples": {}, "final": joined[1]}))
 
     rng = random.Random(0)
     clean = pools["clean"]
@@ -284,18 +292,6 @@ def sabotage(
         f"sabotaged runs of each kind ({'; '.join(bugs[k] for k in kinds)}), base seeds 0..{runs - 1}:"
     )
 
-    def compared(base: dict, cur: dict) -> list[str]:
-        """What the suite's gate finds for a (baseline, current) pair: its trials and its re-training seeds."""
-        comparisons = gate.compare_case(
-            base["samples"],
-            cur["samples"],
-            baseline_final=base["final"],
-            current_final=cur["final"],
-            unit="trial",
-            same_episodes=False,
-        )
-        return [f"{c.family} {c.metric}" for c in comparisons if c.fails]
-
     with tempfile.TemporaryDirectory() as tmp:
         for name, hpo in cases:
             spec = registry.algorithms[name]
@@ -321,11 +317,11 @@ def sabotage(
                     f"re-trained lengths {min(lengths):.2f}..{max(lengths):.2f} (mean {statistics.fmean(lengths):.2f})"
                 )
                 if kind == "clean":
-                    alarms = sum(bool(compared(clean[a], clean[b])) for a, b in pairs)
+                    alarms = sum(bool(gate_finds(clean[a], clean[b])) for a, b in pairs)
                     line = f"  {cid:<22} false alarms {alarms}/{len(pairs)} = {alarms / len(pairs):.1%}; clean {spread}"
                 else:
                     # a sabotaged run is never compared with the clean run of its own seed: the baseline is another's
-                    caught = sum(bool(compared(clean[a], runs_of[kind][b])) for a, b in pairs)
+                    caught = sum(bool(gate_finds(clean[a], runs_of[kind][b])) for a, b in pairs)
                     rate = f"{caught}/{len(pairs)} = {caught / len(pairs):.1%}"
                     line = f"    sabotaged ({bugs[kind]}): caught {rate}; {spread}"
                 print(f"{line}  ({time.perf_counter() - started:.0f} s)", flush=True)

@@ -255,9 +255,8 @@ def compare_case(
         for c in compare_samples(
             base, cur, alpha=alpha / len(families), min_effect=min_effect, unit=unit_name, same_episodes=same
         ):
-            if family == "final":
-                c = dataclasses.replace(c, message=f"re-trained best: {c.message}")
-            comparisons.append(dataclasses.replace(c, family=family))
+            message = f"re-trained best: {c.message}" if family == "final" else c.message
+            comparisons.append(dataclasses.replace(c, family=family, message=message))
     return comparisons
 
 

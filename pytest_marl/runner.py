@@ -167,8 +167,9 @@ def run_case(
             _record_episodes(record, evaluation, retrain=index, offset=pooled.episodes)
         pooled = pooled + evaluation
         if evaluation.episodes:
+            summary = evaluation.summary()
             for metric in GATED:
-                final[metric.sample_key].append(evaluation.summary()[metric.name])
+                final[metric.sample_key].append(summary[metric.name])
     robustness, ran_finale = seeds[0][0]["robustness"], seeds[0][1]
     summary = {
         **pooled.summary(),
