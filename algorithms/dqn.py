@@ -118,6 +118,9 @@ class DQNConfig:
     coverage_memory: int = 0
     """Learner-side memory: the cells of a grid of this side that each UAV has occupied since the reset, appended to
     the observation (0: off; 20 = sar-v0's side; ``pytest_marl.learn.CoverageMemory``). Not in the paper's Table 2."""
+    relative_positions: bool = False
+    """Learner-side transform: append every other agent's position relative to this agent's (offsets and their signs;
+    ``pytest_marl.learn.ObservationFeatures``), so that moving towards a teammate is linear in the input."""
     eval_epsilon: float = 0.05
     """Evaluated epsilon-greedy, as DQN's and Ape-X's evaluations are: a memoryless greedy policy that revisits a joint
     state cycles until truncation."""
@@ -219,7 +222,11 @@ class DQN:
         self.q_actors, self.losses, self.target_updates = [], [], []
         for group in self.groups:
             features = ObservationFeatures(
-                group.observation_size, config.observation_bins, config.time_feature, config.coverage_memory
+                group.observation_size,
+                config.observation_bins,
+                config.time_feature,
+                config.coverage_memory,
+                config.relative_positions,
             )
             actor = QValueActor(
                 QNetwork(group, features, tuple(config.hidden_sizes), config.dueling),

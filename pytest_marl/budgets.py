@@ -9,8 +9,10 @@ fractions of it. ``TrainingRun`` counts both from what the learner reports.
 - ``paper``: the seed paper's protocol read literally (section 4.1.3): 100 trials per algorithm and HPO method, each
   trained for 200 episodes ("200 environment runs", about 14,000 steps) and scored on 200 evaluation episodes. It
   reproduces the paper's random-search rows; at that budget no learner separates from the random policy.
-- ``long``: where learning shows: millions of steps per trial, enough trials for BASHA to prune, 3 re-training seeds;
-  its first trial trains the defaults, the other nine draw from the paper's regions.
+- ``long``: where learning shows: millions of steps per trial, enough trials for BASHA to prune, 5 re-training seeds
+  each scored on 1,000 episodes (the training run is the unit a learner is gated and compared on: with 3 seeds x 200
+  episodes a 3-step lead over random was not significant on the seed means); its first trial trains the defaults, the
+  other nine draw from the paper's regions.
 
 A project declares its own in ``pyproject.toml`` with the same fields, any field left out taken from ``smoke``::
 
@@ -133,8 +135,8 @@ BUDGETS = {
             episodes_per_trial=None,
             trial_eval_episodes=200,
             checkpoint_eval_episodes=100,
-            eval_episodes=200,
-            retrain_seeds=3,
+            eval_episodes=1000,
+            retrain_seeds=5,
             gate_learners=True,
             first_trial_defaults=True,
             case_time=(

@@ -108,17 +108,36 @@ class ObservationFeatures(nn.Module):
       knows the time can search systematically; the verification reward L_e - t depends on it);
     - ``coverage_bins > 0``: the learner's coverage memory (``CoverageMemory``) is appended: for every agent position
       in the observation, the cells of a ``coverage_bins`` x ``coverage_bins`` grid it has occupied since the reset.
+    - ``relative``: every other agent's position relative to this agent's own is appended (``x - own x`` and
+      ``y - own y`` in [-1, 1], and their signs), for observations laid out as ``sar-v0``'s (own (x, y, flag) first,
+      then the others'): with it, "move towards the screener whose flag is up" is linear in the input instead of a
+      table over one-hot positions that the network has to learn cell by cell.
 
     ``forward(observation, *extra)`` takes the extra inputs in the order of ``featurised_in_keys``: the step count if
     ``time_horizon``, then the coverage if ``coverage_bins``.
     """
 
-    def __init__(self, observation_size: int, bins: int = 0, time_horizon: int = 0, coverage_bins: int = 0) -> None:
+    def __init__(
+        self,
+        observation_size: int,
+        bins: int = 0,
+        time_horizon: int = 0,
+        coverage_bins: int = 0,
+        relative: bool = False,
+    ) -> None:
         super().__init__()
         self.bins, self.time_horizon, self.coverage_bins = int(bins), int(time_horizon), int(coverage_bins)
+        self.relative = bool(relative)
         self.out_features = observation_size * (self.bins or 1) + (1 if self.time_horizon else 0)
         if self.coverage_bins:
             self.out_features += coverage_size(observation_size, self.coverage_bins)
+        if self.relative:
+            if observation_size % 3:
+                raise ValueError(
+                    f"relative positions need observations of (x, y, flag) per agent, as sar-v0's; got "
+                    f"{observation_size} entries, not a multiple of 3: set relative_positions = False"
+                )
+            self.out_features += 4 * (observation_size // 3 - 1)
 
     def forward(self, observation: torch.Tensor, *extra: torch.Tensor | None) -> torch.Tensor:
         step_count = extra[0] if self.time_horizon and extra else None
@@ -134,6 +153,10 @@ class ObservationFeatures(nn.Module):
             features = torch.cat((features, elapsed.expand(*observation.shape[:-1], 1)), -1)
         if self.coverage_bins:
             features = torch.cat((features, coverage.to(observation.dtype)), -1)
+        if self.relative:
+            xy = observation.unflatten(-1, (-1, 3))[..., :2]  # (..., agents in the observation, 2)
+            offsets = (xy[..., 1:, :] - xy[..., :1, :]).flatten(-2)
+            features = torch.cat((features, offsets, offsets.sign()), -1)
         return features
 
 

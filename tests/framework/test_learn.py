@@ -229,3 +229,20 @@ def test_the_coverage_memory_is_kept_alike_in_training_and_in_evaluation() -> No
     policy.reset(1)
     policy.act({g.name: batch.get((g.name, "observation"))[0:1, 0] for g in groups})
     assert torch.equal(seen[-1], expected[:1]), "reset clears the policy's memory"
+
+
+def test_relative_positions_are_each_teammates_offset_and_its_sign() -> None:
+    """``ObservationFeatures(relative=True)`` appends, after the other features, every other agent's (dx, dy) from
+    the observing agent and their signs; an observation not laid out in (x, y, flag) triples gets one sentence."""
+    import pytest
+
+    from pytest_marl.learn import ObservationFeatures
+
+    features = ObservationFeatures(9, bins=0, relative=True)
+    observation = torch.tensor([[0.5, 0.5, 0.0, 0.75, 0.25, 1.0, 0.5, 0.5, 0.0]])  # own, then two teammates
+    out = features(observation)
+    assert features.out_features == out.shape[-1] == 9 + 4 * 2
+    assert torch.equal(out[0, :9], observation[0])
+    assert torch.equal(out[0, 9:], torch.tensor([0.25, -0.25, 0.0, 0.0, 1.0, -1.0, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="not a multiple of 3: set relative_positions = False"):
+        ObservationFeatures(8, relative=True)
