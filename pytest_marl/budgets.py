@@ -140,8 +140,8 @@ BUDGETS = {
             gate_learners=True,
             first_trial_defaults=True,
             case_time=(
-                "measured here: 14.5 min for the ppo and dqn BASHA cases side by side with -n 2 on an idle machine, "
-                "37 min on a loaded one"
+                "measured here with 5 re-training seeds: 55 min (dqn, 28 of them HPO) and 81 min (ppo, 51 HPO) for "
+                "the BASHA cases side by side with -n 2, the machine shared with tests for part of the time"
             ),
         ),
     )
