@@ -48,8 +48,9 @@ class PPOConfig:
     hidden_sizes: tuple[int, ...] = (128, 128)
     """Units of each hidden layer of the actor and of the critic (Table 2: 1-3 layers of 64/128/256/512)."""
     gamma: float = 0.95
-    """Discount factor (Table 2: [0.9, 0.9999]). With gae_lambda 0.8 a short horizon learns faster here (1.5M steps,
-    2 seeds: 63.64 +- 0.23 against 65.27 +- 0.69 over 3 seeds at 0.99 / 0.95; benchmarks/learning_curve.py)."""
+    """Discount factor (Table 2: [0.9, 0.9999]). With gae_lambda 0.8, picked on 2-seed curves (63.64 at 1.5M steps
+    against 65.27 for 0.99 / 0.95; docs/learning-curves/README.md); at the long budget over 5 re-training seeds it
+    reached 64.30 (63.35 to 65.23), the same mean as 0.99 / 0.95's 3 seeds (63.76) with a quarter of their spread."""
     max_grad_norm: float = 10.0
     """Gradient clip: maximum global norm of each update (Table 2: [1, 100])."""
     critic_coef: float = 0.5
