@@ -48,6 +48,7 @@ from pytest_marl.learn import (
     ModulePolicy,
     ObservationFeatures,
     ProportionalPrioritizedSampler,
+    anneal_learning_rate,
     build_config,
     collect,
     collect_async,
@@ -121,6 +122,11 @@ class DQNConfig:
     relative_positions: bool = False
     """Learner-side transform: append every other agent's position relative to this agent's (offsets and their signs;
     ``pytest_marl.learn.ObservationFeatures``), so that moving towards a teammate is linear in the input."""
+    anneal_lr: bool = False
+    """Anneal the step size linearly from ``learning_rate`` to 0 over the run's budget, as CleanRL's PPO does
+    (``pytest_marl.learn.anneal_learning_rate``). Not in the paper's Table 2."""
+    loss_function: str = "l2"
+    """TD loss of torchrl's ``DQNLoss``: "l2" (squared error), "smooth_l1" (Huber: DQN's clipped error) or "l1"."""
     eval_epsilon: float = 0.05
     """Evaluated epsilon-greedy, as DQN's and Ape-X's evaluations are: a memoryless greedy policy that revisits a joint
     state cycles until truncation."""
@@ -206,6 +212,8 @@ class DQN:
     def __init__(self, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> None:
         self.config = config = build_config(DQNConfig, hyperparameters, "dqn")
         torch.manual_seed(seed)
+        if config.loss_function not in ("l2", "smooth_l1", "l1"):
+            raise ValueError(f"dqn: loss_function must be 'l2', 'smooth_l1' or 'l1' (got {config.loss_function!r})")
         processes = config.actor_processes
         if processes < 0 or (processes and config.envs_per_actor % processes):
             raise ValueError(
@@ -238,7 +246,7 @@ class DQN:
             )
             loss = DQNLoss(
                 actor,
-                loss_function="l2",
+                loss_function=config.loss_function,
                 delay_value=True,
                 double_dqn=config.double_dqn,
                 action_space="categorical",
@@ -327,6 +335,8 @@ class DQN:
             )
         owed = 0.0  # gradient steps due: updates_per_batch per frames of all actors' slices, however many processes
         for batch in batches:
+            if config.anneal_lr:
+                anneal_learning_rate(self.optimizer, config.learning_rate, run)
             if processes:
                 self.collection = stats[0]
                 batch = batch.exclude(WALL_TIME, ("next", WALL_TIME))

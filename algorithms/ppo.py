@@ -27,6 +27,7 @@ from pytest_marl.learn import (
     ModulePolicy,
     ObservationFeatures,
     actor_critic_keys,
+    anneal_learning_rate,
     build_config,
     categorical_actor,
     collect,
@@ -82,6 +83,9 @@ class PPOConfig:
     relative_positions: bool = False
     """Learner-side transform: append every other agent's position relative to this agent's (offsets and their signs;
     ``pytest_marl.learn.ObservationFeatures``), so that moving towards a teammate is linear in the input."""
+    anneal_lr: bool = False
+    """Anneal the step size linearly from ``learning_rate`` to 0 over the run's budget, as CleanRL's PPO does
+    (``pytest_marl.learn.anneal_learning_rate``). Not in the paper's Table 2."""
     deterministic_evaluation: bool = False
     """Evaluate by sampling the policy (False) or by its most likely action (True)."""
 
@@ -150,6 +154,8 @@ class PPO:
             policy=self.policy,
         )
         for batch in batches:
+            if config.anneal_lr:
+                anneal_learning_rate(self.optimizer, config.learning_rate, run)
             estimate_advantages(batch, self.losses)
             # a memoryless actor learns from shuffled steps; a recurrent one from whole environments' sequences
             data = batch if config.recurrent_size else batch.reshape(-1)

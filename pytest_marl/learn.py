@@ -421,6 +421,14 @@ def gradient_step(
     optimizer.step()
 
 
+def anneal_learning_rate(optimizer: torch.optim.Optimizer, initial: float, run: TrainingRun) -> None:
+    """Set every parameter group's step size to ``initial`` times the budget still to spend (``1 - run.progress``):
+    linear annealing to zero over the run, as CleanRL's PPO does by default (``anneal_lr``). Call it before each
+    batch's updates; a trial pruned early stops at whatever step size it had reached."""
+    for group in optimizer.param_groups:
+        group["lr"] = initial * max(1.0 - run.progress, 0.0)
+
+
 def with_step_count(env: EnvBase, needed: bool = True) -> EnvBase:
     """The env with torchrl's ``StepCounter`` (``step_count``: steps since reset) when the time feature ``needed``
     it; otherwise the env itself (the transform costs a few percent of a fast learner's throughput)."""

@@ -135,3 +135,8 @@ def test_apex_epsilons_follow_the_paper_formula() -> None:
     epsilons = apex_epsilons(config)
     expected = [0.4 ** (1 + 7.0 * i / 3) for i in range(4)]
     assert epsilons.tolist() == pytest.approx([e for e in expected for _ in range(2)])
+
+
+def test_dqn_names_an_unknown_loss_function() -> None:
+    with pytest.raises(ValueError, match=r"^dqn: loss_function must be 'l2', 'smooth_l1' or 'l1' \(got 'huber'\)$"):
+        DQN(small(), {"loss_function": "huber"}, seed=0)

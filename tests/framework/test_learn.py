@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
@@ -246,3 +247,18 @@ def test_relative_positions_are_each_teammates_offset_and_its_sign() -> None:
     assert torch.equal(out[0, 9:], torch.tensor([0.25, -0.25, 0.0, 0.0, 1.0, -1.0, 0.0, 0.0]))
     with pytest.raises(ValueError, match="not a multiple of 3: set relative_positions = False"):
         ObservationFeatures(8, relative=True)
+
+
+def test_learning_rate_annealing_follows_the_budget_left() -> None:
+    from pytest_marl.api import TrainingRun
+    from pytest_marl.learn import anneal_learning_rate
+
+    optimizer = torch.optim.Adam([torch.zeros(1, requires_grad=True)], lr=1.0)
+    run = TrainingRun(steps=1000, episodes=10)
+    rates = []
+    for steps, episodes in ((0, 0), (250, 1), (500, 8), (1000, 10)):
+        run.steps_done, run.episodes_done = steps, episodes
+        anneal_learning_rate(optimizer, 3e-4, run)
+        rates.append(optimizer.param_groups[0]["lr"])
+    # the fraction left of whichever budget is further along (episodes at 8 of 10)
+    assert rates == [3e-4, 3e-4 * 0.75, pytest.approx(3e-4 * 0.2), 0.0]
