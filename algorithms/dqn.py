@@ -19,7 +19,11 @@ epsilon-greedy with a small epsilon (``eval_epsilon``, 0.05), as DQN and Ape-X a
 One Q-network per agent group (UAV_LR and UAV_HR never share parameters), each trained with torchrl's ``DQNLoss``
 on transitions sampled from one torchrl ``TensorDictReplayBuffer`` with proportional prioritization (see
 ``pytest_marl.learn.ProportionalPrioritizedSampler`` for why not torchrl's own); a transition's priority is the
-larger of the groups' TD errors.
+larger of the groups' TD errors. With ``value_mixing = "vdn"`` the groups learn one team value instead (value
+decomposition, Sunehag et al., 2018): torchrl's ``QMixerLoss`` with its ``VDNMixer`` regresses the sum of every UAV's
+chosen Q-value on the team reward plus the discounted sum of their greedy next values, so that each Q-network learns
+its share of the team's return rather than the whole return with its teammate's choices as noise (``TeamQValues``
+stacks the heterogeneous groups' values into one agent dimension for it).
 """
 
 from __future__ import annotations
@@ -33,11 +37,11 @@ from typing import Any
 import optuna
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
-from torchrl.modules import QValueActor
-from torchrl.objectives import DQNLoss, HardUpdate
+from torchrl.modules import QMixer, QValueActor, VDNMixer
+from torchrl.objectives import DQNLoss, HardUpdate, QMixerLoss
 
 from pytest_marl import hpo
 from pytest_marl.api import Scenario, TrainingRun
@@ -127,6 +131,14 @@ class DQNConfig:
     (``pytest_marl.learn.anneal_learning_rate``). Not in the paper's Table 2."""
     loss_function: str = "l2"
     """TD loss of torchrl's ``DQNLoss``: "l2" (squared error), "smooth_l1" (Huber: DQN's clipped error) or "l1"."""
+    value_mixing: str = "none"
+    """How the groups' Q-values are trained: "none" (independent Q-learners, one ``DQNLoss`` per group, each on the
+    team reward) or "vdn" (value decomposition: their sum regressed on the team reward, torchrl's ``QMixerLoss`` with
+    ``VDNMixer``; it has neither double Q-learning nor importance weights, so ``double_dqn`` and ``priority_beta`` do
+    not apply) or "qmix" (QMIX, Rashid et al., 2018: a monotonic mixing network conditioned on the team's state, here
+    every UAV's observation side by side, torchrl's ``QMixer``). Not in the paper's Table 2."""
+    mixing_embed_dim: int = 32
+    """Width of QMIX's mixing network (``value_mixing = "qmix"`` only)."""
     eval_epsilon: float = 0.05
     """Evaluated epsilon-greedy, as DQN's and Ape-X's evaluations are: a memoryless greedy policy that revisits a joint
     state cycles until truncation."""
@@ -201,6 +213,45 @@ class ApeXExploration(TensorDictModuleBase):
         return td
 
 
+TEAM = "team"
+"""The nested key under which ``TeamQValues`` writes the stacked values of every UAV."""
+MIXINGS = ("none", "vdn", "qmix")
+
+
+class TeamQValues(TensorDictModuleBase):
+    """Every group's ``QValueActor``, then their action values, greedy actions and chosen values concatenated over
+    the agents (``(TEAM, "action_value")`` of shape ``(*B, all UAVs, n_actions)``): the one agent dimension that
+    torchrl's ``QMixerLoss`` mixes, for groups that share no parameters."""
+
+    def __init__(self, actors: list[QValueActor], groups: list[Group]) -> None:
+        super().__init__()
+        self.actors = nn.ModuleList(actors)
+        self.groups = groups
+        self.in_keys = list(dict.fromkeys(key for actor in actors for key in actor.in_keys))
+        self.out_keys = [*(key for actor in actors for key in actor.out_keys)] + [
+            (TEAM, name) for name in ("action_value", "action", "chosen_action_value", "state")
+        ]
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        for actor in self.actors:
+            actor(td)
+        for name, dim in (("action_value", -2), ("action", -1), ("chosen_action_value", -2)):
+            td.set((TEAM, name), torch.cat([td.get((g.name, name)) for g in self.groups], dim=dim))
+        observations = [td.get((g.name, "observation")) for g in self.groups]
+        td.set((TEAM, "state"), torch.cat([o.flatten(-2) for o in observations], dim=-1))  # QMixer's state
+        return td
+
+
+def team_transitions(batch: TensorDictBase, groups: list[Group]) -> TensorDictBase:
+    """The root-level keys ``QMixerLoss`` reads, from a batch of (n-step) group transitions: the team's actions,
+    the team reward (the mean of the UAVs' rewards; sar-v0 pays every UAV the same) and ``steps_to_next_obs``."""
+    batch.set((TEAM, "action"), torch.cat([batch.get((g.name, "action")) for g in groups], dim=-1))
+    rewards = torch.cat([batch.get(("next", g.name, "reward")) for g in groups], dim=-2)
+    batch.set(("next", "reward"), rewards.mean(-2))
+    batch.set("steps_to_next_obs", batch.get((groups[0].name, "steps_to_next_obs"))[..., 0, :])
+    return batch
+
+
 class DQN:
     """The suite's handle on one DQN (Ape-X) run: build with hyperparameters, ``train``, then ``policy``."""
 
@@ -214,6 +265,8 @@ class DQN:
         torch.manual_seed(seed)
         if config.loss_function not in ("l2", "smooth_l1", "l1"):
             raise ValueError(f"dqn: loss_function must be 'l2', 'smooth_l1' or 'l1' (got {config.loss_function!r})")
+        if config.value_mixing not in MIXINGS:
+            raise ValueError(f"dqn: value_mixing must be 'none', 'vdn' or 'qmix' (got {config.value_mixing!r})")
         processes = config.actor_processes
         if processes < 0 or (processes and config.envs_per_actor % processes):
             raise ValueError(
@@ -227,7 +280,7 @@ class DQN:
         self.env = self.make_env()  # the groups' shapes, and (without actor processes) the environments stepped
         self.env.set_seed(seed)
         self.groups = groups_of(self.env)
-        self.q_actors, self.losses, self.target_updates = [], [], []
+        self.q_actors, self.losses = [], []
         for group in self.groups:
             features = ObservationFeatures(
                 group.observation_size,
@@ -261,7 +314,48 @@ class DQN:
             loss.value_estimator.set_keys(steps_to_next_obs=(group.name, "steps_to_next_obs"))
             self.q_actors.append(actor)
             self.losses.append(loss)
-            self.target_updates.append(HardUpdate(loss, value_network_update_interval=config.target_update_freq))
+        if config.value_mixing != "none":
+            if len({g.n_actions for g in self.groups}) > 1:
+                actions = ", ".join(f"{g.name} {g.n_actions}" for g in self.groups)
+                raise ValueError(
+                    f"dqn: value_mixing {config.value_mixing!r} needs every group to have as many actions "
+                    f"(got {actions})"
+                )
+            n_agents = sum(g.n_agents for g in self.groups)
+            state_size = sum(g.n_agents * g.observation_size for g in self.groups)
+            mixer = (
+                TensorDictModule(
+                    VDNMixer(n_agents=n_agents, device="cpu"),
+                    in_keys=[(TEAM, "chosen_action_value")],
+                    out_keys=["chosen_action_value"],
+                )
+                if config.value_mixing == "vdn"
+                else TensorDictModule(
+                    QMixer((state_size,), config.mixing_embed_dim, n_agents, device="cpu"),
+                    in_keys=[(TEAM, "chosen_action_value"), (TEAM, "state")],
+                    out_keys=["chosen_action_value"],
+                )
+            )
+            team = QMixerLoss(
+                TeamQValues(self.q_actors, self.groups),
+                mixer,
+                loss_function=config.loss_function,
+                delay_value=True,
+                action_space="categorical",
+            )
+            team.set_keys(
+                action=(TEAM, "action"),
+                action_value=(TEAM, "action_value"),
+                local_value=(TEAM, "chosen_action_value"),
+                global_value="chosen_action_value",
+                priority="td_error",
+            )
+            team.make_value_estimator(gamma=config.gamma)
+            team.value_estimator.set_keys(steps_to_next_obs="steps_to_next_obs")
+            self.losses = [team]
+        self.target_updates = [
+            HardUpdate(loss, value_network_update_interval=config.target_update_freq) for loss in self.losses
+        ]
         self.seed = seed
         self.greedy = TensorDictSequential(*self.q_actors)
         sampler = (
@@ -277,11 +371,16 @@ class DQN:
             generator=torch.Generator().manual_seed(seed),
         )
         self.parameters = [p for actor in self.q_actors for p in actor.parameters()]
+        if config.value_mixing == "qmix":
+            self.parameters += list(self.losses[0].mixer_network_params.values(True, True))
         self.optimizer = torch.optim.Adam(self.parameters, lr=config.learning_rate)
         self.collection: AsyncCollection | None = None
 
     def _learn(self) -> None:
         sample = self.buffer.sample()
+        if self.config.value_mixing != "none":
+            self._learn_team(sample)
+            return
         weight = sample.get("priority_weight", None) if self.config.prioritized_replay else None
         total = 0.0
         for loss in self.losses:
@@ -296,6 +395,14 @@ class DQN:
                 td_error_magnitude(sample.get((g.name, "td_error"))).reshape(sample.shape[0], -1) for g in self.groups
             ]
             self.buffer.update_priority(sample.get("index"), torch.cat(errors, dim=1).amax(1).detach())
+
+    def _learn_team(self, sample: TensorDictBase) -> None:
+        (loss,) = self.losses
+        gradient_step(self.optimizer, loss(sample)["loss"], self.parameters, self.config.max_grad_norm)
+        self.target_updates[0].step()
+        if self.config.prioritized_replay:
+            errors = td_error_magnitude(sample.get("td_error")).reshape(sample.shape[0], -1)
+            self.buffer.update_priority(sample.get("index"), errors.amax(1).detach())
 
     def train(self, run: TrainingRun) -> None:
         config, processes = self.config, self.config.actor_processes
@@ -340,7 +447,10 @@ class DQN:
             if processes:
                 self.collection = stats[0]
                 batch = batch.exclude(WALL_TIME, ("next", WALL_TIME))
-            self.buffer.extend(n_step_returns(batch, self.groups, config.n_steps, config.gamma).reshape(-1))
+            transitions = n_step_returns(batch, self.groups, config.n_steps, config.gamma)
+            if config.value_mixing != "none":
+                transitions = team_transitions(transitions, self.groups)
+            self.buffer.extend(transitions.reshape(-1))
             if run.steps_done + batch.numel() >= config.learning_starts:
                 owed += config.updates_per_batch / max(processes, 1)
                 while owed >= 1 - 1e-9:

@@ -30,8 +30,19 @@ def RecurrentPPO(scenario, hyperparameters, seed):  # named like the learner cla
     return PPO(scenario, {"recurrent_size": 16, **hyperparameters}, seed)
 
 
+def VDN(scenario, hyperparameters, seed):
+    """DQN with value decomposition (``value_mixing = "vdn"``)."""
+    return DQN(scenario, {"value_mixing": "vdn", **hyperparameters}, seed)
+
+
+def QMIX(scenario, hyperparameters, seed):
+    """DQN with QMIX's mixing network (``value_mixing = "qmix"``)."""
+    return DQN(scenario, {"value_mixing": "qmix", **hyperparameters}, seed)
+
+
 RecurrentPPO.suggest = PPO.suggest
-LEARNERS = [PPO, RecurrentPPO, DQN]
+VDN.suggest = QMIX.suggest = DQN.suggest
+LEARNERS = [PPO, RecurrentPPO, DQN, VDN, QMIX]
 GROUPS = ("lr", "hr")
 
 
@@ -117,6 +128,8 @@ def test_training_stops_when_pruned(factory) -> None:
         pytest.param(RecurrentPPO, SMALL, {"learning_rate": 1e-3, "num_envs": 64}, 4000, marks=pytest.mark.slow),
         # A greedy Q-policy without memory loops on an open grid (see README, "Results"); a corridor it can solve.
         (DQN, CORRIDOR, {"learning_starts": 200, "epsilon_timesteps": 2000}, 600),
+        (VDN, CORRIDOR, {"learning_starts": 200, "epsilon_timesteps": 2000}, 600),
+        (QMIX, CORRIDOR, {"learning_starts": 200, "epsilon_timesteps": 2000}, 600),
     ],
 )
 def test_learns_to_beat_random(factory, params, hyperparameters, episodes) -> None:
@@ -140,3 +153,30 @@ def test_apex_epsilons_follow_the_paper_formula() -> None:
 def test_dqn_names_an_unknown_loss_function() -> None:
     with pytest.raises(ValueError, match=r"^dqn: loss_function must be 'l2', 'smooth_l1' or 'l1' \(got 'huber'\)$"):
         DQN(small(), {"loss_function": "huber"}, seed=0)
+
+
+def test_dqn_names_an_unknown_value_mixing() -> None:
+    with pytest.raises(ValueError, match=r"^dqn: value_mixing must be 'none', 'vdn' or 'qmix' \(got 'sum'\)$"):
+        DQN(small(), {"value_mixing": "sum"}, seed=0)
+
+
+def test_vdn_regresses_the_sum_of_the_uavs_values_on_the_team_reward() -> None:
+    """The team value that VDN's loss fits is the sum of every UAV's Q-value of its own action, and its target is
+    the team's n-step return plus gamma ** steps times the sum of the UAVs' greedy next values."""
+    algorithm = VDN(small(), {"learning_starts": 10**9, "n_steps": 1, "double_dqn": False}, seed=0)
+    algorithm.train(TrainingRun(steps=2000, seed=0))  # fills the buffer, learns nothing
+    (loss,) = algorithm.losses
+    sample = algorithm.buffer.sample()
+    with torch.no_grad():
+        td_error = loss(sample.clone())["loss"]  # squared error, averaged over the sample
+        chosen, greedy_next = [], []
+        for actor, group in zip(algorithm.q_actors, algorithm.groups, strict=True):
+            values = actor(sample.clone()).get((group.name, "action_value"))
+            action = sample.get((group.name, "action")).unsqueeze(-1)
+            chosen.append(values.gather(-1, action).sum((-2, -1)))
+            greedy_next.append(actor(sample.get("next").clone()).get((group.name, "action_value")).amax(-1).sum(-1))
+    reward = sample.get(("next", "reward")).squeeze(-1)
+    alive = (~sample.get(("next", "terminated"))).squeeze(-1).float()
+    gamma = algorithm.config.gamma
+    target = reward + gamma * alive * (greedy_next[0] + greedy_next[1])  # the target net equals the online one
+    assert td_error.item() == pytest.approx(((chosen[0] + chosen[1] - target) ** 2).mean().item(), rel=1e-4)
