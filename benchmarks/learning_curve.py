@@ -145,6 +145,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=2_000_000, help="training environment steps per run")
     parser.add_argument("--points", type=int, default=8, help="evaluations per run")
     parser.add_argument("--seeds", type=int, default=3, help="training seeds per algorithm (3 or more)")
+    parser.add_argument("--first-seed", type=int, default=0, help="seeds are first-seed .. first-seed + seeds - 1")
     parser.add_argument("--jobs", type=int, default=1, help="processes (one torch thread each)")
     parser.add_argument("--hyperparameters", default="{}", help='JSON: {"ppo": {...}, "dqn": {...}}')
     parser.add_argument("--from-journal", default=None, help="take each algorithm's best BASHA trial from a journal")
@@ -157,13 +158,15 @@ def main() -> None:
         hyperparameters = dict(given.get(name, {}))
         if args.from_journal:
             hyperparameters = {**best_from_journal(args.from_journal, f"sar-v0-{name}-basha"), **hyperparameters}
-        jobs += [(name, hyperparameters, seed, args.steps, args.points) for seed in range(args.seeds)]
+        seeds = range(args.first_seed, args.first_seed + args.seeds)
+        jobs += [(name, hyperparameters, seed, args.steps, args.points) for seed in seeds]
     started = time.perf_counter()
     with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
         refs = pool.apply_async(references)
         runs = pool.map(one_run, jobs, chunksize=1)
         refs = refs.get()
-    print(f"sar-v0, {args.steps:,} steps per run, {args.seeds} seeds, {time.perf_counter() - started:.0f} s in all")
+    seconds = time.perf_counter() - started
+    print(f"sar-v0, {args.steps:,} steps per run, {args.seeds} seeds from {args.first_seed}, {seconds:.0f} s in all")
     print(f"references on the same {EVAL_EPISODES} episodes: " + ", ".join(f"{k} {v:.2f}" for k, v in refs.items()))
     for name in args.algorithms:
         mine = [r for r in runs if r["algorithm"] == name]
