@@ -120,12 +120,12 @@ class DQNConfig:
     """Learner-side transform: each observation entry one-hot over this many bins (0: raw; 20 = sar-v0's side)."""
     time_feature: int = 70
     """Learner-side transform: append steps since reset / this (0: off; 70 = sar-v0's L_e)."""
-    coverage_memory: int = 20
+    coverage_memory: int = 0
     """Learner-side memory: the cells of a grid of this side that each UAV has occupied since the reset, appended to
     the observation (0: off; 20 = sar-v0's side; ``pytest_marl.learn.CoverageMemory``). Not in the paper's Table 2.
-    On by default: a memoryless greedy Q-policy chatters between checkpoints (1.5M steps, 2 seeds, averaged over the
-    checkpoints from 0.5M: 65.40 with it; 66.66 without, over 3 seeds to 3M; at half the env steps/s:
-    docs/learning-curves/README.md)."""
+    Off by default: over 5 seeds to 1.5M steps it is 0.8 steps better averaged over the checkpoints from 0.5M (65.86
+    against 66.66) but the same at 1.5M (65.60 against 65.72), at half the env steps/s
+    (docs/learning-curves/README.md, "Structural changes for dqn")."""
     relative_positions: bool = False
     """Learner-side transform: append every other agent's position relative to this agent's (offsets and their signs;
     ``pytest_marl.learn.ObservationFeatures``), so that moving towards a teammate is linear in the input."""

@@ -141,9 +141,7 @@ BUDGETS = {
             first_trial_defaults=True,
             case_time=(
                 "measured here with 5 re-training seeds: 55 min (dqn, 28 of them HPO) and 81 min (ppo, 51 HPO) for "
-                "the BASHA cases side by side with -n 2, the machine shared with tests for part of the time; dqn's "
-                "coverage-memory default (since 61d2761) halves its env steps/s: expect about twice its 55 min, "
-                "not yet re-measured"
+                "the BASHA cases side by side with -n 2, the machine shared with tests for part of the time"
             ),
         ),
     )
