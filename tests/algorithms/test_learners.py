@@ -113,7 +113,7 @@ def test_same_seed_same_training(factory) -> None:
     assert results[0] == results[1]
 
 
-@pytest.mark.parametrize("factory", LEARNERS)
+@pytest.mark.parametrize("factory", [PPO, RecurrentPPO, DQN])  # VDN and QMIX train in DQN's loop
 def test_training_stops_when_pruned(factory) -> None:
     algorithm = factory(small(), {}, seed=0)
     run = TrainingRun(steps=400_000, seed=0, on_checkpoint=lambda position, policy: True)
