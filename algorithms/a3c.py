@@ -13,7 +13,8 @@ budget is spent or the trial is pruned.
 which version of the parameters, depends on how the operating system schedules the processes, so two runs with the
 same seed differ. Each worker's environments and sampling are seeded from the run's seed and the worker's index;
 ``workers=1`` is deterministic. ``self.timeline`` keeps every worker's update intervals, from which
-``update_overlap`` measures how much of the updates ran while another worker was also updating.
+``update_overlap`` measures how much of the updates ran while another worker was also updating, and
+``update_interleaving`` how often consecutive updates came from different workers.
 
 One actor and one critic per agent group (UAV_LR and UAV_HR never share parameters); Table 1's rows for A3C are
 A2C's.
@@ -145,6 +146,15 @@ def update_overlap(timeline: list[list[tuple[float, float]]]) -> float:
             overlapped += (t - last) * running
         running, last = running + change, t
     return overlapped / total if total else 0.0
+
+
+def update_interleaving(timeline: list[list[tuple[float, float]]]) -> float:
+    """The fraction of consecutive updates (in order of their start) that came from different workers: about 0 when
+    the workers ran one after another, about 1 - 1/workers when they ran side by side at the same pace, whatever the
+    load on the machine (unlike ``update_overlap``, which shrinks when the workers share one core)."""
+    starts = sorted((a, worker) for worker, intervals in enumerate(timeline) for a, _ in intervals)
+    changes = sum(1 for (_, w0), (_, w1) in zip(starts, starts[1:]) if w0 != w1)
+    return changes / (len(starts) - 1) if len(starts) > 1 else 0.0
 
 
 class A3C:

@@ -3,14 +3,14 @@ learning, measured from the timestamps they record, and dqn's Ape-X actor proces
 
 On 2 cores the processes compete for the CPU, so these tests assert concurrency (the overlap in time), not a
 speed-up; the thresholds sit far below what was measured on a loaded machine (90-97% of the actors' steps during
-updates, 34% of a3c's updates overlapping another worker's).
+updates, 34% of a3c's updates overlapping another worker's when alone, 3% beside another test's processes).
 """
 
 from __future__ import annotations
 
 import pytest
 import torch
-from pytest_marl_algorithms.a3c import A3C, update_overlap
+from pytest_marl_algorithms.a3c import A3C, update_interleaving, update_overlap
 from pytest_marl_algorithms.appo import APPO
 from pytest_marl_algorithms.dqn import DQN
 from pytest_marl_algorithms.impala import IMPALA
@@ -52,7 +52,19 @@ def test_a3c_workers_update_at_the_same_time() -> None:
     algorithm = A3C(small(), {"envs_per_worker": 16}, seed=0)
     algorithm.train(TrainingRun(steps=12_000, seed=0))
     assert len(algorithm.timeline) == 2 and all(algorithm.timeline)
-    assert update_overlap(algorithm.timeline) > 0.05
+    # Side by side: their updates alternate (a worker that ran after the other would give about 0), and some ran at
+    # the same time (a lock around the update would give exactly 0). The overlap itself depends on the load: 34%
+    # alone, 3% beside another test's processes on 2 cores.
+    assert update_interleaving(algorithm.timeline) > 0.2
+    assert update_overlap(algorithm.timeline) > 0
+
+
+def test_update_interleaving_tells_side_by_side_from_one_after_another() -> None:
+    one_after_another = [[(0.0, 1.0), (1.0, 2.0), (2.0, 3.0)], [(3.0, 4.0), (4.0, 5.0), (5.0, 6.0)]]
+    side_by_side = [[(0.0, 1.0), (2.0, 3.0), (4.0, 5.0)], [(1.0, 2.0), (3.0, 4.0), (5.0, 6.0)]]
+    assert update_interleaving(one_after_another) == pytest.approx(1 / 5)
+    assert update_interleaving(side_by_side) == 1.0
+    assert update_overlap(side_by_side) == 0.0
 
 
 @pytest.mark.slow
