@@ -24,6 +24,15 @@ decomposition, Sunehag et al., 2018): torchrl's ``QMixerLoss`` with its ``VDNMix
 chosen Q-value on the team reward plus the discounted sum of their greedy next values, so that each Q-network learns
 its share of the team's return rather than the whole return with its teammate's choices as noise (``TeamQValues``
 stacks the heterogeneous groups' values into one agent dimension for it).
+
+With ``recurrent_size > 0`` each group's Q-network has memory, as R2D2 (Kapturowski et al., 2019) gives Ape-X: a GRU
+(``pytest_marl.learn.RecurrentMemory``) between the first hidden layer and the Q-head, its state carried by the
+collector and by the evaluated policy, reset at every episode's start. The replay then holds every environment's
+batch of ``sequence_length`` steps as one sequence, with the recurrent state stored when it was collected; a sampled
+sequence is unrolled from that state (R2D2's "stored state", without its burn-in), and the next observation of each
+n-step transition gets its memory by one GRU step from the memory of the transition's last step. ``DQNLoss`` then
+trains the Q-heads on those memories as on observations; the GRU learns through the online values only (the target
+network is the Q-head's, reading the online GRU's memories, without gradients).
 """
 
 from __future__ import annotations
@@ -39,6 +48,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
 from torchrl.modules import QMixer, QValueActor, VDNMixer
 from torchrl.objectives import DQNLoss, HardUpdate, QMixerLoss
@@ -46,12 +56,15 @@ from torchrl.objectives import DQNLoss, HardUpdate, QMixerLoss
 from pytest_marl import hpo
 from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.learn import (
+    IS_INIT,
     WALL_TIME,
     AsyncCollection,
+    CheckpointSelection,
     Group,
     ModulePolicy,
     ObservationFeatures,
     ProportionalPrioritizedSampler,
+    RecurrentMemory,
     anneal_learning_rate,
     build_config,
     collect,
@@ -62,8 +75,10 @@ from pytest_marl.learn import (
     groups_of,
     mlp,
     n_step_returns,
+    recurrent_state_key,
     td_error_magnitude,
     training_env,
+    with_recurrent_state,
 )
 
 
@@ -142,6 +157,30 @@ class DQNConfig:
     every UAV's observation side by side, torchrl's ``QMixer``). Not in the paper's Table 2."""
     mixing_embed_dim: int = 32
     """Width of QMIX's mixing network (``value_mixing = "qmix"`` only)."""
+    recurrent_size: int = 0
+    """Q-networks with memory (0: off): each group's first hidden layer feeds a GRU of this many units
+    (``pytest_marl.learn.RecurrentMemory``) whose state the Q-head reads, trained R2D2-style (Kapturowski et al.,
+    2019) on replayed sequences of ``sequence_length`` steps from the state stored at each sequence's start (no
+    burn-in); the target network is the Q-head's, on the online GRU's memories. In-process actors and independent
+    learners only. Not in the paper's Table 2."""
+    sequence_length: int = 16
+    """Steps of every environment per collected batch, and of each replayed sequence, when ``recurrent_size``: the
+    reach of back-propagation through time. The replay ratio stays ``updates_per_batch`` per ``steps_per_batch``
+    steps of every environment, and ``batch_size`` and ``buffer_size`` stay counted in transitions."""
+    eval_average: float = 0.0
+    """Evaluate an exponential moving average of the Q-networks' parameters, updated after every gradient step with
+    this decay (0: off, the online networks are evaluated; 0.998 averages over about the last 500 gradient steps),
+    torch's ``AveragedModel`` with ``get_ema_multi_avg_fn``. Meant to steady the evaluated policy against the
+    checkpoint-to-checkpoint swings of Q-learning here. Not in the paper's Table 2."""
+    select_checkpoints: int = 0
+    """Hand over the best of this many late checkpoints instead of the last (0: the last): each is evaluated on
+    ``select_episodes`` held-out episodes over the last ``select_window`` of the budget, and the weights of the
+    shortest mean episode length are kept (``pytest_marl.learn.CheckpointSelection``: early stopping on held-out
+    episodes, which are not the suite's and not counted as training). Not in the paper's Table 2."""
+    select_episodes: int = 500
+    """Held-out episodes per selection checkpoint (``select_checkpoints`` only)."""
+    select_window: float = 0.5
+    """The last fraction of the budget over which the selection checkpoints are spread, the last at its end."""
     eval_epsilon: float = 0.05
     """Evaluated epsilon-greedy, as DQN's and Ape-X's evaluations are: a memoryless greedy policy that revisits a joint
     state cycles until truncation."""
@@ -216,6 +255,8 @@ class ApeXExploration(TensorDictModuleBase):
         return td
 
 
+MEMORY = "memory"
+"""The key under each group of its ``RecurrentMemory`` output, which the Q-head reads (``recurrent_size`` only)."""
 TEAM = "team"
 """The nested key under which ``TeamQValues`` writes the stacked values of every UAV."""
 MIXINGS = ("none", "vdn", "qmix")
@@ -271,6 +312,16 @@ class DQN:
         if config.value_mixing not in MIXINGS:
             raise ValueError(f"dqn: value_mixing must be 'none', 'vdn' or 'qmix' (got {config.value_mixing!r})")
         processes = config.actor_processes
+        if config.recurrent_size < 0 or (config.recurrent_size and config.sequence_length < 1):
+            raise ValueError(
+                f"dqn: recurrent_size must be >= 0 and sequence_length >= 1 (got {config.recurrent_size}, "
+                f"{config.sequence_length})"
+            )
+        if config.recurrent_size and (processes or config.value_mixing != "none"):
+            raise ValueError(
+                "dqn: recurrent_size needs actor_processes = 0 and value_mixing = 'none' (got "
+                f"{processes} and {config.value_mixing!r})"
+            )
         if processes < 0 or (processes and config.envs_per_actor % processes):
             raise ValueError(
                 f"dqn: actor_processes = {processes} must be 0 or a positive divisor of envs_per_actor "
@@ -281,9 +332,11 @@ class DQN:
             training_env, scenario, envs, bool(config.time_feature), config.coverage_memory
         )
         self.env = self.make_env()  # the groups' shapes, and (without actor processes) the environments stepped
-        self.env.set_seed(seed)
         self.groups = groups_of(self.env)
-        self.q_actors, self.losses = [], []
+        if config.recurrent_size:
+            self.env = with_recurrent_state(self.env, self.groups, config.recurrent_size)
+        self.env.set_seed(seed)
+        self.q_actors, self.losses, self.memories = [], [], []
         for group in self.groups:
             features = ObservationFeatures(
                 group.observation_size,
@@ -292,9 +345,20 @@ class DQN:
                 config.coverage_memory,
                 config.relative_positions,
             )
+            q_in_keys, hidden_sizes = featurised_in_keys(group, features), tuple(config.hidden_sizes)
+            if config.recurrent_size:
+                memory = TensorDictModule(
+                    RecurrentMemory(features, hidden_sizes[0], config.recurrent_size),
+                    in_keys=[*q_in_keys, recurrent_state_key(group), IS_INIT],
+                    out_keys=[(group.name, MEMORY), ("next", recurrent_state_key(group))],
+                )
+                self.memories.append(memory)
+                # the Q-head reads the memory; with a single hidden layer it is the dueling head alone
+                features = ObservationFeatures(config.recurrent_size)
+                q_in_keys, hidden_sizes = [(group.name, MEMORY)], hidden_sizes[1:] or (config.recurrent_size,)
             actor = QValueActor(
-                QNetwork(group, features, tuple(config.hidden_sizes), config.dueling),
-                in_keys=featurised_in_keys(group, features),
+                QNetwork(group, features, hidden_sizes, config.dueling),
+                in_keys=q_in_keys,
                 action_space="categorical",
                 action_value_key=(group.name, "action_value"),
                 action_key=(group.name, "action"),
@@ -360,23 +424,35 @@ class DQN:
             HardUpdate(loss, value_network_update_interval=config.target_update_freq) for loss in self.losses
         ]
         self.seed = seed
-        self.greedy = TensorDictSequential(*self.q_actors)
+        self.greedy = TensorDictSequential(*self.memories, *self.q_actors)
+        # with memory, the buffer holds sequences: its capacity and samples are counted in transitions all the same
+        length = config.sequence_length if config.recurrent_size else 1
         sampler = (
-            ProportionalPrioritizedSampler(config.buffer_size, config.priority_alpha, config.priority_beta)
+            ProportionalPrioritizedSampler(config.buffer_size // length, config.priority_alpha, config.priority_beta)
             if config.prioritized_replay
             else RandomSampler()
         )
         self.buffer = TensorDictReplayBuffer(
-            storage=LazyTensorStorage(config.buffer_size),
+            storage=LazyTensorStorage(max(config.buffer_size // length, 1)),
             sampler=sampler,
-            batch_size=config.batch_size,
+            batch_size=max(config.batch_size // length, 1),
             priority_key="td_error",
             generator=torch.Generator().manual_seed(seed),
         )
-        self.parameters = [p for actor in self.q_actors for p in actor.parameters()]
+        self.parameters = [p for module in (*self.memories, *self.q_actors) for p in module.parameters()]
         if config.value_mixing == "qmix":
             self.parameters += list(self.losses[0].mixer_network_params.values(True, True))
         self.optimizer = torch.optim.Adam(self.parameters, lr=config.learning_rate)
+        if not 0.0 <= config.eval_average < 1.0:
+            raise ValueError(f"dqn: eval_average must be in [0, 1) (got {config.eval_average})")
+        self.averaged = (
+            AveragedModel(self.greedy, multi_avg_fn=get_ema_multi_avg_fn(config.eval_average))
+            if config.eval_average
+            else None
+        )
+        self.selection = CheckpointSelection(
+            scenario, config.select_checkpoints, config.select_episodes, config.select_window, what="dqn"
+        )
         self.collection: AsyncCollection | None = None
 
     def _learn(self) -> None:
@@ -384,25 +460,56 @@ class DQN:
         if self.config.value_mixing != "none":
             self._learn_team(sample)
             return
-        weight = sample.get("priority_weight", None) if self.config.prioritized_replay else None
+        if self.memories:
+            self._remember(sample)
+        weight = self._per_item(sample, "priority_weight") if self.config.prioritized_replay else None
         total = 0.0
         for loss in self.losses:
             per_transition = loss(sample)["loss"].reshape(sample.shape[0], -1).mean(1)
             total = total + (per_transition if weight is None else per_transition * weight).mean()
         gradient_step(self.optimizer, total, self.parameters, self.config.max_grad_norm)
-        for update in self.target_updates:
-            update.step()
+        self._after_step()
         if self.config.prioritized_replay:
             # Not update_tensordict_priority: torchrl's skips any sampler that is not its own PrioritizedSampler.
             errors = [
                 td_error_magnitude(sample.get((g.name, "td_error"))).reshape(sample.shape[0], -1) for g in self.groups
             ]
-            self.buffer.update_priority(sample.get("index"), torch.cat(errors, dim=1).amax(1).detach())
+            self.buffer.update_priority(self._per_item(sample, "index"), torch.cat(errors, dim=1).amax(1).detach())
+
+    @staticmethod
+    def _per_item(sample: TensorDictBase, key: str) -> torch.Tensor:
+        """A sampled item's index or importance weight: one per transition, or per sequence (its first step's)."""
+        value = sample.get(key)
+        return value.reshape(sample.shape[0], -1)[:, 0]
+
+    def _remember(self, sample: TensorDictBase) -> None:
+        """Write each group's memories into a batch of replayed sequences ``(B, L)``: ``(group, MEMORY)`` unrolled
+        with gradients from the stored state at each sequence's start, and the memory of every transition's (n-step)
+        next observation, one GRU step from the memory of the transition's last step (without gradients: the
+        target's input), so that an episode's end, a truncation and a sequence's end are all handled alike."""
+        for group, memory in zip(self.groups, self.memories):
+            hidden, _ = memory.module(*(sample.get(key) for key in memory.in_keys))
+            steps = sample.get((group.name, "steps_to_next_obs"))[..., 0, 0]  # (B, L): m of each n-step transition
+            last = torch.arange(sample.shape[1]).expand_as(steps) + steps - 1
+            index = last.clamp(max=sample.shape[1] - 1).view(*last.shape, 1, 1).expand_as(hidden)
+            next_inputs = [
+                sample.get(("next", *key) if isinstance(key, tuple) else ("next", key)) for key in memory.in_keys[:-2]
+            ]
+            with torch.no_grad():
+                following = memory.module.advance(*next_inputs, hidden.gather(1, index))
+            sample.set((group.name, MEMORY), hidden)
+            sample.set(("next", group.name, MEMORY), following)
+
+    def _after_step(self) -> None:
+        for update in self.target_updates:
+            update.step()
+        if self.averaged is not None:
+            self.averaged.update_parameters(self.greedy)
 
     def _learn_team(self, sample: TensorDictBase) -> None:
         (loss,) = self.losses
         gradient_step(self.optimizer, loss(sample)["loss"], self.parameters, self.config.max_grad_norm)
-        self.target_updates[0].step()
+        self._after_step()
         if self.config.prioritized_replay:
             errors = td_error_magnitude(sample.get("td_error")).reshape(sample.shape[0], -1)
             self.buffer.update_priority(sample.get("index"), errors.amax(1).detach())
@@ -412,7 +519,8 @@ class DQN:
         # Each actor's epsilon anneals over Table 2's "epsilon time-steps", capped at half the run's step budget, so
         # that a trial shorter than its annealing (the literal paper budget is ~14k steps) still ends exploiting.
         anneal = config.epsilon_timesteps if run.steps is None else min(config.epsilon_timesteps, run.steps // 2)
-        frames = self.env.batch_size[0] * config.steps_per_batch  # one batch of one process
+        steps_per_batch = config.sequence_length if config.recurrent_size else config.steps_per_batch
+        frames = self.env.batch_size[0] * steps_per_batch  # one batch of one process
         if processes:
             # an actor process counts only its own frames, 1/P of the run's
             exploration = ApeXExploration(
@@ -453,18 +561,22 @@ class DQN:
             transitions = n_step_returns(batch, self.groups, config.n_steps, config.gamma)
             if config.value_mixing != "none":
                 transitions = team_transitions(transitions, self.groups)
-            self.buffer.extend(transitions.reshape(-1))
+            # memoryless: single transitions; with memory: every environment's batch as one sequence
+            self.buffer.extend(transitions if config.recurrent_size else transitions.reshape(-1))
             if run.steps_done + batch.numel() >= config.learning_starts:
-                owed += config.updates_per_batch / max(processes, 1)
+                owed += config.updates_per_batch * steps_per_batch / config.steps_per_batch / max(processes, 1)
                 while owed >= 1 - 1e-9:
                     self._learn()
                     owed -= 1
+            self.selection.after_batch(run, self.policy)
+        self.selection.finish(run, self.policy)
 
     def policy(self) -> ModulePolicy:
         return ModulePolicy(
-            self.greedy,
+            self.greedy if self.averaged is None else self.averaged.module,
             self.groups,
             deterministic=True,
             epsilon=self.config.eval_epsilon,
+            recurrent_size=self.config.recurrent_size,
             coverage_bins=self.config.coverage_memory,
         )

@@ -7,8 +7,9 @@ the seed paper's best (BASHA DQN with Ape-X, 60.60).
     python benchmarks/learning_curve.py dqn --from-journal marl-runs/<run>/optuna.journal   # the best BASHA trial
 
 Each run trains with its default hyperparameters (or the ones given) for ``--steps`` environment steps and is
-evaluated at ``--points`` evenly spaced checkpoints on the same 200 seeded episodes as the references, twice: as the
-suite evaluates it (``ppo``: sampled; ``dqn``: epsilon-greedy 0.05) and greedily (its most likely action). It prints
+evaluated at ``--points`` evenly spaced checkpoints on the same ``--episodes`` (200) seeded episodes as the
+references, twice: as the suite evaluates it (``ppo``: sampled; ``dqn``: epsilon-greedy 0.05) and greedily (its most
+likely action); the last point is the policy that ``train`` hands over. It prints
 the mean over seeds ± the standard error over seeds at every checkpoint, writes the curves to a PNG (``--png``) and
 the raw numbers to JSON (``--json``). Runs are spread over ``--jobs`` processes, one torch thread each.
 """
@@ -27,6 +28,8 @@ warnings.simplefilter("ignore")
 PAPER_BEST_LENGTH = 60.60
 """The seed paper's best mean episode length (Table 3: BASHA DQN with Ape-X, 60.60 +- 1.46)."""
 EVAL_EPISODES = 200
+"""The default evaluation: 200 seeded episodes, on which one checkpoint's mean episode length has a standard error of
+about 0.9 (per-episode SD 12-14 steps); ``--episodes 1000`` brings it to about 0.4 for 0.3 s more per evaluation."""
 EVAL_SEED = 1
 
 
@@ -43,7 +46,7 @@ def best_from_journal(path: str, case_suffix: str) -> dict:
     raise SystemExit(f"no study ending with {case_suffix!r} in {path}")
 
 
-def one_run(job: tuple[str, dict, int, int, int]) -> dict:
+def one_run(job: tuple[str, dict, int, int, int, int]) -> dict:
     """Train one (algorithm, seed) for ``steps`` and evaluate it at ``points`` checkpoints: one process's work."""
     import torch
 
@@ -53,7 +56,7 @@ def one_run(job: tuple[str, dict, int, int, int]) -> dict:
     from pytest_marl.learn import ModulePolicy
     from pytest_marl.registry import default_registry
 
-    name, hyperparameters, seed, steps, points = job
+    name, hyperparameters, seed, steps, points, episodes = job
     torch.set_num_threads(1)
     scenario = get_scenario("sar-v0")
     curve = []
@@ -65,8 +68,8 @@ def one_run(job: tuple[str, dict, int, int, int]) -> dict:
         return policy
 
     def checkpoint(position: int, policy) -> bool:
-        evaluated = evaluate(policy, scenario, EVAL_EPISODES, EVAL_SEED).summary()
-        plain = evaluate(greedy(policy), scenario, EVAL_EPISODES, EVAL_SEED).summary()
+        evaluated = evaluate(policy, scenario, episodes, EVAL_SEED).summary()
+        plain = evaluate(greedy(policy), scenario, episodes, EVAL_SEED).summary()
         curve.append(
             {
                 "steps": position,
@@ -87,7 +90,7 @@ def one_run(job: tuple[str, dict, int, int, int]) -> dict:
     return {"algorithm": name, "seed": seed, "mode": mode, "curve": curve, "steps_per_second": run.steps_done / seconds}
 
 
-def references() -> dict[str, float]:
+def references(episodes: int = EVAL_EPISODES) -> dict[str, float]:
     from pytest_marl import get_scenario
     from pytest_marl.evaluation import evaluate
     from pytest_marl.registry import default_registry
@@ -96,7 +99,7 @@ def references() -> dict[str, float]:
     out = {}
     for name in ("random", "sweep"):
         policy = default_registry().algorithms[name].load()(scenario, {}, 0).policy()
-        out[name] = evaluate(policy, scenario, EVAL_EPISODES, EVAL_SEED).summary()["mean_episode_length"]
+        out[name] = evaluate(policy, scenario, episodes, EVAL_SEED).summary()["mean_episode_length"]
     return out
 
 
@@ -106,7 +109,7 @@ def mean_and_se(values: list[float]) -> tuple[float, float]:
     return stats(values)
 
 
-def plot(runs: list[dict], refs: dict[str, float], path: Path) -> None:
+def plot(runs: list[dict], refs: dict[str, float], path: Path, episodes: int = EVAL_EPISODES) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -132,7 +135,7 @@ def plot(runs: list[dict], refs: dict[str, float], path: Path) -> None:
         axes.axhline(refs[name], linestyle=style, color="gray", label=f"{name} policy ({refs[name]:.2f})")
     axes.axhline(PAPER_BEST_LENGTH, linestyle=":", color="black", label=f"paper's best ({PAPER_BEST_LENGTH})")
     axes.set_xlabel("environment steps of training")
-    axes.set_ylabel(f"mean episode length on {EVAL_EPISODES} seeded episodes (lower is better)")
+    axes.set_ylabel(f"mean episode length on {episodes} seeded episodes (lower is better)")
     axes.set_title("sar-v0: learning curves (mean ± SE over training seeds)")
     axes.legend(fontsize=7)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -147,6 +150,12 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3, help="training seeds per algorithm (3 or more)")
     parser.add_argument("--first-seed", type=int, default=0, help="seeds are first-seed .. first-seed + seeds - 1")
     parser.add_argument("--jobs", type=int, default=1, help="processes (one torch thread each)")
+    parser.add_argument(
+        "--episodes",
+        type=int,
+        default=EVAL_EPISODES,
+        help="seeded evaluation episodes per checkpoint (200: SE about 0.9 of a mean length; 1000: about 0.4)",
+    )
     parser.add_argument("--hyperparameters", default="{}", help='JSON: {"ppo": {...}, "dqn": {...}}')
     parser.add_argument("--from-journal", default=None, help="take each algorithm's best BASHA trial from a journal")
     parser.add_argument("--png", default="docs/learning-curves/learning_curve.png")
@@ -159,15 +168,15 @@ def main() -> None:
         if args.from_journal:
             hyperparameters = {**best_from_journal(args.from_journal, f"sar-v0-{name}-basha"), **hyperparameters}
         seeds = range(args.first_seed, args.first_seed + args.seeds)
-        jobs += [(name, hyperparameters, seed, args.steps, args.points) for seed in seeds]
+        jobs += [(name, hyperparameters, seed, args.steps, args.points, args.episodes) for seed in seeds]
     started = time.perf_counter()
     with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
-        refs = pool.apply_async(references)
+        refs = pool.apply_async(references, (args.episodes,))
         runs = pool.map(one_run, jobs, chunksize=1)
         refs = refs.get()
     seconds = time.perf_counter() - started
     print(f"sar-v0, {args.steps:,} steps per run, {args.seeds} seeds from {args.first_seed}, {seconds:.0f} s in all")
-    print(f"references on the same {EVAL_EPISODES} episodes: " + ", ".join(f"{k} {v:.2f}" for k, v in refs.items()))
+    print(f"references on the same {args.episodes} episodes: " + ", ".join(f"{k} {v:.2f}" for k, v in refs.items()))
     for name in args.algorithms:
         mine = [r for r in runs if r["algorithm"] == name]
         rates = ", ".join(f"{r['steps_per_second']:,.0f}" for r in mine)
@@ -180,10 +189,11 @@ def main() -> None:
                 f"  {point['steps']:>10,} steps: length {length[0]:.2f} ± {length[1]:.2f} (seeds {seeds}); "
                 f"greedy {greedy[0]:.2f} ± {greedy[1]:.2f}"
             )
-    plot(runs, refs, Path(args.png))
+    plot(runs, refs, Path(args.png), args.episodes)
     print(f"wrote {args.png}")
     if args.json:
-        Path(args.json).write_text(json.dumps({"references": refs, "runs": runs}, indent=1))
+        record = {"references": refs, "episodes": args.episodes, "runs": runs}
+        Path(args.json).write_text(json.dumps(record, indent=1))
 
 
 if __name__ == "__main__":

@@ -55,11 +55,13 @@ __all__ = [
     "ACTOR_CRITIC_TERMS",
     "COVERAGE",
     "AsyncCollection",
+    "CheckpointSelection",
     "CoverageMemory",
     "Group",
     "ModulePolicy",
     "ObservationFeatures",
     "ProportionalPrioritizedSampler",
+    "RecurrentMemory",
     "actor_critic_keys",
     "build_config",
     "categorical_actor",
@@ -283,41 +285,59 @@ def recurrent_state_key(group: Group) -> str:
     return f"{group.name}_recurrent_state"
 
 
-class _RecurrentLogits(nn.Module):
-    """features -> Linear + tanh -> ``nn.GRUCell`` (memory over the episode's steps) -> MLP -> logits.
+class RecurrentMemory(nn.Module):
+    """A group's memory over the episode's steps: features -> Linear + tanh -> ``nn.GRUCell``.
 
-    One step, as collected and evaluated: ``observation`` is ``(envs, agents, size)``, ``is_init`` ``(envs, 1)``.
-    A sequence, as trained: ``(envs, time, agents, size)`` and ``(envs, time, 1)``; the GRU starts from the state
-    stored at the sequence's first step and is reset wherever ``is_init`` is set, so back-propagation runs through
-    the collected steps (truncated at the batch's start, as CleanRL's recurrent PPO). torchrl's ``GRUModule`` takes
-    the last batch dimension as time, and a group's data has the agents there, hence a cell and a loop here."""
+    ``forward(observation, *extra, state, is_init)`` returns the memory after the step twice (as the module's output
+    and as the state entering the next step). One step, as collected and evaluated: ``observation`` is ``(envs,
+    agents, size)``, ``is_init`` ``(envs, 1)``. A sequence, as trained: ``(envs, time, agents, size)`` and ``(envs,
+    time, 1)``; the GRU starts from the state stored at the sequence's first step and is reset wherever ``is_init``
+    is set, so back-propagation runs through the collected steps (truncated at the sequence's start, as CleanRL's
+    recurrent PPO and R2D2's stored state). torchrl's ``GRUModule`` takes the last batch dimension as time, and a
+    group's data has the agents there, hence a cell and a loop here. ``advance`` takes one step from given states
+    without a reset: the memory of an n-step transition's next observation."""
 
-    def __init__(
-        self, features: ObservationFeatures, hidden_sizes: Sequence[int], recurrent_size: int, n_actions: int
-    ) -> None:
+    def __init__(self, features: ObservationFeatures, width: int, recurrent_size: int) -> None:
         super().__init__()
-        width = hidden_sizes[0] if hidden_sizes else recurrent_size
         self.features = features
         self.encoder = nn.Sequential(nn.Linear(features.out_features, width), nn.Tanh())
         self.cell = nn.GRUCell(width, recurrent_size)
-        self.head = mlp(recurrent_size, n_actions, hidden_sizes[1:])
 
     def forward(self, observation: torch.Tensor, *rest: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         *extra, state, is_init = rest
         x = self.encoder(self.features(observation, *extra))
         if is_init.dim() == 2:  # one step
             h = self._step(x, state, is_init)
-            return self.head(h), h
+            return h, h
         h, outputs = state[:, 0], []
         for t in range(x.shape[1]):
             h = self._step(x[:, t], h, is_init[:, t])
             outputs.append(h)
         hidden = torch.stack(outputs, 1)
-        return self.head(hidden), hidden
+        return hidden, hidden
+
+    def advance(self, observation: torch.Tensor, *rest: torch.Tensor) -> torch.Tensor:
+        *extra, state = rest
+        x = self.encoder(self.features(observation, *extra))
+        return self.cell(x.reshape(-1, x.shape[-1]), state.reshape(-1, state.shape[-1])).view(*x.shape[:-1], -1)
 
     def _step(self, x: torch.Tensor, h: torch.Tensor, is_init: torch.Tensor) -> torch.Tensor:
         h = torch.where(is_init.unsqueeze(-1), torch.zeros_like(h), h)
         return self.cell(x.reshape(-1, x.shape[-1]), h.reshape(-1, h.shape[-1])).view(*x.shape[:-1], -1)
+
+
+class _RecurrentLogits(RecurrentMemory):
+    """``RecurrentMemory`` (after the first hidden layer) -> MLP -> logits, and the state entering the next step."""
+
+    def __init__(
+        self, features: ObservationFeatures, hidden_sizes: Sequence[int], recurrent_size: int, n_actions: int
+    ) -> None:
+        super().__init__(features, hidden_sizes[0] if hidden_sizes else recurrent_size, recurrent_size)
+        self.head = mlp(recurrent_size, n_actions, hidden_sizes[1:])
+
+    def forward(self, observation: torch.Tensor, *rest: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        hidden, state = super().forward(observation, *rest)
+        return self.head(hidden), state
 
 
 def recurrent_categorical_actor(
@@ -419,6 +439,63 @@ def gradient_step(
     loss.backward()
     nn.utils.clip_grad_norm_(parameters, max_grad_norm)
     optimizer.step()
+
+
+class CheckpointSelection:
+    """Early stopping on held-out episodes, for the policy a run hands over (off when ``count`` is 0).
+
+    At ``count`` evenly spaced points of the last ``window`` of a run's budget, the last at its end, the learner's
+    current policy is evaluated on ``episodes`` seeded episodes that are not the suite's (their seed comes from the
+    run's seed and this purpose, as the suite's evaluation and checkpoint seeds come from the case's), and
+    ``finish`` loads the weights of the one with the shortest mean episode length: the run hands over the best of
+    its late checkpoints instead of whichever one its last update left, which for a Q-learner here is a draw from
+    a band of 2-4 steps (``docs/learning-curves/README.md``). The held-out episodes are not training: they are
+    counted in ``steps`` and listed in ``history``, not in the run's budget. A pruned run selects nothing."""
+
+    def __init__(self, scenario: Any, count: int, episodes: int, window: float, *, what: str) -> None:
+        if count < 0 or (count and episodes < 1) or not 0 < window <= 1:
+            raise ValueError(
+                f"{what}: select_checkpoints must be >= 0, select_episodes >= 1 and select_window in (0, 1] "
+                f"(got {count}, {episodes}, {window})"
+            )
+        self.scenario, self.count, self.episodes, self.window = scenario, int(count), int(episodes), float(window)
+        self.history: list[dict[str, float]] = []
+        self.steps = 0
+        self._best: tuple[float, dict[str, torch.Tensor]] | None = None
+
+    def after_batch(self, run: TrainingRun, policy: Callable[[], Any]) -> None:
+        """Evaluate the current policy if the run has reached the next selection point (the last is ``finish``'s)."""
+        done = len(self.history)
+        if self.count and done < self.count - 1 and not run.pruned:
+            if run.progress >= 1 - self.window + self.window * (done + 1) / self.count:
+                self._evaluate(run, policy())
+
+    def finish(self, run: TrainingRun, policy: Callable[[], Any]) -> None:
+        """Evaluate the final policy, then load the best weights seen into it (and so into the learner's module)."""
+        if not self.count or run.pruned:
+            return
+        final = policy()
+        self._evaluate(run, final)
+        final.load_state_dict(self._best[1])
+
+    def _evaluate(self, run: TrainingRun, policy: Any) -> None:
+        from .case import stable_seed
+        from .evaluation import evaluate
+
+        result = evaluate(policy, self.scenario, self.episodes, stable_seed(run.seed, "checkpoint selection"))
+        length = result.summary()["mean_episode_length"]
+        self.steps += sum(result.lengths)
+        self.history.append({"steps": run.steps_done, "episodes": run.episodes_done, "length": length})
+        if self._best is None or length < self._best[0]:
+            state = {key: value.detach().clone() for key, value in policy.state_dict().items()}
+            self._best = (length, state)
+
+    @property
+    def chosen(self) -> int | None:
+        """The index in ``history`` of the checkpoint whose weights were kept."""
+        if self._best is None:
+            return None
+        return min(range(len(self.history)), key=lambda i: self.history[i]["length"])
 
 
 def anneal_learning_rate(optimizer: torch.optim.Optimizer, initial: float, run: TrainingRun) -> None:

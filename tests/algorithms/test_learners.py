@@ -40,9 +40,14 @@ def QMIX(scenario, hyperparameters, seed):
     return DQN(scenario, {"value_mixing": "qmix", **hyperparameters}, seed)
 
 
+def RecurrentDQN(scenario, hyperparameters, seed):
+    """DQN with its recurrent option (GRU memories before the Q-heads, replayed sequences)."""
+    return DQN(scenario, {"recurrent_size": 16, "sequence_length": 8, **hyperparameters}, seed)
+
+
 RecurrentPPO.suggest = PPO.suggest
-VDN.suggest = QMIX.suggest = DQN.suggest
-LEARNERS = [PPO, RecurrentPPO, DQN, VDN, QMIX]
+VDN.suggest = QMIX.suggest = RecurrentDQN.suggest = DQN.suggest
+LEARNERS = [PPO, RecurrentPPO, DQN, VDN, QMIX, RecurrentDQN]
 GROUPS = ("lr", "hr")
 
 
@@ -113,7 +118,7 @@ def test_same_seed_same_training(factory) -> None:
     assert results[0] == results[1]
 
 
-@pytest.mark.parametrize("factory", [PPO, RecurrentPPO, DQN])  # VDN and QMIX train in DQN's loop
+@pytest.mark.parametrize("factory", [PPO, RecurrentPPO, DQN, RecurrentDQN])  # VDN and QMIX train in DQN's loop
 def test_training_stops_when_pruned(factory) -> None:
     algorithm = factory(small(), {}, seed=0)
     run = TrainingRun(steps=400_000, seed=0, on_checkpoint=lambda position, policy: True)
@@ -130,6 +135,7 @@ def test_training_stops_when_pruned(factory) -> None:
         (DQN, CORRIDOR, {"learning_starts": 200, "epsilon_timesteps": 2000}, 600),
         (VDN, CORRIDOR, {"learning_starts": 200, "epsilon_timesteps": 2000}, 600),
         (QMIX, CORRIDOR, {"learning_starts": 200, "epsilon_timesteps": 2000}, 600),
+        (RecurrentDQN, CORRIDOR, {"learning_starts": 200, "epsilon_timesteps": 2000}, 600),
     ],
 )
 def test_learns_to_beat_random(factory, params, hyperparameters, episodes) -> None:
@@ -180,3 +186,63 @@ def test_vdn_regresses_the_sum_of_the_uavs_values_on_the_team_reward() -> None:
     gamma = algorithm.config.gamma
     target = reward + gamma * alive * (greedy_next[0] + greedy_next[1])  # the target net equals the online one
     assert td_error.item() == pytest.approx(((chosen[0] + chosen[1] - target) ** 2).mean().item(), rel=1e-4)
+
+
+def test_recurrent_dqn_next_memories_continue_the_unrolled_sequences() -> None:
+    """With 1-step returns, the memory written for a transition's next observation (one GRU step from the
+    transition's memory) is the memory the unroll reaches at the sequence's next step, wherever the episode goes on;
+    the replay holds whole sequences and the learner's updates per collected step are those of the memoryless DQN."""
+    algorithm = RecurrentDQN(small(), {"learning_starts": 10**9, "n_steps": 1, "batch_size": 64}, seed=0)
+    run = TrainingRun(steps=2000, seed=0)
+    algorithm.train(run)
+    sample = algorithm.buffer.sample()
+    assert sample.shape == (64 // 8, 8)
+    algorithm._remember(sample)
+    continues = ~sample.get(("next", "done")).reshape(sample.shape)[:, :-1]
+    for group in algorithm.groups:
+        unrolled = sample.get((group.name, "memory"))
+        following = sample.get(("next", group.name, "memory"))
+        assert unrolled.requires_grad and not following.requires_grad
+        torch.testing.assert_close(following[:, :-1][continues], unrolled[:, 1:][continues].detach())
+        assert not torch.allclose(unrolled[:, 1:], unrolled[:, :-1])  # the memory moves from step to step
+
+
+def test_recurrent_dqn_keeps_the_replay_ratio() -> None:
+    steps = {}
+    for factory in (DQN, RecurrentDQN):
+        algorithm = factory(small(), {"learning_starts": 0, "envs_per_actor": 16}, seed=0)
+        run = TrainingRun(steps=4096, seed=0)
+        algorithm.train(run)
+        steps[factory.__name__] = (int(algorithm.optimizer.state[algorithm.parameters[0]]["step"]), run.steps_done)
+    (memoryless, frames), (recurrent, recurrent_frames) = steps["DQN"], steps["RecurrentDQN"]
+    assert memoryless / frames == pytest.approx(recurrent / recurrent_frames)
+
+
+def test_recurrent_dqn_names_what_it_cannot_combine_with() -> None:
+    with pytest.raises(ValueError, match=r"^dqn: recurrent_size needs actor_processes = 0 and value_mixing = 'none' "):
+        RecurrentDQN(small(), {"value_mixing": "vdn"}, seed=0)
+
+
+def test_dqn_hands_over_the_best_late_checkpoint_on_held_out_episodes() -> None:
+    """Selection evaluates without disturbing training (its last checkpoint scores what the same run without
+    selection ends with), keeps the best of its checkpoints, and the policy handed over is that one."""
+    from pytest_marl.case import stable_seed
+
+    selecting = DQN(small(), {"select_checkpoints": 4, "select_episodes": 100, "select_window": 0.75}, seed=2)
+    plain = DQN(small(), {}, seed=2)
+    for algorithm in (selecting, plain):
+        algorithm.train(TrainingRun(steps=20_000, seed=2))
+    held_out = stable_seed(2, "checkpoint selection")
+    history = selecting.selection.history
+    assert len(history) == 4 and history[0]["steps"] < history[-1]["steps"] == 20_480
+    assert history[0]["steps"] >= 0.25 * 20_000
+    final = evaluate(plain.policy(), small(), 100, seed=held_out).summary()["mean_episode_length"]
+    assert history[-1]["length"] == final
+    chosen = evaluate(selecting.policy(), small(), 100, seed=held_out).summary()["mean_episode_length"]
+    assert chosen == min(point["length"] for point in history) == history[selecting.selection.chosen]["length"]
+    assert 4 * 100 <= selecting.selection.steps <= 4 * 100 * SMALL["episode_length"]
+
+
+def test_dqn_names_a_bad_checkpoint_selection() -> None:
+    with pytest.raises(ValueError, match=r"^dqn: select_checkpoints must be >= 0, select_episodes >= 1 and "):
+        DQN(small(), {"select_checkpoints": 2, "select_window": 0}, seed=0)
