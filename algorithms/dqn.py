@@ -170,8 +170,8 @@ class DQNConfig:
     eval_average: float = 0.0
     """Evaluate an exponential moving average of the Q-networks' parameters, updated after every gradient step with
     this decay (0: off, the online networks are evaluated; 0.998 averages over about the last 500 gradient steps),
-    torch's ``AveragedModel`` with ``get_ema_multi_avg_fn``. Meant to steady the evaluated policy against the
-    checkpoint-to-checkpoint swings of Q-learning here. Not in the paper's Table 2."""
+    torch's ``AveragedModel`` with ``get_ema_multi_avg_fn``. Measured no better on ``sar-v0`` (67.50 at 1.5M on 2 seeds
+    with 0.998; docs/learning-curves/README.md). Not in the paper's Table 2."""
     select_checkpoints: int = 0
     """Hand over the best of this many late checkpoints instead of the last (0: the last): each is evaluated on
     ``select_episodes`` held-out episodes over the last ``select_window`` of the budget, and the weights of the

@@ -9,9 +9,10 @@ the seed paper's best (BASHA DQN with Ape-X, 60.60).
 Each run trains with its default hyperparameters (or the ones given) for ``--steps`` environment steps and is
 evaluated at ``--points`` evenly spaced checkpoints on the same ``--episodes`` (200) seeded episodes as the
 references, twice: as the suite evaluates it (``ppo``: sampled; ``dqn``: epsilon-greedy 0.05) and greedily (its most
-likely action); the last point is the policy that ``train`` hands over. It prints
-the mean over seeds ± the standard error over seeds at every checkpoint, writes the curves to a PNG (``--png``) and
-the raw numbers to JSON (``--json``). Runs are spread over ``--jobs`` processes, one torch thread each.
+likely action); the last point is the policy that ``train`` hands over. It prints the mean over seeds ± the standard
+error over seeds at every checkpoint and, for the handed-over policies, the gate's test against random (one-sided
+Welch of the seed means against random's episode lengths), writes the curves to a PNG (``--png``) and the raw
+numbers to JSON (``--json``). Runs are spread over ``--jobs`` processes, one torch thread each.
 """
 
 from __future__ import annotations
@@ -90,17 +91,35 @@ def one_run(job: tuple[str, dict, int, int, int, int]) -> dict:
     return {"algorithm": name, "seed": seed, "mode": mode, "curve": curve, "steps_per_second": run.steps_done / seconds}
 
 
-def references(episodes: int = EVAL_EPISODES) -> dict[str, float]:
+def references(episodes: int = EVAL_EPISODES) -> tuple[dict[str, float], list[int]]:
+    """The random and sweep policies' mean episode lengths on the evaluation episodes, and random's every length."""
     from pytest_marl import get_scenario
     from pytest_marl.evaluation import evaluate
     from pytest_marl.registry import default_registry
 
     scenario = get_scenario("sar-v0")
-    out = {}
+    out, random_lengths = {}, []
     for name in ("random", "sweep"):
         policy = default_registry().algorithms[name].load()(scenario, {}, 0).policy()
-        out[name] = evaluate(policy, scenario, episodes, EVAL_SEED).summary()["mean_episode_length"]
-    return out
+        result = evaluate(policy, scenario, episodes, EVAL_SEED)
+        out[name] = result.summary()["mean_episode_length"]
+        if name == "random":
+            random_lengths = list(result.lengths)
+    return out, random_lengths
+
+
+def against_random(finals: list[float], random_lengths: list[int]) -> str:
+    """The gate's test on the policies the runs handed over: one-sided Welch of the seed means against random's
+    per-episode lengths (the training run is the unit of replication)."""
+    from scipy import stats
+
+    mean, se = mean_and_se(finals)
+    gap = mean - sum(random_lengths) / len(random_lengths)
+    text = f"handed over: {mean:.2f} ± {se:.2f} over {len(finals)} runs, {gap:+.2f} against random"
+    if len(finals) < 2:
+        return text
+    p = stats.ttest_ind(finals, random_lengths, equal_var=False, alternative="less").pvalue
+    return f"{text}; one-sided Welch p = {p:.2g} (seed means against random's {len(random_lengths)} episodes)"
 
 
 def mean_and_se(values: list[float]) -> tuple[float, float]:
@@ -173,7 +192,7 @@ def main() -> None:
     with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
         refs = pool.apply_async(references, (args.episodes,))
         runs = pool.map(one_run, jobs, chunksize=1)
-        refs = refs.get()
+        refs, random_lengths = refs.get()
     seconds = time.perf_counter() - started
     print(f"sar-v0, {args.steps:,} steps per run, {args.seeds} seeds from {args.first_seed}, {seconds:.0f} s in all")
     print(f"references on the same {args.episodes} episodes: " + ", ".join(f"{k} {v:.2f}" for k, v in refs.items()))
@@ -189,10 +208,11 @@ def main() -> None:
                 f"  {point['steps']:>10,} steps: length {length[0]:.2f} ± {length[1]:.2f} (seeds {seeds}); "
                 f"greedy {greedy[0]:.2f} ± {greedy[1]:.2f}"
             )
+        print("  " + against_random([r["curve"][-1]["length"] for r in mine], random_lengths))
     plot(runs, refs, Path(args.png), args.episodes)
     print(f"wrote {args.png}")
     if args.json:
-        record = {"references": refs, "episodes": args.episodes, "runs": runs}
+        record = {"references": refs, "episodes": args.episodes, "random_lengths": random_lengths, "runs": runs}
         Path(args.json).write_text(json.dumps(record, indent=1))
 
 

@@ -448,9 +448,11 @@ class CheckpointSelection:
     current policy is evaluated on ``episodes`` seeded episodes that are not the suite's (their seed comes from the
     run's seed and this purpose, as the suite's evaluation and checkpoint seeds come from the case's), and
     ``finish`` loads the weights of the one with the shortest mean episode length: the run hands over the best of
-    its late checkpoints instead of whichever one its last update left, which for a Q-learner here is a draw from
-    a band of 2-4 steps (``docs/learning-curves/README.md``). The held-out episodes are not training: they are
-    counted in ``steps`` and listed in ``history``, not in the run's budget. A pruned run selects nothing."""
+    its late checkpoints instead of whichever one its last update left. It pays only where late checkpoints differ
+    by more than the held-out episodes' noise; for ``dqn`` on ``sar-v0`` they do not, and selecting made the final
+    policy 0.6 steps worse over 5 seeds (``docs/learning-curves/README.md``, "How noisy one checkpoint is"). The
+    held-out episodes are not training: they are counted in ``steps`` and listed in ``history``, not in the run's
+    budget. A pruned run selects nothing."""
 
     def __init__(self, scenario: Any, count: int, episodes: int, window: float, *, what: str) -> None:
         if count < 0 or (count and episodes < 1) or not 0 < window <= 1:
