@@ -318,11 +318,12 @@ class RecurrentMemory(nn.Module):
 
     def advance(self, observation: torch.Tensor, *rest: torch.Tensor) -> torch.Tensor:
         *extra, state = rest
-        x = self.encoder(self.features(observation, *extra))
-        return self.cell(x.reshape(-1, x.shape[-1]), state.reshape(-1, state.shape[-1])).view(*x.shape[:-1], -1)
+        return self._cell(self.encoder(self.features(observation, *extra)), state)
 
     def _step(self, x: torch.Tensor, h: torch.Tensor, is_init: torch.Tensor) -> torch.Tensor:
-        h = torch.where(is_init.unsqueeze(-1), torch.zeros_like(h), h)
+        return self._cell(x, torch.where(is_init.unsqueeze(-1), torch.zeros_like(h), h))
+
+    def _cell(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         return self.cell(x.reshape(-1, x.shape[-1]), h.reshape(-1, h.shape[-1])).view(*x.shape[:-1], -1)
 
 
@@ -463,7 +464,9 @@ class CheckpointSelection:
         self.scenario, self.count, self.episodes, self.window = scenario, int(count), int(episodes), float(window)
         self.history: list[dict[str, float]] = []
         self.steps = 0
-        self._best: tuple[float, dict[str, torch.Tensor]] | None = None
+        self.chosen: int | None = None
+        """The index in ``history`` of the checkpoint whose weights are kept."""
+        self._best_state: dict[str, torch.Tensor] = {}
 
     def after_batch(self, run: TrainingRun, policy: Callable[[], Any]) -> None:
         """Evaluate the current policy if the run has reached the next selection point (the last is ``finish``'s)."""
@@ -478,7 +481,7 @@ class CheckpointSelection:
             return
         final = policy()
         self._evaluate(run, final)
-        final.load_state_dict(self._best[1])
+        final.load_state_dict(self._best_state)
 
     def _evaluate(self, run: TrainingRun, policy: Any) -> None:
         from .case import stable_seed
@@ -488,16 +491,9 @@ class CheckpointSelection:
         length = result.summary()["mean_episode_length"]
         self.steps += sum(result.lengths)
         self.history.append({"steps": run.steps_done, "episodes": run.episodes_done, "length": length})
-        if self._best is None or length < self._best[0]:
-            state = {key: value.detach().clone() for key, value in policy.state_dict().items()}
-            self._best = (length, state)
-
-    @property
-    def chosen(self) -> int | None:
-        """The index in ``history`` of the checkpoint whose weights were kept."""
-        if self._best is None:
-            return None
-        return min(range(len(self.history)), key=lambda i: self.history[i]["length"])
+        if self.chosen is None or length < self.history[self.chosen]["length"]:
+            self.chosen = len(self.history) - 1
+            self._best_state = {key: value.detach().clone() for key, value in policy.state_dict().items()}
 
 
 def anneal_learning_rate(optimizer: torch.optim.Optimizer, initial: float, run: TrainingRun) -> None:

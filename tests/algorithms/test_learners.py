@@ -191,7 +191,7 @@ def test_vdn_regresses_the_sum_of_the_uavs_values_on_the_team_reward() -> None:
 def test_recurrent_dqn_next_memories_continue_the_unrolled_sequences() -> None:
     """With 1-step returns, the memory written for a transition's next observation (one GRU step from the
     transition's memory) is the memory the unroll reaches at the sequence's next step, wherever the episode goes on;
-    the replay holds whole sequences and the learner's updates per collected step are those of the memoryless DQN."""
+    the replay holds whole sequences."""
     algorithm = RecurrentDQN(small(), {"learning_starts": 10**9, "n_steps": 1, "batch_size": 64}, seed=0)
     run = TrainingRun(steps=2000, seed=0)
     algorithm.train(run)
