@@ -69,6 +69,7 @@ from pytest_marl.learn import (
     build_config,
     collect,
     collect_async,
+    coverage_bins_for,
     featurised_in_keys,
     gradient_step,
     group_keys,
@@ -78,6 +79,7 @@ from pytest_marl.learn import (
     recurrent_state_key,
     td_error_magnitude,
     training_env,
+    with_novelty_bonus,
     with_recurrent_state,
 )
 
@@ -141,6 +143,11 @@ class DQNConfig:
     Off by default: over 5 seeds to 1.5M steps it is 0.8 steps better averaged over the checkpoints from 0.5M (65.86
     against 66.66) but the same at 1.5M (65.60 against 65.72), at half the env steps/s
     (docs/learning-curves/README.md, "Structural changes for dqn")."""
+    novelty_bonus: float = 0.0
+    """Exploration bonus added to each agent's training reward for every step that takes it to a cell it has not
+    occupied since the episode's reset (``pytest_marl.learn.with_novelty_bonus``: Never Give Up's episodic novelty
+    on a grid of ``coverage_memory`` cells a side, or ``NOVELTY_BINS`` = 20 when that is off; 0: off). The scenario's
+    reward, and every evaluation, stay the paper's. Not in the paper's Table 2."""
     relative_positions: bool = False
     """Learner-side transform: append every other agent's position relative to this agent's (offsets and their signs;
     ``pytest_marl.learn.ObservationFeatures``), so that moving towards a teammate is linear in the input."""
@@ -329,7 +336,11 @@ class DQN:
             )
         envs = config.num_actors * config.envs_per_actor // max(processes, 1)  # in this process, or in each actor's
         self.make_env = functools.partial(
-            training_env, scenario, envs, bool(config.time_feature), config.coverage_memory
+            training_env,
+            scenario,
+            envs,
+            bool(config.time_feature),
+            coverage_bins_for(config.coverage_memory, config.novelty_bonus),
         )
         self.env = self.make_env()  # the groups' shapes, and (without actor processes) the environments stepped
         self.groups = groups_of(self.env)
@@ -558,7 +569,12 @@ class DQN:
             if processes:
                 self.collection = stats[0]
                 batch = batch.exclude(WALL_TIME, ("next", WALL_TIME))
-            transitions = n_step_returns(batch, self.groups, config.n_steps, config.gamma)
+            transitions = n_step_returns(
+                with_novelty_bonus(batch, self.groups, config.novelty_bonus, config.coverage_memory),
+                self.groups,
+                config.n_steps,
+                config.gamma,
+            )
             if config.value_mixing != "none":
                 transitions = team_transitions(transitions, self.groups)
             # memoryless: single transitions; with memory: every environment's batch as one sequence

@@ -31,6 +31,7 @@ from pytest_marl.learn import (
     build_config,
     categorical_actor,
     collect,
+    coverage_bins_for,
     estimate_advantages,
     gradient_step,
     groups_of,
@@ -38,6 +39,7 @@ from pytest_marl.learn import (
     summed_loss,
     training_env,
     value_critic,
+    with_novelty_bonus,
     with_recurrent_state,
 )
 
@@ -80,6 +82,10 @@ class PPOConfig:
     coverage_memory: int = 0
     """Learner-side memory: the cells of a grid of this side that each UAV has occupied since the reset, appended to
     the observation (0: off; 20 = sar-v0's side; ``pytest_marl.learn.CoverageMemory``). Not in the paper's Table 2."""
+    novelty_bonus: float = 0.0
+    """Exploration bonus added to each agent's training reward for every step that takes it to a cell it has not
+    occupied since the episode's reset (``pytest_marl.learn.with_novelty_bonus``, as ``dqn``'s; 0: off). The
+    scenario's reward, and every evaluation, stay the paper's. Not in the paper's Table 2."""
     relative_positions: bool = False
     """Learner-side transform: append every other agent's position relative to this agent's (offsets and their signs;
     ``pytest_marl.learn.ObservationFeatures``), so that moving towards a teammate is linear in the input."""
@@ -107,7 +113,8 @@ class PPO:
     def __init__(self, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> None:
         self.config = config = build_config(PPOConfig, hyperparameters, "ppo")
         torch.manual_seed(seed)
-        self.env = training_env(scenario, config.num_envs, bool(config.time_feature), config.coverage_memory)
+        bins = coverage_bins_for(config.coverage_memory, config.novelty_bonus)
+        self.env = training_env(scenario, config.num_envs, bool(config.time_feature), bins)
         self.groups = groups_of(self.env)
         if config.recurrent_size:
             self.env = with_recurrent_state(self.env, self.groups, config.recurrent_size)
@@ -156,6 +163,7 @@ class PPO:
         for batch in batches:
             if config.anneal_lr:
                 anneal_learning_rate(self.optimizer, config.learning_rate, run)
+            batch = with_novelty_bonus(batch, self.groups, config.novelty_bonus, config.coverage_memory)
             estimate_advantages(batch, self.losses)
             # a memoryless actor learns from shuffled steps; a recurrent one from whole environments' sequences
             data = batch if config.recurrent_size else batch.reshape(-1)

@@ -54,6 +54,7 @@ from .groups import Group, groups_of
 __all__ = [
     "ACTOR_CRITIC_TERMS",
     "COVERAGE",
+    "NOVELTY_BINS",
     "AsyncCollection",
     "CheckpointSelection",
     "CoverageMemory",
@@ -67,7 +68,9 @@ __all__ = [
     "categorical_actor",
     "collect",
     "collect_async",
+    "coverage_bins_for",
     "coverage_cells",
+    "episodic_novelty",
     "estimate_advantages",
     "gradient_step",
     "group_keys",
@@ -81,6 +84,7 @@ __all__ = [
     "td_error_magnitude",
     "training_env",
     "with_coverage",
+    "with_novelty_bonus",
     "with_recurrent_state",
     "with_step_count",
 ]
@@ -183,6 +187,48 @@ def coverage_cells(observation: torch.Tensor, bins: int) -> torch.Tensor:
     xy = observation.unflatten(-1, (-1, 3))[..., :2]
     index = (xy.clamp(0, 1) * (bins - 1)).round().long()
     return nn.functional.one_hot(index[..., 0] * bins + index[..., 1], bins * bins).bool().flatten(-2)
+
+
+def episodic_novelty(batch: TensorDictBase, groups: Sequence[Group], bins: int) -> dict[str, torch.Tensor]:
+    """Each agent's episodic novelty in a collected batch that carries ``CoverageMemory``'s ``(group, "coverage")``
+    over ``bins`` x ``bins`` cells: 1.0 where the agent's own cell after the step is one it has not occupied since
+    the episode's reset, else 0.0, shaped like the group's reward. It is the count-free episodic novelty of Never
+    Give Up (Badia et al., 2020) on a grid, computed from the observations alone: a learner may add it to its
+    training reward as an exploration bonus; the scenario's reward, and every evaluation, stay the paper's."""
+    cells = bins * bins
+    novelty = {}
+    for group in groups:
+        before = batch.get((group.name, COVERAGE))[..., :cells]  # the agent's own position comes first
+        after = batch.get(("next", group.name, COVERAGE))[..., :cells]
+        new = (after & ~before).any(-1, keepdim=True)
+        novelty[group.name] = new.to(batch.get(("next", group.name, "reward")).dtype)
+    return novelty
+
+
+NOVELTY_BINS = 20
+"""The grid side over which a learner's novelty bonus counts cells when it keeps no coverage memory (sar-v0's)."""
+
+
+def coverage_bins_for(coverage_memory: int, novelty_bonus: float) -> int:
+    """The side of the ``CoverageMemory`` a learner's training env keeps: its input's memory, the one its novelty
+    bonus needs (``NOVELTY_BINS``), or none."""
+    return coverage_memory or (NOVELTY_BINS if novelty_bonus else 0)
+
+
+def with_novelty_bonus(
+    batch: TensorDictBase, groups: Sequence[Group], bonus: float, coverage_memory: int
+) -> TensorDictBase:
+    """A collected batch with ``bonus`` times each agent's ``episodic_novelty`` added to its training reward, and
+    without the coverage memory when the learner's input does not read it (``coverage_memory`` 0); ``bonus`` 0: the
+    batch unchanged."""
+    if not bonus:
+        return batch
+    for name, novelty in episodic_novelty(batch, groups, coverage_bins_for(coverage_memory, bonus)).items():
+        key = ("next", name, "reward")
+        batch.set(key, batch.get(key) + bonus * novelty)
+    if not coverage_memory:
+        batch = batch.exclude(*[k for g in groups for k in ((g.name, COVERAGE), ("next", g.name, COVERAGE))])
+    return batch
 
 
 class CoverageMemory(Transform):

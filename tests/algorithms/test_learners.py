@@ -45,9 +45,19 @@ def RecurrentDQN(scenario, hyperparameters, seed):
     return DQN(scenario, {"recurrent_size": 16, "sequence_length": 8, **hyperparameters}, seed)
 
 
-RecurrentPPO.suggest = PPO.suggest
-VDN.suggest = QMIX.suggest = RecurrentDQN.suggest = DQN.suggest
-LEARNERS = [PPO, RecurrentPPO, DQN, VDN, QMIX, RecurrentDQN]
+def NoveltyPPO(scenario, hyperparameters, seed):
+    """PPO trained on the scenario's reward plus the episodic novelty bonus."""
+    return PPO(scenario, {"novelty_bonus": 0.5, **hyperparameters}, seed)
+
+
+def NoveltyDQN(scenario, hyperparameters, seed):
+    """DQN trained on the scenario's reward plus the episodic novelty bonus."""
+    return DQN(scenario, {"novelty_bonus": 0.5, **hyperparameters}, seed)
+
+
+RecurrentPPO.suggest = NoveltyPPO.suggest = PPO.suggest
+VDN.suggest = QMIX.suggest = RecurrentDQN.suggest = NoveltyDQN.suggest = DQN.suggest
+LEARNERS = [PPO, RecurrentPPO, NoveltyPPO, DQN, VDN, QMIX, RecurrentDQN, NoveltyDQN]
 GROUPS = ("lr", "hr")
 
 
@@ -147,6 +157,21 @@ def test_learns_to_beat_random(factory, params, hyperparameters, episodes) -> No
     gap = learned["mean_episode_reward"] - random["mean_episode_reward"]
     se = (learned["mean_episode_reward_se"] ** 2 + random["mean_episode_reward_se"] ** 2) ** 0.5
     assert gap > 4 * se, (learned, random)
+
+
+def test_dqn_replays_the_novelty_bonus_and_not_the_coverage_it_was_counted_from() -> None:
+    """With 1-step returns every stored reward is the scenario's (a multiple of 0.25 on sar-v0) plus 0.1 where the
+    agent entered a cell new to its episode; the coverage memory the bonus is counted from is not replayed, because
+    the Q-networks do not read it."""
+    algorithm = DQN(small(), {"novelty_bonus": 0.1, "n_steps": 1, "learning_starts": 10_000}, seed=0)
+    algorithm.train(TrainingRun(steps=3000, seed=0))
+    stored = algorithm.buffer[: len(algorithm.buffer)]
+    assert not any("coverage" in str(key) for key in stored.keys(True, True))
+    for group in GROUPS:
+        reward = stored.get(("next", group, "reward"))
+        bonus = torch.remainder(reward, 0.25)
+        assert torch.all(torch.isclose(bonus, torch.tensor(0.0), atol=1e-5) | torch.isclose(bonus, torch.tensor(0.1)))
+        assert 0.05 < torch.isclose(bonus, torch.tensor(0.1)).float().mean() < 0.95
 
 
 def test_apex_epsilons_follow_the_paper_formula() -> None:

@@ -232,6 +232,73 @@ def test_the_coverage_memory_is_kept_alike_in_training_and_in_evaluation() -> No
     assert torch.equal(seen[-1], expected[:1]), "reset clears the policy's memory"
 
 
+def test_episodic_novelty_is_one_exactly_where_an_agent_enters_a_cell_new_to_its_episode() -> None:
+    """``episodic_novelty`` on a collected rollout (with resets) agrees with a plain count: an agent's step is novel
+    when the cell it moves to is not among those it occupied earlier in the same episode, its start cell included."""
+    from pytest_marl import get_scenario
+    from pytest_marl.learn import episodic_novelty, groups_of, training_env
+
+    scenario = get_scenario("sar-v0", grid_width=5, grid_height=5, episode_length=8)
+    env = training_env(scenario, 4, step_count=False, coverage_bins=5)
+    env.set_seed(1)
+    batch = env.rollout(20, break_when_any_done=False)
+    groups = groups_of(env)
+    novelty = episodic_novelty(batch, groups, 5)
+    done = batch.get(("next", "done")).squeeze(-1)
+    assert done[:, :-1].any(), "the rollout must cross an episode's end"
+    counted = 0
+    for g in groups:
+        assert novelty[g.name].shape == batch.get(("next", g.name, "reward")).shape
+        xy = (batch.get((g.name, "observation"))[..., :2] * 4).round().long()  # own (x, y) first
+        next_xy = (batch.get(("next", g.name, "observation"))[..., :2] * 4).round().long()
+        for env_index in range(4):
+            for agent in range(g.n_agents):
+                visited: set[tuple[int, int]] = set()
+                for t in range(20):
+                    if t == 0 or done[env_index, t - 1]:
+                        visited = {tuple(xy[env_index, t, agent].tolist())}
+                    cell = tuple(next_xy[env_index, t, agent].tolist())
+                    expected = float(cell not in visited)
+                    assert novelty[g.name][env_index, t, agent, 0].item() == expected, (g.name, env_index, t)
+                    counted += int(expected)
+                    visited.add(cell)
+    assert 0 < counted < 2 * 4 * 20, "a random walk both enters new cells and revisits old ones"
+
+
+def test_novelty_bonus_adds_to_the_training_reward_and_drops_a_memory_nobody_reads() -> None:
+    """``with_novelty_bonus`` adds ``bonus * episodic_novelty`` to each group's reward, counted on the learner's own
+    coverage grid (``coverage_memory`` cells a side, or ``NOVELTY_BINS``); it drops the coverage memory when the
+    learner's input does not read it (``coverage_memory`` 0) and keeps it when it does; a bonus of 0 hands the batch
+    back untouched."""
+    from pytest_marl import get_scenario
+    from pytest_marl.learn import (
+        COVERAGE,
+        NOVELTY_BINS,
+        episodic_novelty,
+        groups_of,
+        training_env,
+        with_novelty_bonus,
+    )
+
+    scenario = get_scenario("sar-v0", grid_width=5, grid_height=5, episode_length=8)
+    for coverage_memory in (5, 0):
+        bins = coverage_memory or NOVELTY_BINS
+        env = training_env(scenario, 4, step_count=False, coverage_bins=bins)
+        env.set_seed(2)
+        batch = env.rollout(12, break_when_any_done=False)
+        groups = groups_of(env)
+        assert with_novelty_bonus(batch, groups, 0.0, coverage_memory) is batch
+        novelty = episodic_novelty(batch, groups, bins)
+        assert 0 < sum(float(n.sum()) for n in novelty.values())
+        trained = with_novelty_bonus(batch.clone(), groups, 0.5, coverage_memory)
+        for g in groups:
+            expected = batch.get(("next", g.name, "reward")) + 0.5 * novelty[g.name]
+            assert torch.equal(trained.get(("next", g.name, "reward")), expected)
+            keys = trained.keys(True)
+            assert ((g.name, COVERAGE) in keys) == bool(coverage_memory)
+            assert (("next", g.name, COVERAGE) in keys) == bool(coverage_memory)
+
+
 def test_relative_positions_are_each_teammates_offset_and_its_sign() -> None:
     """``ObservationFeatures(relative=True)`` appends, after the other features, every other agent's (dx, dy) from
     the observing agent and their signs; an observation not laid out in (x, y, flag) triples gets one sentence."""
