@@ -16,6 +16,7 @@ with ``--json`` writes every run's measures. Runs are spread over ``--jobs`` pro
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import multiprocessing
@@ -40,14 +41,11 @@ COLUMNS = (
 
 
 def measure(policy, scenario, episodes: int) -> dict[str, float]:
+    """The policy's search behaviour, its mean episode length among them, as one flat row."""
     from pytest_marl_scenarios.sar.behaviour import search_behaviour
 
-    from pytest_marl.evaluation import evaluate
-
-    behaviour = search_behaviour(policy, scenario, episodes, EVAL_SEED)
-    row = {name: getattr(behaviour, name) for name, _ in COLUMNS if hasattr(behaviour, name)}
-    row.update({f"cells_{kind}": value for kind, value in behaviour.cells.items()})
-    row["mean_episode_length"] = evaluate(policy, scenario, episodes, EVAL_SEED).summary()["mean_episode_length"]
+    row = dataclasses.asdict(search_behaviour(policy, scenario, episodes, EVAL_SEED))
+    row.update({f"cells_{kind}": value for kind, value in row.pop("cells").items()})
     return row
 
 

@@ -36,6 +36,8 @@ class SearchBehaviour:
     """The measures of the module docstring over ``episodes`` seeded episodes."""
 
     episodes: int
+    mean_episode_length: float
+    """The same as ``evaluate``'s on the same (policy, seed, episodes): both play them with ``play``."""
     success_rate: float
     cue_rate: float
     success_after_cue: float
@@ -43,29 +45,20 @@ class SearchBehaviour:
     cue_to_verification: float
     cells: dict[str, float]
 
-    def line(self) -> str:
-        """One line for a terminal or a table: the measures in the order of the module docstring."""
-        cells = ", ".join(f"{name} {value:.1f}" for name, value in self.cells.items())
-        return (
-            f"success {self.success_rate:.3f}; cued {self.cue_rate:.3f}, verified after a cue "
-            f"{self.success_after_cue:.3f}, without one {self.success_without_cue:.3f}, "
-            f"{self.cue_to_verification:.1f} steps from cue to verification; cells per agent: {cells}"
-        )
-
 
 class _Recorder:
-    """A policy that hands every observation on to ``policy`` and keeps it: ``play`` shows the policy the reset
-    observation, which its ``Step``s do not carry."""
+    """A policy that hands every observation on to ``policy`` and keeps the latest: ``play`` shows the policy the
+    reset observation, which its ``Step``s do not carry."""
 
     def __init__(self, policy: Policy) -> None:
         self.policy = policy
-        self.seen: list[Mapping[str, torch.Tensor]] = []
+        self.last: Mapping[str, torch.Tensor] = {}
 
     def reset(self, num_envs: int) -> None:
         self.policy.reset(num_envs)
 
     def act(self, observations: Mapping[str, torch.Tensor]) -> Any:
-        self.seen.append(observations)
+        self.last = observations
         return self.policy.act(observations)
 
 
@@ -94,17 +87,20 @@ def search_behaviour(policy: Policy, scenario: Scenario, episodes: int = 1000, s
         for g in ("lr", "hr")
     }
     rows = torch.arange(episodes)
+    first = True
     try:
         for step in play(recorder, env, seed, scenario.spec.team_reward, what=f"scenario {scenario.id!r}"):
-            before = recorder.seen[-1]
+            before = recorder.last
             active = step.active
             flag = before["lr"][..., 2].gt(0.5).any(1)  # a cue in the observation this step acted on
             first_cue = torch.where((first_cue < 0) & flag & active, length, first_cue)
             for g, cells in visited.items():
-                for observation in (before[g], step.td.get((g, "observation"))):
+                # the reset observation once, then where each step took the agents
+                for observation in ((before[g],) if first else ()) + (step.td.get((g, "observation")),):
                     index = _cells(observation, width, height)
                     for agent in range(index.shape[1]):
                         cells[rows[active], agent, index[active, agent]] = True
+            first = False
             length += active
             success |= active & step.td.get("terminated").reshape(episodes)
     finally:
@@ -113,6 +109,7 @@ def search_behaviour(policy: Policy, scenario: Scenario, episodes: int = 1000, s
     after = success & cued
     return SearchBehaviour(
         episodes=episodes,
+        mean_episode_length=length.double().mean().item(),
         success_rate=success.float().mean().item(),
         cue_rate=cued.float().mean().item(),
         success_after_cue=after.sum().item() / max(int(cued.sum()), 1),
