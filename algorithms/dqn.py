@@ -143,11 +143,13 @@ class DQNConfig:
     Off by default: over 5 seeds to 1.5M steps it is 0.8 steps better averaged over the checkpoints from 0.5M (65.86
     against 66.66) but the same at 1.5M (65.60 against 65.72), at half the env steps/s
     (docs/learning-curves/README.md, "Structural changes for dqn")."""
-    novelty_bonus: float = 0.0
+    novelty_bonus: float = 1.0
     """Exploration bonus added to each agent's training reward for every step that takes it to a cell it has not
     occupied since the episode's reset (``pytest_marl.learn.with_novelty_bonus``: Never Give Up's episodic novelty
     on a grid of ``coverage_memory`` cells a side, or ``NOVELTY_BINS`` = 20 when that is off; 0: off). The scenario's
-    reward, and every evaluation, stay the paper's. Not in the paper's Table 2."""
+    reward, and every evaluation, stay the paper's. Not in the paper's Table 2, not drawn by HPO. On by default: over
+    4 seeds at 1.5M steps (one ``long`` trial), 1,000 episodes each, 64.04 +- 0.33 against 65.55 +- 0.53 without it
+    (random 66.42), at about four fifths of the env steps/s (benchmarks/search_behaviour.py)."""
     relative_positions: bool = False
     """Learner-side transform: append every other agent's position relative to this agent's (offsets and their signs;
     ``pytest_marl.learn.ObservationFeatures``), so that moving towards a teammate is linear in the input."""

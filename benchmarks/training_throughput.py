@@ -92,8 +92,9 @@ def timed_training(name: str, hyperparameters: dict, episodes: int, seed: int = 
 
 TRANSFORMS_OFF = {"observation_bins": 0, "time_feature": 0}
 """The learner-side observation transforms of issue 10 switched off: the network then does the work it did before."""
-SAME_WORK = {"ppo": TRANSFORMS_OFF, "dqn": {**TRANSFORMS_OFF, "n_steps": 1}}
-"""What issue 10 added, off (the transforms; dqn's n-step returns): each learner then does the work it did before."""
+SAME_WORK = {"ppo": TRANSFORMS_OFF, "dqn": {**TRANSFORMS_OFF, "n_steps": 1, "novelty_bonus": 0.0}}
+"""What issue 10 added, off (the transforms; dqn's n-step returns and novelty bonus): each learner then does the work
+it did before."""
 
 
 def one_throughput(name: str, threads: int, transforms: bool = True) -> float:
@@ -169,9 +170,10 @@ def side_by_side(revision: str, repeats: int, threads: int) -> None:
         here = statistics.median(rates[(name, "this checkout")])
         same = statistics.median(rates[(name, "this checkout, transforms off")])
         there = statistics.median(rates[(name, revision)])
+        extra = ", novelty bonus" if name == "dqn" else ""
         print(
             f"  {name}: {revision} {there:,.0f}; this checkout with issue 10's additions off (the same work) "
-            f"{same:,.0f}, ratio {same / there:.2f}; with its default one-hot + time transforms {here:,.0f}, "
+            f"{same:,.0f}, ratio {same / there:.2f}; with its defaults (one-hot + time transforms{extra}) {here:,.0f}, "
             f"ratio {here / there:.2f}"
         )
 

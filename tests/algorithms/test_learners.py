@@ -50,14 +50,14 @@ def NoveltyPPO(scenario, hyperparameters, seed):
     return PPO(scenario, {"novelty_bonus": 0.5, **hyperparameters}, seed)
 
 
-def NoveltyDQN(scenario, hyperparameters, seed):
-    """DQN trained on the scenario's reward plus the episodic novelty bonus."""
-    return DQN(scenario, {"novelty_bonus": 0.5, **hyperparameters}, seed)
+def PlainDQN(scenario, hyperparameters, seed):
+    """DQN trained on the scenario's reward alone (its default adds the episodic novelty bonus)."""
+    return DQN(scenario, {"novelty_bonus": 0.0, **hyperparameters}, seed)
 
 
 RecurrentPPO.suggest = NoveltyPPO.suggest = PPO.suggest
-VDN.suggest = QMIX.suggest = RecurrentDQN.suggest = NoveltyDQN.suggest = DQN.suggest
-LEARNERS = [PPO, RecurrentPPO, NoveltyPPO, DQN, VDN, QMIX, RecurrentDQN, NoveltyDQN]
+VDN.suggest = QMIX.suggest = RecurrentDQN.suggest = PlainDQN.suggest = DQN.suggest
+LEARNERS = [PPO, RecurrentPPO, NoveltyPPO, DQN, VDN, QMIX, RecurrentDQN, PlainDQN]
 GROUPS = ("lr", "hr")
 
 
