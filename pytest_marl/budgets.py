@@ -140,8 +140,9 @@ BUDGETS = {
             gate_learners=True,
             first_trial_defaults=True,
             case_time=(
-                "measured here with 5 re-training seeds: 55 min (dqn, 28 of them HPO) and 81 min (ppo, 51 HPO) for "
-                "the BASHA cases side by side with -n 2, the machine shared with tests for part of the time"
+                "measured here with 5 re-training seeds: 81 min (ppo, 51 of them HPO) for the BASHA case beside "
+                "dqn's with -n 2, the machine shared with tests for part of the time; 73 min (26 HPO) for dqn's with "
+                "its novelty bonus, on a slower machine of the same class"
             ),
         ),
     )
