@@ -170,7 +170,7 @@ def side_by_side(revision: str, repeats: int, threads: int) -> None:
         here = statistics.median(rates[(name, "this checkout")])
         same = statistics.median(rates[(name, "this checkout, transforms off")])
         there = statistics.median(rates[(name, revision)])
-        extra = ", novelty bonus" if name == "dqn" else ""
+        extra = ", novelty bonus" if "novelty_bonus" in SAME_WORK[name] else ""
         print(
             f"  {name}: {revision} {there:,.0f}; this checkout with issue 10's additions off (the same work) "
             f"{same:,.0f}, ratio {same / there:.2f}; with its defaults (one-hot + time transforms{extra}) {here:,.0f}, "
