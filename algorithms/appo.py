@@ -4,8 +4,9 @@ weights while the learner runs PPO's clipped update, with V-trace correcting the
 ``actors`` processes step batched environments of their own with the weights they last received (torchrl's
 ``MultiAsyncCollector``, through ``pytest_marl.learn.collect_async``); the learner, in this process, takes
 ``epochs`` x ``minibatches`` clipped-objective steps (torchrl's ``ClipPPOLoss``) on each batch as it arrives and sends
-its weights back after every batch. The batch's advantages and value targets come from torchrl's ``VTrace`` estimator
-(truncated importance weights between the learner's policy and the one that collected), as RLlib's APPO does;
+its weights back after every batch. The batch's advantages and value targets come from V-trace
+(``pytest_marl.learn.vtrace_advantages``: truncated importance weights between the taken action's probability under
+the learner's policy and under the one that collected), as RLlib's APPO does;
 ``use_vtrace`` (Table 2) off gives GAE advantages instead and leaves the lag to PPO's ratio alone. The PPO ratio
 itself is taken against the collecting policy's log-probabilities.
 
@@ -25,6 +26,7 @@ from typing import Any
 
 import optuna
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
@@ -44,6 +46,7 @@ from pytest_marl.learn import (
     summed_loss,
     training_env,
     value_critic,
+    vtrace_advantages,
 )
 
 
@@ -117,10 +120,8 @@ class APPO:
                 normalize_advantage=True,
             )
             loss.set_keys(**actor_critic_keys(group))
-            if config.use_vtrace:
-                loss.make_value_estimator(ValueEstimators.VTrace, gamma=config.gamma)
-            else:
-                loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.gae_lambda)
+            # GAE for use_vtrace = False; with V-trace, ``advantages`` writes the targets itself (learn.vtrace_advantages)
+            loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.gae_lambda)
             self.actors.append(actor)
             self.losses.append(loss)
         self.policy_module = TensorDictSequential(*self.actors)
@@ -142,13 +143,21 @@ class APPO:
         )
         for batch in batches:
             self.collection = stats[0]
-            estimate_advantages(batch, self.losses)
+            self.advantages(batch)
             flat = batch.reshape(-1)
             for _ in range(config.epochs):
                 for chunk in torch.randperm(flat.shape[0]).chunk(config.minibatches):
                     minibatch = flat[chunk]
                     total = summed_loss(self.losses, minibatch)
                     gradient_step(self.optimizer, total, self.parameters, config.max_grad_norm)
+
+    def advantages(self, batch: TensorDictBase) -> None:
+        """The batch's advantages and value targets: V-trace against the collecting policy's log-probabilities
+        (``pytest_marl.learn.vtrace_advantages``), or GAE as if on-policy when ``use_vtrace`` is off."""
+        if self.config.use_vtrace:
+            vtrace_advantages(batch, self.losses, self.groups, self.config.gamma)
+        else:
+            estimate_advantages(batch, self.losses)
 
     def policy(self) -> ModulePolicy:
         """Evaluated by sampling from the policy, as it was trained."""

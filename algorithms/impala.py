@@ -4,8 +4,9 @@
 ``MultiAsyncCollector``, through ``pytest_marl.learn.collect_async``) and keep collecting while the learner, in this
 process, takes one gradient step on each batch as it arrives; the learner's weights go back to the actors after every
 step. A batch was therefore collected by a policy one or more updates older than the learner's, and V-trace
-(torchrl's ``VTrace`` estimator: truncated importance weights rho and c, both capped at 1) corrects the value targets
-and the policy-gradient advantages for that lag. ``use_vtrace`` (Table 2: true / false) switches the correction off:
+(``pytest_marl.learn.vtrace_advantages``: truncated importance weights rho and c, both capped at 1, between the taken
+action's probability under the learner's current policy and under the actor's, on torchrl's
+``vtrace_advantage_estimate``) corrects the value targets and the policy-gradient advantages for that lag. ``use_vtrace`` (Table 2: true / false) switches the correction off:
 the advantages are then plain GAE ones, computed as if the data were on-policy. The loss is torchrl's ``A2CLoss``
 (policy gradient + value + entropy terms).
 
@@ -26,6 +27,7 @@ from typing import Any
 
 import optuna
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.objectives import A2CLoss, ValueEstimators
 
@@ -45,6 +47,7 @@ from pytest_marl.learn import (
     summed_loss,
     training_env,
     value_critic,
+    vtrace_advantages,
 )
 
 
@@ -110,10 +113,8 @@ class IMPALA:
                 loss_critic_type="l2",
             )
             loss.set_keys(**actor_critic_keys(group))
-            if config.use_vtrace:
-                loss.make_value_estimator(ValueEstimators.VTrace, gamma=config.gamma)
-            else:
-                loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.gae_lambda)
+            # GAE for use_vtrace = False; with V-trace, ``advantages`` writes the targets itself (learn.vtrace_advantages)
+            loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.gae_lambda)
             self.actors.append(actor)
             self.losses.append(loss)
         self.policy_module = TensorDictSequential(*self.actors)
@@ -135,9 +136,17 @@ class IMPALA:
         )
         for batch in batches:
             self.collection = stats[0]
-            estimate_advantages(batch, self.losses)
+            self.advantages(batch)
             total = summed_loss(self.losses, batch)
             gradient_step(self.optimizer, total, self.parameters, config.max_grad_norm)
+
+    def advantages(self, batch: TensorDictBase) -> None:
+        """The batch's advantages and value targets: V-trace against the collecting policy's log-probabilities
+        (``pytest_marl.learn.vtrace_advantages``), or GAE as if on-policy when ``use_vtrace`` is off."""
+        if self.config.use_vtrace:
+            vtrace_advantages(batch, self.losses, self.groups, self.config.gamma)
+        else:
+            estimate_advantages(batch, self.losses)
 
     def policy(self) -> ModulePolicy:
         """Evaluated by sampling from the policy, as it was trained."""

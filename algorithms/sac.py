@@ -42,7 +42,6 @@ from pytest_marl.learn import (
     build_config,
     categorical_actor,
     collect,
-    gradient_step,
     group_keys,
     groups_of,
     q_network,
@@ -134,19 +133,33 @@ class SAC:
             batch_size=config.batch_size,
             generator=torch.Generator().manual_seed(seed),
         )
-        # actors, Q-networks and temperatures (the loss modules hold all three; the targets are buffers)
-        self.parameters = [p for loss in self.losses for p in loss.parameters()]
-        self.optimizer = torch.optim.Adam(self.parameters, lr=config.learning_rate)
+        # As Haarnoja et al. and Christodoulou give it: one optimizer (and one gradient clip) each for the actors, the
+        # Q-networks and the temperatures, so that the critics' large early gradients neither clip the actors' updates
+        # away nor share Adam's step statistics with them (the targets are buffers, never optimized).
+        self.parts = {
+            "actor": [p for loss in self.losses for p in loss.actor_network_params.values(True, True)],
+            "qvalue": [p for loss in self.losses for p in loss.qvalue_network_params.values(True, True)],
+            "alpha": [loss.log_alpha for loss in self.losses],
+        }
+        self.optimizers = {
+            part: torch.optim.Adam(parameters, lr=config.learning_rate) for part, parameters in self.parts.items()
+        }
 
     def _learn(self) -> None:
         sample = self.buffer.sample()
         total = 0.0
         for loss in self.losses:
             # the three terms touch disjoint parameters: the actor term reads detached Q-values, the temperature term
-            # a detached entropy, and the Q target is computed without gradients
+            # a detached entropy, and the Q target is computed without gradients; so one backward pass gives each
+            # optimizer exactly its own loss's gradient
             terms = loss(sample)
             total = total + terms["loss_qvalue"] + terms["loss_actor"] + terms["loss_alpha"]
-        gradient_step(self.optimizer, total, self.parameters, self.config.max_grad_norm)
+        for optimizer in self.optimizers.values():
+            optimizer.zero_grad()
+        total.backward()
+        for part, optimizer in self.optimizers.items():
+            torch.nn.utils.clip_grad_norm_(self.parts[part], self.config.max_grad_norm)
+            optimizer.step()
         for update in self.target_updates:
             update.step()
 

@@ -10,6 +10,7 @@ collectors come from torchrl. What is here:
   ``MultiAsyncCollector``), the learner's weights sent to them after every update, the overlap measured;
 - ``group_keys``: the per-group key mapping every torchrl loss needs (``loss.set_keys(**group_keys(group, ...))``);
 - ``estimate_advantages``: every group's advantages and value targets from its loss's value estimator;
+- ``vtrace``, ``vtrace_advantages``: V-trace targets from the taken actions' log-probabilities (IMPALA, APPO);
 - ``actor_critic_keys``, ``summed_loss``: an actor-critic loss's keys per group, and the losses added up;
 - ``gradient_step``: zero-grad, backward, clip, step;
 - ``ObservationFeatures``, ``categorical_actor``, ``value_critic``, ``q_network``, ``mlp``: the networks' building
@@ -83,6 +84,8 @@ __all__ = [
     "summed_loss",
     "td_error_magnitude",
     "training_env",
+    "vtrace",
+    "vtrace_advantages",
     "with_coverage",
     "with_novelty_bonus",
     "with_recurrent_state",
@@ -450,6 +453,76 @@ def estimate_advantages(batch: TensorDictBase, losses: Sequence[nn.Module]) -> N
                 params=getattr(loss, "critic_network_params", None),
                 target_params=getattr(loss, "target_critic_network_params", None),
             )
+
+
+def vtrace(
+    log_pi: torch.Tensor,
+    log_mu: torch.Tensor,
+    value: torch.Tensor,
+    next_value: torch.Tensor,
+    reward: torch.Tensor,
+    done: torch.Tensor,
+    terminated: torch.Tensor,
+    gamma: float,
+    rho_clip: float = 1.0,
+    c_clip: float = 1.0,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """V-trace (Espeholt et al. 2018, eq. 1 and sec. 4.2) on tensors shaped ``(envs, time, *agents, 1)``: the
+    policy-gradient advantages ``rho_t (r_t + gamma v_{t+1} - V(x_t))`` and the value targets ``v_t``, with
+    ``rho_t = min(rho_clip, pi(a_t|x_t) / mu(a_t|x_t))`` and ``c_t = min(c_clip, pi / mu)``, from ``log_pi``, the
+    *taken* action's log-probability under the learner's current policy, and ``log_mu``, the behaviour policy's.
+
+    The recursion is torchrl's ``vtrace_advantage_estimate`` (its ``log_pi`` is the target policy's, ``log_mu`` the
+    behaviour's, whatever its docstring says); this only moves time next to the feature dimension, where it expects
+    it. At a ``done`` step the recursion stops (``gamma * (1 - done)``), and ``v_{t+1}`` is the step's own next value:
+    a truncation inside a batch bootstraps from the truncated episode's last observation, never from the next
+    episode's first (torchrl's issue 4209); a termination does not bootstrap at all."""
+    from torchrl.objectives.value.functional import vtrace_advantage_estimate
+
+    def timed(x: torch.Tensor) -> torch.Tensor:  # (envs, time, *agents, 1) -> (envs, *agents, time, 1)
+        return x.movedim(1, -2)
+
+    advantage, target = vtrace_advantage_estimate(
+        gamma,
+        timed(log_pi),
+        timed(log_mu),
+        timed(value),
+        timed(next_value),
+        timed(reward),
+        timed(done),
+        timed(terminated),
+        rho_thresh=rho_clip,
+        c_thresh=c_clip,
+    )
+    return advantage.movedim(-2, 1), target.movedim(-2, 1)
+
+
+def vtrace_advantages(
+    batch: TensorDictBase, losses: Sequence[nn.Module], groups: Sequence[Group], gamma: float
+) -> dict[str, torch.Tensor]:
+    """Write each group's V-trace advantage and value target into a collected ``batch`` ``(envs, time)``, for the
+    actor-critic ``losses`` (``A2CLoss``, ``ClipPPOLoss``) built on ``categorical_actor`` and ``value_critic``,
+    without gradients. log pi is the taken action's log-probability under the loss's actor as it is now (the
+    learner's weights), log mu the one the collecting actor stored in ``(group, "action_log_prob")``. (torchrl's
+    ``VTrace`` estimator cannot be used: its log pi is that of a fresh sample or of the policy's mode, not of the
+    action taken, so with a categorical policy every rho it computes is clipped to 1.) Returns each group's
+    unclipped importance ratio ``pi / mu``, for tests and diagnostics."""
+    ratios = {}
+    with torch.no_grad():
+        for group, loss in zip(groups, losses):
+            name, actor, critic = group.name, loss.actor_network, loss.critic_network
+            action = batch.get((name, "action"))
+            log_pi = actor.get_dist(batch.select(*actor.in_keys).clone(False)).log_prob(action).unsqueeze(-1)
+            log_mu = batch.get((name, "action_log_prob")).reshape(log_pi.shape)
+            value = critic(batch.select(*critic.in_keys).clone(False)).get((name, "state_value"))
+            next_value = critic(batch.get("next").select(*critic.in_keys).clone(False)).get((name, "state_value"))
+            reward = batch.get(("next", name, "reward"))
+            done, terminated = (batch.get(("next", name, key)).reshape(reward.shape) for key in ("done", "terminated"))
+            advantage, target = vtrace(log_pi, log_mu, value, next_value, reward, done, terminated, gamma)
+            batch.set((name, "advantage"), advantage)
+            batch.set((name, "value_target"), target)
+            ratios[name] = (log_pi - log_mu).exp()
+    return ratios
 
 
 ACTOR_CRITIC_TERMS = ("loss_objective", "loss_critic", "loss_entropy")
