@@ -34,8 +34,13 @@ PPO = AlgorithmSpec(
 DQN = AlgorithmSpec(
     name="dqn",
     factory="pytest_marl_algorithms.dqn:DQN",
-    description="DQN with Ape-X exploration and prioritized replay, one Q-network per agent group (torchrl DQNLoss)",
+    description=(
+        "DQN with Ape-X: actor processes with their own epsilons feeding one prioritized replay, one learner "
+        "(torchrl DQNLoss); not repeatable under a seed (actor_processes = 0: one process, exact replay)"
+    ),
     on_policy=False,
+    asynchronous=True,
+    deterministic=False,
 )
 
 PG = AlgorithmSpec(

@@ -25,7 +25,6 @@ from pytest_marl import hpo
 from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.learn import (
     ModulePolicy,
-    ObservationFeatures,
     actor_critic_keys,
     build_config,
     categorical_actor,
@@ -33,6 +32,8 @@ from pytest_marl.learn import (
     estimate_advantages,
     gradient_step,
     groups_of,
+    observation_features,
+    observation_layout,
     summed_loss,
     value_critic,
     with_step_count,
@@ -60,9 +61,11 @@ class A2CConfig:
     rollout_steps: int = 8
     """Steps per environment in each batch; one batch, one gradient step."""
     observation_bins: int = 20
-    """Learner-side transform: each observation entry one-hot over this many bins (0: raw; 20 = sar-v0's side)."""
-    time_feature: int = 70
-    """Learner-side transform: append steps since reset / this (0: off; 70 = sar-v0's L_e)."""
+    """Learner-side transform: each observation entry, scaled by the scenario's observation bounds, one-hot over this
+    many bins (0: raw; 20 = sar-v0's side; off where the scenario's observation space is unbounded)."""
+    time_feature: bool = True
+    """Learner-side transform: append the steps since reset over the scenario's episode limit (sar-v0's L_e = 70; off
+    where the scenario declares none)."""
 
 
 class A2C:
@@ -82,9 +85,10 @@ class A2C:
         )
         self.env.set_seed(seed)
         self.groups = groups_of(self.env)
+        self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit
         self.actors, self.losses = [], []
         for group in self.groups:
-            features = ObservationFeatures(group.observation_size, config.observation_bins, config.time_feature)
+            features = observation_features(self.layout, group, config.observation_bins, config.time_feature)
             actor = categorical_actor(group, config.hidden_sizes, features)
             loss = A2CLoss(
                 actor,

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import multiprocessing
 import queue
 import time
 import traceback
@@ -41,13 +40,15 @@ from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.case import stable_seed
 from pytest_marl.learn import (
     ModulePolicy,
-    ObservationFeatures,
+    ObservationLayout,
     actor_critic_keys,
     build_config,
     categorical_actor,
     collect,
     estimate_advantages,
     groups_of,
+    observation_features,
+    observation_layout,
     summed_loss,
     value_critic,
     with_step_count,
@@ -77,19 +78,21 @@ class A3CConfig:
     rollout_steps: int = 8
     """Steps per environment in each worker's rollout; one rollout, one asynchronous gradient step."""
     observation_bins: int = 20
-    """Learner-side transform: each observation entry one-hot over this many bins (0: raw; 20 = sar-v0's side)."""
-    time_feature: int = 70
-    """Learner-side transform: append steps since reset / this (0: off; 70 = sar-v0's L_e)."""
+    """Learner-side transform: each observation entry, scaled by the scenario's observation bounds, one-hot over this
+    many bins (0: raw; 20 = sar-v0's side; off where the scenario's observation space is unbounded)."""
+    time_feature: bool = True
+    """Learner-side transform: append the steps since reset over the scenario's episode limit (sar-v0's L_e = 70; off
+    where the scenario declares none)."""
 
 
 class _Networks(torch.nn.Module):
     """Every group's actor and A2C loss (which holds the critic), as one module that can be copied and shared."""
 
-    def __init__(self, groups, config: A3CConfig) -> None:
+    def __init__(self, groups, config: A3CConfig, layout: ObservationLayout) -> None:
         super().__init__()
         actors, losses = [], []
         for group in groups:
-            features = ObservationFeatures(group.observation_size, config.observation_bins, config.time_feature)
+            features = observation_features(layout, group, config.observation_bins, config.time_feature)
             actor = categorical_actor(group, config.hidden_sizes, features)
             loss = A2CLoss(
                 actor,
@@ -157,6 +160,64 @@ def update_interleaving(timeline: list[list[tuple[float, float]]]) -> float:
     return changes / (len(starts) - 1) if len(starts) > 1 else 0.0
 
 
+@dataclasses.dataclass
+class _Shared:
+    """What every worker process receives: the scenario and config to build its own environments from, and the
+    networks and Adam whose parameters and moments live in shared memory."""
+
+    scenario: Scenario
+    config: A3CConfig
+    groups: list
+    networks: _Networks
+    optimizer: torch.optim.Adam
+
+    @property
+    def parameters(self) -> list[torch.nn.Parameter]:
+        return list(self.networks.parameters())
+
+
+def _work(shared: _Shared, index: int, run_seed: int, counters: Any, stop: Any, results: Any) -> None:
+    """One actor-learner process: rollouts on private parameters, gradients applied to the shared ones. A module-level
+    function of picklable arguments, so that the process can be spawned (``torch.multiprocessing`` sends the shared
+    parameters and Adam moments as handles to the same shared memory)."""
+    try:
+        torch.set_num_threads(1)
+        config = shared.config
+        seed = stable_seed(run_seed, "a3c-worker", index)
+        torch.manual_seed(seed)
+        env = with_step_count(
+            shared.scenario.make_batched_env(num_envs=config.envs_per_worker), needed=bool(config.time_feature)
+        )
+        env.set_seed(seed)
+        local = copy.deepcopy(shared.networks)
+        local_parameters = list(local.parameters())
+        updates = []
+        batches = collect(
+            env,
+            local.policy_module,
+            _WorkerRun(seed, counters, stop),
+            frames_per_batch=config.envs_per_worker * config.rollout_steps,
+            groups=shared.groups,
+            policy=lambda: None,
+        )
+        for batch in batches:
+            started = time.perf_counter()
+            estimate_advantages(batch, local.losses)
+            total = summed_loss(local.losses, batch)
+            for p in local_parameters:
+                p.grad = None
+            total.backward()
+            torch.nn.utils.clip_grad_norm_(local_parameters, config.max_grad_norm)
+            for common, mine in zip(shared.parameters, local_parameters):
+                common.grad = mine.grad  # this process's view of the shared parameter takes our gradient
+            shared.optimizer.step()  # Hogwild: no lock
+            local.load_state_dict(shared.networks.state_dict())
+            updates.append((started, time.perf_counter()))
+        results.put((index, updates, None))
+    except BaseException:  # reported to the main process, which raises it
+        results.put((index, [], traceback.format_exc()))
+
+
 class A3C:
     """The suite's handle on one A3C run: build with hyperparameters, ``train``, then ``policy``."""
 
@@ -175,58 +236,22 @@ class A3C:
             num_envs=config.envs_per_worker
         )  # the groups' shapes; workers build theirs
         self.groups = groups_of(self.env)
-        self.shared = _Networks(self.groups, config)
+        self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit
+        self.shared = _Networks(self.groups, config, self.layout)
         self.shared.share_memory()
         self.parameters = list(self.shared.parameters())
         self.optimizer = shared_adam(self.parameters, config.learning_rate)
         self.timeline: list[list[tuple[float, float]]] = []
 
-    def _work(self, index: int, run_seed: int, counters: Any, stop: Any, results: Any) -> None:
-        """One actor-learner process: rollouts on private parameters, gradients applied to the shared ones."""
-        try:
-            torch.set_num_threads(1)
-            config = self.config
-            seed = stable_seed(run_seed, "a3c-worker", index)
-            torch.manual_seed(seed)
-            env = with_step_count(
-                self.scenario.make_batched_env(num_envs=config.envs_per_worker), needed=bool(config.time_feature)
-            )
-            env.set_seed(seed)
-            local = copy.deepcopy(self.shared)
-            local_parameters = list(local.parameters())
-            updates = []
-            batches = collect(
-                env,
-                local.policy_module,
-                _WorkerRun(seed, counters, stop),
-                frames_per_batch=config.envs_per_worker * config.rollout_steps,
-                groups=self.groups,
-                policy=lambda: None,
-            )
-            for batch in batches:
-                started = time.perf_counter()
-                estimate_advantages(batch, local.losses)
-                total = summed_loss(local.losses, batch)
-                for p in local_parameters:
-                    p.grad = None
-                total.backward()
-                torch.nn.utils.clip_grad_norm_(local_parameters, config.max_grad_norm)
-                for shared, mine in zip(self.parameters, local_parameters):
-                    shared.grad = mine.grad  # this process's view of the shared parameter takes our gradient
-                self.optimizer.step()  # Hogwild: no lock
-                local.load_state_dict(self.shared.state_dict())
-                updates.append((started, time.perf_counter()))
-            results.put((index, updates, None))
-        except BaseException:  # reported to the main process, which raises it
-            results.put((index, [], traceback.format_exc()))
-
     def train(self, run: TrainingRun) -> None:
-        context = multiprocessing.get_context("fork")
+        # spawn, not fork: forking after torch's OpenMP threads have started is unsafe (and fails on macOS)
+        context = torch.multiprocessing.get_context("spawn")
+        shared = _Shared(self.scenario, self.config, self.groups, self.shared, self.optimizer)
         counters = context.Array("q", 2)  # steps, episodes
         stop = context.Event()
         results = context.Queue()
         workers = [
-            context.Process(target=self._work, args=(i, run.seed, counters, stop, results), daemon=True)
+            context.Process(target=_work, args=(shared, i, run.seed, counters, stop, results), daemon=True)
             for i in range(self.config.workers)
         ]
         for worker in workers:

@@ -35,7 +35,6 @@ from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.learn import (
     AsyncCollection,
     ModulePolicy,
-    ObservationFeatures,
     actor_critic_keys,
     build_config,
     categorical_actor,
@@ -43,6 +42,8 @@ from pytest_marl.learn import (
     estimate_advantages,
     gradient_step,
     groups_of,
+    observation_features,
+    observation_layout,
     summed_loss,
     training_env,
     value_critic,
@@ -81,9 +82,11 @@ class APPOConfig:
     minibatches: int = 2
     """Minibatches per pass."""
     observation_bins: int = 20
-    """Learner-side transform: each observation entry one-hot over this many bins (0: raw; 20 = sar-v0's side)."""
-    time_feature: int = 70
-    """Learner-side transform: append steps since reset / this (0: off; 70 = sar-v0's L_e)."""
+    """Learner-side transform: each observation entry, scaled by the scenario's observation bounds, one-hot over this
+    many bins (0: raw; 20 = sar-v0's side; off where the scenario's observation space is unbounded)."""
+    time_feature: bool = True
+    """Learner-side transform: append the steps since reset over the scenario's episode limit (sar-v0's L_e = 70; off
+    where the scenario declares none)."""
 
 
 class APPO:
@@ -107,9 +110,10 @@ class APPO:
         self.make_env = functools.partial(training_env, scenario, config.envs_per_actor, bool(config.time_feature))
         self.env = self.make_env()  # the groups' shapes, and this learner's side of the batched face
         self.groups = groups_of(self.env)
+        self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit
         self.actors, self.losses = [], []
         for group in self.groups:
-            features = ObservationFeatures(group.observation_size, config.observation_bins, config.time_feature)
+            features = observation_features(self.layout, group, config.observation_bins, config.time_feature)
             actor = categorical_actor(group, config.hidden_sizes, features)
             loss = ClipPPOLoss(
                 actor,
@@ -120,7 +124,7 @@ class APPO:
                 normalize_advantage=True,
             )
             loss.set_keys(**actor_critic_keys(group))
-            # GAE for use_vtrace = False; with V-trace, ``advantages`` writes the targets itself (learn.vtrace_advantages)
+            # GAE for use_vtrace = False; with V-trace, ``advantages`` writes the targets (learn.vtrace_advantages)
             loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.gae_lambda)
             self.actors.append(actor)
             self.losses.append(loss)

@@ -3,18 +3,20 @@
 Ape-X (Horgan et al., 2018) runs many actors, each with its own fixed exploration rate
 ``epsilon_i = apex_epsilon ** (1 + apex_alpha * i / (K - 1))``, feeding one prioritized replay buffer that a single
 learner samples. Here the K actors are K slices of the batched environments, each slice with its own epsilon
-(annealed from 1 to epsilon_i over ``epsilon_timesteps`` frames, the paper's "epsilon time-steps"). By default
-(``actor_processes = 0``) one torchrl ``Collector`` steps them in this process and the learner alternates with
-collection: deterministic under a seed. With ``actor_processes = P`` they run in P processes of their own
+(annealed from 1 to epsilon_i over ``epsilon_timesteps`` frames, the paper's "epsilon time-steps", and by half the
+run's budget at the latest, at every budget). By default they run in ``actor_processes = 2`` processes of their own
 (``pytest_marl.learn.collect_async``, torchrl's ``MultiAsyncCollector``), as Ape-X's actors do: each process steps
-every actor's slice at 1/P of its size and keeps collecting with the weights it last received while the learner
-updates; the learner makes the same number of gradient steps per collected frame as in one process. Such a run is
-**not deterministic under a seed** (batches arrive in the order the processes finish them). Kept from Ape-X:
+every actor's slice at 1/P of its size and keeps collecting with the weights it last received while the learner, in
+this process, updates; the learner makes the same number of gradient steps per collected frame as in one process.
+Such a run is **not deterministic under a seed** (batches arrive in the order the processes finish them, and which
+weights an actor used depends on the scheduling; its spec says ``deterministic=False``, and the suite treats its
+seed-to-seed spread as part of the statistics). ``actor_processes = 0`` is the one-process form for exact replay:
+one torchrl ``Collector`` steps every actor's slice in this process, taking turns with the learner. Kept from Ape-X:
 per-actor exploration rates, one shared prioritized buffer, a target network, double and dueling Q-learning, actors
-beside the learner. Not kept: actors on other machines, and actors computing initial priorities. Kept too: Ape-X's
-n-step returns (``n_steps``, 3 as in the paper's Ape-X), computed on each collected batch; a transition near the end of
-an episode or of the batch bootstraps after fewer steps (``gamma ** steps``). The policy is evaluated
-epsilon-greedy with a small epsilon (``eval_epsilon``, 0.05), as DQN and Ape-X are.
+beside the learner, n-step returns (``n_steps``, 3 as in the paper's Ape-X) carried across the actors' batches
+(``pytest_marl.learn.NStepReturns``: every transition gets its n steps unless its episode ended sooner). Not kept:
+actors on other machines, and actors computing initial priorities. The policy is evaluated epsilon-greedy with a
+small epsilon (``eval_epsilon``, 0.05), as DQN and Ape-X are.
 
 One Q-network per agent group (UAV_LR and UAV_HR never share parameters), each trained with torchrl's ``DQNLoss``
 on transitions sampled from one torchrl ``TensorDictReplayBuffer`` with proportional prioritization (see
@@ -56,16 +58,19 @@ from torchrl.objectives import DQNLoss, HardUpdate, QMixerLoss
 from pytest_marl import hpo
 from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.learn import (
+    ASYNC_KEYS,
     IS_INIT,
-    WALL_TIME,
     AsyncCollection,
     CheckpointSelection,
     Group,
     ModulePolicy,
+    NStepReturns,
     ObservationFeatures,
     ProportionalPrioritizedSampler,
     RecurrentMemory,
+    actor_of,
     anneal_learning_rate,
+    annealing_frames,
     build_config,
     collect,
     collect_async,
@@ -76,6 +81,8 @@ from pytest_marl.learn import (
     groups_of,
     mlp,
     n_step_returns,
+    observation_features,
+    observation_layout,
     recurrent_state_key,
     td_error_magnitude,
     training_env,
@@ -113,10 +120,11 @@ class DQNConfig:
     """Ape-X actors, each a slice of the environments with its own exploration rate."""
     envs_per_actor: int = 64
     """Environments stepped by each actor."""
-    actor_processes: int = 0
-    """Processes the actors run in beside the learner (0: in the learner's process, taking turns with it, which is
-    deterministic under a seed; P > 0: P processes, each stepping every actor's slice at 1/P of its size, not
-    deterministic). ``envs_per_actor`` must be a multiple of P."""
+    actor_processes: int = 2
+    """Processes the actors run in beside the learner, as Ape-X's actors do (P > 0: P processes, each stepping every
+    actor's slice at 1/P of its size and collecting while the learner updates: **not deterministic under a seed**;
+    2 by default, one per core of a 2-core machine; 0: in the learner's process, taking turns with it, which replays
+    exactly under a seed). ``envs_per_actor`` must be a multiple of P."""
     apex_epsilon: float = 0.4
     """Ape-X's base epsilon."""
     apex_alpha: float = 7.0
@@ -134,22 +142,25 @@ class DQNConfig:
     n_steps: int = 3
     """Ape-X's n-step returns (the paper's Ape-X uses 3): each stored transition bootstraps n steps later."""
     observation_bins: int = 20
-    """Learner-side transform: each observation entry one-hot over this many bins (0: raw; 20 = sar-v0's side)."""
-    time_feature: int = 70
-    """Learner-side transform: append steps since reset / this (0: off; 70 = sar-v0's L_e)."""
+    """Learner-side transform: each observation entry, scaled by the scenario's observation bounds, one-hot over this
+    many bins (0: raw; 20 = sar-v0's side; off where the scenario's observation space is unbounded)."""
+    time_feature: bool = True
+    """Learner-side transform: append the steps since reset over the scenario's episode limit (sar-v0's L_e = 70; off
+    where the scenario declares none)."""
     coverage_memory: int = 0
     """Learner-side memory: the cells of a grid of this side that each UAV has occupied since the reset, appended to
     the observation (0: off; 20 = sar-v0's side; ``pytest_marl.learn.CoverageMemory``). Not in the paper's Table 2.
     Off by default: over 5 seeds to 1.5M steps it is 0.8 steps better averaged over the checkpoints from 0.5M (65.86
     against 66.66) but the same at 1.5M (65.60 against 65.72), at half the env steps/s
     (docs/learning-curves/README.md, "Structural changes for dqn")."""
-    novelty_bonus: float = 1.0
+    novelty_bonus: float = 0.0
     """Exploration bonus added to each agent's training reward for every step that takes it to a cell it has not
-    occupied since the episode's reset (``pytest_marl.learn.with_novelty_bonus``: Never Give Up's episodic novelty
-    on a grid of ``coverage_memory`` cells a side, or ``NOVELTY_BINS`` = 20 when that is off; 0: off). The scenario's
-    reward, and every evaluation, stay the paper's. Not in the paper's Table 2, not drawn by HPO. On by default: over
-    4 seeds at 1.5M steps (one ``long`` trial), 1,000 episodes each, 64.04 +- 0.33 against 65.55 +- 0.53 without it
-    (random 66.42), at about four fifths of the env steps/s (benchmarks/search_behaviour.py)."""
+    occupied since the episode's reset (``pytest_marl.learn.with_novelty_bonus``: Never Give Up's episodic novelty on a
+    grid of ``coverage_memory`` cells a side, or ``NOVELTY_BINS`` = 20 when that is off; 0: off). The scenario's reward,
+    and every evaluation, stay the paper's. Not in the paper's Table 2, not drawn by HPO, and **off by default**: it is
+    an addition to DQN, not the paper's algorithm. Measured (one-process actors, n-step returns cut at batch ends): over
+    4 seeds at 1.5M steps (one ``long`` trial), 1,000 episodes each, 64.04 +- 0.33 with 1.0 against 65.55 +- 0.53
+    without it (random 66.42), at about four fifths of the env steps/s (benchmarks/search_behaviour.py)."""
     relative_positions: bool = False
     """Learner-side transform: append every other agent's position relative to this agent's (offsets and their signs;
     ``pytest_marl.learn.ObservationFeatures``), so that moving towards a teammate is linear in the input."""
@@ -241,7 +252,7 @@ class ApeXExploration(TensorDictModuleBase):
         self.groups = groups
         self.in_keys = [(g.name, "action") for g in groups]
         self.anneal_frames = max(anneal_frames, 1)
-        self.out_keys = [(g.name, "action") for g in groups]
+        self.out_keys = [(g.name, "action") for g in groups] + [EPSILON]
         self.final_epsilons = final_epsilons
         self.frames = 0
         self.seed = seed
@@ -260,10 +271,14 @@ class ApeXExploration(TensorDictModuleBase):
             explore = torch.rand(greedy.shape, generator=self.generator) < epsilon.unsqueeze(-1)
             random = torch.randint(group.n_actions, greedy.shape, generator=self.generator)
             td.set((group.name, "action"), torch.where(explore, random, greedy))
+        td.set(EPSILON, epsilon.unsqueeze(-1).expand(td.batch_size[0], 1).clone())
         self.frames += td.batch_size[0]
         return td
 
 
+EPSILON = "epsilon"
+"""Root key of the exploration rate each environment's step was taken with (``ApeXExploration`` writes it, in
+whichever process collects): what a test or a diagnostic reads to see each actor's schedule."""
 MEMORY = "memory"
 """The key under each group of its ``RecurrentMemory`` output, which the Q-head reads (``recurrent_size`` only)."""
 TEAM = "team"
@@ -346,17 +361,19 @@ class DQN:
         )
         self.env = self.make_env()  # the groups' shapes, and (without actor processes) the environments stepped
         self.groups = groups_of(self.env)
+        self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit
         if config.recurrent_size:
             self.env = with_recurrent_state(self.env, self.groups, config.recurrent_size)
         self.env.set_seed(seed)
         self.q_actors, self.losses, self.memories = [], [], []
         for group in self.groups:
-            features = ObservationFeatures(
-                group.observation_size,
+            features = observation_features(
+                self.layout,
+                group,
                 config.observation_bins,
                 config.time_feature,
-                config.coverage_memory,
-                config.relative_positions,
+                coverage_bins=config.coverage_memory,
+                relative=config.relative_positions,
             )
             q_in_keys, hidden_sizes = featurised_in_keys(group, features), tuple(config.hidden_sizes)
             if config.recurrent_size:
@@ -529,9 +546,10 @@ class DQN:
 
     def train(self, run: TrainingRun) -> None:
         config, processes = self.config, self.config.actor_processes
-        # Each actor's epsilon anneals over Table 2's "epsilon time-steps", capped at half the run's step budget, so
-        # that a trial shorter than its annealing (the literal paper budget is ~14k steps) still ends exploiting.
-        anneal = config.epsilon_timesteps if run.steps is None else min(config.epsilon_timesteps, run.steps // 2)
+        # Each actor's epsilon anneals over Table 2's "epsilon time-steps", capped at half the run's length in steps
+        # at every budget (pytest_marl.learn.annealing_frames: a budget in episodes counts episodes x L_e), so that a
+        # trial shorter than its annealing (the literal paper budget is ~14k steps) still ends exploiting.
+        anneal = annealing_frames(config.epsilon_timesteps, run, self.layout.episode_limit)
         steps_per_batch = config.sequence_length if config.recurrent_size else config.steps_per_batch
         frames = self.env.batch_size[0] * steps_per_batch  # one batch of one process
         if processes:
@@ -564,18 +582,21 @@ class DQN:
                 groups=self.groups,
                 policy=self.policy,
             )
+        n_step = NStepReturns(self.groups, config.n_steps, config.gamma)
         owed = 0.0  # gradient steps due: updates_per_batch per frames of all actors' slices, however many processes
         for batch in batches:
             if config.anneal_lr:
                 anneal_learning_rate(self.optimizer, config.learning_rate, run)
+            actor = actor_of(batch)
             if processes:
                 self.collection = stats[0]
-                batch = batch.exclude(WALL_TIME, ("next", WALL_TIME))
-            transitions = n_step_returns(
-                with_novelty_bonus(batch, self.groups, config.novelty_bonus, config.coverage_memory),
-                self.groups,
-                config.n_steps,
-                config.gamma,
+                batch = batch.exclude(*ASYNC_KEYS)
+            batch = with_novelty_bonus(batch, self.groups, config.novelty_bonus, config.coverage_memory)
+            # with memory, each batch is one replayed sequence: its n-step returns stop at the sequence's end
+            transitions = (
+                n_step_returns(batch, self.groups, config.n_steps, config.gamma)
+                if config.recurrent_size
+                else n_step(batch, actor)
             )
             if config.value_mixing != "none":
                 transitions = team_transitions(transitions, self.groups)

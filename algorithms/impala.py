@@ -6,9 +6,9 @@ process, takes one gradient step on each batch as it arrives; the learner's weig
 step. A batch was therefore collected by a policy one or more updates older than the learner's, and V-trace
 (``pytest_marl.learn.vtrace_advantages``: truncated importance weights rho and c, both capped at 1, between the taken
 action's probability under the learner's current policy and under the actor's, on torchrl's
-``vtrace_advantage_estimate``) corrects the value targets and the policy-gradient advantages for that lag. ``use_vtrace`` (Table 2: true / false) switches the correction off:
-the advantages are then plain GAE ones, computed as if the data were on-policy. The loss is torchrl's ``A2CLoss``
-(policy gradient + value + entropy terms).
+``vtrace_advantage_estimate``) corrects the value targets and the policy-gradient advantages for that lag.
+``use_vtrace`` (Table 2: true / false) switches the correction off: the advantages are then plain GAE ones, computed as
+if the data were on-policy. The loss is torchrl's ``A2CLoss`` (policy gradient + value + entropy terms).
 
 **Not deterministic under a seed** (its spec says ``deterministic=False``): batches come in the order the actors
 finish them, and which weights an actor used depends on the scheduling of the processes. The actors' environments
@@ -36,7 +36,6 @@ from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.learn import (
     AsyncCollection,
     ModulePolicy,
-    ObservationFeatures,
     actor_critic_keys,
     build_config,
     categorical_actor,
@@ -44,6 +43,8 @@ from pytest_marl.learn import (
     estimate_advantages,
     gradient_step,
     groups_of,
+    observation_features,
+    observation_layout,
     summed_loss,
     training_env,
     value_critic,
@@ -76,9 +77,11 @@ class IMPALAConfig:
     rollout_steps: int = 16
     """Steps per environment in each actor's batch; one batch, one gradient step of the learner."""
     observation_bins: int = 20
-    """Learner-side transform: each observation entry one-hot over this many bins (0: raw; 20 = sar-v0's side)."""
-    time_feature: int = 70
-    """Learner-side transform: append steps since reset / this (0: off; 70 = sar-v0's L_e)."""
+    """Learner-side transform: each observation entry, scaled by the scenario's observation bounds, one-hot over this
+    many bins (0: raw; 20 = sar-v0's side; off where the scenario's observation space is unbounded)."""
+    time_feature: bool = True
+    """Learner-side transform: append the steps since reset over the scenario's episode limit (sar-v0's L_e = 70; off
+    where the scenario declares none)."""
 
 
 class IMPALA:
@@ -101,9 +104,10 @@ class IMPALA:
         self.make_env = functools.partial(training_env, scenario, config.envs_per_actor, bool(config.time_feature))
         self.env = self.make_env()  # the groups' shapes, and this learner's side of the batched face
         self.groups = groups_of(self.env)
+        self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit
         self.actors, self.losses = [], []
         for group in self.groups:
-            features = ObservationFeatures(group.observation_size, config.observation_bins, config.time_feature)
+            features = observation_features(self.layout, group, config.observation_bins, config.time_feature)
             actor = categorical_actor(group, config.hidden_sizes, features)
             loss = A2CLoss(
                 actor,
@@ -113,7 +117,7 @@ class IMPALA:
                 loss_critic_type="l2",
             )
             loss.set_keys(**actor_critic_keys(group))
-            # GAE for use_vtrace = False; with V-trace, ``advantages`` writes the targets itself (learn.vtrace_advantages)
+            # GAE for use_vtrace = False; with V-trace, ``advantages`` writes the targets (learn.vtrace_advantages)
             loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.gae_lambda)
             self.actors.append(actor)
             self.losses.append(loss)

@@ -26,7 +26,6 @@ from pytest_marl import hpo
 from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.learn import (
     ModulePolicy,
-    ObservationFeatures,
     actor_critic_keys,
     build_config,
     categorical_actor,
@@ -34,6 +33,8 @@ from pytest_marl.learn import (
     estimate_advantages,
     gradient_step,
     groups_of,
+    observation_features,
+    observation_layout,
     summed_loss,
     value_critic,
     with_step_count,
@@ -53,9 +54,11 @@ class PGConfig:
     rollout_steps: int = 70
     """Steps per environment in each batch; one batch, one gradient step."""
     observation_bins: int = 20
-    """Learner-side transform: each observation entry one-hot over this many bins (0: raw; 20 = sar-v0's side)."""
-    time_feature: int = 70
-    """Learner-side transform: append steps since reset / this (0: off; 70 = sar-v0's L_e)."""
+    """Learner-side transform: each observation entry, scaled by the scenario's observation bounds, one-hot over this
+    many bins (0: raw; 20 = sar-v0's side; off where the scenario's observation space is unbounded)."""
+    time_feature: bool = True
+    """Learner-side transform: append the steps since reset over the scenario's episode limit (sar-v0's L_e = 70; off
+    where the scenario declares none)."""
 
 
 class PG:
@@ -76,9 +79,10 @@ class PG:
         )
         self.env.set_seed(seed)
         self.groups = groups_of(self.env)
+        self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit
         self.actors, self.losses = [], []
         for group in self.groups:
-            features = ObservationFeatures(group.observation_size, config.observation_bins, config.time_feature)
+            features = observation_features(self.layout, group, config.observation_bins, config.time_feature)
             actor = categorical_actor(group, config.hidden_sizes, features)
             loss = ReinforceLoss(actor, value_critic(group, config.hidden_sizes, features), loss_critic_type="l2")
             loss.set_keys(**actor_critic_keys(group))

@@ -25,7 +25,6 @@ from pytest_marl import hpo
 from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.learn import (
     ModulePolicy,
-    ObservationFeatures,
     actor_critic_keys,
     anneal_learning_rate,
     build_config,
@@ -35,6 +34,8 @@ from pytest_marl.learn import (
     estimate_advantages,
     gradient_step,
     groups_of,
+    observation_features,
+    observation_layout,
     recurrent_categorical_actor,
     summed_loss,
     training_env,
@@ -73,9 +74,11 @@ class PPOConfig:
     minibatches: int = 4
     """Minibatches per pass."""
     observation_bins: int = 20
-    """Learner-side transform: each observation entry one-hot over this many bins (0: raw; 20 = sar-v0's side)."""
-    time_feature: int = 70
-    """Learner-side transform: append steps since reset / this (0: off; 70 = sar-v0's L_e)."""
+    """Learner-side transform: each observation entry, scaled by the scenario's observation bounds, one-hot over this
+    many bins (0: raw; 20 = sar-v0's side; off where the scenario's observation space is unbounded)."""
+    time_feature: bool = True
+    """Learner-side transform: append the steps since reset over the scenario's episode limit (sar-v0's L_e = 70; off
+    where the scenario declares none)."""
     recurrent_size: int = 0
     """Memory: a GRU of this many units between the actor's first hidden layer and its logits, trained on each
     batch's sequences (0: a memoryless actor). Not in the paper's Table 2; the critic stays memoryless."""
@@ -116,17 +119,19 @@ class PPO:
         bins = coverage_bins_for(config.coverage_memory, config.novelty_bonus)
         self.env = training_env(scenario, config.num_envs, bool(config.time_feature), bins)
         self.groups = groups_of(self.env)
+        self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit
         if config.recurrent_size:
             self.env = with_recurrent_state(self.env, self.groups, config.recurrent_size)
         self.env.set_seed(seed)
         self.actors, self.losses = [], []
         for group in self.groups:
-            features = ObservationFeatures(
-                group.observation_size,
+            features = observation_features(
+                self.layout,
+                group,
                 config.observation_bins,
                 config.time_feature,
-                config.coverage_memory,
-                config.relative_positions,
+                coverage_bins=config.coverage_memory,
+                relative=config.relative_positions,
             )
             actor = (
                 recurrent_categorical_actor(group, config.hidden_sizes, features, config.recurrent_size)

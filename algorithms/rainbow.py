@@ -8,19 +8,18 @@ Rainbow's six parts, all kept:
   distributional loss (cross-entropy) of each transition, importance weights whose exponent anneals from
   ``priority_beta`` (0.4) to 1 over the run's budget (``run.progress``: its steps, or its episodes when the budget
   is in episodes, whichever is further along);
-- n-step returns: ``pytest_marl.learn.n_step_returns`` (3 steps; fewer at an episode's end or a batch's);
+- n-step returns: ``pytest_marl.learn.NStepReturns`` (3 steps, carried across batches; fewer at an episode's end);
 - distributional (C51): ``atoms`` return atoms on ``[v_min, v_max]``, torchrl's ``DistributionalDQNLoss``
   projecting the n-step Bellman target onto them (a ``DistributionalQValueActor`` acts on their expectation);
 - noisy nets: both streams are torchrl ``NoisyLinear`` layers (factorized Gaussian noise, ``noise_std`` = 0.5), their
   noise resampled after every gradient step, in the online and in the target network.
 
-Exploration is the noise; on top of it, because Table 1 ticks "epsilon time-steps" for Rainbow, epsilon-greedy
-anneals from ``initial_epsilon`` (1) to ``final_epsilon`` (0.01) over ``epsilon_timesteps`` frames (at most half the
-run's step budget), so the first frames fill the buffer uniformly and the noise soon does the exploring. Evaluated
-with the noise off (the noisy layers' mean weights: ``ModulePolicy``'s deterministic exploration type) and
-epsilon-greedy with ``eval_epsilon`` (0.05), as ``dqn`` is. Not kept: Rainbow's Atari settings (convolutions, 32k
-frames between target updates, a 1M buffer); one process alternates collection and learning, as ``dqn`` does.
-
+Exploration is the noise; on top of it, because Table 1 ticks "epsilon time-steps" for Rainbow, epsilon-greedy anneals
+from ``initial_epsilon`` (1) to ``final_epsilon`` (0.01) over ``epsilon_timesteps`` frames (and by half the run's
+budget, steps or episodes, at the latest), so the first frames fill the buffer uniformly and the noise soon does the
+exploring. Evaluated with the noise off (the noisy layers' mean weights: ``ModulePolicy``'s deterministic exploration
+type) and epsilon-greedy with ``eval_epsilon`` (0.05), as ``dqn`` is. Not kept: Rainbow's Atari settings (convolutions,
+32k frames between target updates, a 1M buffer); one process alternates collection and learning, as ``dqn`` does.
 One network per agent group (UAV_LR and UAV_HR never share parameters), each trained with its own
 ``DistributionalDQNLoss`` on transitions sampled from one ``TensorDictReplayBuffer``; a transition's priority is the
 largest of its groups' losses. torchrl's C51 loss reads a one-dimensional batch with its action at the root, so each
@@ -50,15 +49,18 @@ from pytest_marl.learn import (
     STEP_COUNT,
     Group,
     ModulePolicy,
+    NStepReturns,
     ObservationFeatures,
     ProportionalPrioritizedSampler,
+    annealing_frames,
     build_config,
     collect,
     featurised_in_keys,
     gradient_step,
     groups_of,
     mlp,
-    n_step_returns,
+    observation_features,
+    observation_layout,
     with_step_count,
 )
 
@@ -114,9 +116,11 @@ class RainbowConfig:
     final_epsilon: float = 0.01
     """Epsilon-greedy on top of the noise, after epsilon_timesteps frames."""
     observation_bins: int = 20
-    """Learner-side transform: each observation entry one-hot over this many bins (0: raw; 20 = sar-v0's side)."""
-    time_feature: int = 70
-    """Learner-side transform: append steps since reset / this (0: off; 70 = sar-v0's L_e)."""
+    """Learner-side transform: each observation entry, scaled by the scenario's observation bounds, one-hot over this
+    many bins (0: raw; 20 = sar-v0's side; off where the scenario's observation space is unbounded)."""
+    time_feature: bool = True
+    """Learner-side transform: append the steps since reset over the scenario's episode limit (sar-v0's L_e = 70; off
+    where the scenario declares none)."""
     eval_epsilon: float = 0.05
     """Evaluated epsilon-greedy (noise off), as ``dqn`` is: a memoryless greedy policy that revisits a joint state
     cycles until truncation."""
@@ -218,10 +222,11 @@ class Rainbow:
         )
         self.env.set_seed(seed)
         self.groups = groups_of(self.env)
+        self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit
         support = torch.linspace(config.v_min, config.v_max, config.atoms)
         self.networks, self.losses, self.target_updates, greedy = [], [], [], []
         for group in self.groups:
-            features = ObservationFeatures(group.observation_size, config.observation_bins, config.time_feature)
+            features = observation_features(self.layout, group, config.observation_bins, config.time_feature)
             logits = (group.name, "action_value")
             network = TensorDictModule(
                 DistributionalQNetwork(group, features, tuple(config.hidden_sizes), config.atoms, config.noise_std),
@@ -298,8 +303,9 @@ class Rainbow:
 
     def train(self, run: TrainingRun) -> None:
         config = self.config
-        # As dqn's: the annealing is capped at half the run's step budget, so that a short trial still ends greedy.
-        anneal = config.epsilon_timesteps if run.steps is None else min(config.epsilon_timesteps, run.steps // 2)
+        # As dqn's: the annealing is capped at half the run's length in steps at every budget, so that a short trial
+        # still ends greedy (pytest_marl.learn.annealing_frames).
+        anneal = annealing_frames(config.epsilon_timesteps, run, self.layout.episode_limit)
         exploration = AnnealedEpsilonGreedy(
             self.groups, config.initial_epsilon, config.final_epsilon, anneal, self.seed
         )
@@ -312,8 +318,9 @@ class Rainbow:
             policy=self.policy,
         )
         logits = [(g.name, "action_value") for g in self.groups]  # re-computed when learning: not stored
+        n_step = NStepReturns(self.groups, config.n_steps, config.gamma)
         for batch in batches:
-            transitions = n_step_returns(batch.exclude(*logits), self.groups, config.n_steps, config.gamma)
+            transitions = n_step(batch.exclude(*logits))
             self.buffer.extend(transitions.reshape(-1))
             if run.steps_done + batch.numel() >= config.learning_starts:
                 beta = config.priority_beta + (1.0 - config.priority_beta) * min(run.progress, 1.0)

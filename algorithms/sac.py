@@ -38,12 +38,13 @@ from pytest_marl import hpo
 from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.learn import (
     ModulePolicy,
-    ObservationFeatures,
     build_config,
     categorical_actor,
     collect,
     group_keys,
     groups_of,
+    observation_features,
+    observation_layout,
     q_network,
     with_step_count,
 )
@@ -84,9 +85,11 @@ class SACConfig:
     uniform, which sampled evaluation plays close to random (6x6 grid, 80k steps, one training seed: 14.5 at 0.98,
     13.0 at 0.3 and at 0.1)."""
     observation_bins: int = 20
-    """Learner-side transform: each observation entry one-hot over this many bins (0: raw; 20 = sar-v0's side)."""
-    time_feature: int = 70
-    """Learner-side transform: append steps since reset / this (0: off; 70 = sar-v0's L_e)."""
+    """Learner-side transform: each observation entry, scaled by the scenario's observation bounds, one-hot over this
+    many bins (0: raw; 20 = sar-v0's side; off where the scenario's observation space is unbounded)."""
+    time_feature: bool = True
+    """Learner-side transform: append the steps since reset over the scenario's episode limit (sar-v0's L_e = 70; off
+    where the scenario declares none)."""
 
 
 class SAC:
@@ -106,9 +109,10 @@ class SAC:
         )
         self.env.set_seed(seed)
         self.groups = groups_of(self.env)
+        self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit
         self.actors, self.losses, self.target_updates = [], [], []
         for group in self.groups:
-            features = ObservationFeatures(group.observation_size, config.observation_bins, config.time_feature)
+            features = observation_features(self.layout, group, config.observation_bins, config.time_feature)
             actor = categorical_actor(group, config.hidden_sizes, features)
             loss = DiscreteSACLoss(
                 actor,

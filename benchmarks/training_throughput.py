@@ -90,7 +90,7 @@ def timed_training(name: str, hyperparameters: dict, episodes: int, seed: int = 
     )
 
 
-TRANSFORMS_OFF = {"observation_bins": 0, "time_feature": 0}
+TRANSFORMS_OFF = {"observation_bins": 0, "time_feature": False}
 """The learner-side observation transforms of issue 10 switched off: the network then does the work it did before."""
 SAME_WORK = {"ppo": TRANSFORMS_OFF, "dqn": {**TRANSFORMS_OFF, "n_steps": 1, "novelty_bonus": 0.0}}
 """What issue 10 added, off (the transforms; dqn's n-step returns and novelty bonus): each learner then does the work

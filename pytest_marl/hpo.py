@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -94,11 +95,12 @@ def suggest_vtrace(trial: optuna.Trial) -> dict[str, Any]:
 
 
 def suggest_observation(trial: optuna.Trial) -> dict[str, Any]:
-    """The learner-side observation transforms (not in the paper's Table 2): one-hot bins of each entry (off or 20,
-    sar-v0's side) and the elapsed-time feature (off or L_e = 70)."""
+    """The learner-side observation transforms (not in the paper's Table 2): one-hot bins of each entry scaled by the
+    scenario's observation bounds (off or 20, sar-v0's side) and the elapsed time over the scenario's episode limit
+    (off or on)."""
     return {
         "observation_bins": trial.suggest_categorical("observation_bins", [0, 20]),
-        "time_feature": trial.suggest_categorical("time_feature", [0, 70]),
+        "time_feature": trial.suggest_categorical("time_feature", [False, True]),
     }
 
 
@@ -253,7 +255,9 @@ def run_study(
         storage,
         budget.trials,
         fingerprint(budget, seed),
-        sampler=SlotSeededSampler(method.make_sampler, stable_seed(seed, "sampler")),
+        sampler=SlotSeededSampler(
+            functools.partial(method.make_sampler, trials=budget.trials), stable_seed(seed, "sampler")
+        ),
         pruner=method.make_pruner(),
     )
     mine: set[int] = set()

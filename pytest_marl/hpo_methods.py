@@ -2,8 +2,9 @@
 ``pytest_marl.hpo_methods`` exactly as a third party registers its own (say CMA-ES or Hyperband from Optuna):
 
 - ``random``: random search, Optuna's ``RandomSampler``; every trial trains to the end;
-- ``basha``: Bayesian optimisation (``TPESampler``, sequential model-based) with asynchronous successive halving
-  (``SuccessiveHalvingPruner``), fed by the evaluations a learner reports at each checkpoint of its training.
+- ``basha``: Bayesian optimisation (``TPESampler``, sequential model-based, its random start-up sized to the study:
+  ``tpe_startup_trials``) with asynchronous successive halving (``SuccessiveHalvingPruner``), fed by the evaluations
+  a learner reports at each checkpoint of its training.
 
 A spec names its sampler and pruner as ``"module:attr"`` strings, so listing the methods imports no Optuna.
 """
@@ -21,10 +22,20 @@ def random_sampler(seed: int) -> Any:
     return optuna.samplers.RandomSampler(seed=seed)
 
 
-def tpe_sampler(seed: int) -> Any:
+def tpe_startup_trials(trials: int | None) -> int:
+    """TPE's random start-up for a study of ``trials`` trials: Optuna's 10 where there are 30 or more, else a third
+    of them and at least 2, so that TPE models the later trials at every shipped budget (``smoke``'s 4 trials: 2 at
+    random, the defaults among them, then 2 from TPE; ``long``'s 10: 3 then 7; ``paper``'s 100: 10 then 90). With
+    Optuna's default of 10 a study of 10 trials or fewer is random search."""
+    if trials is None:
+        return 10
+    return min(10, max(2, trials // 3))
+
+
+def tpe_sampler(seed: int, trials: int | None = None) -> Any:
     import optuna
 
-    return optuna.samplers.TPESampler(seed=seed)
+    return optuna.samplers.TPESampler(seed=seed, n_startup_trials=tpe_startup_trials(trials))
 
 
 def successive_halving() -> Any:
@@ -44,6 +55,9 @@ BASHA = HpoMethodSpec(
     name="basha",
     sampler="pytest_marl.hpo_methods:tpe_sampler",
     pruner="pytest_marl.hpo_methods:successive_halving",
-    description="Bayesian optimisation with asynchronous successive halving (Optuna TPE + SuccessiveHalvingPruner)",
+    description=(
+        "Bayesian optimisation with asynchronous successive halving (Optuna TPE after min(10, max(2, trials // 3)) "
+        "random start-up trials + SuccessiveHalvingPruner)"
+    ),
     label="BASHA",
 )

@@ -61,10 +61,14 @@ __all__ = [
     "CoverageMemory",
     "Group",
     "ModulePolicy",
+    "NStepReturns",
     "ObservationFeatures",
+    "ObservationLayout",
     "ProportionalPrioritizedSampler",
     "RecurrentMemory",
     "actor_critic_keys",
+    "actor_of",
+    "annealing_frames",
     "build_config",
     "categorical_actor",
     "collect",
@@ -78,6 +82,8 @@ __all__ = [
     "groups_of",
     "mlp",
     "n_step_returns",
+    "observation_features",
+    "observation_layout",
     "q_network",
     "recurrent_categorical_actor",
     "recurrent_state_key",
@@ -111,10 +117,13 @@ def mlp(in_features: int, out_features: int, hidden_sizes: Sequence[int], activa
 class ObservationFeatures(nn.Module):
     """A learner-side transform of one group's observation (the scenario's observation stays the paper's):
 
-    - ``bins > 0``: every observation entry, scaled to [0, 1] as ``sar-v0``'s positions and flags are, becomes a
-      one-hot vector over ``bins`` bins (with ``bins`` = the grid side, a one-hot position per coordinate);
-    - ``time_horizon > 0``: the steps since the episode's reset divided by it is appended (a memoryless policy that
-      knows the time can search systematically; the verification reward L_e - t depends on it);
+    - ``bins > 0``: every observation entry, scaled to [0, 1] by the scenario's observation bounds ``low`` and
+      ``high`` (``sar-v0``'s positions and flags are in [0, 1] already), becomes a one-hot vector over ``bins`` bins
+      (with ``bins`` = the grid side, a one-hot position per coordinate); ``observation_features`` switches it off
+      where the scenario's observation space is unbounded, so no entry is ever clamped;
+    - ``time_horizon > 0``: the steps since the episode's reset divided by it (the scenario's episode limit) is
+      appended (a memoryless policy that knows the time can search systematically; the verification reward L_e - t
+      depends on it);
     - ``coverage_bins > 0``: the learner's coverage memory (``CoverageMemory``) is appended: for every agent position
       in the observation, the cells of a ``coverage_bins`` x ``coverage_bins`` grid it has occupied since the reset.
     - ``relative``: every other agent's position relative to this agent's own is appended (``x - own x`` and
@@ -133,9 +142,15 @@ class ObservationFeatures(nn.Module):
         time_horizon: int = 0,
         coverage_bins: int = 0,
         relative: bool = False,
+        low: torch.Tensor | None = None,
+        high: torch.Tensor | None = None,
     ) -> None:
         super().__init__()
         self.bins, self.time_horizon, self.coverage_bins = int(bins), int(time_horizon), int(coverage_bins)
+        low = torch.zeros(observation_size) if low is None else torch.as_tensor(low, dtype=torch.float32)
+        high = torch.ones(observation_size) if high is None else torch.as_tensor(high, dtype=torch.float32)
+        self.register_buffer("low", low.reshape(observation_size), persistent=False)
+        self.register_buffer("scale", (high - low).reshape(observation_size).clamp_min(1e-12), persistent=False)
         self.relative = bool(relative)
         self.out_features = observation_size * (self.bins or 1) + (1 if self.time_horizon else 0)
         if self.coverage_bins:
@@ -153,7 +168,8 @@ class ObservationFeatures(nn.Module):
         coverage = extra[1 if self.time_horizon else 0] if self.coverage_bins else None
         features = observation
         if self.bins:
-            index = (observation.clamp(0, 1) * (self.bins - 1)).round().unsqueeze(-1)
+            scaled = ((observation - self.low) / self.scale).clamp(0, 1)  # within bounds: the clamp is rounding only
+            index = (scaled * (self.bins - 1)).round().unsqueeze(-1)
             bins = torch.arange(self.bins, dtype=observation.dtype, device=observation.device)
             features = (index == bins).to(observation.dtype).flatten(-2)  # one-hot, vmap-friendly and cheap
         if self.time_horizon:
@@ -167,6 +183,69 @@ class ObservationFeatures(nn.Module):
             offsets = (xy[..., 1:, :] - xy[..., :1, :]).flatten(-2)
             features = torch.cat((features, offsets, offsets.sign()), -1)
         return features
+
+
+@dataclasses.dataclass(frozen=True)
+class ObservationLayout:
+    """What the learner-side observation features read of a scenario: each group's observation bounds (None where
+    an entry is unbounded) and the episode limit (None where the scenario's environment declares none)."""
+
+    bounds: Mapping[str, tuple[torch.Tensor, torch.Tensor] | None]
+    episode_limit: int | None
+
+
+def episode_limit_of(parallel_env: Any) -> int | None:
+    """The most steps an episode lasts, as a PettingZoo env declares it: ``max_cycles`` (MPE, Butterfly, and
+    ``sar-v0``'s L_e), or a wrapped Gymnasium env's ``spec.max_episode_steps``; None where it says nothing."""
+    for env in (parallel_env, getattr(parallel_env, "unwrapped", None), getattr(parallel_env, "env", None)):
+        for attribute in ("max_cycles", "max_episode_steps"):
+            value = getattr(env, attribute, None)
+            if isinstance(value, int) and value > 0:
+                return value
+        spec = getattr(env, "spec", None)
+        value = getattr(spec, "max_episode_steps", None)
+        if isinstance(value, int) and value > 0:
+            return value
+    return None
+
+
+def observation_layout(scenario: Any, env: EnvBase) -> ObservationLayout:
+    """``ObservationLayout`` of ``scenario`` (its ``parallel_env``'s observation spaces and episode limit), for the
+    groups of its batched face ``env``."""
+    import numpy as np
+
+    from .groups import agent_names
+
+    parallel = scenario.make_parallel_env()
+    bounds: dict[str, tuple[torch.Tensor, torch.Tensor] | None] = {}
+    for group, agents in agent_names(env).items():
+        space = parallel.observation_space(agents[0])
+        low, high = getattr(space, "low", None), getattr(space, "high", None)
+        finite = low is not None and high is not None and np.all(np.isfinite(low)) and np.all(np.isfinite(high))
+        bounds[group] = (
+            (torch.as_tensor(low, dtype=torch.float32).flatten(), torch.as_tensor(high, dtype=torch.float32).flatten())
+            if finite
+            else None
+        )
+    limit = episode_limit_of(parallel)
+    close = getattr(parallel, "close", None)
+    if callable(close):
+        close()
+    return ObservationLayout(bounds, limit)
+
+
+def observation_features(
+    layout: ObservationLayout, group: Group, bins: int, time_feature: bool, **options: Any
+) -> ObservationFeatures:
+    """A group's ``ObservationFeatures`` with the scenario's own measures: ``bins`` one-hot bins per entry scaled by
+    the group's observation bounds (off where they are unbounded), and with ``time_feature`` the elapsed time over
+    the scenario's episode limit (off where it declares none). ``options``: ``coverage_bins``, ``relative``."""
+    bounds = layout.bounds.get(group.name)
+    horizon = layout.episode_limit if time_feature and layout.episode_limit else 0
+    low, high = bounds if bounds is not None else (None, None)
+    return ObservationFeatures(
+        group.observation_size, bins if bounds is not None else 0, horizon, low=low, high=high, **options
+    )
 
 
 COVERAGE = "coverage"
@@ -615,6 +694,22 @@ class CheckpointSelection:
             self._best_state = {key: value.detach().clone() for key, value in policy.state_dict().items()}
 
 
+EXPLORATION_SHARE = 0.5
+"""The share of a run's length in steps by which every epsilon schedule has finished annealing."""
+
+
+def annealing_frames(epsilon_timesteps: int, run: TrainingRun, episode_limit: int | None) -> int:
+    """Frames over which an epsilon schedule anneals: Table 2's "epsilon time-steps", capped at
+    ``EXPLORATION_SHARE`` of the run's length in steps (its step budget, or, for a budget in episodes, the most steps
+    that many episodes take one after another: episodes x the scenario's episode limit; the shorter where it has
+    both), so that a trial shorter than its annealing (``paper``'s 200 episodes of ``sar-v0`` are at most 14,000
+    steps) still ends exploiting, at every budget. Uncapped only for a budget in episodes on a scenario that
+    declares no episode limit."""
+    episodes = run.episodes * episode_limit if run.episodes is not None and episode_limit else None
+    lengths = [n for n in (run.steps, episodes) if n is not None]
+    return min(epsilon_timesteps, max(int(min(lengths) * EXPLORATION_SHARE), 1)) if lengths else epsilon_timesteps
+
+
 def anneal_learning_rate(optimizer: torch.optim.Optimizer, initial: float, run: TrainingRun) -> None:
     """Set every parameter group's step size to ``initial`` times the budget still to spend (``1 - run.progress``):
     linear annealing to zero over the run, as CleanRL's PPO does by default (``anneal_lr``). Call it before each
@@ -701,11 +796,48 @@ class WallClock(Transform):
         return observation_spec
 
 
-def _clocked_env(make_env: Callable[[], EnvBase]) -> EnvBase:
+ACTOR = "actor"
+"""Root key, in actor processes' data, of the index of the actor process that collected each step."""
+
+
+class ActorIndex(Transform):
+    """Writes the index of the actor process into ``actor`` at every reset and step, so that a learner can keep
+    per-actor state across the batches of an asynchronous collection (``NStepReturns``' unfinished transitions)."""
+
+    def __init__(self, index: int) -> None:
+        super().__init__(in_keys=[], out_keys=[ACTOR])
+        self.index = int(index)
+
+    def _stamp(self, td: TensorDictBase) -> TensorDictBase:
+        td.set(ACTOR, torch.full((*td.batch_size, 1), self.index, dtype=torch.int64))
+        return td
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return self._stamp(next_tensordict)
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._stamp(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Any) -> Any:
+        observation_spec[ACTOR] = Unbounded(shape=(*observation_spec.shape, 1), dtype=torch.int64)
+        return observation_spec
+
+
+def _clocked_env(make_env: Callable[[], EnvBase], actor: int = 0) -> EnvBase:
     env = make_env()
     env = env if isinstance(env, TransformedEnv) else TransformedEnv(env)
     env.append_transform(WallClock())
+    env.append_transform(ActorIndex(actor))
     return env
+
+
+def actor_of(batch: TensorDictBase) -> int:
+    """The actor process that collected a batch of ``collect_async`` (0 for a batch collected in this process)."""
+    return int(batch.get(ACTOR).reshape(-1)[0]) if ACTOR in batch.keys() else 0
+
+
+ASYNC_KEYS = (WALL_TIME, ("next", WALL_TIME), ACTOR, ("next", ACTOR))
+"""The keys ``collect_async`` adds to every batch, for a learner to drop before it stores transitions."""
 
 
 class AsyncCollection:
@@ -769,7 +901,7 @@ def collect_async(
     if stats is not None:
         stats.append(measure)
     collector = MultiAsyncCollector(
-        [functools.partial(_clocked_env, make_env)] * actors,
+        [functools.partial(_clocked_env, make_env, actor=i) for i in range(actors)],
         module,
         frames_per_batch=frames_per_batch,
         total_frames=-1,
@@ -792,10 +924,33 @@ def collect_async(
         collector.shutdown()
 
 
+class NStepReturns:
+    """n-step transitions that carry across batch boundaries: every transition gets its ``n`` steps unless its
+    episode ended sooner. The last ``n - 1`` steps of each batch wait for the next batch of the same actor process
+    (``actor_of``: a ``collect_async`` batch comes from one actor's environments) and are emitted with it, so after
+    the first batch every batch of ``T`` steps per environment yields ``T`` transitions, the first ``n - 1`` of which
+    are the previous batch's last steps. A transition is emitted ``n - 1`` steps late; nothing else changes (Ape-X's
+    actors keep such a local buffer for the same reason). ``n = 1``: each batch as it came."""
+
+    def __init__(self, groups: Sequence[Group], n: int, gamma: float) -> None:
+        self.groups, self.n, self.gamma = list(groups), max(int(n), 1), float(gamma)
+        self.pending: dict[int, TensorDictBase] = {}
+
+    def __call__(self, batch: TensorDictBase, actor: int = 0) -> TensorDictBase:
+        waiting = self.pending.pop(actor, None)
+        joined = batch if waiting is None else torch.cat([waiting, batch], dim=1)
+        keep = min(self.n - 1, joined.shape[1])
+        out = n_step_returns(joined, self.groups, self.n, self.gamma)
+        if keep:
+            self.pending[actor] = joined[:, joined.shape[1] - keep :]
+        return out[:, : joined.shape[1] - keep]
+
+
 def n_step_returns(batch: TensorDictBase, groups: Sequence[Group], n: int, gamma: float) -> TensorDictBase:
     """n-step transitions of a collected batch ``(envs, time)``: for each step t, the rewards of steps t .. t+m-1
     discounted and summed into its ``("next", group, "reward")``, and its ``"next"`` entries (observation, done,
-    terminated) those of step t+m-1, where m <= n stops at the episode's end or the batch's; ``(group,
+    terminated) those of step t+m-1, where m <= n stops at the episode's end or the batch's (``NStepReturns``
+    carries the batch's last steps over to the next batch instead); ``(group,
     "steps_to_next_obs")`` = m, which torchrl's TD(0) estimator turns into ``gamma ** m``. (torchrl's ``MultiStep``
     handles a root-level reward only.) n = 1 returns the batch unchanged but for ``steps_to_next_obs``."""
     envs, horizon = batch.shape

@@ -125,7 +125,8 @@ class HpoMethodSpec:
     name: str
     """Lower-case identifier used in case ids and ``--marl-hpo`` (for example ``basha``)."""
     sampler: str
-    """``"module:attr"`` of a callable ``(seed: int) -> optuna.samplers.BaseSampler``."""
+    """``"module:attr"`` of a callable ``(seed: int) -> optuna.samplers.BaseSampler``, or ``(seed: int, trials: int)``
+    for one that sizes itself to the study's trial count (BASHA's TPE sizes its random start-up so)."""
     pruner: str | None = None
     """``"module:attr"`` of a callable ``() -> optuna.pruners.BasePruner``; None: trials are never pruned."""
     description: str = ""
@@ -145,8 +146,16 @@ class HpoMethodSpec:
         if not self.label:
             object.__setattr__(self, "label", self.name.capitalize())
 
-    def make_sampler(self, seed: int) -> Any:
-        return resolve(self.sampler, what=f"HPO method {self.name!r}")(seed)
+    def make_sampler(self, seed: int, trials: int | None = None) -> Any:
+        """The method's sampler; ``trials`` (the study's trial count) is passed where the callable takes it."""
+        import inspect
+
+        factory = resolve(self.sampler, what=f"HPO method {self.name!r}")
+        try:
+            takes_trials = len(inspect.signature(factory).parameters) >= 2
+        except (TypeError, ValueError):  # a builtin or C callable: the documented one-argument form
+            takes_trials = False
+        return factory(seed, trials) if takes_trials and trials is not None else factory(seed)
 
     def make_pruner(self) -> Any:
         """The study's pruner; Optuna's ``NopPruner`` when the method does not prune."""

@@ -51,6 +51,11 @@ class SARParallelEnv(ParallelEnv):
         self._flags: list[bool] = []
         self.t = 0
 
+    @property
+    def max_cycles(self) -> int:
+        """L_e, under PettingZoo's name for an episode's step limit (what learner-side features read)."""
+        return self.params.episode_length
+
     def observation_space(self, agent: str) -> spaces.Box:
         return self.observation_spaces[agent]
 

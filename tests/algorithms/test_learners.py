@@ -5,7 +5,8 @@ from __future__ import annotations
 import optuna
 import pytest
 import torch
-from pytest_marl_algorithms.dqn import DQN, DQNConfig, apex_epsilons
+from pytest_marl_algorithms.dqn import DQN as ApeXDQN
+from pytest_marl_algorithms.dqn import EPSILON, DQNConfig, apex_epsilons
 from pytest_marl_algorithms.ppo import PPO
 from pytest_marl_algorithms.random_policy import RandomAlgorithm
 
@@ -23,6 +24,15 @@ CORRIDOR = {
     "hr_start": (0, 0),
 }
 """Target somewhere to the right of both agents: "always right" is optimal, a reactive greedy policy can find it."""
+
+
+def DQN(scenario, hyperparameters, seed):
+    """DQN with Ape-X in its one-process form (``actor_processes = 0``), which replays exactly under a seed: the
+    registered default runs its actors in processes of their own (tests/algorithms/test_asynchronous.py)."""
+    return ApeXDQN(scenario, {"actor_processes": 0, **hyperparameters}, seed)
+
+
+DQN.suggest = ApeXDQN.suggest
 
 
 def RecurrentPPO(scenario, hyperparameters, seed):  # named like the learner classes it stands beside
@@ -50,14 +60,14 @@ def NoveltyPPO(scenario, hyperparameters, seed):
     return PPO(scenario, {"novelty_bonus": 0.5, **hyperparameters}, seed)
 
 
-def PlainDQN(scenario, hyperparameters, seed):
-    """DQN trained on the scenario's reward alone (its default adds the episodic novelty bonus)."""
-    return DQN(scenario, {"novelty_bonus": 0.0, **hyperparameters}, seed)
+def NoveltyDQN(scenario, hyperparameters, seed):
+    """DQN trained on the scenario's reward plus the episodic novelty bonus (an option, off by default)."""
+    return DQN(scenario, {"novelty_bonus": 1.0, **hyperparameters}, seed)
 
 
 RecurrentPPO.suggest = NoveltyPPO.suggest = PPO.suggest
-VDN.suggest = QMIX.suggest = RecurrentDQN.suggest = PlainDQN.suggest = DQN.suggest
-LEARNERS = [PPO, RecurrentPPO, NoveltyPPO, DQN, VDN, QMIX, RecurrentDQN, PlainDQN]
+VDN.suggest = QMIX.suggest = RecurrentDQN.suggest = NoveltyDQN.suggest = DQN.suggest
+LEARNERS = [PPO, RecurrentPPO, NoveltyPPO, DQN, VDN, QMIX, RecurrentDQN, NoveltyDQN]
 GROUPS = ("lr", "hr")
 
 
@@ -172,6 +182,31 @@ def test_dqn_replays_the_novelty_bonus_and_not_the_coverage_it_was_counted_from(
         bonus = torch.remainder(reward, 0.25)
         assert torch.all(torch.isclose(bonus, torch.tensor(0.0), atol=1e-5) | torch.isclose(bonus, torch.tensor(0.1)))
         assert 0.05 < torch.isclose(bonus, torch.tensor(0.1)).float().mean() < 0.95
+
+
+def test_dqn_stores_whole_n_step_transitions_across_its_batches() -> None:
+    """With 3-step returns and 4 steps per batch, every stored transition whose episode did not end within 3 steps
+    bootstraps after 3 (returns cut at each batch's end gave 3, 3, 2, 1: 2.25 on average)."""
+    algorithm = DQN(get_scenario("sar-v0"), {"n_steps": 3, "steps_per_batch": 4, "learning_starts": 10**6}, seed=0)
+    algorithm.train(TrainingRun(steps=256 * 4 * 6, seed=0))
+    stored = algorithm.buffer[: len(algorithm.buffer)]
+    steps = stored.get(("lr", "steps_to_next_obs")).flatten()
+    ended = stored.get(("next", "done")).flatten()  # the n-step transition's last step ended its episode
+    assert len(algorithm.buffer) == 256 * 4 * 6 - 256 * 2  # the last 2 steps of every env wait for the next batch
+    assert torch.all(steps[~ended] == 3)
+    assert 2.9 < steps.float().mean() <= 3
+
+
+@pytest.mark.parametrize("processes", [0, 2], ids=["one-process", "apex-actors"])
+def test_epsilon_ends_annealed_at_the_paper_budget(processes: int) -> None:
+    """At ``paper``'s 200 episodes (no step budget, about 14,000 to 18,000 steps of sar-v0), an epsilon draw of 50,000
+    time-steps is capped at half the run's length (200 x L_e = 14,000 steps): the last transitions were collected
+    with every actor's final Ape-X epsilon, not at almost random (0.64 before the cap covered episode budgets)."""
+    algorithm = ApeXDQN(get_scenario("sar-v0"), {"epsilon_timesteps": 50_000, "actor_processes": processes}, seed=0)
+    algorithm.train(TrainingRun(episodes=200, seed=0))
+    latest = algorithm.buffer[len(algorithm.buffer) - 64 :].get(EPSILON).flatten()
+    final = apex_epsilons(algorithm.config).unique()
+    assert torch.allclose(latest.unsqueeze(-1).sub(final).abs().amin(-1), torch.zeros(()), atol=1e-6)
 
 
 def test_apex_epsilons_follow_the_paper_formula() -> None:

@@ -184,6 +184,20 @@ def test_journal_storage_is_safe_for_several_processes(tmp_path: Path) -> None:
     assert names == ["case-0", "case-1", "case-2"]
 
 
+@pytest.mark.parametrize(("trials", "startup"), [(4, 2), (10, 3), (100, 10)])
+def test_bashas_tpe_models_the_later_trials_at_every_shipped_budget(trials: int, startup: int) -> None:
+    """Optuna's default of 10 random start-up trials made BASHA random search plus pruning at smoke (4 trials) and
+    long (10): the start-up is sized to the study, and the study's sampler is built with the budget's count."""
+    sampler = BASHA.make_sampler(0, trials=trials)
+    assert isinstance(sampler, optuna.samplers.TPESampler)
+    assert sampler._n_startup_trials == startup
+    # a trial past the start-up is drawn by TPE's model, not at random: on x -> (x - 0.9)^2 it draws near the best
+    study = optuna.create_study(sampler=BASHA.make_sampler(1, trials=trials))
+    study.optimize(lambda t: (t.suggest_float("x", 0, 1) - 0.9) ** 2, n_trials=startup + 12)
+    modelled = [t.params["x"] for t in study.trials[startup:]]
+    assert sum(abs(x - 0.9) < 0.25 for x in modelled) >= 8
+
+
 def test_an_rdb_url_is_used_as_storage(tmp_path: Path) -> None:
     storage = hpo.make_storage(f"sqlite:///{tmp_path / 'studies.db'}", tmp_path)
     assert isinstance(storage, optuna.storages.RDBStorage)

@@ -78,6 +78,68 @@ def test_n_step_returns_stop_at_episode_and_batch_ends() -> None:
     assert out.get(("next", "done")).flatten().tolist() == [True, True, False, False, False]
 
 
+def _rewards_batch(first: int, steps: int, actor: int = 0, done_at: int | None = None) -> TensorDict:
+    """One env, ``steps`` steps with rewards first, first + 1, ...; observation = the step's index."""
+    index = torch.arange(first, first + steps, dtype=torch.float32)
+    done = torch.zeros(1, steps, 1, dtype=torch.bool)
+    if done_at is not None:
+        done[0, done_at - first] = True
+    return TensorDict(
+        {
+            ("g", "observation"): index.view(1, steps, 1, 1),
+            ("next", "g", "reward"): index.view(1, steps, 1, 1) + 1,
+            ("next", "g", "observation"): index.view(1, steps, 1, 1) + 1,
+            ("next", "done"): done,
+            "actor": torch.full((1, steps, 1), actor),
+        },
+        batch_size=[1, steps],
+    )
+
+
+def test_n_step_returns_carry_across_batch_boundaries() -> None:
+    """Every transition gets its n steps unless its episode ended: a batch's last n - 1 steps wait for the next
+    batch of the same actor (the defect it pins: returns cut at every batch end gave 3, 3, 2, 1 steps)."""
+    from pytest_marl.groups import Group
+    from pytest_marl.learn import NStepReturns
+
+    n_step = NStepReturns([Group("g", 1, 1, 4)], n=3, gamma=0.5)
+    first = n_step(_rewards_batch(0, 4))  # steps 0 .. 3: 0 and 1 complete, 2 and 3 wait
+    assert first.get(("g", "observation")).flatten().tolist() == [0, 1]
+    second = n_step(_rewards_batch(4, 4))  # steps 4 .. 7: emits 2 .. 5
+    assert second.get(("g", "observation")).flatten().tolist() == [2, 3, 4, 5]
+    for out in (first, second):
+        assert out.get(("g", "steps_to_next_obs")).flatten().tolist() == [3] * out.shape[1]
+    # reward r_t = t + 1: step 3's return is 4 + 0.5 * 5 + 0.25 * 6, across the boundary; it bootstraps after step 5
+    assert second.get(("next", "g", "reward")).flatten()[1].item() == pytest.approx(4 + 0.5 * 5 + 0.25 * 6)
+    assert second.get(("next", "g", "observation")).flatten().tolist() == [5, 6, 7, 8]
+    # an episode's end still stops a return: done after step 9 (in the next batch) cuts steps 8 and 9
+    third = n_step(_rewards_batch(8, 4, done_at=9))
+    assert third.get(("g", "steps_to_next_obs")).flatten().tolist() == [3, 3, 2, 1]
+
+
+def test_n_step_returns_keep_each_actors_batches_apart() -> None:
+    from pytest_marl.groups import Group
+    from pytest_marl.learn import NStepReturns
+
+    n_step = NStepReturns([Group("g", 1, 1, 4)], n=2, gamma=1.0)
+    n_step(_rewards_batch(0, 3, actor=0), actor=0)
+    n_step(_rewards_batch(100, 3, actor=1), actor=1)  # another actor's environments: not step 3 of actor 0's
+    out = n_step(_rewards_batch(3, 3, actor=0), actor=0)
+    assert out.get(("g", "observation")).flatten().tolist() == [2, 3, 4]
+    assert out.get(("next", "g", "reward")).flatten().tolist() == [3 + 4, 4 + 5, 5 + 6]
+
+
+def test_annealing_is_capped_by_the_runs_length_at_every_budget() -> None:
+    from pytest_marl.api import TrainingRun
+    from pytest_marl.learn import annealing_frames
+
+    assert annealing_frames(50_000, TrainingRun(steps=20_000), 70) == 10_000
+    assert annealing_frames(50_000, TrainingRun(episodes=200), 70) == 7_000  # paper: 200 episodes of at most 70 steps
+    assert annealing_frames(5_000, TrainingRun(episodes=200), 70) == 5_000
+    assert annealing_frames(50_000, TrainingRun(episodes=200, steps=4_000), 70) == 2_000
+    assert annealing_frames(50_000, TrainingRun(episodes=200), None) == 50_000  # no limit declared: nothing to cap by
+
+
 def test_a_training_run_counts_steps_and_checkpoints_at_the_budget_fractions() -> None:
     from pytest_marl.api import TrainingRun
 
@@ -329,3 +391,45 @@ def test_learning_rate_annealing_follows_the_budget_left() -> None:
         rates.append(optimizer.param_groups[0]["lr"])
     # the fraction left of whichever budget is further along (episodes at 8 of 10)
     assert rates == [3e-4, 3e-4 * 0.75, pytest.approx(3e-4 * 0.2), 0.0]
+
+
+def test_observation_features_read_the_scenarios_bounds_and_episode_limit() -> None:
+    """On mpe-spread-v0 (unbounded observations, 25-step episodes) the one-hot bins switch themselves off, so no entry
+    is clamped (44% of its entries lie outside [0, 1], and were clamped when the bins assumed sar-v0's [0, 1]); the
+    elapsed time is over its own max_cycles; sar-v0 keeps its bins over [0, 1] and L_e = 70."""
+    pytest.importorskip("mpe2")
+    from pytest_marl import get_scenario
+    from pytest_marl.groups import groups_of
+    from pytest_marl.learn import observation_features, observation_layout
+
+    scenario = get_scenario("mpe-spread-v0")
+    env = scenario.make_batched_env(num_envs=8)
+    layout = observation_layout(scenario, env)
+    assert layout.episode_limit == 25
+    observations = [env.reset()]
+    for _ in range(10):
+        observations.append(env.rand_step(observations[-1].clone())["next"])
+    for group in groups_of(env):
+        features = observation_features(layout, group, bins=20, time_feature=True)
+        assert features.time_horizon == 25
+        x = torch.cat([o.get((group.name, "observation")) for o in observations])
+        assert (x.abs() > 1).any(), "the test needs entries outside [0, 1]"
+        assert features.bins == 0 or bool(
+            ((x - features.low) / features.scale).clamp(0, 1).eq((x - features.low) / features.scale).all()
+        )
+    sar = get_scenario("sar-v0")
+    sar_env = sar.make_batched_env(num_envs=2)
+    sar_layout = observation_layout(sar, sar_env)
+    assert sar_layout.episode_limit == 70
+    for group in groups_of(sar_env):
+        features = observation_features(sar_layout, group, bins=20, time_feature=True)
+        assert (features.bins, features.time_horizon) == (20, 70)
+        assert torch.equal(features.low, torch.zeros(group.observation_size))
+
+
+def test_binned_features_scale_each_entry_by_its_bounds() -> None:
+    from pytest_marl.learn import ObservationFeatures
+
+    features = ObservationFeatures(2, bins=5, low=torch.tensor([-1.0, 0.0]), high=torch.tensor([3.0, 1.0]))
+    one_hot = features(torch.tensor([[3.0, 0.0], [-1.0, 0.5], [1.0, 1.0]])).view(3, 2, 5)
+    assert one_hot.argmax(-1).tolist() == [[4, 0], [0, 2], [2, 4]]

@@ -99,7 +99,7 @@ def test_a_gymnasium_env_is_a_one_agent_scenario_that_ppo_learns() -> None:
         "check_faces_agree",
     ]
     before = evaluate(random_policy(scenario), scenario, 30, seed=1).summary()["mean_episode_reward"]
-    algorithm = PPO(scenario, {"num_envs": 16, "observation_bins": 0, "time_feature": 0}, seed=0)
+    algorithm = PPO(scenario, {"num_envs": 16, "observation_bins": 0, "time_feature": False}, seed=0)
     algorithm.train(TrainingRun(steps=30_000, seed=0))
     after = evaluate(algorithm.policy(), scenario, 30, seed=1).summary()["mean_episode_reward"]
     assert before < 40 and after > 3 * before, (before, after)  # measured: 22.6 -> 174 (CartPole: 500 at most)
