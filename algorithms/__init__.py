@@ -76,7 +76,7 @@ RAINBOW = AlgorithmSpec(
 SAC = AlgorithmSpec(
     name="sac",
     factory="pytest_marl_algorithms.sac:SAC",
-    description="soft actor-critic for discrete actions with automatic temperature (torchrl DiscreteSACLoss)",
+    description="discrete soft actor-critic, automatic temperature, one Adam per part (torchrl DiscreteSACLoss)",
     on_policy=False,
 )
 
@@ -92,7 +92,7 @@ APPO = AlgorithmSpec(
 IMPALA = AlgorithmSpec(
     name="impala",
     factory="pytest_marl_algorithms.impala:IMPALA",
-    description="IMPALA: actor processes, one learner, V-trace off-policy correction (torchrl A2CLoss + VTrace)",
+    description="IMPALA: actor processes, one learner, V-trace on the taken actions' log-probs (torchrl A2CLoss)",
     on_policy=True,
     asynchronous=True,
     deterministic=False,

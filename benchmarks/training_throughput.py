@@ -65,6 +65,7 @@ THROUGHPUT = {
         "batch_size": 256,
         "hidden_sizes": (64, 64),
         "learning_starts": 500,
+        "actor_processes": 0,  # in this process: its batched env is the one counted below (and as at 94044d1)
     },
 }
 THROUGHPUT_EPISODES = {"ppo": 3000, "dqn": 1500}  # ~4-5 s each on one core
@@ -180,6 +181,7 @@ def side_by_side(revision: str, repeats: int, threads: int) -> None:
 
 ALL_THROUGHPUT = {
     **THROUGHPUT,
+    "dqn": {**THROUGHPUT["dqn"], "actor_processes": 2},  # its default: the Ape-X actors in processes of their own
     "a2c": {"num_envs": 512, "rollout_steps": 8, "hidden_sizes": (64, 64)},
     "pg": {"num_envs": 256, "rollout_steps": 70, "hidden_sizes": (64, 64)},
     "a3c": {"envs_per_worker": 256, "rollout_steps": 8, "hidden_sizes": (64, 64)},
@@ -189,8 +191,10 @@ ALL_THROUGHPUT = {
     "sac": {"num_envs": 256, "steps_per_batch": 4, "updates_per_batch": 1, "hidden_sizes": (64, 64)},
 }
 """Throughput configurations of every learner: large batches, small networks, few updates per collected step."""
-VARIANTS = {"dqn_apex": ("dqn", {**THROUGHPUT["dqn"], "actor_processes": 2})}
-"""Beside the nine: dqn with its Ape-X actors in 2 processes of their own (``actor_processes``)."""
+VARIANTS = {"dqn_1proc": ("dqn", {**THROUGHPUT["dqn"], "actor_processes": 0})}
+"""Beside the nine: dqn with its Ape-X actors in the learner's process (``actor_processes = 0``, the form that replays
+exactly; ``dqn`` itself runs them in 2 processes of their own, its default since issue 27, named ``dqn_apex``
+before)."""
 
 
 def all_learners(steps: int) -> dict[str, float]:
