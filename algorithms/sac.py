@@ -6,20 +6,25 @@ value of the next state is ``V(s') = sum_a pi(a|s') [min_i Q'_i(s', a) - alpha l
 ``sum_a pi(a|s) [alpha log pi(a|s) - min_i Q_i(s, a)]``, and the temperature alpha is learnt (the automatic entropy
 temperature) so that the policy's entropy tracks a target, a fraction ``target_entropy_weight`` of ``log |A|``.
 Kept from the paper: those three losses, two Q-networks with the clipped double-Q target, target Q-networks (here
-Polyak-averaged after every update), one replay buffer sampled uniformly. Not kept: the paper's target entropy of
-0.98 log |A|: on this scenario the policy then stays almost uniform (entropy ~1.3 of 1.39 nats) and, evaluated by
-sampling, plays little better than the random policy (6x6 grid, 80k steps, one training seed: mean episode
-length 14.5 at 0.98 against 13.0 at the default 0.3, random 16.4); and its Atari scale (one environment, large
-buffer, long warm-up): here ``num_envs`` environments step ``steps_per_batch`` times between ``updates_per_batch``
-gradient steps. The policy is evaluated by sampling from it (``ModulePolicy(..., deterministic=False)``), as SAC's
-stochastic policy is meant to act.
+Polyak-averaged after every update), one replay buffer sampled uniformly, and one Adam each for the actors, the
+Q-networks and the temperatures, each with its own gradient clip (one Adam over all three is the same elementwise, but
+one global clip let the critics' gradients shrink the actors' and temperatures' steps). Over 3 seeds to 1.5M steps
+(``benchmarks/learning_curve.py sac --steps 1500000 --points 6 --seeds 3``) it does not get worse as it trains: 67.29 +-
+0.83 at 250k steps, 66.56 +- 0.72 at 1.5M, every seed better at the end than at its first checkpoint (random 67.33 on
+the same episodes; ``docs/learning-curves/tuning/sac3x1500k_separate_optimizers.txt``). The target entropy is stated as
+``target_entropy_weight`` x log |A| = 0.3 x log 4 = 0.42 nats per agent. Not kept: the paper's target entropy of 0.98
+log |A|: on this scenario the policy then stays almost uniform (entropy ~1.3 of 1.39 nats) and, evaluated by sampling,
+plays little better than the random policy (6x6 grid, 80k steps, one training seed: mean episode length 14.5 at 0.98
+against 13.0 at the default 0.3, random 16.4); and its Atari scale (one environment, large buffer, long warm-up): here
+``num_envs`` environments step ``steps_per_batch`` times between ``updates_per_batch`` gradient steps. The policy is
+evaluated by sampling from it (``ModulePolicy(..., deterministic=False)``), as SAC's stochastic policy is meant to act.
 
-One actor and one pair of Q-networks (with their targets and their own temperature) per agent group: UAV_LR and
-UAV_HR never share parameters; agents within a group do. The team reward is given to every agent. torchrl parts:
-``DiscreteSACLoss`` (Q, actor and temperature losses; soft Q targets through its TD(0) value estimator),
-``SoftUpdate`` (the target Q-networks), ``TensorDictReplayBuffer`` over a ``LazyTensorStorage`` with a
-``RandomSampler``, and the ``Collector`` behind ``pytest_marl.learn.collect``. The actor is
-``pytest_marl.learn.categorical_actor``, the Q-networks ``pytest_marl.learn.q_network``, on the same features.
+One actor and one pair of Q-networks (with their targets and their own temperature) per agent group: UAV_LR and UAV_HR
+never share parameters; agents within a group do. The team reward is given to every agent. torchrl parts:
+``DiscreteSACLoss`` (Q, actor and temperature losses; soft Q targets through its TD(0) value estimator), ``SoftUpdate``
+(the target Q-networks), ``TensorDictReplayBuffer`` over a ``LazyTensorStorage`` with a ``RandomSampler``, and the
+``Collector`` behind ``pytest_marl.learn.collect``. The actor is ``pytest_marl.learn.categorical_actor``, the Q-networks
+``pytest_marl.learn.q_network``, on the same features.
 """
 
 from __future__ import annotations

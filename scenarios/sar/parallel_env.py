@@ -32,6 +32,7 @@ class SARParallelEnv(ParallelEnv):
             raise ValueError(f"render_mode must be None or 'ansi' (got {render_mode!r})")
         self.params = params = params or SARParams()
         self.render_mode = render_mode
+        self.max_cycles = params.episode_length  # L_e, under PettingZoo's name (what learner-side features read)
         self.tables = SARTables(params)
         self.possible_agents = list(params.agent_names)
         self.agents: list[str] = []
@@ -50,11 +51,6 @@ class SARParallelEnv(ParallelEnv):
         self._pending: list[bool] = []
         self._flags: list[bool] = []
         self.t = 0
-
-    @property
-    def max_cycles(self) -> int:
-        """L_e, under PettingZoo's name for an episode's step limit (what learner-side features read)."""
-        return self.params.episode_length
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self.observation_spaces[agent]

@@ -36,7 +36,12 @@ def test_built_ins_are_registered_through_entry_points(pytester: pytest.Pytester
     assert result.ret == 0
     result.stdout.fnmatch_lines(["scenarios:", "  sar-v0 *", "algorithms:", "  random *", "  sweep *"])
     # capability flags the spec declares, as the suite reads them
-    result.stdout.fnmatch_lines(["  dqn *[[]learning, off-policy[]]", "  ppo *[[]learning, on-policy[]]"])
+    result.stdout.fnmatch_lines(
+        [
+            "  dqn *[[]learning, off-policy, asynchronous, not deterministic under a seed[]]",
+            "  ppo *[[]learning, on-policy[]]",
+        ]
+    )
 
 
 def test_broken_entry_points_are_named_and_do_not_hide_the_others(
