@@ -598,10 +598,11 @@ class DQN:
                 if config.recurrent_size
                 else n_step(batch, actor)
             )
-            if config.value_mixing != "none":
-                transitions = team_transitions(transitions, self.groups)
-            # memoryless: single transitions; with memory: every environment's batch as one sequence
-            self.buffer.extend(transitions if config.recurrent_size else transitions.reshape(-1))
+            if transitions is not None:  # None: the first batch was shorter than n steps
+                if config.value_mixing != "none":
+                    transitions = team_transitions(transitions, self.groups)
+                # memoryless: single transitions; with memory: every environment's batch as one sequence
+                self.buffer.extend(transitions if config.recurrent_size else transitions.reshape(-1))
             if run.steps_done + batch.numel() >= config.learning_starts:
                 owed += config.updates_per_batch * steps_per_batch / config.steps_per_batch / max(processes, 1)
                 while owed >= 1 - 1e-9:

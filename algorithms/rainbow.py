@@ -321,7 +321,8 @@ class Rainbow:
         n_step = NStepReturns(self.groups, config.n_steps, config.gamma)
         for batch in batches:
             transitions = n_step(batch.exclude(*logits))
-            self.buffer.extend(transitions.reshape(-1))
+            if transitions is not None:  # None: the first batch was shorter than n steps
+                self.buffer.extend(transitions.reshape(-1))
             if run.steps_done + batch.numel() >= config.learning_starts:
                 beta = config.priority_beta + (1.0 - config.priority_beta) * min(run.progress, 1.0)
                 for _ in range(config.updates_per_batch):

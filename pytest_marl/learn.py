@@ -936,14 +936,16 @@ class NStepReturns:
         self.groups, self.n, self.gamma = list(groups), max(int(n), 1), float(gamma)
         self.pending: dict[int, TensorDictBase] = {}
 
-    def __call__(self, batch: TensorDictBase, actor: int = 0) -> TensorDictBase:
+    def __call__(self, batch: TensorDictBase, actor: int = 0) -> TensorDictBase | None:
+        """The transitions ``batch`` completes, ``(envs, steps)``; None while fewer than ``n`` steps have come."""
         waiting = self.pending.pop(actor, None)
         joined = batch if waiting is None else torch.cat([waiting, batch], dim=1)
         keep = min(self.n - 1, joined.shape[1])
-        out = n_step_returns(joined, self.groups, self.n, self.gamma)
         if keep:
             self.pending[actor] = joined[:, joined.shape[1] - keep :]
-        return out[:, : joined.shape[1] - keep]
+        if keep == joined.shape[1]:
+            return None
+        return n_step_returns(joined, self.groups, self.n, self.gamma)[:, : joined.shape[1] - keep]
 
 
 def n_step_returns(batch: TensorDictBase, groups: Sequence[Group], n: int, gamma: float) -> TensorDictBase:

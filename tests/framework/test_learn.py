@@ -117,6 +117,17 @@ def test_n_step_returns_carry_across_batch_boundaries() -> None:
     assert third.get(("g", "steps_to_next_obs")).flatten().tolist() == [3, 3, 2, 1]
 
 
+def test_n_step_returns_wait_for_batches_shorter_than_n() -> None:
+    from pytest_marl.groups import Group
+    from pytest_marl.learn import NStepReturns
+
+    n_step = NStepReturns([Group("g", 1, 1, 4)], n=3, gamma=1.0)
+    assert n_step(_rewards_batch(0, 2)) is None  # 2 steps of a 3-step return: nothing complete yet
+    out = n_step(_rewards_batch(2, 2))
+    assert out.get(("g", "observation")).flatten().tolist() == [0, 1]
+    assert out.get(("next", "g", "reward")).flatten().tolist() == [1 + 2 + 3, 2 + 3 + 4]
+
+
 def test_n_step_returns_keep_each_actors_batches_apart() -> None:
     from pytest_marl.groups import Group
     from pytest_marl.learn import NStepReturns
