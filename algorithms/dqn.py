@@ -603,7 +603,7 @@ class DQN:
                     transitions = team_transitions(transitions, self.groups)
                 # memoryless: single transitions; with memory: every environment's batch as one sequence
                 self.buffer.extend(transitions if config.recurrent_size else transitions.reshape(-1))
-            if run.steps_done + batch.numel() >= config.learning_starts:
+            if len(self.buffer) and run.steps_done + batch.numel() >= config.learning_starts:
                 owed += config.updates_per_batch * steps_per_batch / config.steps_per_batch / max(processes, 1)
                 while owed >= 1 - 1e-9:
                     self._learn()

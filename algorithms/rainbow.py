@@ -323,7 +323,7 @@ class Rainbow:
             transitions = n_step(batch.exclude(*logits))
             if transitions is not None:  # None: the first batch was shorter than n steps
                 self.buffer.extend(transitions.reshape(-1))
-            if run.steps_done + batch.numel() >= config.learning_starts:
+            if len(self.buffer) and run.steps_done + batch.numel() >= config.learning_starts:
                 beta = config.priority_beta + (1.0 - config.priority_beta) * min(run.progress, 1.0)
                 for _ in range(config.updates_per_batch):
                     self._learn(beta)

@@ -197,6 +197,15 @@ def test_dqn_stores_whole_n_step_transitions_across_its_batches() -> None:
     assert 2.9 < steps.float().mean() <= 3
 
 
+def test_dqn_learns_from_the_first_batches_shorter_than_its_n_steps() -> None:
+    """Two steps per batch with 3-step returns and an early learning start: the first batch completes no transition,
+    and learning waits for the buffer instead of sampling an empty one."""
+    algorithm = DQN(small(), {"steps_per_batch": 2, "n_steps": 3, "learning_starts": 1, "envs_per_actor": 4}, seed=0)
+    run = TrainingRun(steps=400, seed=0)
+    algorithm.train(run)
+    assert run.steps_done >= 400 and len(algorithm.buffer) > 0
+
+
 @pytest.mark.parametrize("processes", [0, 2], ids=["one-process", "apex-actors"])
 def test_epsilon_ends_annealed_at_the_paper_budget(processes: int) -> None:
     """At ``paper``'s 200 episodes (no step budget, about 14,000 to 18,000 steps of sar-v0), an epsilon draw of 50,000
