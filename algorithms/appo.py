@@ -39,15 +39,14 @@ from pytest_marl.learn import (
     build_config,
     categorical_actor,
     collect_async,
-    estimate_advantages,
     gradient_step,
     groups_of,
+    lagged_advantages,
     observation_features,
     observation_layout,
     summed_loss,
     training_env,
     value_critic,
-    vtrace_advantages,
 )
 
 
@@ -156,12 +155,8 @@ class APPO:
                     gradient_step(self.optimizer, total, self.parameters, config.max_grad_norm)
 
     def advantages(self, batch: TensorDictBase) -> None:
-        """The batch's advantages and value targets: V-trace against the collecting policy's log-probabilities
-        (``pytest_marl.learn.vtrace_advantages``), or GAE as if on-policy when ``use_vtrace`` is off."""
-        if self.config.use_vtrace:
-            vtrace_advantages(batch, self.losses, self.groups, self.config.gamma)
-        else:
-            estimate_advantages(batch, self.losses)
+        """The batch's advantages and value targets (``pytest_marl.learn.lagged_advantages``: V-trace, or GAE)."""
+        lagged_advantages(batch, self.losses, self.groups, self.config.gamma, self.config.use_vtrace)
 
     def policy(self) -> ModulePolicy:
         """Evaluated by sampling from the policy, as it was trained."""

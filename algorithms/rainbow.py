@@ -20,6 +20,7 @@ budget, steps or episodes, at the latest), so the first frames fill the buffer u
 exploring. Evaluated with the noise off (the noisy layers' mean weights: ``ModulePolicy``'s deterministic exploration
 type) and epsilon-greedy with ``eval_epsilon`` (0.05), as ``dqn`` is. Not kept: Rainbow's Atari settings (convolutions,
 32k frames between target updates, a 1M buffer); one process alternates collection and learning, as ``dqn`` does.
+
 One network per agent group (UAV_LR and UAV_HR never share parameters), each trained with its own
 ``DistributionalDQNLoss`` on transitions sampled from one ``TensorDictReplayBuffer``; a transition's priority is the
 largest of its groups' losses. torchrl's C51 loss reads a one-dimensional batch with its action at the root, so each

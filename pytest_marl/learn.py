@@ -80,6 +80,7 @@ __all__ = [
     "gradient_step",
     "group_keys",
     "groups_of",
+    "lagged_advantages",
     "mlp",
     "n_step_returns",
     "observation_features",
@@ -604,6 +605,18 @@ def vtrace_advantages(
     return ratios
 
 
+def lagged_advantages(
+    batch: TensorDictBase, losses: Sequence[nn.Module], groups: Sequence[Group], gamma: float, use_vtrace: bool
+) -> None:
+    """Advantages and value targets of a batch that actor processes collected with older weights (IMPALA, APPO):
+    V-trace against the collecting policy's log-probabilities (``vtrace_advantages``), or, with ``use_vtrace`` off
+    (Table 2 draws it), each loss's own estimator (GAE) as if the batch were on-policy."""
+    if use_vtrace:
+        vtrace_advantages(batch, losses, groups, gamma)
+    else:
+        estimate_advantages(batch, losses)
+
+
 ACTOR_CRITIC_TERMS = ("loss_objective", "loss_critic", "loss_entropy")
 """The terms of torchrl's actor-critic losses (``ClipPPOLoss``, ``A2CLoss``) that an update adds up."""
 
@@ -770,19 +783,25 @@ def collect(
 
 WALL_TIME = "wall_time"
 """Root key, in actor processes' data, of the monotonic clock (shared by all processes) when each step was taken."""
+ACTOR = "actor"
+"""Root key, in actor processes' data, of the index of the actor process that collected each step."""
 
 
-class WallClock(Transform):
-    """Writes ``time.monotonic()`` of every reset and step into ``wall_time``, so that a learner can tell when its
-    actor processes collected each step of a batch."""
+class ActorStamps(Transform):
+    """Writes, at every reset and step of an actor process's env, ``time.monotonic()`` into ``wall_time`` (so that a
+    learner can tell when its actors collected each step of a batch) and the actor's index into ``actor`` (so that
+    it can keep per-actor state across the batches of an asynchronous collection: ``NStepReturns``' unfinished
+    transitions)."""
 
-    def __init__(self) -> None:
-        super().__init__(in_keys=[], out_keys=[WALL_TIME])
+    def __init__(self, actor: int) -> None:
+        super().__init__(in_keys=[], out_keys=[WALL_TIME, ACTOR])
+        self.actor = int(actor)
 
     def _stamp(self, td: TensorDictBase) -> TensorDictBase:
         import time
 
         td.set(WALL_TIME, torch.full((*td.batch_size, 1), time.monotonic(), dtype=torch.float64))
+        td.set(ACTOR, torch.full((*td.batch_size, 1), self.actor, dtype=torch.int64))
         return td
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -792,42 +811,15 @@ class WallClock(Transform):
         return self._stamp(tensordict_reset)
 
     def transform_observation_spec(self, observation_spec: Any) -> Any:
-        observation_spec[WALL_TIME] = Unbounded(shape=(*observation_spec.shape, 1), dtype=torch.float64)
-        return observation_spec
-
-
-ACTOR = "actor"
-"""Root key, in actor processes' data, of the index of the actor process that collected each step."""
-
-
-class ActorIndex(Transform):
-    """Writes the index of the actor process into ``actor`` at every reset and step, so that a learner can keep
-    per-actor state across the batches of an asynchronous collection (``NStepReturns``' unfinished transitions)."""
-
-    def __init__(self, index: int) -> None:
-        super().__init__(in_keys=[], out_keys=[ACTOR])
-        self.index = int(index)
-
-    def _stamp(self, td: TensorDictBase) -> TensorDictBase:
-        td.set(ACTOR, torch.full((*td.batch_size, 1), self.index, dtype=torch.int64))
-        return td
-
-    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return self._stamp(next_tensordict)
-
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        return self._stamp(tensordict_reset)
-
-    def transform_observation_spec(self, observation_spec: Any) -> Any:
-        observation_spec[ACTOR] = Unbounded(shape=(*observation_spec.shape, 1), dtype=torch.int64)
+        for key, dtype in ((WALL_TIME, torch.float64), (ACTOR, torch.int64)):
+            observation_spec[key] = Unbounded(shape=(*observation_spec.shape, 1), dtype=dtype)
         return observation_spec
 
 
 def _clocked_env(make_env: Callable[[], EnvBase], actor: int = 0) -> EnvBase:
     env = make_env()
     env = env if isinstance(env, TransformedEnv) else TransformedEnv(env)
-    env.append_transform(WallClock())
-    env.append_transform(ActorIndex(actor))
+    env.append_transform(ActorStamps(actor))
     return env
 
 
