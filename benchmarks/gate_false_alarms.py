@@ -5,6 +5,8 @@ catch a sabotaged one? Prints the false-alarm rate and the detection rate.
     python benchmarks/gate_false_alarms.py --learners 8          # also 8 smoke runs of each learner case (minutes)
     python benchmarks/gate_false_alarms.py --pairs 0 --learners 6 --cases ppo-random,dqn-basha   # some of them
     python benchmarks/gate_false_alarms.py --pairs 0 --sabotage 6 --cases ppo-random   # sabotaged learners (~2 h)
+    python benchmarks/gate_false_alarms.py --pairs 0 --ci 15 --ci-sabotaged 8 --json ci.json   # the ci gate (~1 h)
+    python benchmarks/gate_false_alarms.py --replay-ci docs/explanation/ci-sabotage-runs.json   # its table again
 
 Every run is built exactly as the suite builds its case (case seed from ``--marl-seed`` and the case id, evaluation
 seed from the case seed), with base seeds 0, 1, 2, ... standing in for ``--marl-seed``. For a pair (baseline run,
@@ -23,6 +25,17 @@ sabotaged runs of each ``--sabotage-kind``: ``lr``, the learner trains at 1/100 
 final evaluation) are uniformly random, a bug in action selection. The gate compares what the suite compares:
 the trials and the re-trained best's seeds (``gate.compare_case``). It prints the false alarms among (clean,
 clean) pairs and the detections among (clean baseline, sabotaged current) pairs of different base seeds.
+
+``--ci RUNS`` measures the gate CI runs: the ``ci`` budget's case of every learner (``--ci-learners`` for some),
+built as the suite builds it (the 5x5 variation, the budget's changes to the defaults, its steps), as training runs
+of the configuration: RUNS clean ones and ``--ci-sabotaged`` of each of three planted bugs, each evaluated on its own
+seeded episodes with the random policy on the same episodes. The bugs: ``lr``, it trains at 1/100 of its learning
+rate (slows learning); ``detached``, the policy it hands out is an untrained copy of its network, so the evaluated
+actions do not come from what was learnt; ``reward``, it trains on the reward with its sign flipped (a corrupt
+learning signal; its evaluation scores the true reward). From the runs it draws, 2,000 times, k = ``retrain_seeds``
+clean runs as the baseline against k other clean runs (a false alarm when the case would fail: a regression of its
+re-trained seeds, or a threshold missed) and against k sabotaged runs of each kind (caught when it would fail), and
+prints the table of learner x bug. ``--replay-ci FILE [FILE ...]`` prints it again from the runs' JSON files.
 """
 
 from __future__ import annotations
@@ -30,6 +43,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import math
 import statistics
 import tempfile
 import time
@@ -330,6 +344,279 @@ def sabotage(
             by_seed_count(runs_of)
 
 
+CI_BUGS = {
+    "lr": "learning rate / 100",
+    "detached": "evaluated actions from an untrained copy",
+    "reward": "training reward sign flipped",
+}
+"""The planted bugs of ``--ci``: one that slows learning, one that cuts the policy off from what was learnt, one that
+corrupts the learning signal."""
+
+
+def flipped_batched_env(num_envs: int, device: str = "cpu", **params: Any) -> Any:
+    """``sar-v0``'s batched face with every reward negated: the ``reward`` bug's training environment (a module-level
+    function, so that actor processes resolve it by name as they resolve any scenario factory)."""
+    import torch
+    from torchrl.envs import TransformedEnv, UnaryTransform
+
+    from pytest_marl.registry import default_registry
+
+    spec = default_registry().scenarios["sar-v0"]
+    env = Scenario(spec).make_batched_env(num_envs, device, **params)
+    keys = list(env.reward_keys)
+    # not RewardScaling(scale=-1): torchrl clamps its scale at 1e-6, which makes every reward ~0 instead (and a
+    # learner whose optimiser is scale-invariant, Adam without an entropy term, learns on as before)
+    return TransformedEnv(env, UnaryTransform(in_keys=keys, out_keys=keys, fn=torch.neg))
+
+
+class Broken:
+    """``LEARNER`` with the ``KIND`` bug of ``CI_BUGS`` planted (None: clean); the gate is not told."""
+
+    LEARNER: Any = None
+    KIND: str | None = None
+
+    def __init__(self, scenario: Scenario, hyperparameters: dict, seed: int) -> None:
+        import dataclasses
+
+        hyperparameters = dict(hyperparameters)
+        if self.KIND == "lr":
+            rate = self.LEARNER(scenario, hyperparameters, seed).config.learning_rate
+            hyperparameters["learning_rate"] = rate / 100
+        if self.KIND == "reward":
+            flipped = dataclasses.replace(scenario.spec, batched_env=f"{Path(__file__).stem}:flipped_batched_env")
+            scenario = Scenario(flipped, scenario.params)
+        self.inner = self.LEARNER(scenario, hyperparameters, seed)
+        self.untrained = self.LEARNER(scenario, hyperparameters, seed) if self.KIND == "detached" else None
+
+    def train(self, run: Any) -> None:
+        if self.untrained is not None:
+            # the policy handed out is the untrained copy, whose actions training cannot change: the run's result
+            # is the same without it, at none of its cost
+            return
+        self.inner.train(run)
+
+    def policy(self) -> Any:
+        return (self.untrained or self.inner).policy()
+
+
+def ci_runs(
+    names: list[str],
+    clean: int,
+    sabotaged: int,
+    json_path: str | None,
+    steps: int | None = None,
+    changes: dict[str, dict[str, Any]] | None = None,
+) -> dict[str, dict[str, list]]:
+    """Training runs of each learner's ``ci`` configuration, clean and with each bug: one dict per run with its seed
+    means (``rewards``, ``lengths``, ``successes``), the random policy's on the same episodes (``reference``) and
+    its wall time."""
+    import dataclasses
+
+    from pytest_marl.budgets import BUDGETS
+    from pytest_marl.training import train_once
+
+    registry = default_registry()
+    budget = BUDGETS["ci"]
+    if steps is not None:  # a quicker, rougher look: not the budget CI gates
+        budget = dataclasses.replace(budget, steps_per_trial=steps)
+    spec = budget.scenario(registry.scenarios["sar-v0"])
+    scenario = Scenario(spec)
+    random_policy = registry.algorithms["random"].load()(scenario, {}, 0).policy()
+    out: dict[str, dict[str, list]] = {}
+    if json_path and Path(json_path).is_file():  # resume: the learner x kind cells already made are kept
+        out = json.loads(Path(json_path).read_text())["runs"]  # (other learners' runs in the file are kept too)
+    print(
+        f"ci budget: {spec.id} at {budget.scenario_params['sar-v0']}, {budget.training()} per training run, "
+        f"{clean} clean runs and {sabotaged} of each bug per learner ({', '.join(CI_BUGS.values())})",
+        flush=True,
+    )
+    for name in names:
+        Broken.LEARNER = registry.algorithms[name].load()
+        cid = case_id(spec.id, name, "defaults")
+        hyperparameters = {**budget.hyperparameters.get(name, {}), **(changes or {}).get(name, {})}
+        out.setdefault(name, {})
+        for kind in ("clean", *CI_BUGS):
+            Broken.KIND = None if kind == "clean" else kind
+            if len(out[name].get(kind, [])) >= (clean if kind == "clean" else sabotaged):
+                continue
+            runs = []
+            for index in range(clean if kind == "clean" else sabotaged):
+                seed = stable_seed(index, cid, "retrain")  # the same seeds for every kind: only the bug differs
+                started = time.perf_counter()
+                trained = train_once(
+                    Broken,
+                    name,
+                    scenario,
+                    hyperparameters,
+                    seed,
+                    steps=budget.steps_per_trial,
+                    episodes=budget.episodes_per_trial,
+                    checkpoints=budget.checkpoints,
+                    checkpoint_episodes=budget.checkpoint_eval_episodes,
+                    checkpoint_seed=stable_seed(seed, "checkpoint"),
+                )
+                episodes = stable_seed(seed, "evaluation")
+                mine = evaluate(trained.policy, scenario, budget.eval_episodes, episodes).summary()
+                theirs = evaluate(random_policy, scenario, budget.eval_episodes, episodes).summary()
+                runs.append(
+                    {
+                        **{m.sample_key: mine[m.name] for m in gate.GATED},
+                        "reference": {m.sample_key: theirs[m.name] for m in gate.GATED},
+                        "seconds": round(time.perf_counter() - started, 1),
+                    }
+                )
+                print(
+                    f"  {name} {kind} run {index}: length {mine['mean_episode_length']:.2f} (random "
+                    f"{theirs['mean_episode_length']:.2f}), {runs[-1]['seconds']:.0f} s",
+                    flush=True,
+                )
+            out[name][kind] = runs
+            if json_path:
+                payload = {"budget": dataclasses.asdict(budget), "changes": changes or {}, "runs": out}
+                write_json_atomically(Path(json_path), payload)
+    return out
+
+
+def write_json_atomically(path: Path, payload: Any) -> None:
+    from pytest_marl.files import write_bytes_atomically
+
+    write_bytes_atomically(path, (json.dumps(payload, indent=1) + "\n").encode())
+
+
+CI_THRESHOLD_ALPHA = 0.001
+"""The built-in learners' ci thresholds are 99.9% prediction bounds (``init`` writes 99% ones): nine of them gate
+every CI run, and the asynchronous learners' seeds in the suite ran up to 0.8 steps longer than in this benchmark
+(a3c, appo, impala; their actors' pace against the learner's moves with the machine's load)."""
+
+
+def baseline_runs(name: str, root: Path = Path("baselines")) -> list[dict]:
+    """The seeds of ``name``'s recorded ci baseline as clean runs (the suite's own training runs of the same
+    configuration, with random on the same episodes), or none where it has no baseline."""
+    from pytest_marl import baselines
+
+    path = root / f"{case_id('sar-v0', name, 'defaults')}@ci.json"
+    if not path.is_file():
+        return []
+    record = baselines.load(path)
+    keys = [m.sample_key for m in gate.GATED]
+    reference = {m.sample_key: record.summary.get(f"reference_seeds_{m.name}", []) for m in gate.GATED}
+    return [
+        {
+            **{key: record.final[key][i] for key in keys},
+            "reference": {key: reference[key][i] for key in keys},
+            "seconds": math.nan,
+            "source": "baseline",
+        }
+        for i in range(len(record.final.get("lengths", [])))
+    ]
+
+
+def beats_random(runs: list[dict]) -> float:
+    """The one-sided Welch p-value over training runs that these runs are shorter than the random policy's on the same
+    episodes (``pytest_marl.stats.worse_p_value``, as the ci case's ``reference_p_mean_episode_length``)."""
+    from pytest_marl.stats import worse_p_value
+
+    return worse_p_value([r["lengths"] for r in runs], [r["reference"]["lengths"] for r in runs], False)
+
+
+def ci_rates(runs: dict[str, dict[str, list]], draws: int = 2000, pool: bool = True) -> list[dict[str, Any]]:
+    """The gate's false alarms and catches per learner and bug from the training runs (see ``--ci``), as the suite
+    decides a ``ci`` case: a regression of the re-trained seeds (``gate.compare_case``, this family alone: one trial
+    per case) or a threshold of the case missed (the budget's and the scenario's, ``resolve_thresholds``)."""
+    import random
+
+    from pytest_marl.budgets import BUDGETS
+    from pytest_marl.registry import default_registry
+    from pytest_marl.thresholds import learning_threshold, resolve_thresholds
+
+    budget = BUDGETS["ci"]
+    k = budget.retrain_seeds
+    scenario = default_registry().scenarios["sar-v0"]
+    rng = random.Random(0)
+    rows = []
+    for name, pools in sorted(runs.items()):
+        cid = case_id("sar-v0", name, "defaults")
+        thresholds = resolve_thresholds(
+            cid, scenario.thresholds, "sar-v0", {}, budget.name, budget_thresholds=budget.thresholds
+        )
+
+        def fails(base: list[dict], cur: list[dict], thresholds: list = thresholds) -> bool:
+            joined = [{m.sample_key: [r[m.sample_key] for r in side] for m in gate.GATED} for side in (base, cur)]
+            if any(
+                c.fails
+                for c in gate.compare_case({}, {}, baseline_final=joined[0], current_final=joined[1], unit="trial")
+            ):
+                return True
+            summary = {m.name: statistics.fmean(joined[1][m.sample_key]) for m in gate.GATED}
+            return any(t.fails(summary) for t in thresholds)
+
+        # the suite's own seeds (its ci baseline) join the benchmark's; not for a probe of another configuration
+        clean = pools["clean"] + (baseline_runs(name) if pool else [])
+        alarms = 0
+        for _ in range(draws if len(clean) >= 2 * k else 0):  # a false alarm needs two disjoint sets of k clean runs
+            drawn = rng.sample(clean, 2 * k)
+            alarms += fails(drawn[:k], drawn[k:])
+        row = {
+            "learner": name,
+            "thresholds": [str(t) for t in thresholds],
+            "clean_runs": len(clean),
+            "clean_length": statistics.fmean(r["lengths"] for r in clean),
+            "clean_sd": statistics.stdev(r["lengths"] for r in clean),
+            "random_length": statistics.fmean(r["reference"]["lengths"] for r in clean),
+            "seconds": statistics.fmean(r["seconds"] for r in pools["clean"]),
+            "false_alarms": alarms / draws if len(clean) >= 2 * k else math.nan,
+            "draws": draws,
+            "suggested": learning_threshold(
+                [r["lengths"] for r in clean], [r["reference"]["lengths"] for r in clean], k, CI_THRESHOLD_ALPHA
+            ),
+            # the ci case's own test, beside random on the same episodes: over every clean run, and how often a
+            # case of k clean runs drawn from them shows p < 0.01
+            "p_all": beats_random(clean),
+            "learns": sum(beats_random(rng.sample(clean, k)) < 0.01 for _ in range(draws)) / draws,
+        }
+        for kind in CI_BUGS:
+            broken = pools.get(kind, [])
+            if len(broken) < k:
+                continue
+            caught = sum(fails(rng.sample(clean, k), rng.sample(broken, k)) for _ in range(draws))
+            row[kind] = {
+                "caught": caught / draws,
+                "runs": len(broken),
+                "length": statistics.fmean(r["lengths"] for r in broken),
+            }
+        rows.append(row)
+    return rows
+
+
+def print_ci_table(rows: list[dict[str, Any]]) -> None:
+    from pytest_marl.budgets import BUDGETS
+
+    k = BUDGETS["ci"].retrain_seeds
+    print(f"\n{k} re-training seeds per side; rates over draws of training runs from the runs made")
+    head = (
+        "| learner | clean: length (sd) vs random | p over the clean runs | p < 0.01 at "
+        + f"{k} seeds | length threshold | false alarms | "
+        + " | ".join(f"caught: {text}" for text in CI_BUGS.values())
+        + " | runs (clean / each bug) |"
+    )
+    print(head)
+    print("|" + " --- |" * (head.count("|") - 1))
+    for row in rows:
+        cells = [f"{row[kind]['caught']:.1%} ({row[kind]['length']:.2f})" if kind in row else "-" for kind in CI_BUGS]
+        sabotaged = max((row[kind]["runs"] for kind in CI_BUGS if kind in row), default=0)
+        threshold = ", ".join(t.split(" ", 1)[1] for t in row["thresholds"] if t.startswith("mean_episode_length "))
+        print(
+            f"| {row['learner']} | {row['clean_length']:.2f} ({row['clean_sd']:.2f}) vs {row['random_length']:.2f} "
+            f"| {row['p_all']:.2g} | {row['learns']:.1%} | {threshold} | {row['false_alarms']:.1%} | "
+            + " | ".join(cells)
+            + f" | {row['clean_runs']} / {sabotaged} |"
+        )
+    print("\nthresholds the clean runs suggest (pytest_marl.thresholds.learning_threshold):")
+    for row in rows:
+        value, why = row["suggested"]
+        print(f"  {row['learner']}: {'none' if value is None else f'<= {value:g}'} ({why})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pairs", type=int, default=500, help="seed pairs per reference policy (default 500)")
@@ -357,7 +644,43 @@ def main() -> None:
         metavar="ALGO-HPO,...",
         help="learner cases to run, e.g. ppo-random,dqn-basha (default: every registered learner x random, basha)",
     )
+    parser.add_argument("--ci", type=int, default=0, metavar="RUNS", help="clean training runs per learner at ci")
+    parser.add_argument(
+        "--ci-sabotaged", type=int, default=8, metavar="RUNS", help="training runs per learner and bug at ci (8)"
+    )
+    parser.add_argument("--ci-learners", default="", metavar="NAMES", help="with --ci: these learners (default: all)")
+    parser.add_argument(
+        "--ci-steps", type=int, default=None, metavar="N", help="with --ci: steps per run instead of the budget's"
+    )
+    parser.add_argument(
+        "--ci-changes",
+        type=json.loads,
+        default=None,
+        metavar="JSON",
+        help='with --ci: a probe of other configurations, e.g. \'{"impala": {"learning_rate": 3e-3}}\' (applied over '
+        "the budget's changes to the defaults; not the budget CI gates)",
+    )
+    parser.add_argument("--replay-ci", nargs="+", metavar="FILE", help="the ci table from --ci --json files")
     args = parser.parse_args()
+    if args.replay_ci:
+        merged: dict[str, dict[str, list]] = {}
+        probe = False
+        for file in args.replay_ci:
+            saved = json.loads(Path(file).read_text(encoding="utf-8"))
+            merged.update(saved["runs"])
+            probe = probe or bool(saved.get("changes"))
+        print_ci_table(ci_rates(merged, pool=not probe))
+        return
+    if args.ci:
+        torch.set_num_threads(1)
+        learning = sorted(n for n, spec in default_registry().algorithms.items() if spec.learns)
+        names = [n for n in args.ci_learners.split(",") if n] or learning
+        unknown = sorted(set(names) - set(learning))
+        if unknown:
+            parser.error(f"--ci-learners: unknown {', '.join(unknown)}; known: {', '.join(learning)}")
+        runs = ci_runs(names, args.ci, args.ci_sabotaged, args.json, args.ci_steps, args.ci_changes)
+        print_ci_table(ci_rates(runs, pool=not (args.ci_changes or args.ci_steps)))
+        return
     if args.replay:
         saved = json.loads(Path(args.replay).read_text(encoding="utf-8"))
         print(

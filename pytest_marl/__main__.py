@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 
 def _count(text: str) -> int:
@@ -47,7 +48,9 @@ def main(argv: list[str] | None = None) -> int:
     init = commands.add_parser("init", help="write a [tool.pytest_marl] table into ./pyproject.toml, record baselines")
     init.add_argument("--scenarios", required=True, help="comma-separated scenario ids the project's suite runs")
     init.add_argument("--algorithms", default="", help="comma-separated algorithms (default: every registered one)")
-    init.add_argument("--budget", default="smoke", help="the budget whose baselines to record (default: smoke)")
+    init.add_argument(
+        "--budget", default="ci", help="the budget whose baselines and thresholds to record (default: ci, CI's)"
+    )
     init.add_argument("--no-record", action="store_true", help="write the table only; record no baselines")
     args = parser.parse_args(argv)
     if args.command == "docs":
@@ -169,7 +172,45 @@ def _init(scenarios: str, algorithms: str, budget: str, record: bool) -> int:
         "no:cacheprovider",
     ]
     print("recording the baselines: " + " ".join(command[2:]))
-    return subprocess.call(command)
+    status = subprocess.call(command)
+    if status == 0:
+        status = _write_thresholds(path, budget)
+    return status
+
+
+def _write_thresholds(path: Any, budget: str) -> int:
+    """After the baselines are recorded: a ``mean_episode_length`` threshold per learner case whose baseline has
+    re-training seeds beside a reference policy (the ``ci`` budget's random), appended to ``[tool.pytest_marl.
+    thresholds]`` of ``path``; a learner that does not separate from the reference gets none, and is named."""
+    import json
+    import tomllib
+    from pathlib import Path
+
+    from . import baselines
+    from .files import write_bytes_atomically
+    from .thresholds import learning_threshold
+
+    settings = tomllib.loads(path.read_text(encoding="utf-8")).get("tool", {}).get("pytest_marl", {})
+    root = Path(settings.get("baselines", "baselines"))
+    lines = []
+    for file in sorted(root.glob(f"*@{budget}.json")):
+        record = baselines.load(file)
+        lengths = record.final.get("lengths", [])
+        reference = record.summary.get("reference_seeds_mean_episode_length")
+        if record.unit != "trial" or len(lengths) < 2 or not reference:
+            continue
+        value, why = learning_threshold(lengths, list(reference), len(lengths))
+        if value is None:
+            print(f"no threshold for {record.case}@{budget}: {why}; its CI gates only against its baseline")
+            continue
+        print(f"threshold {record.case}@{budget}: mean_episode_length <= {value:g} ({why})")
+        lines.append(f'{json.dumps(record.case + "@" + budget)} = {{ mean_episode_length = "<= {value:g}" }}')
+    if lines:
+        header = ["", "[tool.pytest_marl.thresholds]", f"# written by python -m pytest_marl init at {budget!r}"]
+        text = path.read_text(encoding="utf-8").rstrip("\n") + "\n" + "\n".join(header + lines) + "\n"
+        write_bytes_atomically(path, text.encode())
+        print(f"wrote {len(lines)} threshold(s) into {path.resolve()}")
+    return 0
 
 
 if __name__ == "__main__":

@@ -119,8 +119,8 @@ def from_log(log: Any) -> Baseline:
     scalars = {
         key: value
         for key, value in summary.items()
-        if key.startswith(("mean_", "success_", "trials", "episodes", "best_trial"))
-        and isinstance(value, (int, float))
+        if key.startswith(("mean_", "success_", "trials", "episodes", "best_trial", "reference_"))
+        and (isinstance(value, (int, float)) or (isinstance(value, list) and key.startswith("reference_seeds_")))
         and not isinstance(value, bool)
     }
     return Baseline(

@@ -5,7 +5,14 @@ transition; a batch of N environments stepped T times is N * T steps) and/or in 
 at whichever is reached first, and its checkpoints (the evaluations the HPO pruner sees) fall on the budget's
 fractions of it. ``TrainingRun`` counts both from what the learner reports.
 
-- ``smoke``: every learner end to end in seconds (CI runs it).
+- ``ci`` (the default): the gate that sees learning. No study: every learner trains its defaults, with the budget's
+  changes to them (batch sizes and update rates sized for tens of thousands of steps), on a small variation of
+  ``sar-v0`` (a 5x5 grid, 15-step episodes, both UAV types) where each of the nine beats the random policy within
+  seconds, on several seeds (the training run is the unit), with a threshold per learner that a policy acting at
+  random cannot pass, and the random policy evaluated on the same episodes as every seed (the case reports how much
+  better than random it was, and at what p-value).
+- ``smoke``: every learner and HPO method end to end on the full 20x20 grid in seconds; no learner separates from
+  random there, so learners get no thresholds (a learner's comparison with its baseline still applies).
 - ``paper``: the seed paper's protocol read literally (section 4.1.3): 100 trials per algorithm and HPO method, each
   trained for 200 episodes ("200 environment runs", about 14,000 steps) and scored on 200 evaluation episodes. It
   reproduces the paper's random-search rows; at that budget no learner separates from the random policy.
@@ -26,13 +33,16 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
+from .metrics import thresholdable
+
 
 @dataclasses.dataclass(frozen=True)
 class Budget:
     name: str
     description: str
     trials: int
-    """HPO trials per learning case (the paper: 100 per algorithm and HPO method)."""
+    """HPO trials per learning case (the paper: 100 per algorithm and HPO method); 0: no study, the case trains its
+    configuration (the defaults with this budget's ``hyperparameters``) on the ``retrain_seeds`` alone (``ci``)."""
     steps_per_trial: int | None
     """Training environment steps of one trial (team transitions, summed over the batched environments)."""
     episodes_per_trial: int | None
@@ -55,13 +65,56 @@ class Budget:
     that a short study's best is never worse than the defaults by the luck of its draws."""
     case_time: str = ""
     """How long one learner case takes at this budget on a 2-core laptop, as measured (shown by ``--marl-list``)."""
+    scenario_params: Mapping[str, Mapping[str, Any]] = dataclasses.field(default_factory=dict)
+    """Scenario id -> parameter overrides its cases run with at this budget (``ci``: ``sar-v0`` on a 5x5 grid with
+    15-step episodes); a scenario not named runs as registered. The baseline records the parameters, so a baseline
+    of one variation is never compared with a run of another."""
+    hpo_methods: tuple[str, ...] = ()
+    """The HPO methods of this budget's cases when ``--marl-hpo`` does not choose; empty: every registered method
+    that searches (``ci``: ``defaults``, which trains the algorithm's defaults and searches nothing)."""
+    thresholds: Mapping[str, Mapping[str, str]] = dataclasses.field(default_factory=dict)
+    """Thresholds of this budget's cases, written as ``[tool.pytest_marl.thresholds]`` is (case-id pattern -> metric
+    -> ``"<= 14.5"``): applied after the scenario's defaults and before the project's own, which can override them."""
+    hyperparameters: Mapping[str, Mapping[str, Any]] = dataclasses.field(default_factory=dict)
+    """Algorithm name -> changes to its defaults at this budget: what trial 0 (``first_trial_defaults``) and the
+    ``defaults`` HPO method train, and what every drawn trial starts from. The shipped defaults are sized for
+    ``long`` (1.5M steps on 20x20); ``ci``'s tens of thousands of steps on a 5x5 grid need other batch sizes and
+    update rates."""
+    reference: str = ""
+    """An algorithm (``random``) evaluated on the same episodes as every re-training seed of a learner case: the
+    case reports the learner's means beside it and the one-sided Welch p-value that the learner is better, over
+    training runs (the re-training seeds). Empty: no reference."""
 
     def __post_init__(self) -> None:
-        for name in ("trials", "trial_eval_episodes", "checkpoint_eval_episodes", "eval_episodes", "checkpoints"):
+        object.__setattr__(self, "hpo_methods", tuple(self.hpo_methods))
+        for name in ("scenario_params", "thresholds", "hyperparameters"):
+            value = getattr(self, name)
+            if not isinstance(value, Mapping) or not all(isinstance(v, Mapping) for v in value.values()):
+                raise ValueError(f"budget {self.name!r}: {name} must be a table of tables (got {value!r})")
+            object.__setattr__(self, name, {str(k): dict(v) for k, v in value.items()})
+        for pattern, table in self.thresholds.items():
+            unknown = sorted(set(table) - set(thresholdable()))
+            if unknown:
+                raise ValueError(
+                    f"budget {self.name!r}: thresholds[{pattern!r}] names unknown metric(s) {', '.join(unknown)}; "
+                    f"thresholds can gate {', '.join(thresholdable())}"
+                )
+        if not isinstance(self.reference, str):
+            raise ValueError(
+                f"budget {self.name!r}: reference must be an algorithm name or '' (got {self.reference!r})"
+            )
+        for name in ("trial_eval_episodes", "checkpoint_eval_episodes", "eval_episodes", "checkpoints"):
             _positive(self.name, name, getattr(self, name))
+        if isinstance(self.trials, bool) or not isinstance(self.trials, int) or self.trials < 0:
+            raise ValueError(f"budget {self.name!r}: trials must be an integer >= 0 (got {self.trials!r})")
         if isinstance(self.retrain_seeds, bool) or not isinstance(self.retrain_seeds, int) or self.retrain_seeds < 0:
             raise ValueError(
                 f"budget {self.name!r}: retrain_seeds must be an integer >= 0 (got {self.retrain_seeds!r})"
+            )
+        if self.trials == 0 and self.retrain_seeds == 0:
+            raise ValueError(
+                f"budget {self.name!r}: with trials = 0 (no study) the case trains only its retrain_seeds: give "
+                "retrain_seeds >= 1"
             )
         if self.steps_per_trial is None and self.episodes_per_trial is None:
             raise ValueError(f"budget {self.name!r}: give steps_per_trial, episodes_per_trial or both")
@@ -81,13 +134,33 @@ class Budget:
     def line(self) -> str:
         """How ``--marl-list`` shows it."""
         plural = "" if self.retrain_seeds == 1 else "s"
-        text = (
-            f"{self.description}: {self.trials} trials x {self.training()}, "
-            f"{self.retrain_seeds} re-training seed{plural}, "
-            f"{self.trial_eval_episodes}/{self.eval_episodes} trial/final evaluation episodes"
-        )
-        text += ", trial 0 the defaults" if self.first_trial_defaults else ""
+        if self.trials:
+            text = (
+                f"{self.description}: {self.trials} trials x {self.training()}, {self.retrain_seeds} re-training "
+                f"seed{plural}, {self.trial_eval_episodes}/{self.eval_episodes} trial/final evaluation episodes"
+            )
+            text += ", trial 0 the defaults" if self.first_trial_defaults else ""
+        else:
+            text = (
+                f"{self.description}: no study, {self.retrain_seeds} training run{plural} of {self.training()}, "
+                f"{self.eval_episodes} evaluation episodes each"
+            )
+        for scenario, params in self.scenario_params.items():
+            text += f"; {scenario} at {', '.join(f'{k}={v}' for k, v in params.items())}"
+        if self.hpo_methods:
+            text += f"; HPO: {', '.join(self.hpo_methods)}"
+        if self.reference:
+            text += f"; each seed beside {self.reference} on the same episodes"
+        if self.thresholds:
+            text += f"; a threshold of its own for {len(self.thresholds)} case pattern(s)"
         return text + (f"; {self.case_time}" if self.case_time else "")
+
+    def scenario(self, spec: Any) -> Any:
+        """``spec`` (a ``ScenarioSpec``) with this budget's parameter overrides for it, if any."""
+        overrides = self.scenario_params.get(spec.id)
+        if not overrides:
+            return spec
+        return dataclasses.replace(spec, params={**spec.params, **overrides})
 
 
 def _positive(budget: str, name: str, value: Any) -> None:
@@ -97,7 +170,7 @@ def _positive(budget: str, name: str, value: Any) -> None:
 
 SMOKE = Budget(
     "smoke",
-    "every learner end to end, quickly (CI runs it)",
+    "every learner and HPO method end to end on the full 20x20 grid, quickly (no learner separates from random)",
     trials=4,
     steps_per_trial=20_000,
     episodes_per_trial=None,
@@ -109,9 +182,84 @@ SMOKE = Budget(
     case_time="measured here: 15-20 s per learner case with -n 2 on an idle machine (up to 86 s under load)",
 )
 
+CI_GRID = {"grid_width": 5, "grid_height": 5, "episode_length": 15}
+"""``ci``'s variation of ``sar-v0``: the paper's problem (both UAV types, one target, the same sensors and rewards) on a
+5x5 grid with 15-step episodes, where the random policy's episodes last 12.7 steps on average and a sweep's 5.8, and
+every learner closes much of that gap within seconds of training (on 6x6 with 20-step episodes the learners needed
+two to three times the steps for a smaller and less repeatable lead)."""
+
+CI_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
+    # The shipped defaults are sized for 1.5M steps on 20x20 (hundreds of environments per batch); at 50,000 steps
+    # that leaves the on-policy learners a handful of updates. Measured on this grid at 50,000 steps (3 seeds each,
+    # the random policy 12.7): ppo at its defaults 11.7 and 11.6, with 128 environments 8.9, 8.4, 9.0; a2c 10.9 and
+    # 10.6 against 8.0, 8.2, 7.7; pg 11.3 and 11.4 against 7.9, 7.1, 9.3; dqn 13.4 (worse than random) against 11.7,
+    # 11.1, 9.7; sac 10.4 and 10.5 in three times the time of 128 environments (10.8, 10.6, 11.2).
+    "ppo": {"num_envs": 128},
+    "a2c": {"num_envs": 64, "learning_rate": 3e-3},
+    # pg with 32 environments and a learning rate of 3e-3: 8.88 (sd 1.49 over 12 runs), its seeds too spread for
+    # p < 0.01 at 5 of them; with 64 at 3e-3, 10.7 (sd 0.4); with 64 at 5e-3, 9.07, 9.23, 9.11, 8.57, 8.16, 11.08
+    "pg": {"num_envs": 64, "rollout_steps": 15, "learning_rate": 5e-3},
+    "appo": {"envs_per_actor": 32},
+    # impala with envs_per_actor 32 and rollout_steps 15 alone: 11.48 (sd 0.57 over 12 runs), which does not separate
+    # from random at 5 seeds; with a learning rate of 3e-3 and entropy 0.03 as well: 10.66, 9.70, 11.19, 9.15
+    "impala": {"envs_per_actor": 32, "rollout_steps": 15, "learning_rate": 3e-3, "entropy_coef": 0.03},
+    # dqn's defaults (gamma 0.9, lr 1.5e-4, a target copy every 200 updates) are for 1.5M steps; with 8 updates per
+    # batch 10.81 (sd 0.89 over 12 runs), with 16: 8.61, 9.12, 7.88
+    "dqn": {"learning_rate": 1e-3, "target_update_freq": 25, "updates_per_batch": 16, "gamma": 0.99},
+    "sac": {"num_envs": 128},
+    # C51's support sized to this grid's returns (at most 14 + 15 x 0.25 = 17.75; the default 90 is sar-v0's)
+    "rainbow": {"v_max": 20.0},
+    "a3c": {"envs_per_worker": 32, "entropy_coef": 0.03},
+}
+"""Each built-in learner's changes to its defaults at ``ci`` (see ``Budget.hyperparameters``)."""
+
+CI_THRESHOLDS: dict[str, dict[str, str]] = {
+    # Each learner's one-sided 99.9% prediction bound for a 5-seed mean (pytest_marl.thresholds.learning_threshold)
+    # from 17 clean training runs of its ci configuration: 12 of `python benchmarks/gate_false_alarms.py --pairs 0
+    # --ci 12 --ci-sabotaged 6` (docs/explanation/ci-sabotage-runs.json) and the 5 seeds of its ci baseline; the
+    # comment gives their mean and seed sd (random on the same episodes: 12.35 to 12.51). Each lies below random's
+    # 99% bound the other way, so a policy acting at random does not pass.
+    f"sar-v0-{name}-defaults": {"mean_episode_length": f"<= {bound:g}"}
+    for name, bound in {
+        "a2c": 11.6,  # 9.11 (sd 1.29)
+        "a3c": 11.7,  # 10.66 (0.54)
+        "appo": 11.5,  # 10.06 (0.73)
+        "dqn": 10.5,  # 8.54 (1.04)
+        "impala": 11.3,  # 9.93 (0.71)
+        "pg": 11.1,  # 9.39 (0.86)
+        "ppo": 10.8,  # 8.96 (0.95)
+        "rainbow": 10.9,  # 8.88 (1.07)
+        "sac": 11.8,  # 10.70 (0.55); random's bound 11.82
+    }.items()
+}
+"""Each built-in learner's threshold at ``ci`` (see ``Budget.thresholds``)."""
+
+CI = Budget(
+    "ci",
+    "the gate that sees learning (the default; CI runs it): each learner's defaults on a 5x5 sar-v0, re-trained on "
+    "several seeds beside the random policy",
+    trials=0,
+    steps_per_trial=50_000,
+    episodes_per_trial=None,
+    trial_eval_episodes=50,
+    checkpoint_eval_episodes=20,
+    eval_episodes=200,
+    retrain_seeds=5,
+    gate_learners=True,
+    checkpoints=1,
+    scenario_params={"sar-v0": CI_GRID},
+    hpo_methods=("defaults",),
+    thresholds=CI_THRESHOLDS,
+    hyperparameters=CI_HYPERPARAMETERS,
+    reference="random",
+    case_time="measured here: 28-190 s per learner case (pg fastest, appo slowest) with -n 2 on an idle machine, the "
+    "11 default cases in 9.0 min",
+)
+
 BUDGETS = {
     budget.name: budget
     for budget in (
+        CI,
         SMOKE,
         Budget(
             "paper",

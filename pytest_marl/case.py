@@ -39,6 +39,9 @@ class Case:
     thresholds: tuple[Threshold, ...]
     robustness: Any = None
     """A ``robustness.RobustnessPlan`` when ``[tool.pytest_marl.robustness]`` declares variations for this case."""
+    reference: AlgorithmSpec | None = None
+    """The budget's reference policy (``ci``: ``random``), evaluated on the same episodes as each re-training seed
+    of a learner; None: no reference."""
 
     @property
     def hpo(self) -> str | None:
@@ -71,6 +74,7 @@ def case_metadata(case: Case) -> dict[str, Any]:
         "seed": case.seed,
         "eval_episodes": case.eval_episodes,
         "thresholds": [str(t) for t in case.thresholds],
+        "reference": case.reference.name if case.reference is not None else None,
     }
 
 

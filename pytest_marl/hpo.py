@@ -265,8 +265,11 @@ def run_study(
 
     def objective(trial: optuna.Trial) -> tuple[float | None, TrialRecord]:
         slot = shared.trial_slot(trial)
-        # slot 0 of a budget with first_trial_defaults trains the defaults: no draw, so no params in the study
-        hyperparameters = {} if budget.first_trial_defaults and slot == 0 else suggest(trial)
+        # slot 0 of a budget with first_trial_defaults trains the defaults (with the budget's changes to them), and
+        # so does every slot of a method that does not search: no draw, so no params in the study
+        defaults = dict(budget.hyperparameters.get(name, {}))
+        drawn = method.searches and not (budget.first_trial_defaults and slot == 0)
+        hyperparameters = {**defaults, **suggest(trial)} if drawn else defaults
         trial_seed = stable_seed(seed, "trial", slot)
         reports: dict[int, float] = {}
 
@@ -354,6 +357,25 @@ def run_study(
     complete = [r for r in records if r.state == "complete"] or records
     best = max(complete, key=lambda r: (r.value if math.isfinite(r.value) else -math.inf, -r.number))
     return StudyOutcome(records, best)
+
+
+def no_study(name: str, budget: Budget) -> StudyOutcome:
+    """A budget without trials (``trials = 0``): no study, no trial; the "best" is the algorithm's defaults with the
+    budget's changes to them, which the case trains on its re-training seeds."""
+    configuration = TrialRecord(
+        number=0,
+        params={},
+        hyperparameters=dict(budget.hyperparameters.get(name, {})),
+        state="complete",
+        episodes_trained=0,
+        steps_trained=0,
+        steps_per_second=math.nan,
+        value=math.nan,
+        summary={},
+        intermediate={},
+        seconds=0.0,
+    )
+    return StudyOutcome([], configuration)
 
 
 RECORD_ATTR = "pytest_marl.trial"

@@ -4,7 +4,10 @@
 - ``random``: random search, Optuna's ``RandomSampler``; every trial trains to the end;
 - ``basha``: Bayesian optimisation (``TPESampler``, sequential model-based, its random start-up sized to the study:
   ``tpe_startup_trials``) with asynchronous successive halving (``SuccessiveHalvingPruner``), fed by the evaluations
-  a learner reports at each checkpoint of its training.
+  a learner reports at each checkpoint of its training;
+- ``defaults``: no search (not the paper's): every trial trains the algorithm's defaults, with the budget's changes
+  to them (``Budget.hyperparameters``). The ``ci`` budget's cases use it: a gate on a configuration, not on the luck
+  of a draw. It runs where a budget or ``--marl-hpo`` names it.
 
 A spec names its sampler and pruner as ``"module:attr"`` strings, so listing the methods imports no Optuna.
 """
@@ -60,4 +63,12 @@ BASHA = HpoMethodSpec(
         "random start-up trials + SuccessiveHalvingPruner)"
     ),
     label="BASHA",
+)
+
+DEFAULTS = HpoMethodSpec(
+    name="defaults",
+    sampler="pytest_marl.hpo_methods:random_sampler",  # never asked: a trial of this method draws nothing
+    description="no search: every trial trains the algorithm's defaults with the budget's changes (the ci budget's)",
+    label="Defaults",
+    searches=False,
 )

@@ -18,6 +18,7 @@ import errno
 import logging
 import math
 import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -108,6 +109,7 @@ class MarlCase(pytest.Item):
             topics.CASE_METADATA: case_metadata(case),
             topics.PROVENANCE_METADATA: provenance(case.seed, state.config.rootpath),
         }
+        started = time.monotonic()
         with CaseLogWriter(log_path, metadata=metadata) as log:
             try:
                 outcome = run_case(case, state.run_context(), state.progress_writer(case.id), log)
@@ -168,6 +170,7 @@ class MarlCase(pytest.Item):
                 "baseline": check.row(),
                 "robustness": _without_samples(outcome.robustness),
                 "log": str(log_path),
+                "seconds": round(time.monotonic() - started, 1),
                 **result,
             }
             failures = misses + robustness_failures + check.failures

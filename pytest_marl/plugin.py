@@ -79,14 +79,17 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         action="append",
         default=[],
         metavar="METHODS",
-        help="comma-separated HPO methods for learning algorithms, e.g. random,basha (default: all registered).",
+        help="comma-separated HPO methods for learning algorithms, e.g. random,basha (default: the budget's, ci's "
+        "being defaults; else every registered method that searches).",
     )
     group.addoption(
         BUDGET_OPTION,
-        default="smoke",
+        default="ci",
         metavar="PROFILE",
-        help="budget profile: smoke (seconds per case, CI), paper (the seed paper's protocol), long (where learning "
-        "shows) or one of the project's [tool.pytest_marl.budgets]; --marl-list shows each. Default: smoke.",
+        help="budget profile: ci (the gate that sees learning: each learner's defaults on a 5x5 sar-v0 over several "
+        "seeds beside random), smoke (every learner and HPO method end to end on 20x20 in seconds), paper (the seed "
+        "paper's protocol), long (where learning shows on 20x20) or one of the project's [tool.pytest_marl.budgets]; "
+        "--marl-list shows each. Default: ci.",
     )
     group.addoption(
         EPISODES_OPTION,

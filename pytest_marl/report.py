@@ -3,7 +3,10 @@
 The first table has one row per case: for a learner, its best trial's hyperparameters re-trained on fresh seeds
 (the deployable result); for a reference policy, the policy itself. The second table, for learners only, is the
 distribution over all HPO trials: the mean over trials of each trial's mean, with the standard error over trials,
-which is what the paper's Table 3 reports.
+which is what the paper's Table 3 reports. The third, for learners at a budget with a reference policy (``ci``:
+random on the same episodes as every re-training seed), is the learning gate: the learner's mean over its training
+runs beside the reference's, the one-sided Welch p-value over training runs that it is better, its thresholds and
+the case's wall time.
 """
 
 from __future__ import annotations
@@ -56,3 +59,28 @@ def format_trials_table(rows: Mapping[str, Mapping[str, Any]]) -> list[str]:
         if "trials_mean_episode_length" in row
     ]
     return text_table(TRIAL_COLUMNS, body) if body else []
+
+
+GATE_COLUMNS = ("case", "seeds", "length", "reference", "p (better)", "threshold", "wall s")
+
+
+def format_learning_table(rows: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """The learning gate of every learner case run beside a reference policy (empty when there is none)."""
+    body = []
+    for row in sorted(rows.values(), key=lambda r: r["case"]):
+        if "reference_mean_episode_length" not in row:
+            continue
+        seeds = len(row.get("reference_seeds_mean_episode_length", []))
+        thresholds = [t for t in row.get("thresholds", []) if t.startswith("mean_episode_length")]
+        body.append(
+            (
+                row["case"],
+                seeds,
+                f"{row['mean_episode_length']:.2f}",
+                f"{row['reference_mean_episode_length']:.2f} {row.get('reference', '')}",
+                f"{row['reference_p_mean_episode_length']:.2g}",
+                ", ".join(t.removeprefix("mean_episode_length ") for t in thresholds) or "-",
+                f"{row.get('seconds', float('nan')):.0f}",
+            )
+        )
+    return text_table(GATE_COLUMNS, body) if body else []

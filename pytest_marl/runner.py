@@ -102,18 +102,24 @@ def run_case(
     budget = case.budget
     storage = hpo.make_storage(context.storage_url, context.run_dir, context.heartbeat)
     study_name = f"{context.run_id}/{case.id}"
-    outcome = hpo.run_study(
-        scenario=scenario,
-        factory=factory,
-        name=case.algorithm.name,
-        method=case.hpo_method,
-        study_name=study_name,
-        storage=storage,
-        budget=budget,
-        seed=case.seed,
-        progress=progress,
-        record=record,
-    )
+    if budget.trials == 0:
+        # no study: the case's configuration is the algorithm's defaults with the budget's changes, trained on the
+        # re-training seeds alone (the ci budget: a trial of that configuration would be one more seed, evaluated
+        # on other episodes, and cost as much)
+        outcome = hpo.no_study(case.algorithm.name, budget)
+    else:
+        outcome = hpo.run_study(
+            scenario=scenario,
+            factory=factory,
+            name=case.algorithm.name,
+            method=case.hpo_method,
+            study_name=study_name,
+            storage=storage,
+            budget=budget,
+            seed=case.seed,
+            progress=progress,
+            record=record,
+        )
 
     def retrain(index: int) -> dict[str, Any]:
         """Re-train the best trial on fresh seed ``index`` and evaluate it: each seed in one of the processes sharing
@@ -140,10 +146,8 @@ def run_case(
         )
         result = evaluate(trained.policy, scenario, case.eval_episodes, stable_seed(eval_seed, index), detail=True)
         _record_episodes(record, result, retrain=index, offset=index * case.eval_episodes)
-        progress(
-            f"re-trained best trial {outcome.best.number} on seed {index + 1}/{budget.retrain_seeds} "
-            f"({trained.steps_per_second:,.0f} steps/s)"
-        )
+        what = f"best trial {outcome.best.number}" if outcome.trials else "the configuration"
+        progress(f"trained {what} on seed {index + 1}/{budget.retrain_seeds} ({trained.steps_per_second:,.0f} steps/s)")
         robustness = None
         if index == 0:
             _record_policy(log, case, scenario, trained.policy, stable_seed(eval_seed, 0), context.replay_episodes)
@@ -178,7 +182,41 @@ def run_case(
         "best_hyperparameters": jsonable(outcome.best.hyperparameters),
     }
     final = final if final["rewards"] else {}
+    if case.reference is not None and final:
+        summary.update(_beside_reference(case, scenario, final, eval_seed, progress))
     return CaseOutcome(summary, pooled, outcome.trials, robustness, final=final, ran_finale=ran_finale)
+
+
+def _beside_reference(
+    case: Case, scenario: Scenario, final: dict[str, list[float]], eval_seed: int, progress: Callable[[str], None]
+) -> dict[str, Any]:
+    """The budget's reference policy (``random``) on the episodes of each re-training seed: per gated metric its
+    mean (``reference_<metric>``; per seed: ``reference_seeds_<metric>``) and the one-sided Welch p-value, over
+    training runs (one mean per seed on each side), that the learner is better (``reference_p_<metric>``)."""
+    from .stats import worse_p_value
+
+    assert case.reference is not None
+    policy = build(case.reference.load(), case.reference.name, scenario, {}, case.seed).policy()
+    seeds = len(final[GATED[0].sample_key])
+    means: dict[str, list[float]] = {metric.name: [] for metric in GATED}
+    for index in range(seeds):
+        summary = evaluate(policy, scenario, case.eval_episodes, stable_seed(eval_seed, index)).summary()
+        for metric in GATED:
+            means[metric.name].append(summary[metric.name])
+    out: dict[str, Any] = {"reference": case.reference.name}
+    for metric in GATED:
+        out[f"reference_{metric.name}"] = sum(means[metric.name]) / seeds
+        out[f"reference_seeds_{metric.name}"] = means[metric.name]
+        # "the reference is worse than the learner": small when the learner is better
+        out[f"reference_p_{metric.name}"] = worse_p_value(
+            final[metric.sample_key], means[metric.name], metric.higher_is_better
+        )
+    length = "mean_episode_length"
+    progress(
+        f"beside {case.reference.name} on the same episodes: length {sum(final['lengths']) / seeds:.2f} vs "
+        f"{out['reference_' + length]:.2f} over {seeds} training runs (p = {out['reference_p_' + length]:.2g})"
+    )
+    return out
 
 
 def _robustness(case: Case, policy: Policy | None, record: Callable[[str, dict[str, Any]], None]) -> Any:
@@ -226,6 +264,8 @@ def _record_policy(
 def trials_summary(trials: list[Any]) -> dict[str, float]:
     """Mean ± SE over trials of each trial's mean episode length, reward and success rate."""
     out: dict[str, float] = {"trials": len(trials), "trials_pruned": sum(t.state == "pruned" for t in trials)}
+    if not trials:  # a budget without a study (trials = 0): nothing to summarise over
+        return out
     for metric in GATED:
         mean, se = mean_and_se([t.summary[metric.name] for t in trials])
         out[TRIALS_PREFIX + metric.name], out[TRIALS_PREFIX + metric.se_key] = mean, se

@@ -33,7 +33,7 @@ from .config import project_budget_table, project_settings
 from .items import RESULT_KEY, SUITE_NODE, MarlCase, MarlSuite, RegistrationFailure, short_source
 from .registration import build_registry
 from .registry import Registry
-from .report import format_results_table, format_trials_table
+from .report import format_learning_table, format_results_table, format_trials_table
 from .spec import ScenarioSpec
 from .thresholds import resolve_thresholds
 
@@ -437,9 +437,6 @@ class MarlSession:
             "algorithm",
             source=None if config.getoption(options.ALGORITHMS_OPTION) else "[tool.pytest_marl] algorithms",
         )
-        hpo_methods = _select(
-            options.HPO_OPTION, _split(config.getoption(options.HPO_OPTION)), registry.hpo_methods, "HPO method"
-        )
         budget_name = config.getoption(options.BUDGET_OPTION)
         budgets = project_budget_table(config)
         if budget_name not in budgets:
@@ -447,6 +444,32 @@ class MarlSession:
                 f"{options.BUDGET_OPTION}: unknown profile {budget_name!r}; known: {', '.join(budgets)}"
             )
         budget = budgets[budget_name]
+        # without --marl-hpo: the budget's methods (ci: defaults), else every registered method that searches
+        hpo_methods = _select(
+            options.HPO_OPTION,
+            _split(config.getoption(options.HPO_OPTION))
+            or list(budget.hpo_methods)
+            or [name for name, method in sorted(registry.hpo_methods.items()) if method.searches],
+            registry.hpo_methods,
+            "HPO method",
+            source=None if config.getoption(options.HPO_OPTION) else f"budget {budget.name!r} hpo_methods",
+        )
+        searching = [name for name in hpo_methods if registry.hpo_methods[name].searches]
+        if budget.trials == 0 and searching:
+            raise pytest.UsageError(
+                f"{options.HPO_OPTION} {','.join(searching)}: the {budget.name!r} budget has no study (trials = 0), "
+                f"so there is nothing to search; its learner cases train the configuration "
+                f"({options.HPO_OPTION} defaults), or give {options.BUDGET_OPTION} smoke (or another budget with "
+                f"trials) to tune"
+            )
+        reference = None
+        if budget.reference:
+            if budget.reference not in registry.algorithms:
+                raise pytest.UsageError(
+                    f"budget {budget.name!r} compares learners with {budget.reference!r}, which is not a registered "
+                    f"algorithm; registered: {', '.join(sorted(registry.algorithms))}"
+                )
+            reference = registry.algorithms[budget.reference]
         episodes = config.getoption(options.EPISODES_OPTION)
         if episodes is None:
             episodes = budget.eval_episodes
@@ -466,7 +489,7 @@ class MarlSession:
         base_seed = config.getoption(options.SEED_OPTION)
         cases, skips = [], {}
         for scenario_id in scenarios:
-            scenario = registry.scenarios[scenario_id]
+            scenario = budget.scenario(registry.scenarios[scenario_id])
             for name in algorithms:
                 algorithm = registry.algorithms[name]
                 for hpo in hpo_methods if algorithm.learns else [None]:
@@ -474,12 +497,26 @@ class MarlSession:
                     method = registry.hpo_methods[hpo] if hpo else None
                     try:
                         defaults = scenario.thresholds if budget.gate_learners or not algorithm.learns else {}
-                        thresholds = resolve_thresholds(cid, defaults, scenario_id, overrides, budget.name)
+                        thresholds = resolve_thresholds(
+                            cid, defaults, scenario_id, overrides, budget.name, budget_thresholds=budget.thresholds
+                        )
                         plan = _robustness_plan(cid, budget.name, robustness_settings, count, explicit, scenario)
                     except ValueError as exc:
                         raise pytest.UsageError(str(exc)) from None
                     seed = stable_seed(base_seed, cid)
-                    cases.append(Case(scenario, algorithm, method, budget, episodes, seed, tuple(thresholds), plan))
+                    cases.append(
+                        Case(
+                            scenario,
+                            algorithm,
+                            method,
+                            budget,
+                            episodes,
+                            seed,
+                            tuple(thresholds),
+                            plan,
+                            reference=reference if algorithm.learns else None,
+                        )
+                    )
                     reason = algorithm.skip_reason(scenario)
                     if reason:
                         skips[cid] = reason
@@ -554,6 +591,18 @@ class MarlSession:
             terminalreporter.write_line(
                 f"{case}: crashed (its worker process died); the log it had written so far is {part}: "
                 f"recover it with `{shell.PYTHON} -m pytest_marl salvage {part}`"
+            )
+        learning = format_learning_table(self.rows)
+        if learning:
+            terminalreporter.write_sep(
+                "-", "learning gate: each learner over its re-training seeds beside the reference on the same episodes"
+            )
+            for line in learning:
+                terminalreporter.write_line(line)
+            terminalreporter.write_line(
+                "p: one-sided Welch test over training runs that the learner is shorter than the reference; a learner "
+                "whose mean is above its threshold, or whose seeds regressed against its baseline, fails: the "
+                "threshold is one a policy acting at random cannot pass"
             )
         trials = format_trials_table(self.rows)
         if trials:

@@ -133,6 +133,10 @@ class HpoMethodSpec:
     """One line shown by ``pytest --marl-list``."""
     label: str = ""
     """The name of its rows in the paper report ("BASHA PPO"); default: the name capitalised."""
+    searches: bool = True
+    """False for a method that draws nothing (``defaults``): every trial trains the algorithm's defaults (with the
+    budget's changes), so its trials are training runs of one configuration with seeds of their own. A method that
+    does not search runs only where a budget (``Budget.hpo_methods``) or ``--marl-hpo`` names it."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not HPO_METHOD_NAME.match(self.name):

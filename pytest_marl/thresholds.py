@@ -80,19 +80,71 @@ def parse_threshold(metric: str, text: Any, source: str) -> Threshold | None:
 
 
 def resolve_thresholds(
-    case_id: str, scenario_defaults: Mapping[str, str], scenario_id: str, overrides: Mapping[str, Any], budget: str = ""
+    case_id: str,
+    scenario_defaults: Mapping[str, str],
+    scenario_id: str,
+    overrides: Mapping[str, Any],
+    budget: str = "",
+    budget_thresholds: Mapping[str, Any] | None = None,
 ) -> list[Threshold]:
-    """Scenario defaults, then every matching ``[tool.pytest_marl.thresholds]`` entry in file order."""
+    """Scenario defaults, then every matching entry of the budget's own thresholds (``Budget.thresholds``), then of
+    ``[tool.pytest_marl.thresholds]``, each in order, later ones winning per metric."""
     chosen: dict[str, Threshold | None] = {
         metric: parse_threshold(metric, text, f"scenario {scenario_id} defaults")
         for metric, text in scenario_defaults.items()
     }
-    for pattern, table in overrides.items():
+    layers = [(f"budget {budget} thresholds", budget_thresholds or {}), ("[tool.pytest_marl.thresholds]", overrides)]
+    for where, pattern, table in ((where, k, v) for where, layer in layers for k, v in layer.items()):
         if not fnmatch.fnmatchcase(f"{case_id}@{budget}" if "@" in pattern else case_id, pattern):
             continue
-        source = f"[tool.pytest_marl.thresholds] {pattern!r}"
+        source = f"{where} {pattern!r}"
         if not isinstance(table, Mapping):
             raise ValueError(f"{source} must be a table of metric = '<op> <value>' (got {table!r})")
         for metric, text in table.items():
             chosen[metric] = parse_threshold(metric, text, source)
     return [t for t in chosen.values() if t is not None]
+
+
+LEARNING_ALPHA = 0.01
+"""How often a learning threshold may fail a working learner by chance: it is the one-sided (1 - alpha) prediction
+bound for the mean of the K seeds a later run gates, from the N training runs it was measured on (Student's t with
+N - 1 degrees of freedom, so a threshold from 5 runs is wider than one from 12: its spread is less known)."""
+
+
+def prediction_margin(sd: float, measured: int, seeds: int, alpha: float = LEARNING_ALPHA) -> float:
+    """How far above the mean of ``measured`` runs (standard deviation ``sd``) the mean of ``seeds`` new runs of the
+    same learner stays with probability 1 - alpha: t(1 - alpha, measured - 1) * sd * sqrt(1/measured + 1/seeds)."""
+    from scipy import stats
+
+    return float(stats.t.ppf(1 - alpha, measured - 1)) * sd * math.sqrt(1 / measured + 1 / seeds)
+
+
+def learning_threshold(
+    seed_means: list[float], reference_means: list[float], seeds: int, alpha: float = LEARNING_ALPHA
+) -> tuple[float | None, str]:
+    """A ``mean_episode_length`` threshold for a learner gated over ``seeds`` training runs, from training runs of it
+    (``seed_means``: one mean episode length per run) and the reference policy's means on the same episodes
+    (``reference_means``: one per run). It is the learner's one-sided (1 - ``alpha``) prediction bound for a
+    ``seeds``-run mean (``prediction_margin``: a working learner misses it with probability ``alpha``), and it must
+    lie below the reference's 99% bound the other way (a policy acting as the reference does reaches it 1% of the
+    time at most). Returns (threshold
+    rounded up to 0.1, why), or (None, why) when the two bounds overlap: the learner does not separate from the
+    reference at this budget."""
+    import statistics
+
+    if len(seed_means) < 2 or len(reference_means) < 2:
+        return None, f"too few training runs to set a threshold ({len(seed_means)} and {len(reference_means)})"
+    mean, sd = statistics.fmean(seed_means), statistics.stdev(seed_means)
+    reference, reference_sd = statistics.fmean(reference_means), statistics.stdev(reference_means)
+    learner_edge = mean + prediction_margin(sd, len(seed_means), seeds, alpha)
+    reference_edge = reference - prediction_margin(reference_sd, len(reference_means), seeds)
+    why = (
+        f"measured {mean:.2f} (seed sd {sd:.2f}) over {len(seed_means)} training runs against {reference:.2f} for "
+        f"the reference; one-sided bounds of a {seeds}-seed mean: {learner_edge:.2f} for the learner "
+        f"({1 - alpha:.1%}), {reference_edge:.2f} for the reference (99%)"
+    )
+    # rounded up to 0.1, or to 0.01 where 0.1 would reach the reference's bound
+    value = next((v for v in (math.ceil(learner_edge * d) / d for d in (10, 100)) if v < reference_edge), None)
+    if value is None:
+        return None, why + ": the learner does not separate from the reference at this budget"
+    return value, why

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The release path: build pytest-marl's wheel, install it into a fresh virtual environment (no editable install,
-# no checkout on sys.path), and run a smoke case from there, in a folder outside the clone.
+# no checkout on sys.path), and run a case (random at the default ci budget) from there, in a folder outside the clone.
 #
 #   bash scripts/check_wheel.sh          # uses .venv's python to build; WHEEL_VENV (default /tmp/pytest-marl-wheel)
 set -euo pipefail

@@ -1,6 +1,7 @@
 """Shared test set-up: one torch thread per process, as the suite itself runs (xdist workers must not compete), and
-two markers: ``slow`` (more than about 10 s: skipped unless ``--run-slow``, which CI gives) and ``learning`` (the
-per-algorithm learning runs over several seeds, about 10 min with -n 2: skipped unless ``--run-learning``).
+the marker ``slow`` (more than about 10 s: skipped unless ``--run-slow``, which CI gives). That every learner beats
+the random policy over several training seeds is not a test here: the suite's ``ci`` cases gate it
+(``pytest --marl-suite``, which CI runs).
 """
 
 import pytest
@@ -11,22 +12,12 @@ torch.set_num_threads(1)
 
 def pytest_addoption(parser: pytest.Parser) -> None:
     parser.addoption("--run-slow", action="store_true", default=False, help="also run tests marked slow (CI does)")
-    parser.addoption(
-        "--run-learning",
-        action="store_true",
-        default=False,
-        help="also run tests marked learning: every learner against random over 3 seeds (about 10 min with -n 2)",
-    )
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    skips = {
-        "slow": None if config.getoption("--run-slow") else pytest.mark.skip(reason="slow: run with --run-slow"),
-        "learning": None
-        if config.getoption("--run-learning")
-        else pytest.mark.skip(reason="learning run: run with --run-learning"),
-    }
+    if config.getoption("--run-slow"):
+        return
+    skip = pytest.mark.skip(reason="slow: run with --run-slow")
     for item in items:
-        for marker, skip in skips.items():
-            if skip is not None and item.get_closest_marker(marker) is not None:
-                item.add_marker(skip)
+        if item.get_closest_marker("slow") is not None:
+            item.add_marker(skip)

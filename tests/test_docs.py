@@ -84,7 +84,7 @@ def pytest_commands() -> list:
 @pytest.mark.slow
 @pytest.mark.parametrize("args", pytest_commands())
 def test_a_pytest_command_of_the_docs_is_collected(args: list[str]) -> None:
-    args = [a for a in args if a not in ("--run-slow", "--run-learning")]  # ours: tests, not the suite's options
+    args = [a for a in args if a != "--run-slow"]  # ours: tests, not the suite's options
     done = subprocess.run(
         [sys.executable, "-m", "pytest", *args, "--collect-only", "-q", "-p", "no:cacheprovider"],
         cwd=ROOT,

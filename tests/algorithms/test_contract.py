@@ -3,20 +3,17 @@
 A learner registered through the ``pytest_marl.algorithms`` entry points (the nine of the seed paper, and any a
 project adds) builds from its defaults and from its own HPO draws, names an unknown hyperparameter, trains within its
 budget, stops when the pruner says so, hands back a policy that acts on a batch, and either gives the same result for
-the same seed or declares that it cannot (``AlgorithmSpec.deterministic = False``, said in its docstring). On a
-small grid each one beats the uniform random policy over several training seeds.
+the same seed or declares that it cannot (``AlgorithmSpec.deterministic = False``, said in its docstring). That each
+one beats the uniform random policy over several training seeds is what the suite's ``ci`` cases gate (CI runs
+them: ``pytest --marl-suite``), so it is not repeated here.
 """
 
 from __future__ import annotations
 
 import inspect
-import statistics
 
 import optuna
 import pytest
-import torch
-from pytest_marl_algorithms.random_policy import RandomAlgorithm
-from scipy import stats
 
 from pytest_marl import get_scenario
 from pytest_marl.api import Algorithm, Learner, TrainingRun
@@ -95,46 +92,3 @@ def test_same_seed_same_result_or_says_why_not(name: str) -> None:
         algorithm.train(TrainingRun(steps=3000, seed=3))
         results.append(evaluate(algorithm.policy(), small(), 50, seed=1))
     assert results[0] == results[1]
-
-
-LEARNING_STEPS = {"a2c": 120_000, "a3c": 150_000, "dqn": 100_000, "impala": 100_000, "rainbow": 130_000}
-"""Training steps per seed on the small grid (80,000 unless listed): enough for each to beat random clearly."""
-SMALL_GRID_HYPERPARAMETERS = {
-    # The defaults are sized for 1.5M steps on sar-v0: hundreds of environments per batch. On a 6x6 grid with an
-    # 80k-step budget that leaves too few updates, so the on-policy learners get small batches here (measured on 2
-    # seeds each: ppo 13.1 and 10.9, a3c 13.1 and 14.8, appo 14.8 and 15.1, pg 11.3 and 15.4, against 16.37).
-    "ppo": {"num_envs": 32},
-    "a2c": {"num_envs": 8},
-    # a3c at 80k steps spread over seeds more than it learnt (16.9, 13.4, 18.9: one run collapsed onto a
-    # near-deterministic policy); a larger entropy bonus and 150k steps: 13.52, 13.47, 13.55 against 16.63
-    "a3c": {"envs_per_worker": 16, "entropy_coef": 0.03},
-    "appo": {"envs_per_actor": 16},
-    "impala": {"envs_per_actor": 8, "rollout_steps": 20},
-    "pg": {"num_envs": 8, "rollout_steps": 20, "learning_rate": 3e-3},
-    # dqn's defaults (gamma 0.9, lr 1.5e-4, a target copy every 200 updates) do not beat random here within 150k
-    # steps; faster-moving settings do
-    "dqn": {"learning_rate": 1e-3, "target_update_freq": 25, "updates_per_batch": 8, "gamma": 0.99},
-}
-
-
-@pytest.mark.learning
-@pytest.mark.parametrize("name", LEARNERS)
-def test_beats_random_on_a_small_grid_over_seeds(name: str) -> None:
-    """Three training runs (the unit of replication), each evaluated on 200 seeded episodes: every run's mean
-    episode length is below the random policy's, and the pooled episodes are shorter at p < 0.01 (one-sided Welch).
-    Measured (``--run-learning -n 2``, 9.5 min): 7 of the 9 pass; a3c and impala, whose runs are not repeatable,
-    did not on that run (a3c's seeds 16.9, 13.4, 18.9 against random's 16.4). a3c's settings since (entropy 0.03,
-    150k steps) gave 13.52, 13.47, 13.55 against 16.63 in the same computation; impala is not re-measured."""
-    torch.set_num_threads(1)
-    scenario = small()
-    random = evaluate(RandomAlgorithm(scenario, {}, 0).policy(), scenario, 200, seed=11)
-    random_lengths = list(random.lengths)
-    runs = []
-    for seed in (0, 1, 2):
-        algorithm = factory_of(name)(scenario, SMALL_GRID_HYPERPARAMETERS.get(name, {}), seed=seed)
-        algorithm.train(TrainingRun(steps=LEARNING_STEPS.get(name, 80_000), seed=seed))
-        runs.append(list(evaluate(algorithm.policy(), scenario, 200, seed=11).lengths))
-    means = [statistics.fmean(r) for r in runs]
-    pooled = [length for r in runs for length in r]
-    p = stats.ttest_ind(pooled, random_lengths, equal_var=False, alternative="less").pvalue
-    assert all(m < statistics.fmean(random_lengths) for m in means) and p < 0.01, (means, p)

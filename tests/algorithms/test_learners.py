@@ -149,7 +149,7 @@ def test_training_stops_when_pruned(factory) -> None:
 @pytest.mark.parametrize(
     ("factory", "params", "hyperparameters", "episodes"),
     [
-        pytest.param(PPO, SMALL, {"learning_rate": 1e-3, "num_envs": 64}, 4000, marks=pytest.mark.slow),
+        # (ppo itself: the suite's sar-v0-ppo-defaults case at ci gates it over 5 training seeds beside random)
         pytest.param(RecurrentPPO, SMALL, {"learning_rate": 1e-3, "num_envs": 64}, 4000, marks=pytest.mark.slow),
         # A greedy Q-policy without memory loops on an open grid (see README, "Results"); a corridor it can solve.
         (DQN, CORRIDOR, {"learning_starts": 200, "epsilon_timesteps": 2000}, 600),

@@ -175,8 +175,31 @@ def test_project_budgets_take_smoke_for_what_they_leave_out() -> None:
     assert {"smoke", "paper", "long", "quick"} <= set(budgets)
     with pytest.raises(ValueError, match=r"\[tool.pytest_marl.budgets.quick\]: unknown field\(s\) trails"):
         project_budgets({"quick": {"trails": 2}})
-    with pytest.raises(ValueError, match="trials must be an integer >= 1"):
-        project_budgets({"quick": {"trials": 0}})
+    with pytest.raises(ValueError, match="trials must be an integer >= 0"):
+        project_budgets({"quick": {"trials": -1}})
+    assert project_budgets({"quick": {"trials": 0}})["quick"].trials == 0  # no study: the configuration's seeds
+    with pytest.raises(ValueError, match=r"with trials = 0 \(no study\) .* give retrain_seeds >= 1"):
+        project_budgets({"quick": {"trials": 0, "retrain_seeds": 0}})
+    with pytest.raises(ValueError, match=r"thresholds\['sar-v0-\*'\] names unknown metric\(s\) length; thresholds"):
+        project_budgets({"quick": {"thresholds": {"sar-v0-*": {"length": "<= 3"}}}})
+    with pytest.raises(ValueError, match="scenario_params must be a table of tables"):
+        project_budgets({"quick": {"scenario_params": {"sar-v0": 5}}})
+
+
+def test_the_ci_budget_runs_a_small_sar_v0_with_the_learners_configurations() -> None:
+    """What CI gates: sar-v0 at 5x5 with 15-step episodes (the other scenarios as registered), no study, the
+    ``defaults`` method, the random policy beside every seed, and a threshold for each of the nine learners."""
+    from pytest_marl.budgets import BUDGETS
+    from pytest_marl.registry import default_registry
+
+    registry = default_registry()
+    ci = BUDGETS["ci"]
+    assert ci.scenario(registry.scenarios["sar-v0"]).params == {"grid_width": 5, "grid_height": 5, "episode_length": 15}
+    assert ci.scenario(registry.scenarios["cartpole-v1"]) is registry.scenarios["cartpole-v1"]
+    assert (ci.trials, ci.hpo_methods, ci.reference, ci.gate_learners) == (0, ("defaults",), "random", True)
+    learners = sorted(name for name, spec in registry.algorithms.items() if spec.learns)
+    assert sorted(ci.hyperparameters) == learners
+    assert sorted(key.split("-")[2] for key in ci.thresholds if key.endswith("-defaults")) == learners
 
 
 def recurrent_setup(num_envs: int = 6):

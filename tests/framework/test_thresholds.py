@@ -79,3 +79,21 @@ def test_trial_distribution_metrics_can_be_gated() -> None:
     threshold = parse_threshold("trials_mean_episode_reward", ">= 5", "here")
     summary = {"trials_mean_episode_reward": 3.0, "trials_mean_episode_reward_se": 0.5}
     assert threshold.fails(summary) == "trials_mean_episode_reward 3 ± 0.5 missed threshold >= 5 by 2 (from here)"
+
+
+def test_a_learning_threshold_is_the_learners_99_percent_prediction_bound_below_the_references() -> None:
+    """By hand: 5 runs 7.5, 8.0, 8.5, 7.0, 8.0 have mean 7.8 and sd sqrt(1.3 / 4) = 0.5701; t(0.99, 4) = 3.7469, and
+    sqrt(1/5 + 1/5) = 0.6325, so the bound for a 5-seed mean is 7.8 + 1.3510 = 9.151, rounded up to 9.2."""
+    from pytest_marl.thresholds import learning_threshold, prediction_margin
+
+    assert prediction_margin(math.sqrt(1.3 / 4), 5, 5) == pytest.approx(1.3510, abs=1e-4)
+    value, why = learning_threshold([7.5, 8.0, 8.5, 7.0, 8.0], [12.5, 12.6, 12.4, 12.7, 12.3], 5)
+    assert value == 9.2 and "9.15 for the learner (99.0%)" in why
+    # more runs measured: a narrower bound for the same spread (t(0.99, 11) = 2.718, sqrt(1/12 + 1/5) = 0.5323)
+    assert prediction_margin(1.0, 12, 5) == pytest.approx(2.718 * 0.5323, abs=1e-3)
+    # a learner whose bound reaches random's does not separate: no threshold, and the reason says so
+    value, why = learning_threshold([11.0, 12.5, 10.5, 12.9, 11.8], [12.5, 12.6, 12.4, 12.7, 12.3], 5)
+    assert value is None and why.endswith("does not separate from the reference at this budget")
+    assert learning_threshold([8.0], [12.0, 12.5], 5)[0] is None
+    # at alpha = 0.001 (the built-in learners' ci thresholds): t(0.999, 4) = 7.1732, 7.8 + 7.1732 x 0.3606 = 10.387
+    assert learning_threshold([7.5, 8.0, 8.5, 7.0, 8.0], [12.5, 12.6, 12.4, 12.7, 12.3], 5, alpha=0.001)[0] == 10.4

@@ -19,7 +19,16 @@ from pytest_marl.__main__ import main
 from pytest_marl.logs import read_log, salvage
 from pytest_marl.shell import PYTHON
 
-SWEEP = ["--marl-suite", "--marl-algorithms", "sweep", "--marl-eval-episodes", "20", "--marl-replay-episodes", "0"]
+SWEEP = [
+    "--marl-suite",
+    "--marl-budget=smoke",
+    "--marl-algorithms",
+    "sweep",
+    "--marl-eval-episodes",
+    "20",
+    "--marl-replay-episodes",
+    "0",
+]
 """One fast case: the scripted sweep on 20 episodes (about a second)."""
 
 LEARNERS = """
@@ -254,6 +263,7 @@ def test_a_scenario_registered_with_a_wrong_parameter_fails_with_its_sentence(py
 def test_an_algorithm_that_raises_shows_its_own_frames_only(pytester: pytest.Pytester) -> None:
     pytester.makeconftest(LEARNERS)
     args = ["--marl-suite", "--marl-algorithms", "boom", "--marl-hpo", "random", "--marl-scenarios", "sar-v0"]
+    args += ["--marl-budget=smoke"]  # a study: its frames (pytest_marl/hpo.py) are what --tb=long adds
     result = pytester.runpytest(*args)
     result.assert_outcomes(failed=1)
     report = failure_report(result)
@@ -319,6 +329,7 @@ def test_a_full_disk_while_writing_the_journal_names_it_and_rolls_the_write_back
 
     monkeypatch.setattr(os, "fsync", full)
     args = ["--marl-suite", "--marl-algorithms", "calm", "--marl-hpo", "random", "--marl-scenarios", "sar-v0"]
+    args += ["--marl-budget=smoke"]  # trials write the journal; ci's no-study case writes only its seeds
     result = pytester.runpytest(*args, "--marl-output=runs", "--marl-run", "full", "--marl-replay-episodes", "0")
     monkeypatch.setattr(os, "fsync", fsync)  # (not undo(): that would undo pytester's chdir too)
     result.assert_outcomes(failed=1)
@@ -443,7 +454,7 @@ def test_salvage_refuses_a_file_with_nothing_to_recover(
 def test_a_case_whose_worker_was_killed_has_a_crashed_row(pytester: pytest.Pytester) -> None:
     pytester.makeconftest(LEARNERS)
     result = pytester.runpytest_subprocess(
-        "-n", "1", "--marl-suite", "--marl-algorithms", "killed,sweep", "--marl-hpo", "random",
+        "-n", "1", "--marl-suite", "--marl-algorithms", "killed,sweep", "--marl-hpo", "random", "--marl-budget=smoke",
         "--marl-scenarios", "sar-v0", "--marl-eval-episodes", "20", "--marl-log-dir=logs",
     )  # fmt: skip
     result.assert_outcomes(passed=1, failed=1)

@@ -17,7 +17,8 @@ import pytest
 
 from pytest_marl.logs import read_log, salvage
 
-EPISODES = ["--marl-eval-episodes", "200"]
+SMOKE = ["--marl-budget=smoke"]  # a learner case with an HPO study (4 trials): ci has none
+EPISODES = ["--marl-eval-episodes", "200", *SMOKE]
 
 MINE_MODULE = """
 import os
@@ -158,7 +159,7 @@ def test_missing_baselines_are_reported_and_strict_mode_fails_them(pytester: pyt
     args = ["--marl-suite", "--marl-algorithms", "sweep", "--marl-eval-episodes", "20"]
     relaxed = pytester.runpytest(*args)
     relaxed.assert_outcomes(passed=1)
-    relaxed.stdout.fnmatch_lines(["sar-v0-sweep: no baseline at *sar-v0-sweep@smoke.json; record one with*"])
+    relaxed.stdout.fnmatch_lines(["sar-v0-sweep: no baseline at *sar-v0-sweep@ci.json; record one with*"])
     strict = pytester.runpytest(*args, "--marl-strict-baselines")
     strict.assert_outcomes(failed=1)
     strict.stdout.fnmatch_lines(["sar-v0-sweep: no baseline at *(--marl-strict-baselines)"])
@@ -167,8 +168,12 @@ def test_missing_baselines_are_reported_and_strict_mode_fails_them(pytester: pyt
 @pytest.mark.parametrize(
     ("field", "value", "reason"),
     [
-        ("budget", "paper", "recorded at budget 'paper', not 'smoke'"),
-        ("scenario_params", {"grid_width": 10}, "recorded with scenario parameters {'grid_width': 10}, now {}"),
+        ("budget", "paper", "recorded at budget 'paper', not 'ci'"),
+        (
+            "scenario_params",
+            {"grid_width": 10},
+            "recorded with scenario parameters {'grid_width': 10}, now {'grid_width': 5, 'grid_height': 5, *}",
+        ),
         ("unit", "trial", "holds one sample per trial, this case gives one per episode"),
     ],
 )
@@ -177,7 +182,7 @@ def test_a_mismatched_baseline_is_reported_not_compared(
 ) -> None:
     args = ["--marl-suite", "--marl-algorithms", "sweep", "--marl-eval-episodes", "20"]
     pytester.runpytest(*args, "--marl-save-baselines").assert_outcomes(passed=1)
-    path = pytester.path / "baselines" / "sar-v0-sweep@smoke.json"
+    path = pytester.path / "baselines" / "sar-v0-sweep@ci.json"
     data = json.loads(path.read_text())
     data[field] = value
     data["samples"]["rewards"] = [1000.0] * 20  # would be a huge regression if it were compared
@@ -191,10 +196,10 @@ def test_a_mismatched_baseline_is_reported_not_compared(
 
 def test_a_broken_baseline_fails_with_one_sentence(pytester: pytest.Pytester) -> None:
     (pytester.path / "baselines").mkdir()
-    (pytester.path / "baselines" / "sar-v0-sweep@smoke.json").write_text("{not json")
+    (pytester.path / "baselines" / "sar-v0-sweep@ci.json").write_text("{not json")
     result = pytester.runpytest("--marl-suite", "--marl-algorithms", "sweep", "--marl-eval-episodes", "20")
     result.assert_outcomes(failed=1)
-    result.stdout.fnmatch_lines(["sar-v0-sweep: baseline *sar-v0-sweep@smoke.json is not valid JSON*"])
+    result.stdout.fnmatch_lines(["sar-v0-sweep: baseline *sar-v0-sweep@ci.json is not valid JSON*"])
 
 
 def test_bad_gate_options_are_usage_errors(pytester: pytest.Pytester) -> None:
@@ -220,7 +225,7 @@ def test_gate_settings_come_from_pyproject(pytester: pytest.Pytester, monkeypatc
 
 def learner_log_with_weights(pytester: pytest.Pytester) -> Path:
     result = pytester.runpytest(
-        "--marl-suite", "--marl-algorithms", "ppo", "--marl-hpo", "random", "--marl-eval-episodes", "30"
+        "--marl-suite", "--marl-algorithms", "ppo", "--marl-hpo", "random", "--marl-eval-episodes", "30", *SMOKE
     )
     result.assert_outcomes(passed=1)
     (log,) = (pytester.path / "marl-runs").glob("*/logs/sar-v0-ppo-random.mcap")
@@ -274,7 +279,7 @@ def _start_slow_suite(pytester: pytest.Pytester, *args: str) -> tuple[subprocess
     pytester.makeconftest(SLOW_CONFTEST)
     log_dir = pytester.path / "logs"
     command = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "--marl-suite", "--marl-algorithms", "slow"]
-    command += ["--marl-hpo", "random", "--marl-eval-episodes", "20", "--marl-log-dir", str(log_dir), *args]
+    command += ["--marl-hpo", "random", "--marl-eval-episodes", "20", "--marl-log-dir", str(log_dir), *SMOKE, *args]
     env = {**os.environ, "SLOW_SECONDS": "1.0", "PYTHONPATH": str(pytester.path), "PYTHONUNBUFFERED": "1"}
     process = subprocess.Popen(
         command,
@@ -348,10 +353,10 @@ def test_a_runs_logs_can_be_promoted_to_baselines(pytester: pytest.Pytester, cap
     args = ["--marl-suite", "--marl-algorithms", "sweep", "--marl-eval-episodes", "20", "--marl-log-dir", "ci-logs"]
     pytester.runpytest(*args).assert_outcomes(passed=1)
     assert main(["baselines", str(pytester.path / "ci-logs"), "--to", str(pytester.path / "baselines")]) == 0
-    assert f"wrote {pytester.path / 'baselines' / 'sar-v0-sweep@smoke.json'}" in capsys.readouterr().out
+    assert f"wrote {pytester.path / 'baselines' / 'sar-v0-sweep@ci.json'}" in capsys.readouterr().out
     again = pytester.runpytest(*args, "--marl-strict-baselines")
     again.assert_outcomes(passed=1)
-    again.stdout.fnmatch_lines(["sar-v0-sweep: unchanged vs sar-v0-sweep@smoke.json (20 vs 20 episodes): *"])
+    again.stdout.fnmatch_lines(["sar-v0-sweep: unchanged vs sar-v0-sweep@ci.json (20 vs 20 episodes): *"])
     assert main(["baselines", str(pytester.path / "nowhere")]) == 1
 
 

@@ -134,9 +134,10 @@ def test_a_conftest_replaces_a_built_in_with_a_warning_naming_both(pytester: pyt
     result = pytester.runpytest("--marl-suite", "--marl-algorithms", "sweep", "--marl-eval-episodes", "100")
     result.assert_outcomes(passed=1)  # no failing registration item
     result.stdout.fnmatch_lines(["*PytestMarlRegistrationWarning: algorithm 'sweep' from hook * replaces the one *"])
-    # The replacement is what ran: the built-in sweep finds the target in about 51 steps, a random policy in 67.
+    # The replacement is what ran: on ci's 5x5 grid the built-in sweep finds the target in about 5.8 steps, a random
+    # policy in 12.7.
     row = next(line for line in result.outlines if line.startswith("sar-v0-sweep "))
-    assert float(row.split()[1]) > 60
+    assert float(row.split()[1]) > 10
 
 
 def test_two_distributions_with_one_name_are_an_error_naming_both(pytester: pytest.Pytester) -> None:

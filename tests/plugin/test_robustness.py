@@ -23,7 +23,15 @@ def configure(pytester: pytest.Pytester, pattern: str = "sar-v0-*", extra: str =
 
 def run(pytester: pytest.Pytester, *args: str) -> pytest.RunResult:
     return pytester.runpytest(
-        "--marl-suite", "--marl-algorithms", "sweep", "--marl-eval-episodes", "30", "--marl-log-dir", "logs", *args
+        "--marl-suite",
+        "--marl-budget=smoke",
+        "--marl-algorithms",
+        "sweep",
+        "--marl-eval-episodes",
+        "30",
+        "--marl-log-dir",
+        "logs",
+        *args,
     )
 
 

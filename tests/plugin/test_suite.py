@@ -6,7 +6,8 @@ import re
 
 import pytest
 
-EPISODES = ["--marl-eval-episodes", "200"]
+SMOKE = ["--marl-budget=smoke"]  # every HPO method that searches; ci's learners have none
+EPISODES = ["--marl-eval-episodes", "200", *SMOKE]
 FAST = [*EPISODES, "--marl-algorithms", "random,sweep"]
 """The reference policies only: plugin behaviour does not need the learners, which take seconds per case."""
 
@@ -34,32 +35,17 @@ def results_rows(output: list[str]) -> dict[str, str]:
 
 
 def test_suite_generates_one_case_per_algorithm_and_scenario(pytester: pytest.Pytester) -> None:
+    """At the default budget (ci) each learner has one case, its configuration (the ``defaults`` method: no search);
+    at smoke each has one per HPO method that searches."""
     result = pytester.runpytest("--marl-suite", "--collect-only", "-q")
-    result.stdout.fnmatch_lines(
-        [
-            "pytest-marl::case[[]sar-v0-a2c-basha[]]",
-            "pytest-marl::case[[]sar-v0-a2c-random[]]",
-            "pytest-marl::case[[]sar-v0-a3c-basha[]]",
-            "pytest-marl::case[[]sar-v0-a3c-random[]]",
-            "pytest-marl::case[[]sar-v0-appo-basha[]]",
-            "pytest-marl::case[[]sar-v0-appo-random[]]",
-            "pytest-marl::case[[]sar-v0-dqn-basha[]]",
-            "pytest-marl::case[[]sar-v0-dqn-random[]]",
-            "pytest-marl::case[[]sar-v0-impala-basha[]]",
-            "pytest-marl::case[[]sar-v0-impala-random[]]",
-            "pytest-marl::case[[]sar-v0-pg-basha[]]",
-            "pytest-marl::case[[]sar-v0-pg-random[]]",
-            "pytest-marl::case[[]sar-v0-ppo-basha[]]",
-            "pytest-marl::case[[]sar-v0-ppo-random[]]",
-            "pytest-marl::case[[]sar-v0-rainbow-basha[]]",
-            "pytest-marl::case[[]sar-v0-rainbow-random[]]",
-            "pytest-marl::case[[]sar-v0-random[]]",
-            "pytest-marl::case[[]sar-v0-sac-basha[]]",
-            "pytest-marl::case[[]sar-v0-sac-random[]]",
-            "pytest-marl::case[[]sar-v0-sweep[]]",
-            "20 tests collected*",
-        ]
+    learners = ["a2c", "a3c", "appo", "dqn", "impala", "pg", "ppo", "rainbow", "sac"]
+    expected = sorted([f"sar-v0-{name}-defaults" for name in learners] + ["sar-v0-random", "sar-v0-sweep"])
+    result.stdout.fnmatch_lines([f"pytest-marl::case[[]{case}[]]" for case in expected] + ["11 tests collected*"])
+    result = pytester.runpytest("--marl-suite", "--collect-only", "-q", "--marl-budget=smoke")
+    expected = sorted(
+        [f"sar-v0-{name}-{hpo}" for name in learners for hpo in ("basha", "random")] + ["sar-v0-random", "sar-v0-sweep"]
     )
+    result.stdout.fnmatch_lines([f"pytest-marl::case[[]{case}[]]" for case in expected] + ["20 tests collected*"])
 
 
 def test_plain_pytest_adds_no_cases(pytester: pytest.Pytester) -> None:
@@ -102,7 +88,7 @@ def test_cases_run_pass_and_fill_the_table(pytester: pytest.Pytester) -> None:
 
 def test_k_and_options_select_cases(pytester: pytest.Pytester) -> None:
     result = pytester.runpytest("--marl-suite", "--collect-only", "-q", "-k", "sweep")
-    result.stdout.fnmatch_lines(["pytest-marl::case[[]sar-v0-sweep[]]", "1/20 tests collected (19 deselected)*"])
+    result.stdout.fnmatch_lines(["pytest-marl::case[[]sar-v0-sweep[]]", "1/11 tests collected (10 deselected)*"])
     result = pytester.runpytest("--marl-suite", "--collect-only", "-q", "--marl-algorithms", "random")
     result.stdout.fnmatch_lines(["pytest-marl::case[[]sar-v0-random[]]", "1 test collected*"])
 
@@ -117,8 +103,14 @@ def test_k_and_options_select_cases(pytester: pytest.Pytester) -> None:
             "rainbow, random, sac, sweep*",
         ),
         ("--marl-scenarios", "sar-v9", "*--marl-scenarios: unknown scenario 'sar-v9'; known scenarios: *sar-v0*"),
-        ("--marl-hpo", "grid", "*--marl-hpo: unknown HPO method 'grid'; known HPO methods: basha, random*"),
-        ("--marl-budget", "huge", "*--marl-budget: unknown profile 'huge'; known: smoke, paper*"),
+        ("--marl-hpo", "grid", "*--marl-hpo: unknown HPO method 'grid'; known HPO methods: basha, defaults, random*"),
+        ("--marl-budget", "huge", "*--marl-budget: unknown profile 'huge'; known: ci, smoke, paper*"),
+        (
+            "--marl-hpo",
+            "random,basha",
+            "*--marl-hpo random,basha: the 'ci' budget has no study (trials = 0), so there is nothing to search; its "
+            "learner cases train the configuration (--marl-hpo defaults), or give --marl-budget smoke*",
+        ),
     ],
 )
 def test_unknown_names_are_usage_errors_listing_known_ones(
@@ -140,6 +132,8 @@ def test_learning_algorithms_get_an_hpo_axis(pytester: pytest.Pytester) -> None:
         """
     )
     result = pytester.runpytest("--marl-suite", "--collect-only", "-q", "--marl-algorithms", "tiny_learner")
+    result.stdout.fnmatch_lines(["pytest-marl::case[[]sar-v0-tiny_learner-defaults[]]"])  # ci: no search
+    result = pytester.runpytest("--marl-suite", "--collect-only", "-q", "--marl-algorithms", "tiny_learner", *SMOKE)
     result.stdout.fnmatch_lines(
         ["pytest-marl::case[[]sar-v0-tiny_learner-basha[]]", "pytest-marl::case[[]sar-v0-tiny_learner-random[]]"]
     )
@@ -254,7 +248,8 @@ def test_smoke_learners_are_gated_on_finite_metrics_only(pytester: pytest.Pytest
             )
         """
     )
-    args = ["--marl-suite", "--marl-scenarios", "sar-strict-v0", "--marl-algorithms", "tiny_learner,random"]
+    args = ["--marl-suite", "--marl-budget=smoke", "--marl-scenarios", "sar-strict-v0"]
+    args += ["--marl-algorithms", "tiny_learner,random"]
     result = pytester.runpytest(*args, "--marl-hpo", "random")
     # the reference policy is held to the scenario's floor at every budget, the smoke learner is not
     result.assert_outcomes(passed=1, failed=1)

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import os
 import re
+import statistics
+import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -18,7 +22,7 @@ def installed(pytester: pytest.Pytester, monkeypatch: pytest.MonkeyPatch) -> Non
 
 
 def test_appears_in_collect_only_with_an_hpo_axis(pytester: pytest.Pytester, installed: None) -> None:
-    result = pytester.runpytest_subprocess("--marl-suite", "--collect-only", "-q")
+    result = pytester.runpytest_subprocess("--marl-suite", "--marl-budget=smoke", "--collect-only", "-q")
     result.stdout.fnmatch_lines(
         ["pytest-marl::case[[]sar-v0-greedy_hr-basha[]]", "pytest-marl::case[[]sar-v0-greedy_hr-random[]]"]
     )
@@ -27,7 +31,9 @@ def test_appears_in_collect_only_with_an_hpo_axis(pytester: pytest.Pytester, ins
 
 
 def test_runs_through_hpo_end_to_end(pytester: pytest.Pytester, installed: None) -> None:
-    result = pytester.runpytest_subprocess("--marl-suite", "--marl-algorithms", "greedy_hr", "--marl-hpo", "basha")
+    result = pytester.runpytest_subprocess(
+        "--marl-suite", "--marl-budget=smoke", "--marl-algorithms", "greedy_hr", "--marl-hpo", "basha"
+    )
     result.assert_outcomes(passed=1)
     result.stdout.fnmatch_lines(["*HPO trials*", "sar-v0-greedy_hr-basha * 4 * #*"])
     assert re.search(r"sar-v0-greedy_hr-basha\s+\d+\.\d+ ± \d+\.\d+", result.stdout.str())
@@ -40,7 +46,7 @@ def table_rows(text: str) -> list[str]:
 
 @pytest.mark.slow
 def test_hpo_results_do_not_depend_on_xdist(pytester: pytest.Pytester, installed: None) -> None:
-    args = ["--marl-suite", "--marl-algorithms", "greedy_hr"]
+    args = ["--marl-suite", "--marl-budget=smoke", "--marl-algorithms", "greedy_hr"]
     serial = pytester.runpytest_subprocess(*args)
     parallel = pytester.runpytest_subprocess(*args, "-n", "2")
     serial.assert_outcomes(passed=2)
@@ -56,7 +62,7 @@ def test_a_shared_rdb_storage_holds_every_study(pytester: pytest.Pytester, insta
 
     url = f"sqlite:///{pytester.path / 'studies.db'}"
     result = pytester.runpytest_subprocess(
-        "--marl-suite", "--marl-algorithms", "greedy_hr", "-n", "2", "--marl-storage", url
+        "--marl-suite", "--marl-budget=smoke", "--marl-algorithms", "greedy_hr", "-n", "2", "--marl-storage", url
     )
     result.assert_outcomes(passed=2)
     names = sorted(s.study_name.split("/")[-1] for s in optuna.get_all_study_summaries(url))
@@ -91,7 +97,9 @@ def test_a_third_party_hpo_method_registers_by_entry_point_and_tunes(
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, paths)))
     listing = pytester.runpytest_subprocess("--marl-list")
     listing.stdout.fnmatch_lines(["HPO methods*", "  basha *", "  hyperband *HyperbandPruner*", "  random *"])
-    collected = pytester.runpytest_subprocess("--marl-suite", "--collect-only", "-q", "--marl-algorithms", "greedy_hr")
+    collected = pytester.runpytest_subprocess(
+        "--marl-suite", "--marl-budget=smoke", "--collect-only", "-q", "--marl-algorithms", "greedy_hr"
+    )
     collected.stdout.fnmatch_lines(["*case[[]sar-v0-greedy_hr-basha[]]", "*case[[]sar-v0-greedy_hr-hyperband[]]"])
     pytester.makeconftest(
         """
@@ -101,7 +109,8 @@ def test_a_third_party_hpo_method_registers_by_entry_point_and_tunes(
             (session.config.rootpath / "made.txt").write_text(",".join(marl_hyperband.MADE))
         """
     )
-    args = ["--marl-suite", "--marl-algorithms", "greedy_hr", "--marl-hpo", "hyperband", "--marl-log-dir", "logs"]
+    args = ["--marl-suite", "--marl-budget=smoke", "--marl-algorithms", "greedy_hr", "--marl-hpo", "hyperband"]
+    args += ["--marl-log-dir", "logs"]
     result = pytester.runpytest_subprocess(*args)
     result.assert_outcomes(passed=1)
     result.stdout.fnmatch_lines(["sar-v0-greedy_hr-hyperband * 4 * #*"])
@@ -111,3 +120,42 @@ def test_a_third_party_hpo_method_registers_by_entry_point_and_tunes(
 
     report = build_report(pytester.path / "logs")
     assert [row.name for row in report.tables[0].rows] == ["Hyperband GREEDY_HR"]
+
+
+@pytest.mark.slow
+def test_init_sets_a_project_up_so_that_its_ci_gates_its_learner(pytester: pytest.Pytester, installed: None) -> None:
+    """docs/how-to/gate-in-ci.md's example: ``python -m pytest_marl init --scenarios sar-v0 --algorithms
+    lab_ppo,random`` records the baselines at the ci budget and writes a threshold for the learner, between what it
+    reached and the random policy on the same episodes; the project's CI command then passes, and a learner that
+    stopped learning (its learning rate / 100, a units bug) fails it, on the threshold and on its baseline."""
+    init = pytester.run(
+        sys.executable, "-m", "pytest_marl", "init", "--scenarios", "sar-v0", "--algorithms", "lab_ppo,random"
+    )
+    assert init.ret == 0, init.stdout.str()[-2000:]
+    settings = tomllib.loads((pytester.path / "pyproject.toml").read_text())["tool"]["pytest_marl"]
+    assert settings["algorithms"] == ["lab_ppo", "random"]
+    ((key, table),) = settings["thresholds"].items()
+    assert key == "sar-v0-lab_ppo-defaults@ci"
+    bound = float(table["mean_episode_length"].removeprefix("<="))
+    baseline = json.loads((pytester.path / "baselines" / "sar-v0-lab_ppo-defaults@ci.json").read_text())
+    reached = statistics.fmean(baseline["final"]["lengths"])
+    assert len(baseline["final"]["lengths"]) == 5
+    assert reached < bound < baseline["summary"]["reference_mean_episode_length"] - 1, (reached, bound)
+
+    gate = pytester.runpytest_subprocess("-n", "2", "--marl-suite", "-m", "marl", "--marl-strict-baselines")
+    gate.assert_outcomes(passed=2)
+    gate.stdout.fnmatch_lines([f"sar-v0-lab_ppo-defaults * 5 * random * <= {bound:g} *"])
+
+    pytester.makeconftest(
+        "import marl_thirdparty.algorithm as lab\n"
+        "lab.LabPPO.DEFAULTS = {**lab.LabPPO.DEFAULTS, 'learning_rate': lab.LabPPO.DEFAULTS['learning_rate'] / 100}\n"
+    )
+    broken = pytester.runpytest_subprocess("--marl-suite", "--marl-algorithms", "lab_ppo", "--marl-strict-baselines")
+    broken.assert_outcomes(failed=1)
+    broken.stdout.fnmatch_lines(
+        [
+            f"sar-v0-lab_ppo-defaults: mean_episode_length * missed threshold <= {bound:g} *",
+            "sar-v0-lab_ppo-defaults: re-trained best: mean_episode_length regressed: *",
+        ],
+        consecutive=False,
+    )

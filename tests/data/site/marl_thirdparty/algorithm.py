@@ -55,3 +55,28 @@ class GreedyHR:
 
     def policy(self):
         return self._policy(self.direction)
+
+
+class LabPPO:
+    """A lab's variant of a built-in learner, registered under a name of its own: pytest-marl's ``ppo`` with 128
+    environments per batch and a learning rate of 2e-3 as its defaults (what ``python -m pytest_marl init`` gates in
+    docs/how-to/gate-in-ci.md)."""
+
+    DEFAULTS = {"num_envs": 128, "learning_rate": 2e-3}
+
+    @staticmethod
+    def suggest(trial):
+        from pytest_marl_algorithms.ppo import PPO
+
+        return PPO.suggest(trial)
+
+    def __init__(self, scenario, hyperparameters, seed):
+        from pytest_marl_algorithms.ppo import PPO
+
+        self.inner = PPO(scenario, {**self.DEFAULTS, **hyperparameters}, seed)
+
+    def train(self, run: TrainingRun) -> None:
+        self.inner.train(run)
+
+    def policy(self):
+        return self.inner.policy()

@@ -1,0 +1,109 @@
+"""The sabotage benchmark's pieces (``benchmarks/gate_false_alarms.py --ci``): each planted bug is the bug it says it
+is, and the rates are computed as the suite decides a ``ci`` case. The figures it prints are only as good as these."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import random
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
+
+
+@pytest.fixture(scope="module")
+def bench():
+    sys.path.insert(0, str(BENCHMARKS))  # as when the script runs: actor processes resolve its env factory by name
+    try:
+        yield importlib.import_module("gate_false_alarms")
+    finally:
+        sys.path.remove(str(BENCHMARKS))
+
+
+def ci_scenario():
+    from pytest_marl.budgets import BUDGETS
+    from pytest_marl.registry import default_registry
+    from pytest_marl.training import Scenario
+
+    return Scenario(BUDGETS["ci"].scenario(default_registry().scenarios["sar-v0"]))
+
+
+def rollout_rewards(scenario, steps: int = 30) -> list[torch.Tensor]:
+    from pytest_marl.learn import training_env
+
+    env = training_env(scenario, 8, True)
+    env.set_seed(0)
+    torch.manual_seed(0)
+    rollout = env.rollout(steps, break_when_any_done=False)
+    return [rollout["next", *key] for key in env.reward_keys]
+
+
+def test_the_reward_bug_negates_every_reward(bench) -> None:
+    """Pinned because the first version used torchrl's ``RewardScaling(scale=-1)``, which clamps its scale at 1e-6:
+    the rewards became ~0, not their negation."""
+    scenario = ci_scenario()
+    flipped = type(scenario)(
+        dataclasses.replace(scenario.spec, batched_env="gate_false_alarms:flipped_batched_env"), scenario.params
+    )
+    clean, broken = rollout_rewards(scenario), rollout_rewards(flipped)
+    assert sum(float(r.sum()) for r in clean) > 10  # the random rollout found targets, so there is a sign to flip
+    for a, b in zip(clean, broken, strict=True):
+        torch.testing.assert_close(b, -a)
+
+
+def test_the_lr_bug_divides_the_learning_rate_and_the_detached_one_hands_out_an_untrained_copy(bench) -> None:
+    from pytest_marl.registry import default_registry
+
+    scenario = ci_scenario()
+    bench.Broken.LEARNER = default_registry().algorithms["ppo"].load()
+    try:
+        bench.Broken.KIND = "lr"
+        slowed = bench.Broken(scenario, {"learning_rate": 3e-3}, 0)
+        assert slowed.inner.config.learning_rate == pytest.approx(3e-5)
+        bench.Broken.KIND = "detached"
+        detached = bench.Broken(scenario, {}, 0)
+        assert detached.untrained is not None and detached.untrained is not detached.inner
+        detached.train(None)  # never touches the run: the untrained copy's actions are the same either way
+    finally:
+        bench.Broken.LEARNER, bench.Broken.KIND = None, None
+
+
+def synthetic(rng: random.Random, mean: float, sd: float, n: int) -> list[dict]:
+    def run(length: float) -> dict:
+        reference = rng.gauss(12.5, 0.3)
+        return {
+            "lengths": length,
+            "rewards": 15 - length,
+            "successes": 0.9,
+            "reference": {"lengths": reference, "rewards": 15 - reference, "successes": 0.6},
+            "seconds": 1.0,
+        }
+
+    return [run(rng.gauss(mean, sd)) for _ in range(n)]
+
+
+def test_the_rates_are_the_suites_verdicts_on_drawn_cases(bench) -> None:
+    """A clean learner well under random, and three bugs: one as bad as random (caught), one as good as clean (not
+    caught, and not a false alarm either), one between. The rates follow, and so does the suggested threshold."""
+    rng = random.Random(1)
+    clean = synthetic(rng, 9.0, 0.5, 12)
+    runs = {
+        "ppo": {
+            "clean": clean,
+            "lr": synthetic(rng, 12.6, 0.3, 6),
+            "detached": synthetic(rng, 9.0, 0.5, 6),
+            "reward": synthetic(rng, 10.6, 0.4, 6),
+        }
+    }
+    (row,) = bench.ci_rates(runs, draws=300)
+    assert row["false_alarms"] <= 0.05
+    assert row["lr"]["caught"] == 1.0
+    assert row["detached"]["caught"] <= 0.05
+    assert 0.3 < row["reward"]["caught"] <= 1.0
+    assert row["learns"] > 0.9 and row["p_all"] < 1e-6
+    value, _ = row["suggested"]
+    assert 9.0 < value < 12.5
