@@ -15,6 +15,10 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    # Longest first: the suite's cases (marker ``marl``) and the slow tests lead, so that under xdist's work stealing
+    # (``--dist worksteal``, pyproject's addopts) the run ends on short tests instead of one worker finishing a
+    # two-minute case while the other waits. A stable sort: the same order on every worker.
+    items.sort(key=lambda item: 0 if item.get_closest_marker("marl") or item.get_closest_marker("slow") else 1)
     if config.getoption("--run-slow"):
         return
     skip = pytest.mark.skip(reason="slow: run with --run-slow")

@@ -138,12 +138,14 @@ def test_same_seed_same_training(factory) -> None:
     assert results[0] == results[1]
 
 
-@pytest.mark.parametrize("factory", [PPO, RecurrentPPO, DQN, RecurrentDQN])  # VDN and QMIX train in DQN's loop
+# ppo and dqn themselves: tests/algorithms/test_contract.py::test_stops_when_pruned (every registered learner).
+# VDN and QMIX train in DQN's loop; the recurrent options collect and update in their own.
+@pytest.mark.parametrize("factory", [RecurrentPPO, RecurrentDQN])
 def test_training_stops_when_pruned(factory) -> None:
     algorithm = factory(small(), {}, seed=0)
-    run = TrainingRun(steps=400_000, seed=0, on_checkpoint=lambda position, policy: True)
+    run = TrainingRun(steps=100_000, seed=0, on_checkpoint=lambda position, policy: True)
     algorithm.train(run)
-    assert run.pruned and run.steps_done < 200_000  # stopped at the first checkpoint, a quarter of the budget
+    assert run.pruned and run.steps_done < 50_000  # stopped at the first checkpoint, a quarter of the budget
 
 
 @pytest.mark.parametrize(
