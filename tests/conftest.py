@@ -15,13 +15,24 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    # Longest first: the suite's cases (marker ``marl``) and the slow tests lead, so that under xdist's work stealing
-    # (``--dist worksteal``, pyproject's addopts) the run ends on short tests instead of one worker finishing a
-    # two-minute case while the other waits. A stable sort: the same order on every worker.
-    items.sort(key=lambda item: 0 if item.get_closest_marker("marl") or item.get_closest_marker("slow") else 1)
+    # Longest first, so that under xdist's work stealing (``--dist worksteal``, pyproject's addopts) the run ends on
+    # short tests instead of one worker finishing a two-minute case while the other waits. A stable sort: the same
+    # order on every worker.
+    items.sort(key=lambda item: -expected_seconds(item))
     if config.getoption("--run-slow"):
         return
     skip = pytest.mark.skip(reason="slow: run with --run-slow")
     for item in items:
         if item.get_closest_marker("slow") is not None:
             item.add_marker(skip)
+
+
+def expected_seconds(item: pytest.Item) -> float:
+    """A rough worker time, for ordering only: ``@pytest.mark.slow(seconds=N)`` where a test states it, a suite case
+    (marker ``marl``) 60 s (30 to 130 s at the ci budget), another slow test 15 s, the rest nothing."""
+    slow = item.get_closest_marker("slow")
+    if slow is not None and "seconds" in slow.kwargs:
+        return float(slow.kwargs["seconds"])
+    if item.get_closest_marker("marl") is not None:
+        return 60.0
+    return 15.0 if slow is not None else 0.0

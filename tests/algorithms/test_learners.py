@@ -152,7 +152,9 @@ def test_training_stops_when_pruned(factory) -> None:
     ("factory", "params", "hyperparameters", "episodes"),
     [
         # (ppo itself: the suite's sar-v0-ppo-defaults case at ci gates it over 5 training seeds beside random)
-        pytest.param(RecurrentPPO, SMALL, {"learning_rate": 1e-3, "num_envs": 64}, 4000, marks=pytest.mark.slow),
+        pytest.param(
+            RecurrentPPO, SMALL, {"learning_rate": 1e-3, "num_envs": 64}, 4000, marks=pytest.mark.slow(seconds=35)
+        ),
         # A greedy Q-policy without memory loops on an open grid (see README, "Results"); a corridor it can solve.
         (DQN, CORRIDOR, {"learning_starts": 200, "epsilon_timesteps": 2000}, 600),
         (VDN, CORRIDOR, {"learning_starts": 200, "epsilon_timesteps": 2000}, 600),

@@ -44,7 +44,7 @@ def table_rows(text: str) -> list[str]:
     return [line for line in text.splitlines() if line.startswith("sar-v0-greedy_hr") and ": " not in line[:30]]
 
 
-@pytest.mark.slow
+@pytest.mark.slow(seconds=40)
 def test_hpo_results_do_not_depend_on_xdist(pytester: pytest.Pytester, installed: None) -> None:
     args = ["--marl-suite", "--marl-budget=smoke", "--marl-algorithms", "greedy_hr"]
     serial = pytester.runpytest_subprocess(*args)
@@ -122,12 +122,17 @@ def test_a_third_party_hpo_method_registers_by_entry_point_and_tunes(
     assert [row.name for row in report.tables[0].rows] == ["Hyperband GREEDY_HR"]
 
 
-@pytest.mark.slow
+@pytest.mark.slow(seconds=160)
 def test_init_sets_a_project_up_so_that_its_ci_gates_its_learner(pytester: pytest.Pytester, installed: None) -> None:
     """docs/how-to/gate-in-ci.md's example: ``python -m pytest_marl init --scenarios sar-v0 --algorithms
     lab_ppo,random`` records the baselines at the ci budget and writes a threshold for the learner, between what it
-    reached and the random policy on the same episodes; the project's CI command then passes, and a learner that
-    stopped learning (its learning rate / 100, a units bug) fails it, on the threshold and on its baseline."""
+    reached and the random policy on the same episodes; the project's CI command, the one the page gives, then fails
+    a learner that stopped learning (its learning rate / 100, a units bug) on the threshold and on its baseline, and
+    passes the unchanged reference beside it.
+
+    That the unchanged learner passes is not re-run here: ``lab_ppo`` is ppo, repeatable under a seed, so its
+    re-training is its baseline seed for seed (tests/algorithms/test_contract.py), which lies under the threshold
+    (asserted below); the broken run shows that the CI command finds both the threshold and the baseline."""
     init = pytester.run(
         sys.executable, "-m", "pytest_marl", "init", "--scenarios", "sar-v0", "--algorithms", "lab_ppo,random"
     )
@@ -142,20 +147,18 @@ def test_init_sets_a_project_up_so_that_its_ci_gates_its_learner(pytester: pytes
     assert len(baseline["final"]["lengths"]) == 5
     assert reached < bound < baseline["summary"]["reference_mean_episode_length"] - 1, (reached, bound)
 
-    gate = pytester.runpytest_subprocess("-n", "2", "--marl-suite", "-m", "marl", "--marl-strict-baselines")
-    gate.assert_outcomes(passed=2)
-    gate.stdout.fnmatch_lines([f"sar-v0-lab_ppo-defaults * 5 * random * <= {bound:g} *"])
-
     pytester.makeconftest(
         "import marl_thirdparty.algorithm as lab\n"
         "lab.LabPPO.DEFAULTS = {**lab.LabPPO.DEFAULTS, 'learning_rate': lab.LabPPO.DEFAULTS['learning_rate'] / 100}\n"
     )
-    broken = pytester.runpytest_subprocess("--marl-suite", "--marl-algorithms", "lab_ppo", "--marl-strict-baselines")
-    broken.assert_outcomes(failed=1)
+    broken = pytester.runpytest_subprocess("-n", "2", "--marl-suite", "-m", "marl", "--marl-strict-baselines")
+    broken.assert_outcomes(passed=1, failed=1)
     broken.stdout.fnmatch_lines(
         [
             f"sar-v0-lab_ppo-defaults: mean_episode_length * missed threshold <= {bound:g} *",
             "sar-v0-lab_ppo-defaults: re-trained best: mean_episode_length regressed: *",
+            f"sar-v0-lab_ppo-defaults * 5 * random * <= {bound:g} *",
         ],
         consecutive=False,
     )
+    assert re.search(r"^sar-v0-random .* unchanged +passed$", broken.stdout.str(), re.MULTILINE)

@@ -68,7 +68,7 @@ def test_every_learner_trains_and_acts_on_an_example(name: str, scenario_id: str
     assert summary["episodes"] == 3 and all(math.isfinite(v) for v in summary.values())
 
 
-@pytest.mark.slow
+@pytest.mark.slow(seconds=35)
 def test_random_and_a_learner_run_as_suite_cases_on_an_example(pytester: pytest.Pytester) -> None:
     pytester.makepyprojecttoml(
         """
