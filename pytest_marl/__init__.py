@@ -13,6 +13,7 @@ __version__ = "0.1.0"
 _LAZY = {
     "AlgorithmSpec": "pytest_marl.spec",
     "ScenarioSpec": "pytest_marl.spec",
+    "HpoMethodSpec": "pytest_marl.spec",
     "Algorithm": "pytest_marl.api",
     "Learner": "pytest_marl.api",
     "Policy": "pytest_marl.api",
@@ -27,7 +28,7 @@ __all__ = ["__version__", "get_scenario", "make_env", "make_batched_env", *_LAZY
 if TYPE_CHECKING:
     from .api import Algorithm, Learner, Policy, Scenario, TrainingRun  # noqa: F401
     from .evaluation import EvaluationResult, evaluate  # noqa: F401
-    from .spec import AlgorithmSpec, ScenarioSpec  # noqa: F401
+    from .spec import AlgorithmSpec, HpoMethodSpec, ScenarioSpec  # noqa: F401
 
 
 def __getattr__(name: str) -> Any:
@@ -39,15 +40,13 @@ def __getattr__(name: str) -> Any:
 
 
 def get_scenario(scenario_id: str, **params: Any) -> Scenario:
-    """The registered scenario ``scenario_id`` (entry points), with parameter overrides."""
+    """The registered scenario ``scenario_id``, with parameter overrides: its entry point, or inside a pytest run
+    the session's registration (a conftest's included); a ValueError names the registered ids, or both sources of
+    an id that two distributions register."""
     from .api import Scenario
-    from .registry import default_registry
+    from .registration import current_registry
 
-    registry = default_registry()
-    if scenario_id not in registry.scenarios:
-        known = ", ".join(sorted(registry.scenarios)) or "none"
-        raise ValueError(f"unknown scenario id {scenario_id!r}: registered scenarios are {known}")
-    return Scenario(registry.scenarios[scenario_id], params)
+    return Scenario(current_registry().lookup("scenario", scenario_id), params)
 
 
 def make_env(scenario_id: str, **params: Any) -> Any:

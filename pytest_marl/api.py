@@ -13,6 +13,7 @@ A policy acts on a batch of environments at once: ``act`` takes each agent group
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
@@ -58,6 +59,16 @@ class Learner(Protocol):
     def suggest(self, trial: Any) -> dict[str, Any]: ...
 
 
+CHECKPOINT_REMOVED_IN = "0.3.0"
+"""The release that removes ``TrainingRun.checkpoint`` (docs/reference/public-api.md: the version policy)."""
+
+CHECKPOINT_DEPRECATION = (
+    "run.checkpoint(episodes_done, policy) is deprecated and will be removed in pytest-marl "
+    f"{CHECKPOINT_REMOVED_IN}: after every batch, call run.collected(policy, steps=<environment steps in the batch>, "
+    "episodes=<episodes that ended in it>) and stop when it returns True"
+)
+
+
 @dataclasses.dataclass
 class TrainingRun:
     """The budget and the reporting channel of one training run (one HPO trial, or one re-training).
@@ -68,7 +79,7 @@ class TrainingRun:
     ``1 / checkpoints`` of the budget the suite evaluates ``policy`` and reports the score to the HPO method
     (asynchronous successive halving prunes on these reports). An environment step is one step of one environment,
     every agent acting once (a team transition): a batch of N environments stepped T times is N * T steps.
-    ``checkpoint(episodes_done, policy)`` is the older form, for learners that count finished episodes themselves.
+    ``checkpoint(episodes_done, policy)`` is the older form (deprecated; see ``CHECKPOINT_DEPRECATION``).
     """
 
     episodes: int | None = None
@@ -87,7 +98,11 @@ class TrainingRun:
     """Training episodes the learner has reported so far."""
     steps_done: int = 0
     """Environment steps the learner has reported so far."""
+    episode_steps: int | None = None
+    """The most steps an episode of the run's scenario lasts (set by the suite; None where the scenario declares no
+    limit): what one episode reported through the deprecated ``checkpoint`` counts as on a steps budget."""
     _next_checkpoint: int = dataclasses.field(default=1, repr=False)
+    _warned: bool = dataclasses.field(default=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.steps is None and self.episodes is None:
@@ -116,14 +131,23 @@ class TrainingRun:
         return self._due(policy)
 
     def checkpoint(self, episodes_done: int, policy: Policy) -> bool:
-        """The older form of ``collected``: the learner reports the episodes it has finished in all. Only for a run
-        whose budget includes episodes; a steps budget needs the steps (``collected``)."""
-        if self.episodes is None:
-            raise TypeError(
-                f"this training run's budget is {self.steps:,} environment steps, but the learner reports episodes "
-                "only (run.checkpoint); report each batch with run.collected(policy, steps=..., episodes=...)"
-            )
-        self.episodes_done = episodes_done
+        """Deprecated since 0.1.0, removed in ``CHECKPOINT_REMOVED_IN``: report each batch with ``collected(policy,
+        steps=..., episodes=...)``. The older form: the learner reports the episodes it has finished in all. On a
+        steps budget each new episode counts as ``episode_steps`` steps (the scenario's episode limit, which the
+        suite sets: an upper bound, so the run never spends more than its budget)."""
+        if not self._warned:  # once per run, not once per batch
+            self._warned = True
+            warnings.warn(CHECKPOINT_DEPRECATION, DeprecationWarning, stacklevel=2)
+        new_episodes = int(episodes_done) - self.episodes_done
+        if self.steps is not None:
+            if self.episode_steps is None:
+                raise TypeError(
+                    f"this training run's budget is {self.steps:,} environment steps and its scenario declares no "
+                    "episode limit, so the episodes that run.checkpoint reports cannot be counted as steps; report "
+                    "each batch with run.collected(policy, steps=..., episodes=...)"
+                )
+            self.steps_done += new_episodes * self.episode_steps
+        self.episodes_done = int(episodes_done)
         return self._due(policy)
 
     def _due(self, policy: Policy) -> bool:

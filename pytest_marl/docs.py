@@ -2,7 +2,9 @@
 ``python -m pytest_marl docs`` writes them, ``--check`` says which are stale (the tests run it).
 
 - ``options.md``: every ``--marl-*`` option, its default and its help, read from ``plugin.pytest_addoption``;
-- ``log-topics.md``: a case log's topics, schemas, metadata records and attachment (``topics.reference``).
+- ``log-topics.md``: a case log's topics, schemas, metadata records and attachment (``topics.reference``);
+- ``public-api.md``: what third parties may rely on (``pytest_marl.__all__``, ``pytest_marl.testing.__all__``, the
+  entry-point groups and hooks) and the version policy.
 """
 
 from __future__ import annotations
@@ -70,7 +72,64 @@ def topics_page() -> str:
     return HEADER + "\n".join(lines + reference()) + "\n"
 
 
-PAGES = {"options.md": options_page, "log-topics.md": topics_page}
+VERSION_POLICY = """\
+## Version policy
+
+The names on this page are the public surface: what a third party's algorithm, scenario, HPO method or test may
+import, register or call. Before 1.0 (this is 0.1), a name here changes incompatibly or goes away only after a
+release in which using it raises a `DeprecationWarning` that says what to write instead, and no sooner than two
+minor releases after that warning first shipped (warned in 0.1, removed in 0.3 at the earliest); from 1.0 on,
+semantic versioning. A scenario's behaviour is versioned by its id (`sar-v0`): a change that moves results gets a
+new id. Everything else (`pytest_marl.session`, `runner`, `items`, `plugin`, ...) is internal and may change in any
+release. `pytest_marl.learn` holds the pieces the built-in learners share (collection, networks, returns, replay):
+usable by your own learner, but provisional: it changes with a note in the release, without a deprecation period.
+
+Deprecated now:
+
+| what | since | removed in | write instead |
+| --- | --- | --- | --- |
+| `TrainingRun.checkpoint(episodes_done, policy)` | 0.1.0 | {removed} | {instead} |
+"""
+
+
+def _first_line(obj: Any) -> str:
+    doc = (getattr(obj, "__doc__", None) or "").strip()
+    return " ".join(doc.split("\n\n")[0].split()).replace("|", "\\|") if doc else ""
+
+
+def public_api_page() -> str:
+    import pytest_marl
+    import pytest_marl.testing as testing
+
+    from . import hookspecs
+    from .api import CHECKPOINT_REMOVED_IN
+    from .registry import GROUPS
+
+    lines = ["# The public API", "", "What a third party may rely on; see the version policy below.", ""]
+    lines += ["## `pytest_marl`", "", "| name | what it is |", "| --- | --- |"]
+    for name in pytest_marl.__all__:
+        if name == "__version__":
+            lines.append(f"| `__version__` | the installed version (`{pytest_marl.__version__}`) |")
+            continue
+        lines.append(f"| `pytest_marl.{name}` | {_first_line(getattr(pytest_marl, name))} |")
+    lines += ["", "## `pytest_marl.testing`", "", "| name | what it is |", "| --- | --- |"]
+    for name in testing.__all__:
+        what = "every conformance check by name, in the order `check_conformance` runs them"
+        text = what if name == "CHECKS" else _first_line(getattr(testing, name))
+        lines.append(f"| `pytest_marl.testing.{name}` | {text} |")
+    lines += ["", "## Entry-point groups", "", "| group | registers |", "| --- | --- |"]
+    classes = {"algorithm": "AlgorithmSpec", "scenario": "ScenarioSpec", "hpo_method": "HpoMethodSpec"}
+    for kind, group in GROUPS.items():
+        lines.append(f"| `{group}` | a `pytest_marl.{classes[kind]}`, a list of them, or a callable returning those |")
+    lines += ["", "## Hooks (a conftest or a plugin)", "", "| hook | what it returns |", "| --- | --- |"]
+    for name in sorted(n for n in dir(hookspecs) if n.startswith("pytest_marl_")):
+        lines.append(f"| `{name}(config)` | {_first_line(getattr(hookspecs, name))} |")
+    instead = "`run.collected(policy, steps=..., episodes=...)` after every batch"
+    lines += ["", VERSION_POLICY.replace("{removed}", CHECKPOINT_REMOVED_IN).replace("{instead}", instead).rstrip()]
+    return HEADER + "\n".join(lines) + "\n"
+
+
+PAGES = {"options.md": options_page, "log-topics.md": topics_page, "public-api.md": public_api_page}
 
 
 def write(folder: str | Path = "docs/reference", check: bool = False) -> list[Path]:

@@ -26,6 +26,9 @@ MAX_STEPS = 1_000_000
 
 @dataclasses.dataclass(frozen=True)
 class EvaluationResult:
+    """What ``evaluate`` measured: per episode its length, reward and success (and, with ``detail``, each agent's
+    reward and actions); ``summary()`` gives the means with standard errors."""
+
     lengths: list[int]
     rewards: list[float]
     successes: list[bool]

@@ -119,7 +119,7 @@ def make_storage(
     with warnings.catch_warnings():  # Optuna marks its heartbeat experimental; it is what a shared run relies on
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         return optuna.storages.RDBStorage(
-            url,
+            shared.storage_url(url),
             engine_kwargs={"pool_pre_ping": True},
             heartbeat_interval=heartbeat,
             grace_period=2 * heartbeat,

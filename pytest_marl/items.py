@@ -83,11 +83,15 @@ class MarlCase(pytest.Item):
         super().__init__(**kwargs)
         self.case = case
         self.session_state = session_state
+        self.collision: str | None = None
+        """Set by the session where a name the case uses was registered by two entry points: the case fails so."""
         self.add_marker("marl")
         self.extra_keyword_matches.update({case.scenario.id, case.algorithm.name, *([case.hpo] if case.hpo else [])})
 
     def runtest(self) -> None:
         case, state = self.case, self.session_state
+        if self.collision is not None:
+            pytest.fail(self.collision, pytrace=False)
         _check_scenario_params(case, state)
         log_path = state.case_log(case.id)
         optuna_log = logging.getLogger("optuna.study._optimize")

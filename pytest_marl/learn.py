@@ -249,6 +249,10 @@ def observation_features(
     )
 
 
+POSITIONS_TAG = "positions"
+"""The scenario tag that declares sar-v0's observation layout, (x, y, flag) per agent scaled to [0, 1]: what the
+coverage memory and the novelty bonus read. Without it they refuse to run (``training_env``)."""
+
 COVERAGE = "coverage"
 """Group key, ``(group, "coverage")``, of the coverage memory that ``CoverageMemory`` and ``ModulePolicy`` keep."""
 
@@ -750,6 +754,12 @@ def training_env(scenario: Any, num_envs: int, step_count: bool, coverage_bins: 
     """The scenario's batched face with ``num_envs`` environments, with ``StepCounter`` when the time feature needs
     it and the coverage memory when ``coverage_bins``: a module-level function, so
     ``functools.partial(training_env, ...)`` can build an actor process's env."""
+    if coverage_bins and POSITIONS_TAG not in scenario.spec.tags:
+        raise ValueError(
+            f"coverage_memory and novelty_bonus read each agent's observation as (x, y, flag) triples, which scenario "
+            f"{scenario.id!r} does not declare (a scenario that does has the tag {POSITIONS_TAG!r}, as sar-v0); set "
+            "coverage_memory = 0 and novelty_bonus = 0 on it"
+        )
     env = with_step_count(scenario.make_batched_env(num_envs=num_envs), needed=step_count)
     return with_coverage(env, coverage_bins)
 

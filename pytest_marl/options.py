@@ -1,7 +1,21 @@
 """The names of pytest-marl's command-line options: one home, imported by the plugin that adds them and by every
-module that reads them (so no module needs to import ``plugin`` back)."""
+module that reads them (so no module needs to import ``plugin`` back); and the pytest runs in progress in this
+process, whose configs hold those options' values (``running_config``)."""
 
 from __future__ import annotations
+
+import weakref
+from typing import Any
+
+RUNNING: list[weakref.ref[Any]] = []
+"""The configs of the pytest runs in progress in this process, innermost last (pytester nests them); the plugin's
+``pytest_configure`` adds each, its ``pytest_unconfigure`` removes it."""
+
+
+def running_config() -> Any:
+    """The innermost pytest run in progress in this process (a ``pytest.Config``), or None outside pytest."""
+    return RUNNING[-1]() if RUNNING else None
+
 
 SUITE_OPTION = "--marl-suite"
 LIST_OPTION = "--marl-list"

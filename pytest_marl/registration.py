@@ -15,7 +15,8 @@ from typing import Any
 import pytest
 
 from .config import project_budget_table
-from .registry import KINDS, RegistrationError, Registry, spec_key
+from .options import running_config
+from .registry import KINDS, RegistrationError, Registry, default_registry, spec_key
 
 BUILTIN_PLUGIN = "pytest_marl.plugin"
 """The module whose ``trylast`` hook implementations register the entry points."""
@@ -42,6 +43,7 @@ def build_registry(config: pytest.Config) -> Registry:
     entry_points = entry_point_registry(config)
     registry = Registry()
     registry.errors.extend(entry_points.errors)
+    registry.collisions.update(entry_points.collisions)  # until a hook registers the name and so settles it
     manager = config.pluginmanager
     for kind in KINDS:
         name = f"pytest_marl_register_{kind}s"
@@ -66,6 +68,13 @@ def build_registry(config: pytest.Config) -> Registry:
     return registry
 
 
+def current_registry() -> Registry:
+    """What a registered name means here: inside a pytest run, the session's registry (conftest registrations
+    included, ``build_registry``); outside pytest, the entry points (``default_registry``)."""
+    config = running_config()
+    return default_registry() if config is None else build_registry(config)
+
+
 def list_registry(config: pytest.Config) -> list[str]:
     """The lines ``pytest --marl-list`` prints."""
     registry = build_registry(config)
@@ -83,6 +92,9 @@ def list_registry(config: pytest.Config) -> list[str]:
     if registry.replacements:
         lines.append("replaced registrations:")
         lines += [f"  {replacement.message}" for replacement in registry.replacements]
+    if registry.collisions:
+        lines.append("names registered twice (the cases that use them fail):")
+        lines += [f"  {collision.message}" for collision in registry.collisions.values()]
     if registry.errors:
         lines.append("broken registrations:")
         lines += [f"  {error.message}" for error in registry.errors]

@@ -3,7 +3,9 @@ broken plugins.
 
 A plugin that fails to import, raises, or returns something that is not a spec becomes one ``RegistrationError``
 sentence naming the entry point (or hook implementation) and its distribution; the others are still registered.
-Two entry points registering the same name are an error that names both (the first is kept); a registration hook
+Two entry points of different distributions registering the same name are a ``Collision``: the name is unusable
+(the cases that use it fail, and ``lookup`` raises, with one line naming both sources) while every other name works;
+the same entry point registering a name twice is an error. A registration hook
 (a conftest or a plugin) may replace what an entry point or a lower-priority hook registered, and the replacement
 is reported as a ``Replacement`` (the suite warns with both sources). ``pytest_marl.registration`` fills a registry
 from pytest's hooks; ``default_registry`` is what code outside pytest sees (entry points only).
@@ -52,6 +54,23 @@ class Replacement:
         return f"{self.kind.replace('_', ' ')} {self.key!r} from {self.source} replaces the one from {self.replaced}"
 
 
+@dataclasses.dataclass(frozen=True)
+class Collision:
+    """Two or more entry points registered the same name: which one a user meant cannot be told."""
+
+    kind: str
+    key: str
+    sources: tuple[str, ...]
+    specs: tuple[Any, ...]
+
+    @property
+    def message(self) -> str:
+        return (
+            f"{self.kind.replace('_', ' ')} {self.key!r} is registered by {' and by '.join(self.sources)}: the cases "
+            "that use it fail until one of them is uninstalled or registers another name"
+        )
+
+
 def spec_key(spec: Any) -> str:
     """The name a spec is registered under: an algorithm's or HPO method's name, a scenario's id."""
     return spec.id if isinstance(spec, ScenarioSpec) else spec.name
@@ -65,6 +84,27 @@ class Registry:
     sources: dict[tuple[str, str], str] = dataclasses.field(default_factory=dict)
     errors: list[RegistrationError] = dataclasses.field(default_factory=list)
     replacements: list[Replacement] = dataclasses.field(default_factory=list)
+    collisions: dict[tuple[str, str], Collision] = dataclasses.field(default_factory=dict)
+
+    def collision(self, kind: str, key: str) -> Collision | None:
+        """The collision of ``key``, or None when one source registered it."""
+        return self.collisions.get((kind, key))
+
+    def lookup(self, kind: str, key: str) -> Any:
+        """The spec registered as ``key``; a ValueError naming the registered ones, or both sources of a collision."""
+        table = self.table(kind)
+        collision = self.collision(kind, key)
+        if collision is not None:
+            raise ValueError(collision.message)
+        if key not in table:
+            known = ", ".join(sorted(table)) or "none"
+            noun, plural = {
+                "scenario": ("scenario id", "scenarios"),
+                "algorithm": ("algorithm", "algorithms"),
+                "hpo_method": ("HPO method", "HPO methods"),
+            }[kind]
+            raise ValueError(f"unknown {noun} {key!r}: registered {plural} are {known}")
+        return table[key]
 
     def table(self, kind: str) -> dict[str, Any]:
         return {"algorithm": self.algorithms, "scenario": self.scenarios, "hpo_method": self.hpo_methods}[kind]
@@ -102,14 +142,17 @@ class Registry:
             key = spec_key(item)
             if key in table:
                 first = self.sources[(kind, key)]
-                if first == source or not replace:
-                    if first != source or table[key] is not item:
-                        self._error(
-                            source,
-                            f"{kind.replace('_', ' ')} {key!r} from {source} is already registered by {first}; "
-                            "kept the first",
-                        )
+                if first == source:
+                    if table[key] is not item:
+                        self._error(source, f"{kind.replace('_', ' ')} {key!r} is registered twice by {source}")
                     continue
+                if not replace:  # two entry points: neither is the one a user meant
+                    known = self.collisions.get((kind, key))
+                    sources = known.sources if known else (first,)
+                    specs = known.specs if known else (table[key],)
+                    self.collisions[(kind, key)] = Collision(kind, key, (*sources, source), (*specs, item))
+                    continue
+                self.collisions.pop((kind, key), None)  # a hook's registration settles which one is meant
                 self.replacements.append(Replacement(kind, key, source, first))
             table[key] = item
             self.sources[(kind, key)] = source

@@ -221,6 +221,8 @@ class MarlSession:
                 f"(got {config.getoption(options.HEARTBEAT_OPTION)})"
             )
         self.is_worker = workerinput is not None
+        self.storage_used: str | None = None
+        """The ``--marl-storage`` URL as Optuna is given it (a ``postgresql://`` URL names its driver)."""
         if config.pluginmanager.hasplugin("xdist"):
             config.pluginmanager.register(_XdistRunId(self.run_id, self.process_tag), "marl-xdist")
         if config.getoption(options.SAVE_BASELINES_OPTION) and config.getoption(options.STRICT_BASELINES_OPTION):
@@ -261,25 +263,17 @@ class MarlSession:
             raise pytest.UsageError(str(exc)) from None
         storage_url = config.getoption(options.STORAGE_OPTION)
         if storage_url and not self.is_worker and config.getoption(options.SUITE_OPTION):
-            # Create the RDB schema once, here, before any worker starts: several processes creating it at
-            # once race (SQLite: "UNIQUE constraint failed: alembic_version"). Workers then only add studies.
-            import optuna
+            # the schema once, here, before any worker starts; workers then only add studies
+            from . import shared
 
             try:
-                for attempt in range(3):
-                    try:
-                        optuna.storages.RDBStorage(storage_url)
-                        break
-                    except Exception as exc:
-                        # several processes creating the tables at once: one wins, the others try again
-                        if type(exc).__name__ not in ("IntegrityError", "ProgrammingError") or attempt == 2:
-                            raise
-                        time.sleep(1.0)
+                self.storage_used = shared.create_schema(storage_url)
             except Exception as exc:
                 raise pytest.UsageError(
                     f"{options.STORAGE_OPTION} {shell.redacted(storage_url)}: cannot use it as an Optuna storage "
                     f"({shell.first_line(exc)}); give the URL of a database this user can reach, such as "
-                    "postgresql://user:password@host/database (pip install psycopg2-binary) or sqlite:///file.db"
+                    "postgresql://user:password@host/database (pip install 'pytest-marl[postgres]') or "
+                    "sqlite:///file.db"
                 ) from None
         if config.getoption(options.SUITE_OPTION) and not self.is_worker and not config.option.collectonly:
             self._check_folders()
@@ -396,6 +390,16 @@ class MarlSession:
             write = progress.terminal_writer(self.config) or (lambda line: None)
         return lambda text: write(f"[pytest-marl] {case_id}: {text}")
 
+    def pytest_report_header(self, config: pytest.Config) -> list[str]:
+        """Which storage the run uses, with the driver where the URL given names none."""
+        given = config.getoption(options.STORAGE_OPTION)
+        if not self.storage_used:
+            return []
+        driver = ""
+        if self.storage_used != given:
+            driver = f" (driver {self.storage_used.partition('://')[0].partition('+')[2]}, for the URL given)"
+        return [f"pytest-marl storage: {shell.redacted(self.storage_used)}{driver}"]
+
     def pytest_sessionstart(self, session: pytest.Session) -> None:
         numprocesses = getattr(self.config.option, "numprocesses", None)
         emit = progress.terminal_writer(self.config)
@@ -421,7 +425,7 @@ class MarlSession:
         # what runs without a selection option: the project's [tool.pytest_marl] scenarios / algorithms lists, else
         # every registered one but the example scenarios (tag "example"), which run only when named
         default_scenarios = settings.get("scenarios") or [
-            sid for sid, spec in sorted(registry.scenarios.items()) if "example" not in spec.tags
+            sid for sid, spec in sorted(registry.scenarios.items()) if not _opt_in(registry, sid, spec)
         ]
         scenarios = _select(
             options.SCENARIOS_OPTION,
@@ -554,7 +558,8 @@ class MarlSession:
         ]
         for case in cases:
             item = MarlCase.from_parent(suite, name=f"case[{case.id}]", case=case, session_state=self)
-            if case.id in skips:
+            item.collision = _collision(registry, case)
+            if case.id in skips and item.collision is None:
                 item.add_marker(pytest.mark.skip(reason=skips[case.id]))
             new_items.append(item)
         items.extend(new_items)
@@ -641,3 +646,24 @@ class _XdistRunId:
     def pytest_configure_node(self, node: Any) -> None:
         node.workerinput["marl_run_id"] = self.run_id
         node.workerinput["marl_process_tag"] = self.process_tag
+
+
+def _opt_in(registry: Registry, scenario_id: str, spec: Any) -> bool:
+    """Whether a scenario runs only when named: tagged ``example`` (every one of the specs, where two collide)."""
+    collision = registry.collision("scenario", scenario_id)
+    specs = collision.specs if collision is not None else (spec,)
+    return all("example" in each.tags for each in specs)
+
+
+def _collision(registry: Registry, case: Case) -> str | None:
+    """The line naming both sources of a name the case uses that two entry points registered, or None."""
+    names = [("scenario", case.scenario.id), ("algorithm", case.algorithm.name)]
+    if case.hpo:
+        names.append(("hpo_method", case.hpo))
+    if case.reference is not None:
+        names.append(("algorithm", case.reference.name))
+    for kind, key in names:
+        collision = registry.collision(kind, key)
+        if collision is not None:
+            return collision.message
+    return None

@@ -36,6 +36,46 @@ from typing import Any
 import optuna
 from optuna.trial import FrozenTrial, TrialState
 
+POSTGRES_DRIVERS = ("psycopg", "psycopg2")
+"""The PostgreSQL drivers SQLAlchemy knows by these names: psycopg 3 (``pytest-marl[postgres]``) and psycopg2."""
+
+
+def storage_url(url: str) -> str:
+    """The URL Optuna is given for ``--marl-storage``: a ``postgresql://`` (or ``postgres://``) URL without a driver
+    names an installed one, SQLAlchemy's default for the scheme first (psycopg 3 from SQLAlchemy 2.1 on, psycopg2
+    before), so the documented form works with either driver installed; any other URL as it is."""
+    scheme, separator, rest = url.partition("://")
+    if not separator or scheme not in ("postgresql", "postgres"):
+        return url
+    import importlib.util
+
+    from sqlalchemy.dialects import postgresql
+
+    default = postgresql.dialect.driver
+    for driver in (default, *(d for d in POSTGRES_DRIVERS if d != default)):
+        if importlib.util.find_spec(driver) is not None:
+            return f"postgresql+{driver}://{rest}"
+    raise ValueError(
+        "no PostgreSQL driver is installed (neither psycopg nor psycopg2); pip install 'pytest-marl[postgres]'"
+    )
+
+
+def create_schema(url: str) -> str:
+    """Create the RDB schema at ``url`` once, before any worker starts (several processes creating it at once race:
+    SQLite's "UNIQUE constraint failed: alembic_version"; the losers try again); returns the URL used
+    (``storage_url``). Raises what SQLAlchemy or Optuna raised when the database cannot be used."""
+    used = storage_url(url)
+    for attempt in range(3):
+        try:
+            optuna.storages.RDBStorage(used)
+            return used
+        except Exception as exc:
+            if type(exc).__name__ not in ("IntegrityError", "ProgrammingError") or attempt == 2:
+                raise
+            time.sleep(1.0)
+    return used
+
+
 MAX_RETRY = 3
 """Times a slot is re-enqueued after its process died or it raised; then the case fails with the slot's error."""
 READY_ATTR = "pytest_marl.slots"

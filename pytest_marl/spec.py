@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import importlib.util
 import re
 from collections.abc import Mapping
 from typing import Any
@@ -182,6 +183,13 @@ def resolve(reference: str, what: str) -> Any:
         obj: Any = importlib.import_module(module_name)
     except ImportError as exc:
         top = module_name.split(".")[0]
+        missing = getattr(exc, "name", None)
+        if missing and missing != top and module_name.startswith(missing) and _importable(top):
+            # the package is there; a module of its own is not (a packaging slip, or a renamed module)
+            raise ImportError(
+                f"{what} needs module {module_name!r}, but the installed package {top!r} has no module {missing!r} "
+                f"({exc}); the package's entry point names a module it does not ship"
+            ) from exc
         raise ImportError(
             f"{what} needs module {module_name!r}, which failed to import ({exc}); is the package that provides "
             f"it installed (pip install {top.replace('_', '-')})?"
@@ -194,3 +202,10 @@ def resolve(reference: str, what: str) -> Any:
                 f"{what} points at {reference!r}, but {module_name!r} has no attribute {attr_path!r}"
             ) from None
     return obj
+
+
+def _importable(module_name: str) -> bool:
+    try:
+        return importlib.util.find_spec(module_name) is not None
+    except (ImportError, ValueError):
+        return False

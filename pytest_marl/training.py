@@ -70,6 +70,25 @@ def train_once(
         score = evaluate(policy, scenario, checkpoint_episodes, checkpoint_seed).summary()
         return bool(report(episodes_done, score)) if report is not None else False
 
-    run = TrainingRun(episodes=episodes, steps=steps, seed=seed, on_checkpoint=on_checkpoint, checkpoints=checkpoints)
+    run = TrainingRun(
+        episodes=episodes,
+        steps=steps,
+        seed=seed,
+        on_checkpoint=on_checkpoint,
+        checkpoints=checkpoints,
+        episode_steps=episode_limit(scenario) if steps is not None else None,
+    )
     algorithm.train(run)
     return TrainedRun(algorithm.policy(), run, time.monotonic() - started)
+
+
+def episode_limit(scenario: Scenario) -> int | None:
+    """The most steps an episode of ``scenario`` lasts, as its PettingZoo env declares it (None where it does not):
+    what an episode reported through the deprecated ``TrainingRun.checkpoint`` counts as on a steps budget."""
+    from .learn import episode_limit_of
+
+    env = scenario.make_parallel_env()
+    try:
+        return episode_limit_of(env)
+    finally:
+        env.close()

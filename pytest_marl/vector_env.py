@@ -260,7 +260,7 @@ class GymnasiumAgent(ParallelEnv):
 
 def gymnasium_env(env_id: str, **kwargs: Any) -> GymnasiumAgent:
     """``gymnasium.make(env_id, **kwargs)`` as a one-agent ``ParallelEnv``: the ``parallel_env`` of a Gymnasium
-    scenario, ``ScenarioSpec(id="cartpole-v1", parallel_env="pytest_marl.vector_env:gymnasium_env",
+    scenario, ``ScenarioSpec(id="example-cartpole-v1", parallel_env="pytest_marl.vector_env:gymnasium_env",
     params={"env_id": "CartPole-v1"})``."""
     import gymnasium
 

@@ -14,10 +14,31 @@ rm -rf dist "$WHEEL_VENV"
 python3 -m venv "$WHEEL_VENV"
 "$WHEEL_VENV/bin/python" -m pip install --quiet --no-index --no-deps "$TORCH_SPEC" 2>/dev/null \
     || "$WHEEL_VENV/bin/python" -m pip install --quiet --no-deps "$TORCH_SPEC" --index-url "$TORCH_INDEX"
-"$WHEEL_VENV/bin/python" -m pip install --quiet "$TORCH_SPEC" dist/pytest_marl-*.whl
+WHEEL="$(ls dist/pytest_marl-*.whl)"
+"$WHEEL_VENV/bin/python" -m pip install --quiet "$TORCH_SPEC" "$WHEEL[postgres]"
 WORK="$(mktemp -d)"
 cd "$WORK"
 "$WHEEL_VENV/bin/pytest" --marl-list -p no:cacheprovider | grep -q "sar-v0"
 "$WHEEL_VENV/bin/pytest" --marl-suite --marl-algorithms=random -p no:cacheprovider -q \
     | tail -3
+# The postgres extra with the URL form the docs give (postgresql://, no driver named): the suite connects through
+# the driver the extra installed, and its header says which (where PostgreSQL's server binaries are installed).
+if command -v initdb >/dev/null || ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1; then
+    "$WHEEL_VENV/bin/python" - <<'PY'
+import subprocess
+import sys
+
+from pytest_marl.testing.postgres import local_server
+
+with local_server() as url:
+    assert url.startswith("postgresql://"), url
+    args = ["--marl-suite", "--marl-algorithms=random", "--marl-storage", url, "-p", "no:cacheprovider"]
+    done = subprocess.run([sys.executable, "-m", "pytest", *args], capture_output=True, text=True, check=False)
+    header = [line for line in done.stdout.splitlines() if line.startswith("pytest-marl storage: ")]
+    assert done.returncode == 0 and header and "postgresql+psycopg://" in header[0], done.stdout[-3000:] + done.stderr
+    print(header[0])
+PY
+else
+    echo "no PostgreSQL server binaries here: the postgres extra's connection is not checked"
+fi
 echo "wheel $(ls "$ROOT"/dist/*.whl | xargs -n1 basename) installs and runs in a fresh venv"

@@ -48,13 +48,9 @@ def _as_spec(spec: ScenarioSpec | str) -> ScenarioSpec:
         return spec.spec
     if not isinstance(spec, str):
         raise TypeError(f"expected a ScenarioSpec or a registered scenario id, got {spec!r}")
-    from ..registry import default_registry
+    from ..registration import current_registry
 
-    scenarios = default_registry().scenarios
-    if spec not in scenarios:
-        known = ", ".join(sorted(scenarios)) or "none"
-        raise ValueError(f"unknown scenario id {spec!r}: registered scenarios are {known}")
-    return scenarios[spec]
+    return current_registry().lookup("scenario", spec)
 
 
 class _Subject:

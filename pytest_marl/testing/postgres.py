@@ -3,7 +3,9 @@
 ``local_server()`` makes a cluster in a temporary folder (``initdb``), starts it on a free port of 127.0.0.1
 (``pg_ctl``), creates a database, yields its SQLAlchemy URL and removes everything on exit. As root it runs the
 server as the ``postgres`` user (``initdb`` refuses root). ``find_binaries()`` says where ``initdb`` and ``pg_ctl``
-are, or why not; ``pip install 'pytest-marl[postgres]'`` brings the Python driver (``psycopg2``)::
+are, or why not; ``pip install 'pytest-marl[postgres]'`` brings the Python driver (psycopg 3; psycopg2 works too).
+The URL is the form the docs give a user, ``postgresql://`` without a driver (``--marl-storage`` picks the installed
+one, ``pytest_marl.shared.storage_url``)::
 
     from pytest_marl.testing.postgres import local_server
 
@@ -88,15 +90,9 @@ def local_server(password: str | None = None) -> Iterator[str]:
         settings = f"-p {port} -c listen_addresses=127.0.0.1 -c unix_socket_directories={data} -c fsync=off"
         _run([str(pg_ctl), "-D", str(data), "-o", settings, "-l", str(root / "server.log"), "-w", "start"], as_postgres)
         try:
-            import psycopg2
-
-            connection = psycopg2.connect(host="127.0.0.1", port=port, user=USER, password=password, dbname="postgres")
-            connection.autocommit = True
-            with connection.cursor() as cursor:
-                cursor.execute(f"CREATE DATABASE {DATABASE} OWNER {USER}")
-            connection.close()
+            _create_database(port, password)
             secret = f":{password}" if password is not None else ""
-            url = f"postgresql+psycopg2://{USER}{secret}@127.0.0.1:{port}/{DATABASE}"
+            url = f"postgresql://{USER}{secret}@127.0.0.1:{port}/{DATABASE}"
             _RUNNING[url] = (data, settings)
             try:
                 yield url
@@ -107,6 +103,19 @@ def local_server(password: str | None = None) -> Iterator[str]:
                 _run([str(pg_ctl), "-D", str(data), "-m", "immediate", "-w", "stop"], as_postgres)
     finally:
         shutil.rmtree(root, ignore_errors=True)
+
+
+def _create_database(port: int, password: str | None) -> None:
+    """``CREATE DATABASE marl`` through whichever driver is installed (psycopg 3, else psycopg2)."""
+    try:
+        import psycopg as driver
+    except ImportError:
+        import psycopg2 as driver
+    connection = driver.connect(host="127.0.0.1", port=port, user=USER, password=password, dbname="postgres")
+    connection.autocommit = True
+    with connection.cursor() as cursor:
+        cursor.execute(f"CREATE DATABASE {DATABASE} OWNER {USER}")
+    connection.close()
 
 
 def stop(url: str) -> None:

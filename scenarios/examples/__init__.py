@@ -2,13 +2,17 @@
 ``parallel_env`` factory, trained and evaluated through the batched face the suite builds for them
 (``pytest_marl.vector_env``). They show what registering your own environment takes: a ``ScenarioSpec`` like these.
 
-- ``mpe-spread-v0``: MPE's ``simple_spread_v4`` (package ``mpe2``), three agents covering three landmarks, discrete
-  actions; rewards are partly individual (``team_reward=False``), episodes always run to ``max_cycles``.
-- ``cartpole-v1``: Gymnasium's ``CartPole-v1`` as a one-agent scenario (``pytest_marl.vector_env.gymnasium_env``);
-  its episodes end by termination when the pole falls, so its "success rate" is a failure rate: gate on reward.
-- ``kaz-v0``: Butterfly's Knights Archers Zombies (``pettingzoo[butterfly]``, pygame): two archers and two knights,
-  heterogeneous agents in two groups as the seed paper's UAVs are, who can die before the episode ends.
+- ``example-mpe-spread-v0``: MPE's ``simple_spread_v4`` (package ``mpe2``), three agents covering three
+  landmarks, discrete actions; rewards are partly individual (``team_reward=False``), episodes always run to
+  ``max_cycles``.
+- ``example-cartpole-v1``: Gymnasium's ``CartPole-v1`` as a one-agent scenario
+  (``pytest_marl.vector_env.gymnasium_env``); its episodes end by termination when the pole falls, so its "success
+  rate" is a failure rate: gate on reward.
+- ``example-kaz-v0``: Butterfly's Knights Archers Zombies (``pettingzoo[butterfly]``, pygame): two archers and two
+  knights, heterogeneous agents in two groups as the seed paper's UAVs are, who can die before the episode ends.
 
+Their ids carry the prefix ``example-`` so that they never take a name a user publishes (an installed package's
+``mpe-spread-v0`` is that package's).
 Each is registered only where its package is installed (``pip install "pytest-marl[examples]"``), and is tagged
 ``example``: ``pytest --marl-suite`` runs it only when ``--marl-scenarios`` names it.
 """
@@ -43,7 +47,7 @@ def make_kaz(**params: Any) -> Any:
 
 
 MPE_SPREAD_V0 = ScenarioSpec(
-    id="mpe-spread-v0",
+    id="example-mpe-spread-v0",
     parallel_env="pytest_marl_scenarios.examples:make_spread",
     params={"N": 3, "max_cycles": 25, "local_ratio": 0.5},
     team_reward=False,
@@ -52,7 +56,7 @@ MPE_SPREAD_V0 = ScenarioSpec(
 )
 
 KAZ_V0 = ScenarioSpec(
-    id="kaz-v0",
+    id="example-kaz-v0",
     parallel_env="pytest_marl_scenarios.examples:make_kaz",
     params={"num_archers": 2, "num_knights": 2, "max_cycles": 100, "max_zombies": 4},
     team_reward=False,
@@ -62,7 +66,7 @@ KAZ_V0 = ScenarioSpec(
 
 
 CARTPOLE_V1 = ScenarioSpec(
-    id="cartpole-v1",
+    id="example-cartpole-v1",
     parallel_env="pytest_marl.vector_env:gymnasium_env",
     params={"env_id": "CartPole-v1"},
     description="example: Gymnasium CartPole-v1 as a one-agent scenario (reward = steps balanced, up to 500)",

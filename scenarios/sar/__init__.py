@@ -20,7 +20,8 @@ SAR_V0 = ScenarioSpec(
     # degenerate one (an agent stuck against a wall) misses; cases tighten them in [tool.pytest_marl.thresholds].
     thresholds={"success_rate": ">= 0.05", "mean_episode_reward": ">= 1.0"},
     description="seed paper, sec. 4.1: 20x20 grid, UAV_LR (4x2 view) + UAV_HR (1x1), one target, L_e = 70",
-    tags=("sar", "discrete", "grid"),
+    # positions: each agent's observation is (x, y, flag) triples scaled to [0, 1] (pytest_marl.learn.POSITIONS_TAG)
+    tags=("sar", "discrete", "grid", "positions"),
 )
 
 SPECS = [SAR_V0]

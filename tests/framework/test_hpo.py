@@ -47,9 +47,24 @@ def test_replay_and_actor_critic_regions() -> None:
 def test_checkpoints_fall_on_the_budget_quarters() -> None:
     seen = []
     run = TrainingRun(episodes=100, seed=0, on_checkpoint=lambda done, policy: seen.append(done) or False)
-    stops = [run.checkpoint(done, None) for done in range(0, 101, 10)]
+    stops = [run.collected(None, steps=0, episodes=0 if done == 0 else 10) for done in range(0, 101, 10)]
     assert seen == [30, 50, 80]  # the first batch at or past 25, 50 and 75 episodes
     assert stops == [False] * 10 + [True]
+
+
+def test_the_deprecated_checkpoint_still_counts_and_says_what_to_write_instead() -> None:
+    seen = []
+    run = TrainingRun(episodes=100, seed=0, on_checkpoint=lambda done, policy: seen.append(done) or False)
+    with pytest.warns(DeprecationWarning, match=r"removed in pytest-marl 0\.3\.0: .*run\.collected\(policy, steps="):
+        stops = [run.checkpoint(done, None) for done in range(0, 101, 10)]
+    assert seen == [30, 50, 80] and stops == [False] * 10 + [True]
+    # on a steps budget an episode counts as the scenario's episode limit, an upper bound on its steps
+    run = TrainingRun(steps=1000, seed=0, episode_steps=100)
+    with pytest.warns(DeprecationWarning):
+        assert [run.checkpoint(done, None) for done in (3, 9, 10)] == [False, False, True]
+    assert run.steps_done == 1000 and run.episodes_done == 10
+    with pytest.warns(DeprecationWarning), pytest.raises(TypeError, match="declares no episode limit"):
+        TrainingRun(steps=1000, seed=0).checkpoint(1, None)
 
 
 class SkilledPolicy:
@@ -89,7 +104,7 @@ class FakeLearner:
     def train(self, run):
         for done in range(10, run.episodes + 1, 10):
             self.episodes_trained = done
-            if run.checkpoint(done, self.policy()):
+            if run.collected(self.policy(), steps=0, episodes=10):  # it plays no steps: its skill is given
                 return
 
     def policy(self):

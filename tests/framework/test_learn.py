@@ -195,7 +195,7 @@ def test_the_ci_budget_runs_a_small_sar_v0_with_the_learners_configurations() ->
     registry = default_registry()
     ci = BUDGETS["ci"]
     assert ci.scenario(registry.scenarios["sar-v0"]).params == {"grid_width": 5, "grid_height": 5, "episode_length": 15}
-    assert ci.scenario(registry.scenarios["cartpole-v1"]) is registry.scenarios["cartpole-v1"]
+    assert ci.scenario(registry.scenarios["example-cartpole-v1"]) is registry.scenarios["example-cartpole-v1"]
     assert (ci.trials, ci.hpo_methods, ci.reference, ci.gate_learners) == (0, ("defaults",), "random", True)
     learners = sorted(name for name, spec in registry.algorithms.items() if spec.learns)
     assert sorted(ci.hyperparameters) == learners
@@ -428,15 +428,15 @@ def test_learning_rate_annealing_follows_the_budget_left() -> None:
 
 
 def test_observation_features_read_the_scenarios_bounds_and_episode_limit() -> None:
-    """On mpe-spread-v0 (unbounded observations, 25-step episodes) the one-hot bins switch themselves off, so no entry
-    is clamped (44% of its entries lie outside [0, 1], and were clamped when the bins assumed sar-v0's [0, 1]); the
-    elapsed time is over its own max_cycles; sar-v0 keeps its bins over [0, 1] and L_e = 70."""
+    """On example-mpe-spread-v0 (unbounded observations, 25-step episodes) the one-hot bins switch themselves off, so
+    no entry is clamped (44% of its entries lie outside [0, 1], and were clamped when the bins assumed sar-v0's
+    [0, 1]); the elapsed time is over its own max_cycles; sar-v0 keeps its bins over [0, 1] and L_e = 70."""
     pytest.importorskip("mpe2")
     from pytest_marl import get_scenario
     from pytest_marl.groups import groups_of
     from pytest_marl.learn import observation_features, observation_layout
 
-    scenario = get_scenario("mpe-spread-v0")
+    scenario = get_scenario("example-mpe-spread-v0")
     env = scenario.make_batched_env(num_envs=8)
     layout = observation_layout(scenario, env)
     assert layout.episode_limit == 25
@@ -467,3 +467,21 @@ def test_binned_features_scale_each_entry_by_its_bounds() -> None:
     features = ObservationFeatures(2, bins=5, low=torch.tensor([-1.0, 0.0]), high=torch.tensor([3.0, 1.0]))
     one_hot = features(torch.tensor([[3.0, 0.0], [-1.0, 0.5], [1.0, 1.0]])).view(3, 2, 5)
     assert one_hot.argmax(-1).tolist() == [[4, 0], [0, 2], [2, 4]]
+
+
+def test_the_coverage_features_refuse_a_scenario_that_does_not_declare_sar_v0s_layout() -> None:
+    """example-mpe-spread-v0's 18 observation entries divide by 3, but they are not (x, y, flag) triples: the
+    coverage memory and the novelty bonus, which read them so, stop with the options to set instead of learning from
+    a misread grid; sar-v0 declares its layout (tag ``positions``)."""
+    pytest.importorskip("mpe2")
+    from pytest_marl_algorithms.ppo import PPO
+
+    from pytest_marl import get_scenario
+    from pytest_marl.learn import POSITIONS_TAG, training_env
+
+    spread = get_scenario("example-mpe-spread-v0")
+    for options in ({"novelty_bonus": 0.5}, {"coverage_memory": 5}):
+        with pytest.raises(ValueError, match=r"does not declare .*set coverage_memory = 0 and novelty_bonus = 0"):
+            PPO(spread, {"num_envs": 2, **options}, seed=0)
+    assert POSITIONS_TAG in get_scenario("sar-v0").spec.tags
+    training_env(get_scenario("sar-v0"), 2, False, coverage_bins=5).close()

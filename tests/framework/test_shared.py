@@ -162,3 +162,21 @@ def test_storage_urls_and_errors_are_shown_in_one_line_without_the_password() ->
     assert shell.first_line(error) == (
         'connection to server at "db", port 5432 failed: password authentication failed for user "marl"'
     )
+
+
+def test_a_postgresql_url_without_a_driver_names_an_installed_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    import importlib.util
+
+    from sqlalchemy.dialects import postgresql
+
+    installed = {"psycopg2"}
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name: object() if name in installed else None)
+    monkeypatch.setattr(postgresql.dialect, "driver", "psycopg")  # SQLAlchemy 2.1's default, not installed here
+    assert shared.storage_url("postgresql://u:p@h:5/db") == "postgresql+psycopg2://u:p@h:5/db"
+    installed.add("psycopg")
+    assert shared.storage_url("postgres://u@h/db") == "postgresql+psycopg://u@h/db"  # the default first
+    assert shared.storage_url("postgresql+psycopg2://u@h/db") == "postgresql+psycopg2://u@h/db"  # named: kept
+    assert shared.storage_url("sqlite:///x.db") == "sqlite:///x.db"
+    installed.clear()
+    with pytest.raises(ValueError, match=r"no PostgreSQL driver is installed .*pytest-marl\[postgres\]"):
+        shared.storage_url("postgresql://u@h/db")

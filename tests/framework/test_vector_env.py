@@ -19,7 +19,7 @@ SAR_PARALLEL_ONLY = ScenarioSpec(
     params={"grid_width": 6, "grid_height": 6, "episode_length": 12},
 )
 CARTPOLE = ScenarioSpec(
-    id="cartpole-v1", parallel_env="pytest_marl.vector_env:gymnasium_env", params={"env_id": "CartPole-v1"}
+    id="example-cartpole-v1", parallel_env="pytest_marl.vector_env:gymnasium_env", params={"env_id": "CartPole-v1"}
 )
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import textwrap
 from pathlib import Path
 
@@ -140,22 +141,24 @@ def test_a_conftest_replaces_a_built_in_with_a_warning_naming_both(pytester: pyt
     assert float(row.split()[1]) > 10
 
 
-def test_two_distributions_with_one_name_are_an_error_naming_both(pytester: pytest.Pytester) -> None:
+def test_two_distributions_with_one_name_fail_only_the_cases_that_use_it(pytester: pytest.Pytester) -> None:
     site = pytester.mkdir("site")
     for name in ("one", "two"):
         fake_distribution(site, f"marl_{name}", f"[pytest_marl.algorithms]\n{name} = pytest_marl_algorithms:SWEEP\n")
     pytester.syspathinsert(site)
     result = pytester.runpytest("--marl-list")
-    result.stdout.fnmatch_lines(
-        [
-            "broken registrations:",
-            "  algorithm 'sweep' from entry point 'sweep = pytest_marl_algorithms:SWEEP' (group pytest_marl.algorithms)"
-            " of distribution pytest-marl * is already registered by entry point 'one = pytest_marl_algorithms:SWEEP'"
-            " (group pytest_marl.algorithms) of distribution marl_one 1.0; kept the first",
-            "  algorithm 'sweep' from entry point 'two = *) of distribution marl_two 1.0 is already registered by "
-            "entry point 'one = *) of distribution marl_one 1.0; kept the first",
-        ]
+    both = (
+        "algorithm 'sweep' is registered by entry point 'one = pytest_marl_algorithms:SWEEP' (group "
+        "pytest_marl.algorithms) of distribution marl_one 1.0 and by entry point 'sweep = pytest_marl_algorithms:SWEEP'"
+        " (group pytest_marl.algorithms) of distribution pytest-marl * and by entry point 'two = *) of distribution "
+        "marl_two 1.0: the cases that use it fail until one of them is uninstalled or registers another name"
     )
+    result.stdout.fnmatch_lines(["names registered twice (the cases that use them fail):", f"  {both}"])
+    assert "broken registrations" not in result.stdout.str()
+    run = pytester.runpytest("--marl-suite", "--marl-algorithms", "random,sweep", "--marl-eval-episodes", "20")
+    run.assert_outcomes(passed=1, failed=1)  # random runs; no registration item fails the whole run
+    run.stdout.fnmatch_lines(["*marl case sar-v0-sweep*", both])
+    assert re.search(r"^sar-v0-random .* passed$", run.stdout.str(), re.MULTILINE)
 
 
 @pytest.mark.parametrize(
@@ -171,3 +174,94 @@ def test_bad_specs_say_what_is_valid(call: str, message: str) -> None:
 
     with pytest.raises(ValueError, match=message.replace("(", r"\(")):
         eval(call)
+
+
+OUTSIDE_PACKAGE = '''
+from pytest_marl import ScenarioSpec
+from pytest_marl.spec import AlgorithmSpec
+
+# an outside team's own scenario, under the name MPE's simple_spread is known by (the built-in example is
+# example-mpe-spread-v0): here a small sar-v0 grid, so that it runs fast
+SCENARIO = ScenarioSpec(
+    id="mpe-spread-v0",
+    parallel_env="pytest_marl_scenarios.sar.parallel_env:make_parallel_env",
+    params={"grid_width": 5, "grid_height": 5, "episode_length": 15},
+    description="the outside team's spread",
+)
+
+
+class OldApiLearner:
+    """Reports with run.checkpoint(episodes_done, policy), the form before budgets moved to steps."""
+
+    @staticmethod
+    def suggest(trial):
+        return {}
+
+    def __init__(self, scenario, hyperparameters, seed):
+        from pytest_marl_algorithms.random_policy import RandomAlgorithm
+
+        self.inner = RandomAlgorithm(scenario, {}, seed)
+
+    def train(self, run):
+        done = 0
+        while True:
+            done += 8
+            if run.checkpoint(done, self.policy()):
+                return
+
+    def policy(self):
+        return self.inner.policy()
+
+
+ALGORITHM = AlgorithmSpec(name="old_api", factory="marl_outside:OldApiLearner", description="reports episodes")
+'''
+
+
+def test_an_outside_package_with_an_examples_name_and_the_old_checkpoint_api_runs(pytester: pytest.Pytester) -> None:
+    """What an outside team publishes: a scenario named like a built-in example (``mpe-spread-v0``) is theirs, and
+    their learner on the deprecated ``run.checkpoint`` still trains, with a warning that says what to write."""
+    site = pytester.mkdir("site")
+    (site / "marl_outside.py").write_text(OUTSIDE_PACKAGE)
+    fake_distribution(
+        site,
+        "marl_outside",
+        """
+        [pytest_marl.scenarios]
+        spread = marl_outside:SCENARIO
+        [pytest_marl.algorithms]
+        old_api = marl_outside:ALGORITHM
+        """,
+    )
+    pytester.syspathinsert(site)
+    listing = pytester.runpytest("--marl-list")
+    listing.stdout.fnmatch_lines(["  mpe-spread-v0 *the outside team's spread*"])
+    assert "registered twice" not in listing.stdout.str() and "broken registrations" not in listing.stdout.str()
+    pytester.makepyfile(
+        test_theirs="""
+        from pytest_marl import get_scenario
+        from pytest_marl.testing import check_scenario
+
+        def test_their_spec_is_the_one_checked():
+            assert get_scenario("mpe-spread-v0").spec.description == "the outside team's spread"
+            assert "check_parallel_api" in check_scenario("mpe-spread-v0", max_examples=2)
+        """
+    )
+    args = ["--marl-suite", "--marl-budget", "smoke", "--marl-hpo", "random", "--marl-eval-episodes", "20"]
+    result = pytester.runpytest(*args, "--marl-scenarios", "mpe-spread-v0", "--marl-algorithms", "old_api")
+    result.assert_outcomes(passed=2)
+    result.stdout.fnmatch_lines(
+        [
+            "*DeprecationWarning: run.checkpoint(episodes_done, policy) is deprecated and will be removed in "
+            "pytest-marl 0.3.0: after every batch, call run.collected(policy, steps=*"
+        ]
+    )
+    assert re.search(r"^mpe-spread-v0-old_api-random .* passed$", result.stdout.str(), re.MULTILINE)
+
+
+def test_a_missing_module_of_an_installed_package_is_not_called_a_missing_package() -> None:
+    from pytest_marl.spec import resolve
+
+    with pytest.raises(ImportError, match=r"the installed package 'pytest_marl_scenarios' has no module "):
+        resolve("pytest_marl_scenarios.renamed:SPEC", what="scenario 'x-v0'")
+    with pytest.raises(ImportError, match=r"is the package that provides it installed \(pip install not-here\)"):
+        resolve("not_here.module:SPEC", what="scenario 'x-v0'")

@@ -75,8 +75,8 @@ def pytest_marl_register_algorithms(config):
 def server():
     try:
         postgres.find_binaries()
-        import psycopg2  # noqa: F401
-    except (FileNotFoundError, ImportError) as exc:
+        shared.storage_url("postgresql://probe")  # a driver is installed (ValueError when none is)
+    except (FileNotFoundError, ValueError) as exc:
         if os.environ.get("PYTEST_MARL_REQUIRE_POSTGRES") == "1":
             raise
         pytest.skip(f"no PostgreSQL here: {exc}")
@@ -145,7 +145,9 @@ def owners(trials: list[optuna.trial.FrozenTrial]) -> set[int]:
     return {t.system_attrs[shared.OWNER_ATTR]["pid"] for t in trials}
 
 
-@pytest.mark.parametrize("processes", [2, 3])
+# Three processes, not also two: three share the slots in every way two do (and the joined logs count them), in
+# about the same 25 s; a run of two is what test_a_killed_process_trial_is_retried_by_a_live_one starts.
+@pytest.mark.parametrize("processes", [3])
 def test_processes_share_one_case_each_slot_once_and_agree_on_the_result(server, project, processes) -> None:
     run = f"share{processes}"
     started = [start(project, server, run, seconds=2.0) for _ in range(processes)]
@@ -211,12 +213,14 @@ def test_a_wrong_password_is_one_line(project) -> None:
         output = finish(process)
     assert process.returncode == 4  # a usage error: no case ran
     errors = [line for line in output.splitlines() if line.startswith("ERROR:")]
-    assert errors == [
+    expected = (
         f"ERROR: --marl-storage {url.replace(':right@', ':***@')}: cannot use it as an Optuna storage (connection to "
         f'server at "127.0.0.1", port {url.rsplit(":", 1)[1].split("/")[0]} failed: password authentication failed '
         'for user "marl"); give the URL of a database this user can reach, such as '
-        "postgresql://user:password@host/database (pip install psycopg2-binary) or sqlite:///file.db"
-    ], output[-2000:]
+        "postgresql://user:password@host/database (pip install 'pytest-marl[postgres]') or sqlite:///file.db"
+    )
+    # psycopg 3 (the postgres extra) puts "connection failed: " before the server's words; psycopg2 does not
+    assert [line.replace("(connection failed: connection", "(connection") for line in errors] == [expected], output
     assert "wrong" not in output
 
 

@@ -4,7 +4,7 @@ only, conform, and every registered learner trains and acts on them through the 
 
 These environments step at a few hundred env steps/s (MPE, Butterfly: Python and pygame per step), so the learners
 run here with a handful of environments each and a budget of a few batches; ``pytest --marl-suite --marl-scenarios
-mpe-spread-v0`` runs them at any budget.
+example-mpe-spread-v0`` runs them at any budget.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from pytest_marl.testing import check_scenario
 
 pytest.importorskip("mpe2", reason="the example scenarios need pip install 'pytest-marl[examples]'")
 
-EXAMPLES = {"mpe-spread-v0": {"max_cycles": 10}, "kaz-v0": {"max_cycles": 20}}
+EXAMPLES = {"example-mpe-spread-v0": {"max_cycles": 10}, "example-kaz-v0": {"max_cycles": 20}}
 """Each example, with shorter episodes than its registered ones (the faces and the learners are the same)."""
 FEW_ENVS = {
     "a2c": {"num_envs": 4, "rollout_steps": 8},
@@ -81,11 +81,11 @@ eval_episodes = 4
 checkpoints = 1
 """
     )
-    args = ["--marl-suite", "--marl-budget", "tiny", "--marl-scenarios", "mpe-spread-v0", "-p", "no:xdist"]
+    args = ["--marl-suite", "--marl-budget", "tiny", "--marl-scenarios", "example-mpe-spread-v0", "-p", "no:xdist"]
     result = pytester.runpytest_subprocess(*args, "--marl-algorithms", "random,ppo", "--marl-hpo", "random")
     result.assert_outcomes(passed=2)
     output = result.stdout.str()
-    assert "mpe-spread-v0-random" in output and "mpe-spread-v0-ppo-random" in output
+    assert "example-mpe-spread-v0-random" in output and "example-mpe-spread-v0-ppo-random" in output
     # without --marl-scenarios the examples stay out: only sar-v0's cases are collected
     collected = pytester.runpytest_subprocess("--marl-suite", "--collect-only", "-q", "-p", "no:xdist")
-    assert "mpe-spread-v0" not in collected.stdout.str() and "sar-v0-random" in collected.stdout.str()
+    assert "example-mpe-spread-v0" not in collected.stdout.str() and "sar-v0-random" in collected.stdout.str()

@@ -49,6 +49,6 @@ def test_the_sweep_verifies_its_cues_and_random_does_not() -> None:
 
 
 def test_a_scenario_without_screeners_gets_one_sentence() -> None:
-    scenario = get_scenario("mpe-spread-v0")
+    scenario = get_scenario("example-mpe-spread-v0")
     with pytest.raises(ValueError, match="sar-family scenarios"):
         search_behaviour(AlwaysUp(), scenario, episodes=2)
