@@ -63,9 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "init":
         return _init(args.scenarios, args.algorithms, args.budget, record=not args.no_record)
     if args.command == "topics":
-        from .topics import reference
+        from .topics import declarations, reference
 
-        print("\n".join(reference()))
+        print("\n".join([*reference(), "", *declarations()]))
         return 0
     if args.command == "salvage":
         from .logs import salvage as recover

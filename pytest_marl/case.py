@@ -13,6 +13,7 @@ import hashlib
 from typing import Any
 
 from .budgets import Budget
+from .metrics import declared
 from .spec import AlgorithmSpec, HpoMethodSpec, ScenarioSpec
 from .thresholds import Threshold
 
@@ -75,6 +76,7 @@ def case_metadata(case: Case) -> dict[str, Any]:
         "eval_episodes": case.eval_episodes,
         "thresholds": [str(t) for t in case.thresholds],
         "reference": case.reference.name if case.reference is not None else None,
+        "metrics": {m.name: "higher" if m.higher_is_better else "lower" for m in declared(case.scenario)},
     }
 
 

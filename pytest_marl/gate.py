@@ -42,7 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from . import baselines
-from .metrics import BY_NAME, GATED
+from .metrics import BY_NAME, GATED, Metric
 from .stats import mean_and_se, worse_p_value
 
 DEFAULT_ALPHA = 0.01
@@ -82,9 +82,11 @@ def compare(
     baseline_shared: float = 0.0,
     current_shared: float = 0.0,
     unit: str = "sample",
+    higher_is_better: bool | None = None,
 ) -> Comparison:
     """Compare two samples of one metric; see the module docstring for the rule. ``*_shared``: the variance a
-    side's samples share (a study's evaluation episodes), added to the variance of its mean."""
+    side's samples share (a study's evaluation episodes), added to the variance of its mean. ``higher_is_better``:
+    the direction the scenario declares (``pytest_marl.metrics.declared``); None: the metric's usual one."""
     if metric not in BY_NAME:
         raise ValueError(f"unknown metric {metric!r}: the gate compares {', '.join(BY_NAME)}")
     if len(baseline) < 2 or len(current) < 2:
@@ -92,7 +94,7 @@ def compare(
             f"{metric}: the gate needs at least 2 samples on each side "
             f"(baseline {len(baseline)}, current {len(current)})"
         )
-    higher = BY_NAME[metric].higher_is_better
+    higher = BY_NAME[metric].higher_is_better if higher_is_better is None else higher_is_better
     effect = DEFAULT_MIN_EFFECT[metric] if min_effect is None else min_effect
     base_mean, base_se = mean_and_se(baseline)
     cur_mean, cur_se = mean_and_se(current)
@@ -185,19 +187,21 @@ def compare_samples(
     min_effect: Mapping[str, float] | None = None,
     unit: str = "sample",
     same_episodes: bool = False,
+    metrics: Sequence[Metric] = GATED,
 ) -> list[Comparison]:
-    """Every gated metric that has at least 2 samples on each side, each tested at ``alpha / m`` (Bonferroni over
-    the m metrics compared), so that a case, which fails when any metric regresses, false-alarms at most ``alpha``.
-    ``same_episodes``: both sides were evaluated on the same seeded episodes, so the variance their trials share
-    cancels and is not counted."""
+    """Every gated metric (``metrics``: the scenario's declaration, ``pytest_marl.metrics.declared``) that has at
+    least 2 samples on each side, each tested at ``alpha / m`` (Bonferroni over the m metrics compared), so that a
+    case, which fails when any metric regresses, false-alarms at most ``alpha``. ``same_episodes``: both sides were
+    evaluated on the same seeded episodes, so the variance their trials share cancels and is not counted."""
     effects = {**DEFAULT_MIN_EFFECT, **(min_effect or {})}
-    metrics = [
-        (metric.name, metric.sample_key)
-        for metric in GATED
+    compared = [
+        metric
+        for metric in metrics
         if len(baseline.get(metric.sample_key, ())) >= 2 and len(current.get(metric.sample_key, ())) >= 2
     ]
     comparisons = []
-    for metric, key in metrics:
+    for declared_metric in compared:
+        metric, key = declared_metric.name, declared_metric.sample_key
         shared = (0.0, 0.0) if same_episodes else (shared_variance(baseline, key), shared_variance(current, key))
         if not same_episodes and (f"{key}_se" not in baseline or f"{key}_se" not in current):
             # one side recorded before the gate counted it: the same budget evaluates on as many episodes, so its
@@ -208,11 +212,12 @@ def compare_samples(
                 metric,
                 baseline[key],
                 current[key],
-                alpha=alpha / len(metrics),
+                alpha=alpha / len(compared),
                 min_effect=effects[metric],
                 baseline_shared=shared[0],
                 current_shared=shared[1],
                 unit=unit,
+                higher_is_better=declared_metric.higher_is_better,
             )
         )
     return comparisons
@@ -226,8 +231,10 @@ FINAL_UNIT = "re-training seed"
 """How the gate's messages count a learner's re-trained best: one sample per seed."""
 
 
-def _comparable(baseline: Mapping[str, Sequence[float]], current: Mapping[str, Sequence[float]]) -> bool:
-    return any(len(baseline.get(m.sample_key, ())) >= 2 and len(current.get(m.sample_key, ())) >= 2 for m in GATED)
+def _comparable(
+    baseline: Mapping[str, Sequence[float]], current: Mapping[str, Sequence[float]], metrics: Sequence[Metric]
+) -> bool:
+    return any(len(baseline.get(m.sample_key, ())) >= 2 and len(current.get(m.sample_key, ())) >= 2 for m in metrics)
 
 
 def compare_case(
@@ -240,20 +247,27 @@ def compare_case(
     min_effect: Mapping[str, float] | None = None,
     unit: str = "episode",
     same_episodes: bool = False,
+    metrics: Sequence[Metric] = GATED,
 ) -> list[Comparison]:
     """Every comparison of one case: its samples (episodes, or a learner's HPO trials) and, where both sides have
     2+ re-training seeds of a learner's best, those seeds, with ``alpha`` split over the families compared
-    (Bonferroni), so that the case false-alarms at most ``alpha``."""
+    (Bonferroni), so that the case false-alarms at most ``alpha``; ``metrics``: the scenario's declaration."""
     families = []
-    if _comparable(baseline, current):
+    if _comparable(baseline, current, metrics):
         families.append(("trials" if unit == "trial" else "", baseline, current, _unit(unit), same_episodes))
-    if unit == "trial" and _comparable(baseline_final or {}, current_final or {}):
+    if unit == "trial" and _comparable(baseline_final or {}, current_final or {}, metrics):
         # each seed's episodes are its own, so the spread over seeds holds their noise: nothing shared to add
         families.append(("final", baseline_final or {}, current_final or {}, FINAL_UNIT, True))
     comparisons = []
     for family, base, cur, unit_name, same in families:
         for c in compare_samples(
-            base, cur, alpha=alpha / len(families), min_effect=min_effect, unit=unit_name, same_episodes=same
+            base,
+            cur,
+            alpha=alpha / len(families),
+            min_effect=min_effect,
+            unit=unit_name,
+            same_episodes=same,
+            metrics=metrics,
         ):
             message = f"re-trained best: {c.message}" if family == "final" else c.message
             comparisons.append(dataclasses.replace(c, family=family, message=message))
@@ -275,6 +289,7 @@ def check_case(
     variations: Sequence[Mapping[str, Any]] = (),
     seed: int | None = None,
     final: Mapping[str, Sequence[float]] | None = None,
+    metrics: Sequence[Metric] = GATED,
 ) -> BaselineCheck:
     """Compare a case's samples (``rewards``, ``lengths``, ``successes``) with its stored baseline, and each of its
     robustness ``variations`` (``overrides`` plus samples) with the baseline's variation of the same overrides, at
@@ -308,6 +323,7 @@ def check_case(
         min_effect=min_effect,
         unit=unit,
         same_episodes=same_episodes,
+        metrics=metrics,
     )
     if not comparisons:
         note = f"not compared: fewer than 2 {unit}s on one side ({path})"
@@ -338,7 +354,9 @@ def check_case(
         ]
         regressed = []
         for current, base in matched:
-            for c in compare_samples(base, current, alpha=alpha / len(matched), min_effect=min_effect, unit="episode"):
+            for c in compare_samples(
+                base, current, alpha=alpha / len(matched), min_effect=min_effect, unit="episode", metrics=metrics
+            ):
                 if c.fails:
                     regressed.append(f"variation {baselines.variation_key(current['overrides'])}: {c.message}")
         failures += regressed

@@ -11,6 +11,8 @@ it is computed from. A summary holds ``<name>`` and ``<name>_se``; a learner's a
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
+from typing import Any
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,6 +45,36 @@ NAMES = tuple(BY_NAME)
 
 TRIALS_PREFIX = "trials_"
 """Prefix of a learner's metrics over all its HPO trials (``trials_mean_episode_reward``)."""
+
+DIRECTIONS = ("higher", "lower")
+"""What a scenario's ``metrics`` declaration says of each metric it gates: which way is better."""
+
+UNDECLARED = {"mean_episode_reward": "higher"}
+"""What a scenario that declares no ``metrics`` gates: its episode reward, higher is better. Its episode length and
+success rate are reported but not gated, as only the scenario knows which way they are better (on CartPole a longer
+episode is better and an early end is a failure; on sar-v0 the other way round)."""
+
+
+def declared(spec: Any) -> tuple[Metric, ...]:
+    """The metrics the cases of scenario ``spec`` gate, in ``GATED`` order, each with the scenario's direction:
+    ``ScenarioSpec.metrics`` (``{name: "higher" | "lower"}``), else ``UNDECLARED``."""
+    table: Mapping[str, str] = getattr(spec, "metrics", None) or UNDECLARED
+    return tuple(
+        dataclasses.replace(metric, higher_is_better=table[metric.name] == "higher")
+        for metric in GATED
+        if metric.name in table
+    )
+
+
+def check_declaration(owner: str, table: Mapping[str, Any]) -> None:
+    """One sentence when a ``metrics`` declaration names an unknown metric or direction."""
+    for name, direction in table.items():
+        if name not in BY_NAME or direction not in DIRECTIONS:
+            raise ValueError(
+                f"metrics of {owner!r} must map metric names ({', '.join(NAMES)}) to 'higher' or 'lower' (which way "
+                f"is better); got {name!r}: {direction!r}"
+            )
+
 
 HPO_OBJECTIVE = "mean_episode_reward"
 """What an HPO trial maximises: the paper's objective, equation (1)."""

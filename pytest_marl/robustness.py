@@ -26,7 +26,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from . import shell, topics
-from .metrics import BY_NAME, GATED
+from .metrics import BY_NAME, Metric, declared
 from .options import MAX_EVAL_EPISODES
 from .thresholds import Threshold, parse_threshold
 
@@ -219,7 +219,7 @@ def evaluate_variations(
         "variations": items,
         "filtered": filtered,
         "failures": [_failure_line(case_id, item) for item in items if item.get("error") or item["misses"]],
-        **_median_and_worst(items),
+        **_median_and_worst(items, declared(spec)),
     }
 
 
@@ -231,14 +231,17 @@ def without_samples(robustness: Mapping[str, Any] | None) -> dict[str, Any] | No
     return {**robustness, "variations": items}
 
 
-def _median_and_worst(items: list[dict]) -> dict[str, Any]:
+def _median_and_worst(items: list[dict], metrics: Sequence[Metric]) -> dict[str, Any]:
+    """Per metric the scenario gates (``metrics``, with its directions), the median over the variations and the
+    worst one."""
     scored = [item for item in items if "error" not in item]
     out: dict[str, Any] = {}
-    for metric in (m.name for m in GATED):
+    for declared_metric in metrics:
+        metric = declared_metric.name
         values = [item[metric] for item in scored]
         if not values:
             continue
-        worst = (min if BY_NAME[metric].higher_is_better else max)(scored, key=lambda item: item[metric])
+        worst = (min if declared_metric.higher_is_better else max)(scored, key=lambda item: item[metric])
         out[f"median_{metric}"] = statistics.median(values)
         out[f"worst_{metric}"] = worst[metric]
         out[f"worst_{metric}_variation"] = {"family": worst["family"], "overrides": worst["overrides"]}
@@ -266,9 +269,14 @@ def summary_line(robustness: Mapping[str, Any]) -> str:
     if "median_mean_episode_reward" not in robustness:
         return head
     worst = robustness["worst_mean_episode_reward_variation"]
-    return (
+    line = (
         f"{head}: reward median {robustness['median_mean_episode_reward']:.2f}, worst "
         f"{robustness['worst_mean_episode_reward']:.2f} ({worst['family']} "
-        f"{json.dumps(worst['overrides'], sort_keys=True)}); length median "
-        f"{robustness['median_mean_episode_length']:.1f}, worst {robustness['worst_mean_episode_length']:.1f}"
+        f"{json.dumps(worst['overrides'], sort_keys=True)})"
     )
+    if "median_mean_episode_length" in robustness:  # where the scenario gates its length
+        line += (
+            f"; length median {robustness['median_mean_episode_length']:.1f}, "
+            f"worst {robustness['worst_mean_episode_length']:.1f}"
+        )
+    return line

@@ -32,7 +32,7 @@ from .case import Case, stable_seed
 from .evaluation import EvaluationResult, evaluate
 from .files import jsonable
 from .logs import CaseLogWriter
-from .metrics import GATED, TRIALS_PREFIX
+from .metrics import GATED, TRIALS_PREFIX, declared
 from .spec import resolve
 from .stats import mean_and_se
 from .training import build, train_once
@@ -204,12 +204,14 @@ def _beside_reference(
         for metric in GATED:
             means[metric.name].append(summary[metric.name])
     out: dict[str, Any] = {"reference": case.reference.name}
+    # which way is better: the scenario's declaration where it gates the metric, else the metric's usual way
+    higher = {metric.name: metric.higher_is_better for metric in (*GATED, *declared(case.scenario))}
     for metric in GATED:
         out[f"reference_{metric.name}"] = sum(means[metric.name]) / seeds
         out[f"reference_seeds_{metric.name}"] = means[metric.name]
         # "the reference is worse than the learner": small when the learner is better
         out[f"reference_p_{metric.name}"] = worse_p_value(
-            final[metric.sample_key], means[metric.name], metric.higher_is_better
+            final[metric.sample_key], means[metric.name], higher[metric.name]
         )
     length = "mean_episode_length"
     progress(

@@ -31,6 +31,7 @@ from . import options, progress, shell
 from .case import Case, case_id, case_samples, stable_seed
 from .config import project_budget_table, project_settings
 from .items import RESULT_KEY, SUITE_NODE, MarlCase, MarlSuite, RegistrationFailure, short_source
+from .metrics import declared
 from .registration import build_registry
 from .registry import Registry
 from .report import format_learning_table, format_results_table, format_trials_table
@@ -358,6 +359,7 @@ class MarlSession:
             unit=unit,
             samples=samples,
             final=outcome.final,
+            metrics=declared(case.scenario),
             strict=self.config.getoption(options.STRICT_BASELINES_OPTION),
             alpha=alpha,
             min_effect=effects,

@@ -93,6 +93,10 @@ class ScenarioSpec:
     strategies: str | None = None
     """``"module:attr"`` of a ``pytest_marl.strategies.ScenarioStrategies``: Hypothesis strategies of valid parameter
     sets (conformance checks) and named variation families (robustness checks). None: only the defaults are checked."""
+    metrics: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    """The metrics its cases gate, each with which way is better: ``{"mean_episode_reward": "higher",
+    "mean_episode_length": "lower", "success_rate": "higher"}`` (sar-v0's). Empty: the episode reward alone, higher
+    is better (``pytest_marl.metrics.UNDECLARED``); the other metrics are reported, not gated."""
     geometry: str | None = None
     """``"module:attr"`` of a callable ``(params) -> object``: what a scripted policy may read about the scenario
     under these parameters (``sar-v0``: its ``SARParams``, with the action meanings and footprint offsets), through
@@ -113,6 +117,10 @@ class ScenarioSpec:
         object.__setattr__(self, "tags", tuple(self.tags))
         object.__setattr__(self, "params", dict(self.params))
         object.__setattr__(self, "thresholds", dict(self.thresholds))
+        from .metrics import check_declaration  # a leaf module: names and directions only
+
+        check_declaration(self.id, self.metrics)
+        object.__setattr__(self, "metrics", dict(self.metrics))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -131,3 +131,25 @@ def reference() -> list[str]:
         "(the evaluated policy's weights; load with `pytest_marl.logs.load_weights`).",
     ]
     return lines
+
+
+def declarations() -> list[str]:
+    """What each registered scenario gates (``ScenarioSpec.metrics``; the case log's ``case`` metadata records it
+    as ``metrics``), as ``python -m pytest_marl topics`` prints it after the topics."""
+    from .metrics import NAMES, UNDECLARED, declared
+    from .registry import default_registry
+
+    lines = [
+        "## Metrics each registered scenario gates",
+        "",
+        "| scenario | gated (which way is better) | reported only |",
+    ]
+    lines.append("| --- | --- | --- |")
+    for sid, spec in sorted(default_registry().scenarios.items()):
+        gated = declared(spec)
+        shown = ", ".join(f"{m.name} ({'higher' if m.higher_is_better else 'lower'})" for m in gated)
+        if not spec.metrics:
+            shown += f" (undeclared: {', '.join(UNDECLARED)})"
+        rest = ", ".join(name for name in NAMES if name not in {m.name for m in gated}) or "-"
+        lines.append(f"| `{sid}` | {shown} | {rest} |")
+    return lines

@@ -69,6 +69,8 @@ CARTPOLE_V1 = ScenarioSpec(
     id="example-cartpole-v1",
     parallel_env="pytest_marl.vector_env:gymnasium_env",
     params={"env_id": "CartPole-v1"},
+    # the longer the pole stays up the better; its "success" (terminated before the limit) is the pole falling
+    metrics={"mean_episode_reward": "higher", "mean_episode_length": "higher"},
     description="example: Gymnasium CartPole-v1 as a one-agent scenario (reward = steps balanced, up to 500)",
     tags=("example", "discrete", "gymnasium"),
 )

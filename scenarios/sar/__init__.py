@@ -19,6 +19,8 @@ SAR_V0 = ScenarioSpec(
     # Floors that any working policy clears (uniform random: 10% success, reward 3.1 on 200 episodes) and that a
     # degenerate one (an agent stuck against a wall) misses; cases tighten them in [tool.pytest_marl.thresholds].
     thresholds={"success_rate": ">= 0.05", "mean_episode_reward": ">= 1.0"},
+    # the paper's measures: a shorter search is better, and success is every target verified before L_e
+    metrics={"mean_episode_reward": "higher", "mean_episode_length": "lower", "success_rate": "higher"},
     description="seed paper, sec. 4.1: 20x20 grid, UAV_LR (4x2 view) + UAV_HR (1x1), one target, L_e = 70",
     # positions: each agent's observation is (x, y, flag) triples scaled to [0, 1] (pytest_marl.learn.POSITIONS_TAG)
     tags=("sar", "discrete", "grid", "positions"),

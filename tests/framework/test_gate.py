@@ -163,3 +163,27 @@ def test_re_training_seeds_of_an_unchanged_learner_do_not_false_alarm() -> None:
         for _ in range(pairs)
     )
     assert alarms / pairs <= DEFAULT_ALPHA, alarms
+
+
+def test_the_gate_reads_the_scenarios_declared_metrics_and_directions() -> None:
+    """A scenario's ``metrics`` say what is gated and which way is better: on a CartPole-like declaration a longer
+    episode is an improvement and success is not compared; undeclared, only the reward is."""
+    from pytest_marl.metrics import declared
+    from pytest_marl.spec import ScenarioSpec
+
+    pole = ScenarioSpec(
+        id="pole-v0",
+        parallel_env="a:b",
+        metrics={"mean_episode_reward": "higher", "mean_episode_length": "higher"},
+    )
+    baseline = {"rewards": [20.0, 22.0, 21.0, 23.0], "lengths": [20, 22, 21, 23], "successes": [1, 1, 1, 1]}
+    current = {"rewards": [200.0, 210.0, 190.0, 205.0], "lengths": [200, 210, 190, 205], "successes": [0, 0, 0, 0]}
+    verdicts = {c.metric: c.verdict for c in compare_samples(baseline, current, metrics=declared(pole))}
+    assert verdicts == {"mean_episode_reward": "improved", "mean_episode_length": "improved"}
+    # with sar-v0's measures the same change regressed on length and success
+    usual = {c.metric: c.verdict for c in compare_samples(baseline, current)}
+    assert usual["mean_episode_length"] == "regressed" and usual["success_rate"] == "regressed"
+    bare = ScenarioSpec(id="bare-v0", parallel_env="a:b")
+    assert [m.name for m in declared(bare)] == ["mean_episode_reward"]
+    with pytest.raises(ValueError, match=r"metrics of 'bad-v0' must map .* to 'higher' or 'lower'.*'longer'"):
+        ScenarioSpec(id="bad-v0", parallel_env="a:b", metrics={"mean_episode_length": "longer"})

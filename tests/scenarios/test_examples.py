@@ -89,3 +89,61 @@ checkpoints = 1
     # without --marl-scenarios the examples stay out: only sar-v0's cases are collected
     collected = pytester.runpytest_subprocess("--marl-suite", "--collect-only", "-q", "-p", "no:xdist")
     assert "example-mpe-spread-v0" not in collected.stdout.str() and "sar-v0-random" in collected.stdout.str()
+
+
+POLE = '''
+import torch
+from pytest_marl import AlgorithmSpec
+
+QUALITY = "{quality}"
+
+
+class Pole:
+    """Scripted CartPole: pushes the cart under the falling pole ("balance"), or acts at random."""
+
+    def __init__(self, scenario, hyperparameters, seed):
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def train(self, run):
+        pass
+
+    def policy(self):
+        return self
+
+    def reset(self, num_envs):
+        pass
+
+    def act(self, observations):
+        if QUALITY == "balance":  # the pole's angle and angular velocity
+            return {{g: (o[..., 2] + 0.5 * o[..., 3] > 0).long() for g, o in observations.items()}}
+        return {{g: torch.randint(2, o.shape[:2], generator=self.generator) for g, o in observations.items()}}
+
+
+def pytest_marl_register_algorithms(config):
+    return [AlgorithmSpec(name="pole", factory="conftest:Pole", learns=False, description="scripted cartpole")]
+'''
+
+
+@pytest.mark.slow(seconds=30)
+def test_cartpole_is_gated_by_its_own_measures(pytester: pytest.Pytester) -> None:
+    """example-cartpole-v1 declares that longer episodes are better and gates no success rate (its "success", an
+    episode that terminated, is the pole falling): a policy that gets better passes against its baseline, one that
+    gets worse fails, on reward and length. With sar-v0's measures the better one failed on two of three metrics."""
+    args = ["--marl-suite", "--marl-scenarios", "example-cartpole-v1", "--marl-algorithms", "pole"]
+    args += ["--marl-eval-episodes", "40", "-p", "no:cacheprovider"]
+
+    def run(quality: str, *more: str) -> pytest.RunResult:
+        pytester.makeconftest(POLE.format(quality=quality))
+        return pytester.runpytest_subprocess(*args, *more)
+
+    run("random", "--marl-save-baselines").assert_outcomes(passed=1)
+    better = run("balance", "--marl-strict-baselines")
+    better.assert_outcomes(passed=1)
+    better.stdout.fnmatch_lines(["example-cartpole-v1-pole * improved *passed"])
+    run("balance", "--marl-save-baselines").assert_outcomes(passed=1)
+    worse = run("random", "--marl-strict-baselines")
+    worse.assert_outcomes(failed=1)
+    worse.stdout.fnmatch_lines(
+        ["*mean_episode_reward regressed*", "*mean_episode_length regressed*"], consecutive=False
+    )
+    assert "success_rate regressed" not in worse.stdout.str() and "success_rate improved" not in better.stdout.str()
