@@ -136,7 +136,7 @@ def reference() -> list[str]:
 def declarations() -> list[str]:
     """What each registered scenario gates (``ScenarioSpec.metrics``; the case log's ``case`` metadata records it
     as ``metrics``), as ``python -m pytest_marl topics`` prints it after the topics."""
-    from .metrics import NAMES, UNDECLARED, declared
+    from .metrics import NAMES, declared
     from .registry import default_registry
 
     lines = [
@@ -149,7 +149,7 @@ def declarations() -> list[str]:
         gated = declared(spec)
         shown = ", ".join(f"{m.name} ({'higher' if m.higher_is_better else 'lower'})" for m in gated)
         if not spec.metrics:
-            shown += f" (undeclared: {', '.join(UNDECLARED)})"
+            shown += " (declares none: the default)"
         rest = ", ".join(name for name in NAMES if name not in {m.name for m in gated}) or "-"
         lines.append(f"| `{sid}` | {shown} | {rest} |")
     return lines
