@@ -449,10 +449,7 @@ def ci_runs(
                     scenario,
                     hyperparameters,
                     seed,
-                    steps=budget.steps_per_trial,
-                    episodes=budget.episodes_per_trial,
-                    checkpoints=budget.checkpoints,
-                    checkpoint_episodes=budget.checkpoint_eval_episodes,
+                    **budget.run_limits(),
                     checkpoint_seed=stable_seed(seed, "checkpoint"),
                 )
                 episodes = stable_seed(seed, "evaluation")

@@ -98,9 +98,10 @@ class TrainingRun:
     """Training episodes the learner has reported so far."""
     steps_done: int = 0
     """Environment steps the learner has reported so far."""
-    episode_steps: int | None = None
-    """The most steps an episode of the run's scenario lasts (set by the suite; None where the scenario declares no
-    limit): what one episode reported through the deprecated ``checkpoint`` counts as on a steps budget."""
+    episode_steps: int | Callable[[], int | None] | None = None
+    """The most steps an episode of the run's scenario lasts, or a callable that finds it (the suite's, called only
+    when the deprecated ``checkpoint`` first needs it); None where the scenario declares no limit: what one episode
+    reported through ``checkpoint`` counts as on a steps budget."""
     _next_checkpoint: int = dataclasses.field(default=1, repr=False)
     _warned: bool = dataclasses.field(default=False, repr=False)
 
@@ -140,6 +141,8 @@ class TrainingRun:
             warnings.warn(CHECKPOINT_DEPRECATION, DeprecationWarning, stacklevel=2)
         new_episodes = int(episodes_done) - self.episodes_done
         if self.steps is not None:
+            if callable(self.episode_steps):
+                self.episode_steps = self.episode_steps()
             if self.episode_steps is None:
                 raise TypeError(
                     f"this training run's budget is {self.steps:,} environment steps and its scenario declares no "

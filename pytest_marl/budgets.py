@@ -131,6 +131,16 @@ class Budget:
             parts.append(f"{self.episodes_per_trial:,} episodes")
         return " or ".join(parts)
 
+    def run_limits(self) -> dict[str, int | None]:
+        """One training run's budget and checkpoints, as ``training.train_once`` takes them (its ``steps``,
+        ``episodes``, ``checkpoints`` and ``checkpoint_episodes``)."""
+        return {
+            "steps": self.steps_per_trial,
+            "episodes": self.episodes_per_trial,
+            "checkpoints": self.checkpoints,
+            "checkpoint_episodes": self.checkpoint_eval_episodes,
+        }
+
     def line(self) -> str:
         """How ``--marl-list`` shows it."""
         plural = "" if self.retrain_seeds == 1 else "s"

@@ -287,10 +287,7 @@ def run_study(
             scenario,
             hyperparameters,
             trial_seed,
-            steps=budget.steps_per_trial,
-            episodes=budget.episodes_per_trial,
-            checkpoints=budget.checkpoints,
-            checkpoint_episodes=budget.checkpoint_eval_episodes,
+            **budget.run_limits(),
             # the same episodes for every trial: comparable reports
             checkpoint_seed=stable_seed(seed, "checkpoint"),
             report=report,

@@ -137,10 +137,7 @@ def run_case(
             scenario,
             outcome.best.hyperparameters,
             stable_seed(case.seed, "retrain", index),
-            steps=budget.steps_per_trial,
-            episodes=budget.episodes_per_trial,
-            checkpoints=budget.checkpoints,
-            checkpoint_episodes=budget.checkpoint_eval_episodes,
+            **budget.run_limits(),
             checkpoint_seed=stable_seed(case.seed, "checkpoint"),
             report=report,
         )

@@ -68,7 +68,7 @@ def create_schema(url: str) -> str:
     for attempt in range(3):
         try:
             optuna.storages.RDBStorage(used)
-            return used
+            break
         except Exception as exc:
             if type(exc).__name__ not in ("IntegrityError", "ProgrammingError") or attempt == 2:
                 raise

@@ -10,6 +10,7 @@ the run (the HPO pruner's verdict).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -76,7 +77,7 @@ def train_once(
         seed=seed,
         on_checkpoint=on_checkpoint,
         checkpoints=checkpoints,
-        episode_steps=episode_limit(scenario) if steps is not None else None,
+        episode_steps=functools.partial(episode_limit, scenario),  # called only if a learner reports by checkpoint
     )
     algorithm.train(run)
     return TrainedRun(algorithm.policy(), run, time.monotonic() - started)
