@@ -194,6 +194,9 @@ class Scenario:
                 device,
                 pool_key=(self.spec.parallel_env, repr(sorted(params.items()))),
                 what=f"scenario {self.id!r}",
+                opponents={
+                    group: policy for team, policy in self.spec.opponents.items() for group in self.spec.teams[team]
+                },
             )
         factory = resolve(self.spec.batched_env, what=f"scenario {self.id!r}")
         return factory(num_envs=num_envs, device=device, **params)

@@ -21,13 +21,14 @@ import platform
 import re
 import subprocess
 import time
+from collections.abc import Mapping
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 from . import topics
 from .files import write_bytes_atomically
-from .metrics import GATED
+from .metrics import GATED, TEAM_PREFIX, episode_value, lookup, team_metric
 
 FORMAT = 1
 """Bumped when the file layout changes; a file of another format is reported, not read."""
@@ -36,9 +37,12 @@ SAMPLE_KEYS = {metric.name: metric.sample_key for metric in GATED}
 """Which stored samples each gated metric is computed from."""
 
 
-def episode_samples(rewards: Any, lengths: Any, successes: Any) -> dict[str, list[float]]:
-    """The gate's samples of one evaluation, one per episode (success as 0/1)."""
-    return {"rewards": list(rewards), "lengths": list(lengths), "successes": [int(s) for s in successes]}
+def episode_samples(
+    rewards: Any, lengths: Any, successes: Any, teams: Mapping[str, Any] | None = None
+) -> dict[str, list[float]]:
+    """The gate's samples of one evaluation, one per episode (success as 0/1; ``teams``: each team's returns)."""
+    samples = {"rewards": list(rewards), "lengths": list(lengths), "successes": [int(s) for s in successes]}
+    return samples | {team_metric(team).sample_key: list(returns) for team, returns in (teams or {}).items()}
 
 
 def trial_samples(summaries: Any) -> dict[str, list[float]]:
@@ -46,7 +50,12 @@ def trial_samples(summaries: Any) -> dict[str, list[float]]:
     standard errors under ``<key>_se`` (the trials share their evaluation episodes, and the gate counts that)."""
     summaries = list(summaries)
     samples = {key: [summary[metric] for summary in summaries] for metric, key in SAMPLE_KEYS.items()}
-    for metric in GATED:
+    named = summaries[0] if summaries else {}
+    teams = [lookup(key) for key in named if key.startswith(TEAM_PREFIX) and not key.endswith("_se")]
+    teams = [m for m in teams if all(m.name in summary for summary in summaries)]
+    for metric in teams:  # each team's return, for a scenario that declares teams
+        samples[metric.sample_key] = [summary[metric.name] for summary in summaries]
+    for metric in (*GATED, *teams):
         if all(metric.se_key in summary for summary in summaries):
             samples[f"{metric.sample_key}_se"] = [summary[metric.se_key] for summary in summaries]
     return samples
@@ -61,11 +70,13 @@ def final_samples(episodes: Any) -> dict[str, list[float]]:
         by_seed.setdefault(int(episode.get("retrain", 0)), []).append(episode)
     if not by_seed:
         return {}
+    first = next(iter(by_seed.values()))[0]
+    teams = tuple(team_metric(team) for team in first.get("teams", {}))
     return {
         metric.sample_key: [
-            math.fsum(float(e[metric.episode_field]) for e in seed) / len(seed) for _, seed in sorted(by_seed.items())
+            math.fsum(float(episode_value(metric, e)) for e in seed) / len(seed) for _, seed in sorted(by_seed.items())
         ]
-        for metric in GATED
+        for metric in (*GATED, *teams)
     }
 
 
@@ -111,15 +122,17 @@ def from_log(log: Any) -> Baseline:
         unit, samples = "trial", trial_samples(trial["summary"] for trial in log.topic(topics.TRIAL))
         final = final_samples(log.topic(topics.EPISODE))
     else:
-        episodes = log.topic(topics.EPISODE)
+        episodes = list(log.topic(topics.EPISODE))
         unit = "episode"
+        named = episodes[0].get("teams", {}) if episodes else {}
+        teams = {team: [e["teams"][team] for e in episodes] for team in named}
         samples = episode_samples(
-            (e["reward"] for e in episodes), (e["length"] for e in episodes), (e["found"] for e in episodes)
+            (e["reward"] for e in episodes), (e["length"] for e in episodes), (e["found"] for e in episodes), teams
         )
     scalars = {
         key: value
         for key, value in summary.items()
-        if key.startswith(("mean_", "success_", "trials", "episodes", "best_trial", "reference_"))
+        if key.startswith(("mean_", "success_", "trials", "episodes", "best_trial", "reference_", TEAM_PREFIX))
         and (isinstance(value, (int, float)) or (isinstance(value, list) and key.startswith("reference_seeds_")))
         and not isinstance(value, bool)
     }

@@ -87,4 +87,4 @@ def case_samples(case: Case, outcome: Any) -> tuple[str, dict[str, list[float]]]
     if case.algorithm.learns:
         return "trial", trial_samples(t.summary for t in outcome.trials)
     evaluation = outcome.evaluation
-    return "episode", episode_samples(evaluation.rewards, evaluation.lengths, evaluation.successes)
+    return "episode", episode_samples(evaluation.rewards, evaluation.lengths, evaluation.successes, evaluation.teams)

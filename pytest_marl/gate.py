@@ -42,7 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from . import baselines
-from .metrics import BY_NAME, GATED, Metric
+from .metrics import BY_NAME, GATED, TEAM_PREFIX, Metric, lookup
 from .stats import mean_and_se, worse_p_value
 
 DEFAULT_ALPHA = 0.01
@@ -87,15 +87,14 @@ def compare(
     """Compare two samples of one metric; see the module docstring for the rule. ``*_shared``: the variance a
     side's samples share (a study's evaluation episodes), added to the variance of its mean. ``higher_is_better``:
     the direction the scenario declares (``pytest_marl.metrics.declared``); None: the metric's usual one."""
-    if metric not in BY_NAME:
-        raise ValueError(f"unknown metric {metric!r}: the gate compares {', '.join(BY_NAME)}")
+    known = lookup(metric)  # one sentence for an unknown name
     if len(baseline) < 2 or len(current) < 2:
         raise ValueError(
             f"{metric}: the gate needs at least 2 samples on each side "
             f"(baseline {len(baseline)}, current {len(current)})"
         )
-    higher = BY_NAME[metric].higher_is_better if higher_is_better is None else higher_is_better
-    effect = DEFAULT_MIN_EFFECT[metric] if min_effect is None else min_effect
+    higher = known.higher_is_better if higher_is_better is None else higher_is_better
+    effect = known.min_effect if min_effect is None else min_effect
     base_mean, base_se = mean_and_se(baseline)
     cur_mean, cur_se = mean_and_se(current)
     base_se, cur_se = math.sqrt(base_se**2 + baseline_shared), math.sqrt(cur_se**2 + current_shared)
@@ -160,10 +159,10 @@ def gate_settings(settings: Mapping[str, Any]) -> tuple[float, dict[str, float]]
         raise ValueError(f"[tool.pytest_marl.gate] alpha must be a number between 0 and 1 (got {alpha!r})")
     effects = dict(DEFAULT_MIN_EFFECT)
     for metric, value in dict(settings.get("min_effect", {})).items():
-        if metric not in BY_NAME:
+        if metric not in BY_NAME and not metric.startswith(TEAM_PREFIX):
             raise ValueError(
                 f"[tool.pytest_marl.gate] min_effect names unknown metric {metric!r}; "
-                f"gated metrics: {', '.join(BY_NAME)}"
+                f"gated metrics: {', '.join(BY_NAME)} and {TEAM_PREFIX}<team> of a scenario's teams"
             )
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
             raise ValueError(f"[tool.pytest_marl.gate] min_effect.{metric} must be a number >= 0 (got {value!r})")
@@ -213,7 +212,7 @@ def compare_samples(
                 baseline[key],
                 current[key],
                 alpha=alpha / len(compared),
-                min_effect=effects[metric],
+                min_effect=effects.get(metric, declared_metric.min_effect),
                 baseline_shared=shared[0],
                 current_shared=shared[1],
                 unit=unit,

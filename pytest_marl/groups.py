@@ -49,3 +49,20 @@ def agent_names(env: Any) -> dict[str, list[str]]:
         named = list(group_map.get(name, [])) if isinstance(group_map, dict) else []
         out[name] = named if len(named) == agents else [f"{name}_{i}" for i in range(agents)]
     return out
+
+
+def team_groups(teams: dict[str, tuple[str, ...]], env: Any, what: str = "the scenario") -> dict[str, list[str]]:
+    """Team -> its groups in ``env`` (``ScenarioSpec.teams``; every group is one team ``team`` when none are
+    declared); one sentence when a team names a group the env does not have or a group is on no team. The reward
+    spec holds every group, the opponents' too (they have no action entries)."""
+    every = [key for key in env.full_reward_spec.keys() if isinstance(key, str)]
+    if not teams:
+        return {"team": every}
+    unknown = sorted({g for groups in teams.values() for g in groups} - set(every))
+    teamless = [g for g in every if not any(g in groups for groups in teams.values())]
+    if unknown or teamless:
+        raise ValueError(
+            f"{what}: its teams must name each of its agent groups ({', '.join(every)}) once; "
+            + (f"no group is called {', '.join(unknown)}" if unknown else f"{', '.join(teamless)} is on no team")
+        )
+    return {team: list(groups) for team, groups in teams.items()}

@@ -55,29 +55,75 @@ success rate are reported but not gated, as only the scenario knows which way th
 episode is better and an early end is a failure; on sar-v0 the other way round)."""
 
 
+TEAM_PREFIX = "return_"
+"""Prefix of a team's return (``return_prey``): a scenario that declares ``teams`` reports one per team."""
+
+
+def team_metric(team: str) -> Metric:
+    """Team ``team``'s episode return: the reward of its agents (once per step with ``team_reward``), summed over the
+    episode; its samples are ``rewards_<team>``, its field in an ``/evaluation/episode`` message ``teams.<team>``."""
+    description = f"team {team}'s reward summed over the episode"
+    return Metric(TEAM_PREFIX + team, True, 1.0, f"rewards_{team}", f"teams.{team}", description)
+
+
+def lookup(name: str) -> Metric:
+    """The metric called ``name``: one of ``GATED``, or a team's return (``return_<team>``)."""
+    if name in BY_NAME:
+        return BY_NAME[name]
+    if name.startswith(TEAM_PREFIX) and len(name) > len(TEAM_PREFIX):
+        return team_metric(name.removeprefix(TEAM_PREFIX))
+    raise ValueError(f"unknown metric {name!r}: the metrics are {', '.join(NAMES)} and return_<team> of each team")
+
+
+def reported(spec: Any) -> tuple[Metric, ...]:
+    """Every metric a case of scenario ``spec`` reports: ``GATED``'s, then each declared team's return."""
+    return GATED + tuple(team_metric(team) for team in getattr(spec, "teams", None) or ())
+
+
+def episode_value(metric: Metric, episode: Mapping[str, Any]) -> Any:
+    """The metric's value in one ``/evaluation/episode`` message (a team's return sits under ``teams``)."""
+    head, _, team = metric.episode_field.partition(".")
+    return episode[head][team] if team else episode[head]
+
+
 def declared(spec: Any) -> tuple[Metric, ...]:
-    """The metrics the cases of scenario ``spec`` gate, in ``GATED`` order, each with the scenario's direction:
-    ``ScenarioSpec.metrics`` (``{name: "higher" | "lower"}``), else ``UNDECLARED``."""
-    table: Mapping[str, str] = getattr(spec, "metrics", None) or UNDECLARED
+    """The metrics the cases of scenario ``spec`` gate, in ``reported`` order, each with the scenario's direction:
+    ``ScenarioSpec.metrics`` (``{name: "higher" | "lower"}``); else, for a scenario with ``teams``, the return of each
+    team the learner plays (higher is better; an opponent's team is reported only); else ``UNDECLARED``."""
+    table: Mapping[str, str] | None = getattr(spec, "metrics", None)
+    if not table:
+        learning = getattr(spec, "learning_teams", ())
+        table = {TEAM_PREFIX + team: "higher" for team in learning} if learning else UNDECLARED
     return tuple(
         dataclasses.replace(metric, higher_is_better=table[metric.name] == "higher")
-        for metric in GATED
+        for metric in reported(spec)
         if metric.name in table
     )
 
 
-def check_declaration(owner: str, table: Mapping[str, Any]) -> None:
+def lead(spec: Any) -> Metric:
+    """The one metric a learning gate's table and progress line show beside the reference policy: the episode
+    length where the scenario gates it (sar-v0: the paper's headline), else the first metric it gates."""
+    gated = declared(spec)
+    return next((m for m in gated if m.name == "mean_episode_length"), gated[0] if gated else BY_NAME[HPO_OBJECTIVE])
+
+
+def check_declaration(owner: str, table: Mapping[str, Any], teams: tuple[str, ...] = ()) -> None:
     """One sentence when a ``metrics`` declaration names an unknown metric or direction."""
+    known = (*NAMES, *(TEAM_PREFIX + team for team in teams))
     for name, direction in table.items():
-        if name not in BY_NAME or direction not in DIRECTIONS:
+        if name not in known or direction not in DIRECTIONS:
             raise ValueError(
-                f"metrics of {owner!r} must map metric names ({', '.join(NAMES)}) to 'higher' or 'lower' (which way "
+                f"metrics of {owner!r} must map metric names ({', '.join(known)}) to 'higher' or 'lower' (which way "
                 f"is better); got {name!r}: {direction!r}"
             )
 
 
 HPO_OBJECTIVE = "mean_episode_reward"
-"""What an HPO trial maximises: the paper's objective, equation (1)."""
+"""What an HPO trial maximises: the paper's objective, equation (1): the episode reward of the agents the learner
+plays. On a cooperative env that is the team's (or, with individual rewards, the sum over agents); on a competitive
+env with ``opponents`` it is the return of the learner's teams against the fixed opponents, not the sum over all
+teams, which a zero-sum game holds constant, so a search for it would search for nothing."""
 
 
 TABLE_ORDER = ("mean_episode_length", "mean_episode_reward", "success_rate")

@@ -20,19 +20,19 @@ import io
 import json
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from . import hpo, options, shared, topics
+from . import hpo, metrics, options, shared, topics
 from .api import Policy, Scenario
 from .case import Case, stable_seed
 from .evaluation import EvaluationResult, evaluate
 from .files import jsonable
 from .logs import CaseLogWriter
-from .metrics import GATED, TRIALS_PREFIX, declared
+from .metrics import GATED, TRIALS_PREFIX, Metric, declared
 from .spec import resolve
 from .stats import mean_and_se
 from .training import build, train_once
@@ -161,7 +161,8 @@ def run_case(
         progress,
     )
     pooled = EvaluationResult([], [], [])
-    final: dict[str, list[float]] = {metric.sample_key: [] for metric in GATED}
+    reported = metrics.reported(case.scenario)
+    final: dict[str, list[float]] = {metric.sample_key: [] for metric in reported}
     for index, (result, mine) in enumerate(seeds):
         evaluation = EvaluationResult(**result["evaluation"])
         if not mine:  # this process's log gets the episodes of the seeds others ran, so every log can be gated
@@ -169,12 +170,12 @@ def run_case(
         pooled = pooled + evaluation
         if evaluation.episodes:
             summary = evaluation.summary()
-            for metric in GATED:
+            for metric in reported:
                 final[metric.sample_key].append(summary[metric.name])
     robustness, ran_finale = seeds[0][0]["robustness"], seeds[0][1]
     summary = {
         **pooled.summary(),
-        **trials_summary(outcome.trials),
+        **trials_summary(outcome.trials, reported),
         "best_trial": outcome.best.number,
         "best_hyperparameters": jsonable(outcome.best.hyperparameters),
     }
@@ -194,26 +195,28 @@ def _beside_reference(
 
     assert case.reference is not None
     policy = build(case.reference.load(), case.reference.name, scenario, {}, case.seed).policy()
+    reported = metrics.reported(case.scenario)
     seeds = len(final[GATED[0].sample_key])
-    means: dict[str, list[float]] = {metric.name: [] for metric in GATED}
+    means: dict[str, list[float]] = {metric.name: [] for metric in reported}
     for index in range(seeds):
         summary = evaluate(policy, scenario, case.eval_episodes, stable_seed(eval_seed, index)).summary()
-        for metric in GATED:
+        for metric in reported:
             means[metric.name].append(summary[metric.name])
     out: dict[str, Any] = {"reference": case.reference.name}
     # which way is better: the scenario's declaration where it gates the metric, else the metric's usual way
-    higher = {metric.name: metric.higher_is_better for metric in (*GATED, *declared(case.scenario))}
-    for metric in GATED:
+    higher = {metric.name: metric.higher_is_better for metric in (*reported, *declared(case.scenario))}
+    for metric in reported:
         out[f"reference_{metric.name}"] = sum(means[metric.name]) / seeds
         out[f"reference_seeds_{metric.name}"] = means[metric.name]
         # "the reference is worse than the learner": small when the learner is better
         out[f"reference_p_{metric.name}"] = worse_p_value(
             final[metric.sample_key], means[metric.name], higher[metric.name]
         )
-    length = "mean_episode_length"
+    lead = metrics.lead(case.scenario)
+    out["reference_metric"] = lead.name
     progress(
-        f"beside {case.reference.name} on the same episodes: length {sum(final['lengths']) / seeds:.2f} vs "
-        f"{out['reference_' + length]:.2f} over {seeds} training runs (p = {out['reference_p_' + length]:.2g})"
+        f"beside {case.reference.name} on the same episodes: {lead.name} {sum(final[lead.sample_key]) / seeds:.2f} vs "
+        f"{out['reference_' + lead.name]:.2f} over {seeds} training runs (p = {out['reference_p_' + lead.name]:.2g})"
     )
     return out
 
@@ -238,6 +241,7 @@ def _record_episodes(
                 "length": result.lengths[i],
                 "reward": result.rewards[i],
                 "found": result.successes[i],
+                **({"teams": {team: returns[i] for team, returns in result.teams.items()}} if result.teams else {}),
                 "agents": result.agents[i] if result.agents else {},
                 "last": i == result.episodes - 1,
             },
@@ -260,12 +264,13 @@ def _record_policy(
         replay(scenario, policy, replay_episodes, seed, log.write, time.time_ns())
 
 
-def trials_summary(trials: list[Any]) -> dict[str, float]:
-    """Mean ± SE over trials of each trial's mean episode length, reward and success rate."""
+def trials_summary(trials: list[Any], reported: Sequence[Metric] = GATED) -> dict[str, float]:
+    """Mean ± SE over trials of each trial's mean of every reported metric (episode length, reward, success rate
+    and each team's return)."""
     out: dict[str, float] = {"trials": len(trials), "trials_pruned": sum(t.state == "pruned" for t in trials)}
     if not trials:  # a budget without a study (trials = 0): nothing to summarise over
         return out
-    for metric in GATED:
+    for metric in reported:
         mean, se = mean_and_se([t.summary[metric.name] for t in trials])
         out[TRIALS_PREFIX + metric.name], out[TRIALS_PREFIX + metric.se_key] = mean, se
     return out

@@ -607,9 +607,9 @@ class MarlSession:
             for line in learning:
                 terminalreporter.write_line(line)
             terminalreporter.write_line(
-                "p: one-sided Welch test over training runs that the learner is shorter than the reference; a learner "
-                "whose mean is above its threshold, or whose seeds regressed against its baseline, fails: the "
-                "threshold is one a policy acting at random cannot pass"
+                "p: one-sided Welch test over training runs that the learner is better than the reference (an episode "
+                "length: shorter); a learner that misses its threshold, or whose seeds regressed against its "
+                "baseline, fails: the threshold is one a policy acting at random cannot pass"
             )
         trials = format_trials_table(self.rows)
         if trials:

@@ -11,12 +11,13 @@ import dataclasses
 import importlib
 import importlib.util
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 ALGORITHM_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 SCENARIO_ID = re.compile(r"^[a-z][a-z0-9_]*(?:-[a-z0-9_]+)*-v[0-9]+$")
 HPO_METHOD_NAME = ALGORITHM_NAME
+TEAM_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,7 +86,18 @@ class ScenarioSpec:
     """Capabilities that algorithms can require (for example ``sar``, ``discrete``). A scenario tagged ``example``
     is left out of the default selection: its cases run only when ``--marl-scenarios`` names it."""
     team_reward: bool = True
-    """True when every agent gets the same team reward: an episode's reward counts it once per step, not per agent."""
+    """True when every agent gets the same team reward: an episode's reward counts it once per step, not per agent.
+    With ``teams``: every agent of a team gets its team's reward (counted once per step per team)."""
+    teams: Mapping[str, Sequence[str]] = dataclasses.field(default_factory=dict)
+    """Team name -> the agent groups on it (as the batched face names them: ``adversary``, ``agent``), for a
+    general-sum or competitive env: each team's return is reported and gated (``return_<team>``, higher is better).
+    Empty: every group is one team, whose return is the episode reward."""
+    opponents: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    """Team -> the fixed policy that plays it, so that the learner plays the other teams against it: ``"random"``
+    (uniform over each agent's actions, seeded with the episode) or ``"module:attr"`` of a callable ``(agent,
+    observation, action_space, rng) -> action``. A team played so is reported, never gated, and the learners never
+    see it; the episode reward (the HPO objective) is then the return of the teams the learner plays. Only for a
+    scenario without ``batched_env`` (the suite's batched face plays the opponents)."""
     replay: str | None = None
     """``"module:attr"`` of a callable ``(scenario, policy, episodes, seed, write, start_ns) -> int`` that plays
     ``episodes`` episodes and writes them step by step as Foxglove messages (``write(topic, message, time_ns,
@@ -119,8 +131,43 @@ class ScenarioSpec:
         object.__setattr__(self, "thresholds", dict(self.thresholds))
         from .metrics import check_declaration  # a leaf module: names and directions only
 
-        check_declaration(self.id, self.metrics)
+        object.__setattr__(self, "teams", {str(team): tuple(groups) for team, groups in dict(self.teams).items()})
+        object.__setattr__(self, "opponents", dict(self.opponents))
+        self._check_teams()
+        check_declaration(self.id, self.metrics, tuple(self.teams))
         object.__setattr__(self, "metrics", dict(self.metrics))
+
+    def _check_teams(self) -> None:
+        for team, groups in self.teams.items():
+            if not TEAM_NAME.match(team) or not groups or not all(isinstance(g, str) and g for g in groups):
+                raise ValueError(
+                    f"teams of {self.id!r} must map team names (lower-case letters, digits, underscores) to the "
+                    f"agent groups on them, for example {{'prey': ['agent'], 'predators': ['adversary']}}; got "
+                    f"{team!r}: {groups!r}"
+                )
+        grouped = [g for groups in self.teams.values() for g in groups]
+        if len(grouped) != len(set(grouped)):
+            raise ValueError(f"teams of {self.id!r} put one agent group on two teams: {self.teams!r}")
+        for team, policy in self.opponents.items():
+            if team not in self.teams:
+                raise ValueError(
+                    f"opponents of {self.id!r} names team {team!r}, which its teams do not have "
+                    f"(teams: {', '.join(self.teams) or 'none'})"
+                )
+            if policy != "random":
+                _check_reference(f"opponents[{team!r}]", policy, self.id)
+        if self.opponents and set(self.opponents) == set(self.teams):
+            raise ValueError(f"opponents of {self.id!r} play every team: leave at least one team to the learner")
+        if self.opponents and self.batched_env is not None:
+            raise ValueError(
+                f"opponents of {self.id!r} are played by the suite's batched face over parallel_env, but the "
+                "scenario names its own batched_env: drop batched_env, or let that env play its opponents itself"
+            )
+
+    @property
+    def learning_teams(self) -> tuple[str, ...]:
+        """The teams the learner plays: every team that no fixed opponent plays."""
+        return tuple(team for team in self.teams if team not in self.opponents)
 
 
 @dataclasses.dataclass(frozen=True)

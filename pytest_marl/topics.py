@@ -80,6 +80,10 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "length": {"type": "integer"},
             "reward": {"type": "number"},
             "found": {"type": "boolean", "description": "terminated (every target verified) before truncation"},
+            "teams": {
+                "type": "object",
+                "description": "each team's return (a scenario that declares teams); reward is the learner's teams'",
+            },
             "agents": {"type": "object", "description": "per agent: its summed reward and its action counts"},
             "last": {"type": "boolean", "description": "the last episode of this evaluation"},
         },
@@ -136,20 +140,27 @@ def reference() -> list[str]:
 def declarations() -> list[str]:
     """What each registered scenario gates (``ScenarioSpec.metrics``; the case log's ``case`` metadata records it
     as ``metrics``), as ``python -m pytest_marl topics`` prints it after the topics."""
-    from .metrics import NAMES, declared
+    from .metrics import declared, reported
     from .registry import default_registry
 
     lines = [
         "## Metrics each registered scenario gates",
         "",
-        "| scenario | gated (which way is better) | reported only |",
+        "A scenario with teams reports each team's return (`return_<team>`); its episode reward, the HPO objective, is "
+        "the return of the teams the learner plays (a team that a fixed opponent plays is reported, never gated).",
+        "",
+        "| scenario | gated (which way is better) | reported only | teams (groups; who plays them) |",
     ]
-    lines.append("| --- | --- | --- |")
+    lines.append("| --- | --- | --- | --- |")
     for sid, spec in sorted(default_registry().scenarios.items()):
         gated = declared(spec)
         shown = ", ".join(f"{m.name} ({'higher' if m.higher_is_better else 'lower'})" for m in gated)
         if not spec.metrics:
             shown += " (declares none: the default)"
-        rest = ", ".join(name for name in NAMES if name not in {m.name for m in gated}) or "-"
-        lines.append(f"| `{sid}` | {shown} | {rest} |")
+        rest = ", ".join(m.name for m in reported(spec) if m.name not in {g.name for g in gated}) or "-"
+        teams = "; ".join(
+            f"{team} ({', '.join(groups)}; {spec.opponents.get(team, 'the learner')})"
+            for team, groups in spec.teams.items()
+        )
+        lines.append(f"| `{sid}` | {shown} | {rest} | {teams or 'one team'} |")
     return lines

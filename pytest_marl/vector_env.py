@@ -16,6 +16,11 @@ returns a ``VectorParallelEnv`` in the key layout every built-in learner and the
   An agent that leaves early keeps its last observation and gets reward 0 until the environment is done; stepping a
   done environment changes nothing (the evaluator steps every environment until all are done).
 
+- groups a fixed opponent plays (``ScenarioSpec.opponents``: ``opponents={group: policy}`` here) are not in the
+  observation or action specs, so a learner never sees them; their agents act by that policy, and their rewards are
+  still in the reward spec (``("next", group, "reward")``) for the evaluator to report each team's return. A random
+  opponent draws from a generator per environment seeded with the environment's seeded reset.
+
 Seeding (what ``check_faces_agree`` tests): ``set_seed(s)`` makes the next reset of environment i call
 ``reset(seed=s + i)``; later resets of it are unseeded and continue that env's own generator, as a PettingZoo env
 does. (torchrl's ``PettingZooWrapper.set_seed`` seeds one reset only, and a batched wrapper over several such envs
@@ -28,7 +33,7 @@ from __future__ import annotations
 
 import re
 from collections import defaultdict
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Mapping
 from typing import Any
 
 import numpy as np
@@ -38,7 +43,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-__all__ = ["SUB_ENVS", "GymnasiumAgent", "VectorParallelEnv", "group_agents", "gymnasium_env"]
+__all__ = ["SUB_ENVS", "GymnasiumAgent", "VectorParallelEnv", "group_agents", "gymnasium_env", "random_opponent"]
 
 SUB_ENVS: dict[Hashable, list[Any]] = defaultdict(list)
 """Idle sub-envs, per (factory, parameters) key, waiting to be lent to the next batched face."""
@@ -77,6 +82,7 @@ class VectorParallelEnv(EnvBase):
         device: str | torch.device = "cpu",
         pool_key: Hashable | None = None,
         what: str = "the scenario",
+        opponents: Mapping[str, str] | None = None,
     ) -> None:
         from gymnasium import spaces
 
@@ -86,7 +92,21 @@ class VectorParallelEnv(EnvBase):
         self.envs = [pool.pop() if pool else make_env() for _ in range(num_envs)]
         self._lent = pool_key is not None
         probe = self.envs[0]
-        self.group_map = group_agents(probe)
+        every_group = group_agents(probe)
+        opponents = dict(opponents or {})
+        unknown = sorted(set(opponents) - set(every_group))
+        if unknown:
+            raise ValueError(
+                f"{what}: its teams name agent group(s) {', '.join(unknown)}, but its agents form the groups "
+                f"{', '.join(every_group)}"
+            )
+        self.group_map = {g: agents for g, agents in every_group.items() if g not in opponents}
+        self.opponent_map = {g: agents for g, agents in every_group.items() if g in opponents}
+        self._opponent_policy = {
+            a: _opponent_policy(opponents[g], what) for g, agents in self.opponent_map.items() for a in agents
+        }
+        self._rngs = [np.random.default_rng(i) for i in range(num_envs)]
+        self._opponent_obs: list[dict[str, Any]] = [{} for _ in range(num_envs)]
         self._agents = list(probe.possible_agents)
         self._spaces = {a: probe.observation_space(a) for a in self._agents}
         for agent in self._agents:
@@ -127,7 +147,7 @@ class VectorParallelEnv(EnvBase):
         self.reward_spec = Composite(
             {
                 g: Composite(reward=Unbounded((n, len(ag), 1), device=self.device), shape=(n, len(ag)))
-                for g, ag in self.group_map.items()
+                for g, ag in (self.group_map | self.opponent_map).items()
             },
             shape=(n,),
         )
@@ -151,6 +171,8 @@ class VectorParallelEnv(EnvBase):
         for i in np.flatnonzero(mask):
             seed, self._pending_seeds[i] = self._pending_seeds[i], None
             observations, _ = self.envs[i].reset(seed=seed)
+            if seed is not None:
+                self._rngs[i] = np.random.default_rng([seed, 1])  # the opponents' draws, apart from the env's own
             self._write_observations(i, observations)
             self._done[i] = self._ended_terminated[i] = False
         false = torch.zeros((n, 1), dtype=torch.bool, device=self.device)
@@ -163,7 +185,8 @@ class VectorParallelEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         n = self.batch_size[0]
         actions = {g: tensordict.get((g, "action")).reshape(n, -1).cpu().numpy() for g in self.group_map}
-        rewards = {g: np.zeros((n, len(ag), 1), np.float32) for g, ag in self.group_map.items()}
+        everyone = self.group_map | self.opponent_map
+        rewards = {g: np.zeros((n, len(ag), 1), np.float32) for g, ag in everyone.items()}
         was_done = self._done.copy()  # an environment already done stays so, with its ending, and changes nothing
         terminated = was_done & self._ended_terminated
         truncated = was_done & ~self._ended_terminated
@@ -172,9 +195,13 @@ class VectorParallelEnv(EnvBase):
                 continue
             live = set(env.agents)
             step = {a: int(actions[g][i, k]) for g, ag in self.group_map.items() for k, a in enumerate(ag) if a in live}
+            for agent, policy in self._opponent_policy.items():
+                if agent in live:
+                    observation = self._opponent_obs[i].get(agent)
+                    step[agent] = policy(agent, observation, env.action_space(agent), self._rngs[i])
             observations, reward, terms, truncs, _ = env.step(step)
             self._write_observations(i, observations)
-            for g, ag in self.group_map.items():
+            for g, ag in everyone.items():
                 for k, agent in enumerate(ag):
                     rewards[g][i, k, 0] = float(reward.get(agent, 0.0))
             ended = all(terms.get(a, False) or truncs.get(a, False) for a in live) or not env.agents
@@ -186,6 +213,7 @@ class VectorParallelEnv(EnvBase):
             g: self._group_td(g, observation=torch.from_numpy(o.copy()), reward=torch.from_numpy(rewards[g]))
             for g, o in self._obs.items()
         }
+        out.update({g: self._group_td(g, reward=torch.from_numpy(rewards[g])) for g in self.opponent_map})
         term = torch.from_numpy(terminated).unsqueeze(-1)
         trunc = torch.from_numpy(truncated).unsqueeze(-1)
         out.update(done=term | trunc, terminated=term, truncated=trunc)
@@ -193,6 +221,9 @@ class VectorParallelEnv(EnvBase):
 
     def _write_observations(self, i: int, observations: dict[str, Any]) -> None:
         from gymnasium import spaces
+
+        if self._opponent_policy:
+            self._opponent_obs[i] = {a: observations[a] for a in self._opponent_policy if a in observations}
 
         for g, agents in self.group_map.items():
             for k, agent in enumerate(agents):
@@ -204,7 +235,8 @@ class VectorParallelEnv(EnvBase):
                         self._obs[g][i, k] = spaces.flatten(space, value)
 
     def _group_td(self, group: str, **entries: torch.Tensor) -> TensorDict:
-        return TensorDict(entries, batch_size=(*self.batch_size, len(self.group_map[group])), device=self.device)
+        agents = len((self.group_map | self.opponent_map)[group])
+        return TensorDict(entries, batch_size=(*self.batch_size, agents), device=self.device)
 
     # ------------------------------------------------------------------ lending the sub-envs
 
@@ -219,6 +251,20 @@ class VectorParallelEnv(EnvBase):
 
     def __del__(self) -> None:
         self._give_back()
+
+
+def random_opponent(agent: str, observation: Any, action_space: Any, rng: np.random.Generator) -> int:
+    """The ``"random"`` opponent: uniform over the agent's ``Discrete`` actions, drawn from the environment's
+    opponent generator (seeded with its seeded reset)."""
+    return int(action_space.start + rng.integers(action_space.n))
+
+
+def _opponent_policy(reference: str, what: str) -> Callable[..., Any]:
+    if reference == "random":
+        return random_opponent
+    from .spec import resolve
+
+    return resolve(reference, what=f"opponent of {what}")
 
 
 class GymnasiumAgent(ParallelEnv):

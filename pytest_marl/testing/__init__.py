@@ -18,7 +18,8 @@ in order, ``check_conformance`` runs every one that applies and returns the name
 - ``check_faces_agree``: the batched face agrees with the PettingZoo face step by step;
 - ``check_episode_limit``: no episode lasts past the declared limit, truncation comes exactly there;
 - ``check_reward_bounds``: each episode's reward lies within the declared bounds;
-- ``check_termination_rule``: the env terminates exactly when the declared rule says so.
+- ``check_termination_rule``: the env terminates exactly when the declared rule says so;
+- ``check_team_reward``: where ``team_reward`` says so, every agent of a team gets the same reward at each step.
 
 A failure is an ``AssertionError`` of one sentence naming the check, the scenario id, its parameters and the seed.
 Modules: ``driver`` (``check_scenario``) -> ``checks`` and ``invariants`` -> ``harness`` (seeded episodes). Importing
@@ -36,7 +37,7 @@ from .checks import (
     check_same_seed_same_episode,
 )
 from .driver import check_scenario
-from .invariants import check_episode_limit, check_reward_bounds, check_termination_rule
+from .invariants import check_episode_limit, check_reward_bounds, check_team_reward, check_termination_rule
 
 __all__ = [
     "CHECKS",
@@ -47,5 +48,6 @@ __all__ = [
     "check_reward_bounds",
     "check_same_seed_same_episode",
     "check_scenario",
+    "check_team_reward",
     "check_termination_rule",
 ]

@@ -1,4 +1,4 @@
-"""The six conformance checks of a scenario, and ``check_conformance``, which runs every one that applies.
+"""The seven conformance checks of a scenario, and ``check_conformance``, which runs every one that applies.
 
 Each ``check_*`` runs on one ``Scenario`` (or a spec, or a registered id, with its own parameters) and a seed, and
 returns None when it ran, or a one-line reason when it does not apply (no batched face, no declared invariant); a
@@ -8,9 +8,10 @@ This module holds the checks of the scenario's faces; ``.invariants`` those of i
 - ``check_parallel_api``: PettingZoo's ``parallel_api_test``, and the types of one episode's outputs;
 - ``check_same_seed_same_episode``: the same seed replays the same episode (on both faces);
 - ``check_faces_agree``: the batched torchrl face agrees with the PettingZoo face step by step;
-- ``check_episode_limit``, ``check_reward_bounds``, ``check_termination_rule`` (from ``.invariants``).
+- ``check_episode_limit``, ``check_reward_bounds``, ``check_termination_rule``, ``check_team_reward`` (from
+  ``.invariants``).
 
-``CHECKS`` names all six in the order ``check_conformance`` runs them. PettingZoo's test helpers and torch are
+``CHECKS`` names all seven in the order ``check_conformance`` runs them. PettingZoo's test helpers and torch are
 imported when a check needs them.
 """
 
@@ -45,7 +46,7 @@ from .harness import (
     _step_cap,
     _Subject,
 )
-from .invariants import check_episode_limit, check_reward_bounds, check_termination_rule
+from .invariants import check_episode_limit, check_reward_bounds, check_team_reward, check_termination_rule
 
 
 def check_parallel_api(scenario: Scenario | ScenarioSpec | str, seed: int = 0) -> str | None:
@@ -189,9 +190,14 @@ def _same_batched_episode(subject: _Subject, scenario: Scenario, cap: int) -> No
 def check_faces_agree(scenario: Scenario | ScenarioSpec | str, seed: int = 0, episodes: int = 2) -> str | None:
     """The batched face (num_envs=1) and the PettingZoo face, both seeded with ``seed + episode`` and driven with the
     same random actions, give every agent the same observation, reward, termination and truncation at every step
-    until the episode ends (agents are matched to (group, index) through the batched env's ``group_map``)."""
+    until the episode ends (agents are matched to (group, index) through the batched env's ``group_map``). A
+    scenario's ``opponents`` are left out here: the check drives every group, the opponents' too."""
     scenario = _as_scenario(scenario)
     subject = _Subject("check_faces_agree", scenario, seed)
+    if scenario.spec.opponents:
+        import dataclasses
+
+        scenario = Scenario(dataclasses.replace(scenario.spec, opponents={}), scenario.params)
     import torch
 
     cap = _step_cap(strategies_of(scenario.spec), scenario.params)
@@ -307,6 +313,7 @@ CHECKS: dict[str, Callable[..., str | None]] = {
     "check_episode_limit": check_episode_limit,
     "check_reward_bounds": check_reward_bounds,
     "check_termination_rule": check_termination_rule,
+    "check_team_reward": check_team_reward,
 }
 """Every check, in the order ``check_conformance`` runs them."""
 

@@ -3,7 +3,9 @@
 - ``check_episode_limit``: no episode lasts past ``episode_limit(params)``, and truncation comes exactly there;
 - ``check_reward_bounds``: each episode's reward lies within ``episode_reward_bounds(params)`` (one team reward per
   step for a ``team_reward`` scenario);
-- ``check_termination_rule``: the env terminates exactly when the declared ``termination_rule`` says so.
+- ``check_termination_rule``: the env terminates exactly when the declared ``termination_rule`` says so;
+- ``check_team_reward``: where ``team_reward`` says so, every agent of a team gets the same reward at every step
+  (the whole env is one team unless ``teams`` says otherwise), whether or not reward bounds are declared.
 
 Each returns a one-line reason, and checks nothing, when the scenario declares no such invariant.
 """
@@ -66,6 +68,7 @@ def check_reward_bounds(scenario: Scenario | ScenarioSpec | str, seed: int = 0, 
     team = scenario.spec.team_reward
     with subject.guard("building the parallel face"):
         env = scenario.make_parallel_env()
+    team_of = _teams_of(scenario, env)
     for episode in range(episodes):
         total = 0.0
         steps = _play(subject, env, episode, cap)
@@ -73,15 +76,11 @@ def check_reward_bounds(scenario: Scenario | ScenarioSpec | str, seed: int = 0, 
             if not step.rewards:
                 continue
             rewards = {agent: float(r) for agent, r in step.rewards.items()}
-            if team:
-                first, value = next(iter(rewards.items()))
-                for agent, other in rewards.items():
-                    if not _close(value, other):
-                        raise subject.fail(
-                            f"at step {step.step} of episode {episode}, agent {agent!r} gets reward {other!r} but "
-                            f"{first!r} gets {value!r}, although the scenario declares a team reward"
-                        )
-                total += value
+            if team:  # each team's reward once (check_team_reward checks that its agents agree)
+                firsts: dict[str, float] = {}
+                for agent, value in rewards.items():
+                    firsts.setdefault(team_of.get(agent, ""), value)
+                total += sum(firsts.values())
             else:
                 total += sum(rewards.values())
         if not (low - tolerance <= total <= high + tolerance):
@@ -129,3 +128,40 @@ def check_termination_rule(scenario: Scenario | ScenarioSpec | str, seed: int = 
         _play(subject, env, episode, cap, on_step=check)
     env.close()
     return None
+
+
+def check_team_reward(scenario: Scenario | ScenarioSpec | str, seed: int = 0, episodes: int = 3) -> str | None:
+    """Where the scenario declares ``team_reward``, every agent of a team gets the same reward at every step of
+    random play: all agents when it declares no ``teams``, else the agents of each team's groups."""
+    scenario = _as_scenario(scenario)
+    if not scenario.spec.team_reward:
+        return f"scenario {scenario.id!r} declares individual rewards (team_reward=False)"
+    subject = _Subject("check_team_reward", scenario, seed)
+    with subject.guard("building the parallel face"):
+        env = scenario.make_parallel_env()
+    team_of = _teams_of(scenario, env)
+    for episode in range(episodes):
+        for step in _play(subject, env, episode, _step_cap(strategies_of(scenario.spec), scenario.params))[1:]:
+            firsts: dict[str, tuple[str, float]] = {}
+            for agent, reward in step.rewards.items():
+                team = team_of.get(agent, "")
+                first, value = firsts.setdefault(team, (agent, float(reward)))
+                if not _close(value, float(reward)):
+                    which = f"team {team!r}" if team else "a team"
+                    raise subject.fail(
+                        f"at step {step.step} of episode {episode}, agent {agent!r} gets reward {float(reward)!r} but "
+                        f"{first!r} gets {value!r}, although the scenario declares {which} reward (team_reward=True"
+                        f"{'' if team else '; declare teams, or team_reward=False for individual rewards'})"
+                    )
+    env.close()
+    return None
+
+
+def _teams_of(scenario: Scenario, env: Any) -> dict[str, str]:
+    """agent -> its team (``ScenarioSpec.teams`` by the groups the suite forms); empty: one team of all agents."""
+    if not scenario.spec.teams:
+        return {}
+    from ..vector_env import group_agents
+
+    groups = group_agents(env)
+    return {agent: team for team, names in scenario.spec.teams.items() for g in names for agent in groups.get(g, [])}

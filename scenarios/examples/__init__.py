@@ -8,6 +8,10 @@
 - ``example-cartpole-v1``: Gymnasium's ``CartPole-v1`` as a one-agent scenario
   (``pytest_marl.vector_env.gymnasium_env``); its episodes end by termination when the pole falls, so its "success
   rate" is a failure rate: gate on reward.
+- ``example-mpe-tag-v0``: MPE's ``simple_tag_v4`` (predator-prey), a competitive env of two teams: two predators
+  (group ``adversary``, paid +10 each time one touches the prey) against one prey (group ``agent``, -10 per touch and
+  a penalty for leaving the arena). The learner plays the prey against predators that act at random
+  (``opponents``): its cases gate the prey's return and report the predators', and the HPO objective is the prey's.
 - ``example-kaz-v0``: Butterfly's Knights Archers Zombies (``pettingzoo[butterfly]``, pygame): two archers and two
   knights, heterogeneous agents in two groups as the seed paper's UAVs are, who can die before the episode ends.
 
@@ -29,6 +33,12 @@ def make_spread(**params: Any) -> Any:
     from mpe2 import simple_spread_v4
 
     return simple_spread_v4.parallel_env(**{"continuous_actions": False, **params})
+
+
+def make_tag(**params: Any) -> Any:
+    from mpe2 import simple_tag_v4
+
+    return simple_tag_v4.parallel_env(**{"continuous_actions": False, **params})
 
 
 def make_kaz(**params: Any) -> Any:
@@ -53,6 +63,19 @@ MPE_SPREAD_V0 = ScenarioSpec(
     team_reward=False,
     description="example: MPE simple_spread_v4 (mpe2), 3 agents and 3 landmarks, discrete actions, 25 steps",
     tags=("example", "discrete"),
+)
+
+MPE_TAG_V0 = ScenarioSpec(
+    id="example-mpe-tag-v0",
+    parallel_env="pytest_marl_scenarios.examples:make_tag",
+    params={"num_good": 1, "num_adversaries": 2, "num_obstacles": 1, "max_cycles": 25},
+    # the predators share their reward; the one prey has its own: each team's agents get the team's reward
+    team_reward=True,
+    teams={"prey": ("agent",), "predators": ("adversary",)},
+    # zero-sum in the touches: the learner plays the prey against random predators, and is judged by the prey's return
+    opponents={"predators": "random"},
+    description="example: MPE simple_tag_v4 (mpe2), the learner's prey against 2 random predators, 25 steps",
+    tags=("example", "discrete", "competitive"),
 )
 
 KAZ_V0 = ScenarioSpec(
@@ -85,7 +108,7 @@ def _installed(module: str) -> bool:
 
 SPECS = [
     spec
-    for spec, module in ((CARTPOLE_V1, "gymnasium"), (MPE_SPREAD_V0, "mpe2"), (KAZ_V0, "pygame"))
+    for spec, module in ((CARTPOLE_V1, "gymnasium"), (MPE_SPREAD_V0, "mpe2"), (MPE_TAG_V0, "mpe2"), (KAZ_V0, "pygame"))
     if _installed(module)
 ]
 """What the ``examples`` entry point registers: the examples whose packages are installed."""

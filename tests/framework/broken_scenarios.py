@@ -173,3 +173,29 @@ class UnseededCountdown(CountdownEnv):
 
 def make_unseeded_countdown(**params: Any) -> UnseededCountdown:
     return UnseededCountdown(**params)
+
+
+class TwoTeamsCountdown(CountdownEnv):
+    """A user's own competitive env of two teams, registered with nothing but this ``parallel_env``: a pursuer and
+    an evader each see a seeded random bit; each step the evader is paid what the pursuer loses, 1 for pressing its
+    own bit's button minus 1 for the pursuer pressing its own (zero-sum: the pursuer gets the negation). Against a
+    random pursuer an evader that reads its bit earns 0.5 a step; a random one earns 0."""
+
+    metadata = {"name": "two_teams_v0"}
+
+    def __init__(self, length: int = 5) -> None:
+        super().__init__(length)
+        self.possible_agents = ["pursuer_0", "evader_0"]
+        self._observation_spaces = {a: spaces.Box(0.0, 1.0, shape=(2,), dtype=np.float32) for a in self.possible_agents}
+        self._action_spaces = {a: spaces.Discrete(2) for a in self.possible_agents}
+
+    def step(self, actions):
+        bits = dict(self._bits)
+        observations, _, terminations, truncations, infos = super().step(actions)
+        pressed = {agent: float(int(actions[agent]) == bits[agent]) for agent in ("pursuer_0", "evader_0")}
+        evader = pressed["evader_0"] - pressed["pursuer_0"]
+        return observations, {"pursuer_0": -evader, "evader_0": evader}, terminations, truncations, infos
+
+
+def make_two_teams(**params: Any) -> TwoTeamsCountdown:
+    return TwoTeamsCountdown(**params)

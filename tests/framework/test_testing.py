@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from pathlib import Path
 
@@ -22,6 +23,7 @@ from pytest_marl_scenarios.sar.strategies import params as sar_params
 
 from pytest_marl.api import Scenario
 from pytest_marl.spec import ScenarioSpec
+from pytest_marl.strategies import strategies_of
 from pytest_marl.testing import (
     CHECKS,
     check_conformance,
@@ -31,6 +33,7 @@ from pytest_marl.testing import (
     check_reward_bounds,
     check_same_seed_same_episode,
     check_scenario,
+    check_team_reward,
     check_termination_rule,
 )
 
@@ -98,10 +101,22 @@ def test_reward_bounds_check_fails_on_a_negative_reward():
     assert "episode 0's team reward -15.0 after 15 steps is outside the declared episode_reward_bounds [0.0," in message
 
 
-def test_reward_bounds_check_fails_when_a_team_reward_differs_between_agents():
-    message = failure(check_reward_bounds, broken("unequal", "make_unequal_rewards"), SMALL)
+def test_team_reward_check_fails_when_a_team_reward_differs_between_agents():
+    message = failure(check_team_reward, broken("unequal", "make_unequal_rewards"), SMALL)
     assert "at step 1 of episode 0, agent 'hr_0' gets reward 0.0 but 'lr_0' gets 1." in message
-    assert "team reward" in message
+    assert "team reward (team_reward=True; declare teams, or team_reward=False" in message
+
+
+def test_team_reward_check_runs_without_reward_bounds_and_checks_each_declared_team():
+    """The issue's competitive env: opposite rewards under the default team_reward=True failed no check, because
+    the equality of a team reward was checked only beside declared reward bounds."""
+    spec = ScenarioSpec(id="two-teams-v0", parallel_env="broken_scenarios:make_two_teams")
+    assert strategies_of(spec) is None  # no bounds, no strategies: the check still runs
+    message = failure(check_team_reward, spec, {})
+    assert re.search(r"agent 'evader_0' gets reward (-?1\.0) but 'pursuer_0' gets (-?1\.0)", message), message
+    teams = dataclasses.replace(spec, teams={"pursuers": ("pursuer",), "evaders": ("evader",)})
+    assert check_team_reward(teams) is None  # within each team the agents agree
+    assert "declares individual rewards" in check_team_reward(dataclasses.replace(spec, team_reward=False))
 
 
 def test_termination_check_fails_when_termination_is_reported_one_step_late():

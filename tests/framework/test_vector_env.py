@@ -40,6 +40,7 @@ def test_a_parallel_env_only_scenario_gets_the_suites_key_layout_and_conforms() 
         "check_parallel_api",
         "check_same_seed_same_episode",
         "check_faces_agree",
+        "check_team_reward",
     ]
 
 
@@ -97,6 +98,7 @@ def test_a_gymnasium_env_is_a_one_agent_scenario_that_ppo_learns() -> None:
         "check_parallel_api",
         "check_same_seed_same_episode",
         "check_faces_agree",
+        "check_team_reward",
     ]
     before = evaluate(random_policy(scenario), scenario, 30, seed=1).summary()["mean_episode_reward"]
     algorithm = PPO(scenario, {"num_envs": 16, "observation_bins": 0, "time_feature": False}, seed=0)

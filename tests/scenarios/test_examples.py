@@ -22,7 +22,11 @@ from pytest_marl.testing import check_scenario
 
 pytest.importorskip("mpe2", reason="the example scenarios need pip install 'pytest-marl[examples]'")
 
-EXAMPLES = {"example-mpe-spread-v0": {"max_cycles": 10}, "example-kaz-v0": {"max_cycles": 20}}
+EXAMPLES = {
+    "example-mpe-spread-v0": {"max_cycles": 10},
+    "example-mpe-tag-v0": {"max_cycles": 10},
+    "example-kaz-v0": {"max_cycles": 20},
+}
 """Each example, with shorter episodes than its registered ones (the faces and the learners are the same)."""
 FEW_ENVS = {
     "a2c": {"num_envs": 4, "rollout_steps": 8},
@@ -51,7 +55,8 @@ def test_an_example_scenario_is_registered_opt_in_and_conforms(scenario_id: str)
     spec = default_registry().scenarios[scenario_id]
     assert spec.batched_env is None and "example" in spec.tags  # the suite builds its batched face
     ran = check_scenario(spec, params=EXAMPLES[scenario_id], max_examples=2)
-    assert ran == ["check_parallel_api", "check_same_seed_same_episode", "check_faces_agree"]
+    team_reward = ["check_team_reward"] if spec.team_reward else []  # the predators share theirs, the prey has its own
+    assert ran == ["check_parallel_api", "check_same_seed_same_episode", "check_faces_agree", *team_reward]
 
 
 @pytest.mark.slow
