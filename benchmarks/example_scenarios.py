@@ -50,8 +50,8 @@ def run_scenario(scenario: str, workers: int) -> dict:
     """One suite run at ``smoke`` on ``scenario``; each case's row from its log."""
     with tempfile.TemporaryDirectory(prefix="marl-smoke-") as out:
         command = [sys.executable, "-m", "pytest", "--marl-suite", "--marl-budget", "smoke"]
-        command += ["--marl-scenarios", scenario, "--marl-hpo", "random", "--marl-output", out]
-        command += ["--marl-baselines", str(Path(out) / "baselines"), "-p", "no:cacheprovider", "-q"]
+        command += ["--marl-scenarios", scenario, "--marl-hpo", "random", f"--marl-output={out}"]
+        command += [f"--marl-baselines={Path(out) / 'baselines'}", "-p", "no:cacheprovider", "-q"]
         command += ["-n", str(workers)] if workers > 1 else ["-p", "no:xdist"]
         print("$", " ".join(command[1:]), flush=True)
         started = time.monotonic()
