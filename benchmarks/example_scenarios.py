@@ -7,8 +7,8 @@ Run it from the repository root (about two hours on a 2-core laptop; each scenar
     python benchmarks/example_scenarios.py --scenarios example-mpe-tag-v0
     python benchmarks/example_scenarios.py --table-only         # re-render from docs/example-smoke-runs.json
 
-Each scenario runs as ``python -m pytest --marl-suite --marl-budget smoke --marl-scenarios <id> --marl-hpo random
--n 2`` (one HPO method per learner: ``random``; ``basha`` runs the same learners), then its case logs are read: each
+Each scenario runs as ``python -m pytest --marl-suite -m marl --marl-budget smoke --marl-scenarios <id> --marl-hpo
+random -n 2`` (``-m marl``: the suite's cases, not the project's own tests) (one HPO method per learner: ``random``; ``basha`` runs the same learners), then its case logs are read: each
 case's verdict, its re-trained best's mean episode reward (for a scenario with teams, each team's return: the team
 the learner plays and the fixed opponent's), and random's on the same scenario. One training run per learner (the
 budget's one re-training seed), so the table shows that every learner trains and evaluates end to end on an env
@@ -49,7 +49,7 @@ def examples() -> list[str]:
 def run_scenario(scenario: str, workers: int) -> dict:
     """One suite run at ``smoke`` on ``scenario``; each case's row from its log."""
     with tempfile.TemporaryDirectory(prefix="marl-smoke-") as out:
-        command = [sys.executable, "-m", "pytest", "--marl-suite", "--marl-budget", "smoke"]
+        command = [sys.executable, "-m", "pytest", "--marl-suite", "-m", "marl", "--marl-budget", "smoke"]
         command += ["--marl-scenarios", scenario, "--marl-hpo", "random", f"--marl-output={out}"]
         command += [f"--marl-baselines={Path(out) / 'baselines'}", "-p", "no:cacheprovider", "-q"]
         command += ["-n", str(workers)] if workers > 1 else ["-p", "no:xdist"]

@@ -33,7 +33,7 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
-from .metrics import thresholdable
+from .metrics import is_team_return, thresholdable
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,7 +93,7 @@ class Budget:
                 raise ValueError(f"budget {self.name!r}: {name} must be a table of tables (got {value!r})")
             object.__setattr__(self, name, {str(k): dict(v) for k, v in value.items()})
         for pattern, table in self.thresholds.items():
-            unknown = sorted(set(table) - set(thresholdable()))
+            unknown = sorted(m for m in set(table) - set(thresholdable()) if not is_team_return(m))
             if unknown:
                 raise ValueError(
                     f"budget {self.name!r}: thresholds[{pattern!r}] names unknown metric(s) {', '.join(unknown)}; "

@@ -66,6 +66,13 @@ def team_metric(team: str) -> Metric:
     return Metric(TEAM_PREFIX + team, True, 1.0, f"rewards_{team}", f"teams.{team}", description)
 
 
+def is_team_return(name: str) -> bool:
+    """``return_prey`` or ``trials_return_prey``: a team's return (``ScenarioSpec.teams``), which a threshold may
+    gate too."""
+    base = name.removeprefix(TRIALS_PREFIX)
+    return base.startswith(TEAM_PREFIX) and len(base) > len(TEAM_PREFIX)
+
+
 def lookup(name: str) -> Metric:
     """The metric called ``name``: one of ``GATED``, or a team's return (``return_<team>``)."""
     if name in BY_NAME:

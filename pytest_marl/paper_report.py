@@ -74,6 +74,8 @@ class Row:
     pruned: int = 0
     fallback: dict[str, float] = field(default_factory=dict)
     """Values from ``/case/summary`` for a log without trials/episodes (nothing to plot then)."""
+    directions: dict[str, str] | None = None
+    """The scenario's declared ``metrics`` as its case logs recorded them; None in logs written before they did."""
 
     @property
     def n(self) -> int:
@@ -107,6 +109,10 @@ class Row:
         return (not self.learns, self.algorithm, self.hpo or "")
 
 
+PAPER_DIRECTIONS = {"mean_episode_length": "lower", "mean_episode_reward": "higher"}
+"""The seed paper's reading (sar-v0), for logs written before a case recorded its scenario's ``metrics``."""
+
+
 @dataclass
 class Table:
     """Table 3 for one scenario (with its parameters) and budget; learners first, then reference policies."""
@@ -120,6 +126,24 @@ class Table:
     """Indices into ``rows`` of the top ``top`` lengths (lowest), ties at 2 decimals with the last included."""
     best_reward: set[int] = field(default_factory=set)
     """Indices into ``rows`` of the top ``top`` rewards (highest), ties at 2 decimals with the last included."""
+    directions: dict[str, str] = field(default_factory=lambda: dict(PAPER_DIRECTIONS))
+    """What the scenario declares better for each metric its cases gate (the case logs' ``metrics`` metadata):
+    the marks, the sentence under the title and the probability of improvement follow it."""
+
+    @property
+    def length_direction(self) -> str | None:
+        """``lower`` (sar-v0), ``higher`` (cartpole) or None: the scenario does not gate its episode length."""
+        return self.directions.get("mean_episode_length")
+
+    @property
+    def reward_higher(self) -> bool:
+        """The reward is the HPO objective, maximised, unless the scenario declares it lower-is-better."""
+        return self.directions.get("mean_episode_reward", "higher") == "higher"
+
+    @property
+    def compared_on(self) -> str:
+        """What the probability of improvement compares: the episode length where it is gated, else the reward."""
+        return "length" if self.length_direction else "reward"
 
     @property
     def learners(self) -> list[Row]:
@@ -233,6 +257,8 @@ def load_rows(files: Sequence[Path], warn: Callable[[str], None]) -> dict[tuple,
         rows = groups.setdefault(group_key, {})
         name = row_name(algorithm, hpo, learns, info.get("hpo_label"))
         row = rows.setdefault((algorithm, hpo, learns), Row(name, algorithm, hpo, learns))
+        if isinstance(info.get("metrics"), dict):
+            row.directions = {str(k): str(v) for k, v in info["metrics"].items()}
         row.cases.append(str(info.get("case", path.stem)))
         before = row.n
         if learns:
@@ -259,18 +285,22 @@ def load_rows(files: Sequence[Path], warn: Callable[[str], None]) -> dict[tuple,
     return {key: list(rows.values()) for key, rows in groups.items()}
 
 
-def make_table(key: tuple, rows: list[Row], top: int | None) -> Table:
+def make_table(key: tuple, rows: list[Row], top: int | None, directions: dict[str, str] | None = None) -> Table:
     scenario, budget, params = key
     rows = sorted(rows, key=Row.sort_key)
+    directions = directions or next((row.directions for row in rows if row.directions is not None), None)
     # Marks rank the learners, as the paper's do; reference policies are context (a scripted sweep would
     # otherwise take every mark). A table of reference policies alone ranks them.
     ranked = [i for i, row in enumerate(rows) if row.learns] or list(range(len(rows)))
     n_top = default_top(len(ranked)) if top is None else top
     table = Table(scenario, budget, json.loads(params), rows, n_top)
+    if directions is not None:
+        table.directions = dict(directions)
     lengths = [rows[i].length[0] if i in ranked else math.nan for i in range(len(rows))]
     rewards = [rows[i].reward[0] if i in ranked else math.nan for i in range(len(rows))]
-    table.best_length = top_indices(lengths, n_top, lower_is_better=True)
-    table.best_reward = top_indices(rewards, n_top, lower_is_better=False)
+    if table.length_direction:  # an ungated length has no better side to mark
+        table.best_length = top_indices(lengths, n_top, lower_is_better=table.length_direction == "lower")
+    table.best_reward = top_indices(rewards, n_top, lower_is_better=not table.reward_higher)
     return table
 
 
@@ -305,8 +335,10 @@ def _rule(table: Table) -> str:
         return "nothing (top 0 asked for)"
     suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
     which, nth = (f"top {n}", f"the {n}{suffix}") if n != 1 else ("best", "it")
+    length = {"lower": "lowest length, ", "higher": "highest length, "}.get(table.length_direction or "", "")
+    reward = "highest reward" if table.reward_higher else "lowest reward"
     return (
-        f"the {which} in each column (lowest length, highest reward) among the learners, and any value identical "
+        f"the {which} in each column ({length}{reward}) among the learners, and any value identical "
         f"to {nth} at 2 decimals"
     )
 
@@ -354,7 +386,7 @@ def render_markdown(report: Report) -> str:
             "",
             f"Scenario: `{table.scenario}`"
             + (f" with `{json.dumps(table.scenario_params, sort_keys=True)}`" if table.scenario_params else "")
-            + f"; budget: `{table.budget}`. Lower length is better, higher reward is better. "
+            + f"; budget: `{table.budget}`. {_directions_sentence(table)} "
             f"**Bold**: {_rule(table)}.",
             "",
             "| " + " | ".join(COLUMNS) + " |",
@@ -374,6 +406,15 @@ def render_markdown(report: Report) -> str:
     return "\n".join(out).rstrip("\n") + "\n"
 
 
+def _directions_sentence(table: Table) -> str:
+    """What the scenario declares better, as the table's reader needs it (sar-v0: the paper's reading)."""
+    length = {
+        "lower": "Lower length is better",
+        "higher": "Higher length is better",
+    }.get(table.length_direction or "", "The scenario does not gate its episode length (shown, not marked)")
+    return f"{length}, {'higher' if table.reward_higher else 'lower'} reward is better."
+
+
 def _iqm_cell(values: Sequence[float]) -> str:
     if not values:
         return "–"
@@ -381,11 +422,28 @@ def _iqm_cell(values: Sequence[float]) -> str:
     return f"{interquartile_mean(values):.2f} [{low:.2f}, {high:.2f}]"
 
 
-def improvement_matrix(rows: Sequence[Row], metric: str = "length") -> list[list[float]]:
-    """``[i][j]``: the probability that a training run (trial) of row i beats one of row j on ``metric`` (shorter
-    episodes, or more reward), ties counted half (rliable's probability of improvement)."""
+def improvement_matrix(
+    rows: Sequence[Row], metric: str = "length", higher_is_better: bool | None = None
+) -> list[list[float]]:
+    """``[i][j]``: the probability that a training run (trial) of row i beats one of row j on ``metric`` (by default
+    shorter episodes, or more reward; ``higher_is_better``: the scenario's declaration), ties counted half
+    (rliable's probability of improvement)."""
     values = [row.lengths if metric == "length" else row.rewards for row in rows]
-    return [[probability_of_improvement(a, b, higher_is_better=metric != "length") for b in values] for a in values]
+    higher = metric != "length" if higher_is_better is None else higher_is_better
+    return [[probability_of_improvement(a, b, higher_is_better=higher) for b in values] for a in values]
+
+
+def _table_improvement(table: Table) -> tuple[list[list[float]], str, str]:
+    """The matrix of the table's learners on what it compares, and how to say it: ``("episode length", "ends its
+    episodes sooner on average than")``."""
+    learners = table.learners_with_trials
+    if table.compared_on == "length":
+        higher = table.length_direction == "higher"
+        how = "lasts longer on average than" if higher else "ends its episodes sooner on average than"
+        return improvement_matrix(learners, "length", higher), "episode length", how
+    higher = table.reward_higher
+    how = "gets more reward on average than" if higher else "gets less reward on average than"
+    return improvement_matrix(learners, "reward", higher), "reward", how
 
 
 def _training_runs_markdown(table: Table, figure: Path | None) -> list[str]:
@@ -406,11 +464,11 @@ def _training_runs_markdown(table: Table, figure: Path | None) -> list[str]:
         for row in learners
     ]
     names = [_md_escape(row.name) for row in learners]
-    matrix = improvement_matrix(learners)
+    matrix, what, how = _table_improvement(table)
     out += [
         "",
-        "Probability of improvement on episode length: the chance that a run of the row's algorithm ends its "
-        "episodes sooner on average than a run of the column's (ties count half; 0.50: neither is better).",
+        f"Probability of improvement on {what}: the chance that a run of the row's algorithm {how} a run of the "
+        "column's (ties count half; 0.50: neither is better).",
         "",
         "| P(row beats column) | " + " | ".join(names) + " |",
         "|:---|" + "---:|" * len(names),
@@ -420,17 +478,18 @@ def _training_runs_markdown(table: Table, figure: Path | None) -> list[str]:
         for i, (name, line) in enumerate(zip(names, matrix, strict=True))
     ]
     if figure is not None:
-        out += ["", f"![Probability of improvement on episode length]({figure.name})"]
+        out += ["", f"![Probability of improvement on {what}]({figure.name})"]
     return [*out, ""]
 
 
 def build_improvement_figure(table: Table) -> Any:
-    """A heat map of ``improvement_matrix`` on episode length for the table's learners (matplotlib ``Figure``)."""
+    """A heat map of ``improvement_matrix`` on what the table compares (episode length where the scenario gates it)
+    for the table's learners (matplotlib ``Figure``)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     learners = table.learners_with_trials
-    matrix = improvement_matrix(learners)
+    matrix, what, _ = _table_improvement(table)
     size = max(5.0, 0.55 * len(learners) + 3.0)
     figure = Figure(figsize=(size + 1.2, size), layout="constrained")
     FigureCanvasAgg(figure)
@@ -444,7 +503,7 @@ def build_improvement_figure(table: Table) -> Any:
             if i != j:
                 axes.text(j, i, f"{p:.2f}", ha="center", va="center", fontsize=7)
     figure.colorbar(image, ax=axes, label="P(a run of the row beats a run of the column)")
-    figure.suptitle("Probability of improvement on mean episode length (training runs)", fontsize=11)
+    figure.suptitle(f"Probability of improvement on mean {what} (training runs)", fontsize=11)
     axes.set_title(table.title, fontsize=9)
     return figure
 

@@ -22,7 +22,7 @@ import operator
 from collections.abc import Mapping
 from typing import Any
 
-from .metrics import thresholdable
+from .metrics import TEAM_PREFIX, TRIALS_PREFIX, is_team_return, thresholdable
 
 METRICS = thresholdable()
 """Gate-able metrics and the key of each one's standard error in a case summary. The ``trials_`` ones (learners
@@ -41,8 +41,10 @@ class Threshold:
 
     def fails(self, summary: Mapping[str, float]) -> str | None:
         """None when the summary meets the threshold, else one line with value, SE, threshold and the miss."""
+        if self.metric not in summary:  # a team's return, on a scenario without that team
+            return f"{self.metric} is not reported by this case: its scenario has no such team"
         measured = summary[self.metric]
-        se = summary.get(METRICS[self.metric], float("nan"))
+        se = summary.get(METRICS.get(self.metric, f"{self.metric}_se"), float("nan"))
         if math.isfinite(measured) and _OPS[self.op](measured, self.value):
             return None
         miss = abs(measured - self.value) if math.isfinite(measured) else float("nan")
@@ -57,8 +59,11 @@ class Threshold:
 
 def parse_threshold(metric: str, text: Any, source: str) -> Threshold | None:
     """``parse_threshold("success_rate", ">= 0.5", ...)``; ``"off"`` gives None. Errors are one sentence."""
-    if metric not in METRICS:
-        raise ValueError(f"unknown metric {metric!r} in {source}: thresholds can gate {', '.join(METRICS)}")
+    if metric not in METRICS and not is_team_return(metric):
+        raise ValueError(
+            f"unknown metric {metric!r} in {source}: thresholds can gate {', '.join(METRICS)}, and each team's "
+            f"{TEAM_PREFIX}<team> (and {TRIALS_PREFIX}{TEAM_PREFIX}<team>)"
+        )
     if not isinstance(text, str):
         raise ValueError(f"threshold for {metric} in {source} must be a string like '>= 0.5' or 'off' (got {text!r})")
     stripped = text.strip()

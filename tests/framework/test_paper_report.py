@@ -340,3 +340,31 @@ def test_training_runs_view_iqm_and_probability_of_improvement(run_dir: Path) ->
         for j in range(len(learners)):
             assert matrix[i][j] + matrix[j][i] == pytest.approx(1.0)
     assert (run_dir / "report" / "probability_of_improvement.png").is_file()
+
+
+def test_the_report_reads_what_each_scenario_declares_better(tmp_path: Path) -> None:
+    """A scenario on which longer episodes are better (cartpole's declaration, recorded in each case log's
+    ``metrics``) marks the longest, says so under its title, and compares training runs the same way round; one
+    that does not gate its length (a team return instead) marks no length and compares on reward."""
+    from pytest_marl.paper_report import load_rows, make_table
+
+    logs = tmp_path / "run" / "logs"
+    for algorithm, lengths in (("long", [400.0, 420.0]), ("short", [20.0, 22.0])):
+        case = f"pole-v1-{algorithm}-random"
+        info = case_info(case, algorithm, "random", "pole-v1") | {"metrics": {"mean_episode_length": "higher"}}
+        with CaseLogWriter(logs / f"{case}.mcap", {"case": info}) as log:
+            for number, length in enumerate(lengths):
+                summary = {"mean_episode_length": length, "mean_episode_reward": length, "mean_episode_reward_se": 0}
+                log.write("/hpo/trial", {"number": number, "state": "complete", "summary": summary})
+    report = build_report(tmp_path / "run", top=1)
+    table = report.tables[0]
+    assert [table.rows[i].name for i in table.best_length] == ["Random LONG"]
+    text = (tmp_path / "run" / "report" / "table3.md").read_text()
+    assert "Higher length is better, higher reward is better." in text
+    assert "a run of the row's algorithm lasts longer on average than a run of the column's" in text
+    assert "| Random LONG | – | 1.00 |" in text  # P(long beats short) = 1 on length, higher is better
+
+    rows = load_rows(sorted(logs.glob("*.mcap")), warn=lambda _: None)
+    (key, group), = rows.items()
+    teams = make_table(key, group, top=1, directions={"return_prey": "higher"})
+    assert teams.best_length == set() and teams.compared_on == "reward"

@@ -49,13 +49,17 @@ checkpoints = 1
 hpo_methods = ["defaults"]
 reference = "random"
 hyperparameters = {ppo = {num_envs = 16}}
+
+[tool.pytest_marl.thresholds]
+"two-teams-v0-ppo-*" = { return_evaders = ">= 1.5" }
+"two-teams-v0-random" = { return_evaders = "{random}" }
 """
 
 
-@pytest.mark.slow(seconds=40)
+@pytest.mark.slow(seconds=50)
 def test_each_team_is_reported_and_a_learner_beats_random_for_the_team_it_plays(pytester: pytest.Pytester) -> None:
     pytester.makeconftest(CONFTEST)
-    pytester.makepyprojecttoml(PYPROJECT)
+    pytester.makepyprojecttoml(PYPROJECT.replace("{random}", "off"))
     result = pytester.runpytest_subprocess(
         "--marl-suite", "--marl-budget", "teams", "--marl-scenarios", "two-teams-v0",
         "--marl-algorithms", "random,ppo", "-p", "no:xdist", "-p", "no:cacheprovider", "--marl-save-baselines",
@@ -92,3 +96,12 @@ def test_each_team_is_reported_and_a_learner_beats_random_for_the_team_it_plays(
     )  # fmt: skip
     again.assert_outcomes(passed=1)
     again.stdout.fnmatch_lines(["*two-teams-v0-ppo-defaults*unchanged*"])
+
+    # a threshold on a team's return holds the random evader to what only a learner reaches
+    pytester.makepyprojecttoml(PYPROJECT.replace("{random}", ">= 1.5"))
+    held = pytester.runpytest_subprocess(
+        "--marl-suite", "--marl-budget", "teams", "--marl-scenarios", "two-teams-v0",
+        "--marl-algorithms", "random", "-p", "no:xdist", "-p", "no:cacheprovider",
+    )  # fmt: skip
+    held.assert_outcomes(failed=1)
+    held.stdout.fnmatch_lines(["*two-teams-v0-random: return_evaders * missed threshold >= 1.5*"])
