@@ -8,12 +8,13 @@ Run it from the repository root (about two hours on a 2-core laptop; each scenar
     python benchmarks/example_scenarios.py --table-only         # re-render from docs/example-smoke-runs.json
 
 Each scenario runs as ``python -m pytest --marl-suite -m marl --marl-budget smoke --marl-scenarios <id> --marl-hpo
-random -n 2`` (``-m marl``: the suite's cases, not the project's own tests) (one HPO method per learner: ``random``; ``basha`` runs the same learners), then its case logs are read: each
-case's verdict, its re-trained best's mean episode reward (for a scenario with teams, each team's return: the team
-the learner plays and the fixed opponent's), and random's on the same scenario. One training run per learner (the
-budget's one re-training seed), so the table shows that every learner trains and evaluates end to end on an env
-nobody here wrote, not which one learns better. Results are kept per scenario in docs/example-smoke-runs.json as
-each run ends, so an interrupted run keeps the scenarios it finished.
+random -n 2`` (``-m marl``: the suite's cases, not the project's own tests; one HPO method per learner, ``random``:
+``basha`` runs the same learners), then its case logs are read: each case's verdict, its re-trained best's mean
+episode reward (for a scenario with teams, each team's return: the team the learner plays and the fixed
+opponent's), and random's on the same scenario. One training run per learner (the budget's one re-training seed),
+so the table shows that every learner trains and evaluates end to end on an env nobody here wrote, not which one
+learns better. Results are kept per scenario in docs/example-smoke-runs.json as each run ends, so an interrupted run
+keeps the scenarios it finished.
 """
 
 from __future__ import annotations
