@@ -365,6 +365,6 @@ def test_the_report_reads_what_each_scenario_declares_better(tmp_path: Path) -> 
     assert "| Random LONG | – | 1.00 |" in text  # P(long beats short) = 1 on length, higher is better
 
     rows = load_rows(sorted(logs.glob("*.mcap")), warn=lambda _: None)
-    (key, group), = rows.items()
+    ((key, group),) = rows.items()
     teams = make_table(key, group, top=1, directions={"return_prey": "higher"})
     assert teams.best_length == set() and teams.compared_on == "reward"
