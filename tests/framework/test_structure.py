@@ -120,3 +120,28 @@ def test_the_framework_does_not_import_its_plugins(plugin_package: str) -> None:
             if any(name.split(".")[0] == plugin_package for name in names):
                 importers.append(module_name(path))
     assert not importers, f"{', '.join(sorted(set(importers)))} import {plugin_package}: reach it through its spec"
+
+
+HIGHER_FLOORS = ("pytest_marl.session", "pytest_marl.runner", "pytest_marl.items", "pytest_marl.plugin")
+"""What the learner pieces must never reach: they are read by algorithms, which run inside a case, not around it."""
+
+
+def reachable(graph: dict[str, set[str]], start: str) -> set[str]:
+    seen, todo = set(), [start]
+    while todo:
+        for target in graph[todo.pop()] - seen:
+            seen.add(target)
+            todo.append(target)
+    return seen
+
+
+def test_reachable_follows_imports_of_imports() -> None:
+    assert reachable({"a": {"b"}, "b": {"c"}, "c": set(), "d": {"a"}}, "a") == {"b", "c"}
+
+
+def test_the_learner_pieces_never_reach_the_session_runner_items_or_plugin() -> None:
+    graph = import_graph()
+    pieces = sorted(name for name in graph if name == "pytest_marl.learn" or name.startswith("pytest_marl.learn."))
+    assert "pytest_marl.learn.collection" in pieces and "pytest_marl.learn.networks" in pieces  # a package
+    found = {piece: sorted(reachable(graph, piece) & set(HIGHER_FLOORS)) for piece in pieces}
+    assert not any(found.values()), "; ".join(f"{p} reaches {', '.join(t)}" for p, t in found.items() if t)

@@ -1,0 +1,150 @@
+"""The building blocks that learning algorithms share: the glue between torchrl's parts and the suite.
+
+Everything here is optional for a third-party algorithm; the built-in learners use it so that each of their files
+reads as the algorithm itself and none can get the loop wrong. Losses, value estimators, replay buffers and
+collectors come from torchrl. One module per job, each saying in its docstring what it must not know (as torchrl
+keeps ``objectives/`` and ``objectives/value/`` apart):
+
+- ``collection``: the training env, the synchronous loop (``collect``) and the asynchronous one (``collect_async``,
+  with its wall-clock overlap, ``AsyncCollection``);
+- ``features``: the learner-side observation transforms (``ObservationFeatures``), the scenario facts they need, and
+  the team's coverage memory and novelty bonus (``CoverageMemory``, ``with_novelty_bonus``);
+- ``networks``: ``mlp``, ``categorical_actor``, ``value_critic``, ``q_network`` and the recurrent policy
+  (``RecurrentMemory``, ``recurrent_categorical_actor``, ``with_recurrent_state``);
+- ``returns``: advantages and value targets (``estimate_advantages``), V-trace (``vtrace``, ``vtrace_advantages``,
+  ``lagged_advantages``) and n-step returns (``NStepReturns``);
+- ``optim``: losses' keys (``group_keys``, ``actor_critic_keys``), ``summed_loss``, ``gradient_step`` and the
+  schedules (``annealing_frames``, ``anneal_learning_rate``);
+- ``replay``: ``ProportionalPrioritizedSampler`` and ``td_error_magnitude``;
+- ``selection``: ``CheckpointSelection`` (early stopping on held-out episodes);
+- ``policy``: ``ModulePolicy``, a torchrl module as a ``pytest_marl.api.Policy``;
+- ``config``: ``build_config``.
+
+``pytest_marl.learn`` re-exports every name an algorithm imports, so ``from pytest_marl.learn import collect`` keeps
+working whichever module holds it.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from ..groups import Group, groups_of
+from .collection import (
+    ASYNC_KEYS,
+    AsyncCollection,
+    actor_of,
+    collect,
+    collect_async,
+    training_env,
+    with_coverage,
+    with_step_count,
+)
+from .config import build_config
+from .features import (
+    COVERAGE,
+    IS_INIT,
+    NOVELTY_BINS,
+    POSITIONS_TAG,
+    STEP_COUNT,
+    CoverageMemory,
+    ObservationFeatures,
+    ObservationLayout,
+    coverage_bins_for,
+    coverage_cells,
+    episode_limit_of,
+    episodic_novelty,
+    observation_features,
+    observation_layout,
+    with_novelty_bonus,
+)
+from .networks import (
+    RecurrentMemory,
+    categorical_actor,
+    featurised_in_keys,
+    mlp,
+    q_network,
+    recurrent_categorical_actor,
+    recurrent_state_key,
+    value_critic,
+    with_recurrent_state,
+)
+from .optim import (
+    ACTOR_CRITIC_TERMS,
+    actor_critic_keys,
+    anneal_learning_rate,
+    annealing_frames,
+    gradient_step,
+    group_keys,
+    summed_loss,
+)
+from .policy import ModulePolicy
+from .replay import ProportionalPrioritizedSampler, td_error_magnitude
+from .returns import (
+    NStepReturns,
+    estimate_advantages,
+    expand_done_keys,
+    lagged_advantages,
+    n_step_returns,
+    vtrace,
+    vtrace_advantages,
+)
+from .selection import CheckpointSelection
+
+__all__ = [
+    "ACTOR_CRITIC_TERMS",
+    "ASYNC_KEYS",
+    "COVERAGE",
+    "IS_INIT",
+    "NOVELTY_BINS",
+    "POSITIONS_TAG",
+    "STEP_COUNT",
+    "AsyncCollection",
+    "CheckpointSelection",
+    "CoverageMemory",
+    "Group",
+    "ModulePolicy",
+    "NStepReturns",
+    "ObservationFeatures",
+    "ObservationLayout",
+    "ProportionalPrioritizedSampler",
+    "RecurrentMemory",
+    "actor_critic_keys",
+    "actor_of",
+    "anneal_learning_rate",
+    "annealing_frames",
+    "build_config",
+    "categorical_actor",
+    "collect",
+    "collect_async",
+    "coverage_bins_for",
+    "coverage_cells",
+    "episode_limit_of",
+    "episodic_novelty",
+    "estimate_advantages",
+    "expand_done_keys",
+    "featurised_in_keys",
+    "gradient_step",
+    "group_keys",
+    "groups_of",
+    "lagged_advantages",
+    "mlp",
+    "n_step_returns",
+    "observation_features",
+    "observation_layout",
+    "q_network",
+    "recurrent_categorical_actor",
+    "recurrent_state_key",
+    "summed_loss",
+    "td_error_magnitude",
+    "training_env",
+    "value_critic",
+    "vtrace",
+    "vtrace_advantages",
+    "with_coverage",
+    "with_novelty_bonus",
+    "with_recurrent_state",
+    "with_step_count",
+]
+
+# torchrl logs an INFO line per replay storage it initialises: noise in a suite that builds hundreds of them.
+logging.getLogger("torchrl").setLevel(logging.WARNING)

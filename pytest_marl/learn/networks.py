@@ -1,0 +1,194 @@
+"""The networks of the built-in learners: ``mlp``, a categorical actor and a value critic on the features
+(``categorical_actor``, ``value_critic``), a Q-network (``q_network``), and a policy with memory (a GRU between the
+features and the logits: ``RecurrentMemory``, ``recurrent_categorical_actor``, ``with_recurrent_state``, whose state
+torchrl's ``TensorDictPrimer`` and ``InitTracker`` carry from step to step).
+
+It must not know losses, collection or training budgets: a network is built from a ``Group`` and hyperparameters.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from torch import nn
+from torchrl.data import Unbounded
+from torchrl.envs import (
+    EnvBase,
+    InitTracker,
+    TensorDictPrimer,
+    TransformedEnv,
+)
+from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
+
+from ..groups import Group
+from .features import COVERAGE, IS_INIT, STEP_COUNT, ObservationFeatures
+
+
+def mlp(in_features: int, out_features: int, hidden_sizes: Sequence[int], activation: type[nn.Module] = nn.Tanh) -> MLP:
+    """torchrl's MLP with one entry of ``hidden_sizes`` per hidden layer (the paper's "ANN architecture")."""
+    return MLP(
+        in_features=in_features, out_features=out_features, num_cells=list(hidden_sizes), activation_class=activation
+    )
+
+
+class _Featurised(nn.Module):
+    def __init__(self, features: ObservationFeatures, network: nn.Module) -> None:
+        super().__init__()
+        self.features, self.network = features, network
+
+    def forward(self, observation: torch.Tensor, *extra: torch.Tensor) -> torch.Tensor:
+        return self.network(self.features(observation, *extra))
+
+
+def featurised_in_keys(group: Group, features: ObservationFeatures) -> list:
+    """The keys a featurised module reads, in ``ObservationFeatures.forward``'s order."""
+    return [
+        (group.name, "observation"),
+        *([STEP_COUNT] if features.time_horizon else []),
+        *([(group.name, COVERAGE)] if features.coverage_bins else []),
+    ]
+
+
+def categorical_actor(
+    group: Group, hidden_sizes: Sequence[int], features: ObservationFeatures | None = None
+) -> ProbabilisticActor:
+    """A categorical policy over the group's actions: logits from an MLP of the (transformed) observation; samples
+    ``(group, "action")`` with its ``(group, "action_log_prob")``."""
+    from tensordict.nn import TensorDictModule
+
+    features = features or ObservationFeatures(group.observation_size)
+    logits = TensorDictModule(
+        _Featurised(features, mlp(features.out_features, group.n_actions, hidden_sizes)),
+        in_keys=featurised_in_keys(group, features),
+        out_keys=[(group.name, "logits")],
+    )
+    return ProbabilisticActor(
+        logits,
+        in_keys={"logits": (group.name, "logits")},
+        out_keys=[(group.name, "action")],
+        distribution_class=torch.distributions.Categorical,
+        return_log_prob=True,
+        log_prob_key=(group.name, "action_log_prob"),
+    )
+
+
+def value_critic(
+    group: Group, hidden_sizes: Sequence[int], features: ObservationFeatures | None = None
+) -> ValueOperator:
+    """A state-value critic of the group's (transformed) observation, writing ``(group, "state_value")``."""
+    features = features or ObservationFeatures(group.observation_size)
+    return ValueOperator(
+        _Featurised(features, mlp(features.out_features, 1, hidden_sizes)),
+        in_keys=featurised_in_keys(group, features),
+        out_keys=[(group.name, "state_value")],
+    )
+
+
+def recurrent_state_key(group: Group) -> str:
+    """Root key of a group's recurrent state, ``(envs, agents, size)``: the state *entering* each step, written by
+    the policy into ``("next", key)`` and carried to the next step by the collector (and by ``ModulePolicy``)."""
+    return f"{group.name}_recurrent_state"
+
+
+class RecurrentMemory(nn.Module):
+    """A group's memory over the episode's steps: features -> Linear + tanh -> ``nn.GRUCell``.
+
+    ``forward(observation, *extra, state, is_init)`` returns the memory after the step twice (as the module's output
+    and as the state entering the next step). One step, as collected and evaluated: ``observation`` is ``(envs,
+    agents, size)``, ``is_init`` ``(envs, 1)``. A sequence, as trained: ``(envs, time, agents, size)`` and ``(envs,
+    time, 1)``; the GRU starts from the state stored at the sequence's first step and is reset wherever ``is_init``
+    is set, so back-propagation runs through the collected steps (truncated at the sequence's start, as CleanRL's
+    recurrent PPO and R2D2's stored state). torchrl's ``GRUModule`` takes the last batch dimension as time, and a
+    group's data has the agents there, hence a cell and a loop here. ``advance`` takes one step from given states
+    without a reset: the memory of an n-step transition's next observation."""
+
+    def __init__(self, features: ObservationFeatures, width: int, recurrent_size: int) -> None:
+        super().__init__()
+        self.features = features
+        self.encoder = nn.Sequential(nn.Linear(features.out_features, width), nn.Tanh())
+        self.cell = nn.GRUCell(width, recurrent_size)
+
+    def forward(self, observation: torch.Tensor, *rest: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        *extra, state, is_init = rest
+        x = self.encoder(self.features(observation, *extra))
+        if is_init.dim() == 2:  # one step
+            h = self._step(x, state, is_init)
+            return h, h
+        h, outputs = state[:, 0], []
+        for t in range(x.shape[1]):
+            h = self._step(x[:, t], h, is_init[:, t])
+            outputs.append(h)
+        hidden = torch.stack(outputs, 1)
+        return hidden, hidden
+
+    def advance(self, observation: torch.Tensor, *rest: torch.Tensor) -> torch.Tensor:
+        *extra, state = rest
+        return self._cell(self.encoder(self.features(observation, *extra)), state)
+
+    def _step(self, x: torch.Tensor, h: torch.Tensor, is_init: torch.Tensor) -> torch.Tensor:
+        return self._cell(x, torch.where(is_init.unsqueeze(-1), torch.zeros_like(h), h))
+
+    def _cell(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        return self.cell(x.reshape(-1, x.shape[-1]), h.reshape(-1, h.shape[-1])).view(*x.shape[:-1], -1)
+
+
+class _RecurrentLogits(RecurrentMemory):
+    """``RecurrentMemory`` (after the first hidden layer) -> MLP -> logits, and the state entering the next step."""
+
+    def __init__(
+        self, features: ObservationFeatures, hidden_sizes: Sequence[int], recurrent_size: int, n_actions: int
+    ) -> None:
+        super().__init__(features, hidden_sizes[0] if hidden_sizes else recurrent_size, recurrent_size)
+        self.head = mlp(recurrent_size, n_actions, hidden_sizes[1:])
+
+    def forward(self, observation: torch.Tensor, *rest: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        hidden, state = super().forward(observation, *rest)
+        return self.head(hidden), state
+
+
+def recurrent_categorical_actor(
+    group: Group, hidden_sizes: Sequence[int], features: ObservationFeatures, recurrent_size: int
+) -> ProbabilisticActor:
+    """``categorical_actor`` with memory: a GRU of ``recurrent_size`` units after the first hidden layer. The env
+    must carry the state (``with_recurrent_state``); a batch trains as sequences ``(envs, time)``."""
+    from tensordict.nn import TensorDictModule
+
+    key = recurrent_state_key(group)
+    logits = TensorDictModule(
+        _RecurrentLogits(features, hidden_sizes, recurrent_size, group.n_actions),
+        in_keys=[*featurised_in_keys(group, features), key, IS_INIT],
+        out_keys=[(group.name, "logits"), ("next", key)],
+    )
+    return ProbabilisticActor(
+        logits,
+        in_keys={"logits": (group.name, "logits")},
+        out_keys=[(group.name, "action")],
+        distribution_class=torch.distributions.Categorical,
+        return_log_prob=True,
+        log_prob_key=(group.name, "action_log_prob"),
+    )
+
+
+def with_recurrent_state(env: EnvBase, groups: Sequence[Group], recurrent_size: int) -> EnvBase:
+    """The env with torchrl's ``InitTracker`` (``is_init``) and a ``TensorDictPrimer`` that gives every group's
+    recurrent state (zeros at each reset) a spec, so that the collector carries it from step to step."""
+    primers = {recurrent_state_key(g): Unbounded(shape=(g.n_agents, recurrent_size)) for g in groups}
+    env = env if isinstance(env, TransformedEnv) else TransformedEnv(env)
+    env.append_transform(InitTracker())
+    env.append_transform(TensorDictPrimer(primers, expand_specs=True))
+    return env
+
+
+def q_network(group: Group, hidden_sizes: Sequence[int], features: ObservationFeatures | None = None) -> Any:
+    """One value per action of the group's (transformed) observation, written to ``(group, "action_value")``: the
+    action-value twin of ``value_critic`` (SAC's Q-networks)."""
+    from tensordict.nn import TensorDictModule
+
+    features = features or ObservationFeatures(group.observation_size)
+    return TensorDictModule(
+        _Featurised(features, mlp(features.out_features, group.n_actions, hidden_sizes, activation=nn.ReLU)),
+        in_keys=featurised_in_keys(group, features),
+        out_keys=[(group.name, "action_value")],
+    )

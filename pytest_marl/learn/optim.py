@@ -1,0 +1,85 @@
+"""Losses' keys and the optimisation step: the per-group key mapping every torchrl loss needs
+(``group_keys``, ``actor_critic_keys``), the losses added up (``summed_loss``), zero-grad / backward / clip / step
+(``gradient_step``), and the schedules of a run's length (``annealing_frames``, ``anneal_learning_rate``).
+
+It must not know the networks' shapes or the environment: only losses, optimisers and the ``TrainingRun``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torch import nn
+
+from ..api import TrainingRun
+from ..groups import Group
+
+
+def group_keys(group: Group, **keys: str) -> dict[str, tuple[str, str]]:
+    """The keys a torchrl loss reads for one agent group: reward, action, done, terminated under the group's name,
+    plus ``keys`` (``value="state_value"`` -> ``value=(group, "state_value")``)."""
+    names = {"reward": "reward", "action": "action", "done": "done", "terminated": "terminated", **keys}
+    return {key: (group.name, name) for key, name in names.items()}
+
+
+ACTOR_CRITIC_TERMS = ("loss_objective", "loss_critic", "loss_entropy")
+"""The terms of torchrl's actor-critic losses (``ClipPPOLoss``, ``A2CLoss``) that an update adds up."""
+
+
+def actor_critic_keys(group: Group) -> dict[str, tuple[str, str]]:
+    """``group_keys`` for an actor-critic loss built on ``categorical_actor`` and ``value_critic``: the sampled
+    action's log-probability, the state value, and the advantage and value target ``estimate_advantages`` writes."""
+    return group_keys(
+        group,
+        sample_log_prob="action_log_prob",
+        value="state_value",
+        advantage="advantage",
+        value_target="value_target",
+    )
+
+
+def summed_loss(losses: Sequence[nn.Module], batch: TensorDictBase, terms: Sequence[str] = ACTOR_CRITIC_TERMS) -> Any:
+    """Every group's loss on ``batch``, its ``terms`` added up in order: what one gradient step minimises."""
+    total = 0.0
+    for loss in losses:
+        out = loss(batch)
+        for term in terms:
+            total = total + out[term]
+    return total
+
+
+def gradient_step(
+    optimizer: torch.optim.Optimizer, loss: torch.Tensor, parameters: Sequence[torch.Tensor], max_grad_norm: float
+) -> None:
+    """One update: zero the gradients, back-propagate ``loss``, clip the global norm, step."""
+    optimizer.zero_grad()
+    loss.backward()
+    nn.utils.clip_grad_norm_(parameters, max_grad_norm)
+    optimizer.step()
+
+
+EXPLORATION_SHARE = 0.5
+"""The share of a run's length in steps by which every epsilon schedule has finished annealing."""
+
+
+def annealing_frames(epsilon_timesteps: int, run: TrainingRun, episode_limit: int | None) -> int:
+    """Frames over which an epsilon schedule anneals: Table 2's "epsilon time-steps", capped at
+    ``EXPLORATION_SHARE`` of the run's length in steps (its step budget, or, for a budget in episodes, the most steps
+    that many episodes take one after another: episodes x the scenario's episode limit; the shorter where it has
+    both), so that a trial shorter than its annealing (``paper``'s 200 episodes of ``sar-v0`` are at most 14,000
+    steps) still ends exploiting, at every budget. Uncapped only for a budget in episodes on a scenario that
+    declares no episode limit."""
+    episodes = run.episodes * episode_limit if run.episodes is not None and episode_limit else None
+    lengths = [n for n in (run.steps, episodes) if n is not None]
+    return min(epsilon_timesteps, max(int(min(lengths) * EXPLORATION_SHARE), 1)) if lengths else epsilon_timesteps
+
+
+def anneal_learning_rate(optimizer: torch.optim.Optimizer, initial: float, run: TrainingRun) -> None:
+    """Set every parameter group's step size to ``initial`` times the budget still to spend (``1 - run.progress``):
+    linear annealing to zero over the run, as CleanRL's PPO does by default (``anneal_lr``). Call it before each
+    batch's updates; a trial pruned early stops at whatever step size it had reached."""
+    for group in optimizer.param_groups:
+        group["lr"] = initial * max(1.0 - run.progress, 0.0)
