@@ -88,18 +88,20 @@ def _pm(value, se) -> str:
 
 
 def _shown(row: dict | None, opponents: dict) -> str:
+    """The mean reward ± SE; for a scenario with teams, each team's return instead (the reward is the sum over the
+    teams the learner plays), an opponent's marked."""
     if row is None or row.get("mean_episode_reward") is None:
         return "-"
-    text = _pm(row["mean_episode_reward"], row["mean_episode_reward_se"])
-    if row["teams"]:
-        teams = [f"{team}{' [opponent]' if team in opponents else ''} {_pm(*v)}" for team, v in row["teams"].items()]
-        text += f" ({', '.join(teams)})"
-    return text
+    if not row["teams"]:
+        return _pm(row["mean_episode_reward"], row["mean_episode_reward_se"])
+    return ", ".join(
+        f"{team}{' (opponent)' if team in opponents else ''} {_pm(*value)}" for team, value in row["teams"].items()
+    )
 
 
 def table(runs: dict) -> list[str]:
     lines = [
-        "| scenario | learner | verdict | mean reward ± SE (each team's return) | random's | mean length | wall s |",
+        "| scenario | learner | verdict | mean reward ± SE (or each team's return) | random's | mean length | wall s |",
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     registry = default_registry().scenarios
