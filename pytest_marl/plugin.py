@@ -238,7 +238,9 @@ def pytest_unconfigure(config: pytest.Config) -> None:
 def pytest_cmdline_main(config: pytest.Config) -> int | None:
     if not config.getoption(LIST_OPTION):
         return None
-    # As pytest's own --markers does: configure (conftests and plugins load), print, unconfigure.
+    # As pytest's own --markers does: configure (conftests and plugins load), print, unconfigure. No public hook
+    # or API configures a Config outside a session run (pytest's --markers and --fixtures use these same calls);
+    # listing from pytest_collection instead would print the session header and report "no tests ran".
     config._do_configure()
     try:
         from .registration import list_registry
