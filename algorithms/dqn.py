@@ -59,7 +59,6 @@ from pytest_marl import hpo
 from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.learn import (
     ASYNC_KEYS,
-    IS_INIT,
     AsyncCollection,
     CheckpointSelection,
     Group,
@@ -83,6 +82,7 @@ from pytest_marl.learn import (
     n_step_returns,
     observation_features,
     observation_layout,
+    recurrent_in_keys,
     recurrent_state_key,
     td_error_magnitude,
     training_env,
@@ -218,8 +218,8 @@ class QNetwork(nn.Module):
         self.advantage = nn.Linear(width, group.n_actions)
         self.value = nn.Linear(width, 1) if dueling else None
 
-    def forward(self, observation: torch.Tensor, *extra: torch.Tensor) -> torch.Tensor:
-        hidden = torch.relu(self.features(self.observation_features(observation, *extra)))
+    def forward(self, observation: torch.Tensor, **named: torch.Tensor) -> torch.Tensor:
+        hidden = torch.relu(self.features(self.observation_features(observation, **named)))
         advantage = self.advantage(hidden)
         if self.value is None:
             return advantage
@@ -366,6 +366,7 @@ class DQN:
             self.env = with_recurrent_state(self.env, self.groups, config.recurrent_size)
         self.env.set_seed(seed)
         self.q_actors, self.losses, self.memories = [], [], []
+        self.memory_inputs: list[dict[str, Any]] = []  # each memory's in_keys by argument name
         for group in self.groups:
             features = observation_features(
                 self.layout,
@@ -379,13 +380,17 @@ class DQN:
             if config.recurrent_size:
                 memory = TensorDictModule(
                     RecurrentMemory(features, hidden_sizes[0], config.recurrent_size),
-                    in_keys=[*q_in_keys, recurrent_state_key(group), IS_INIT],
+                    in_keys=recurrent_in_keys(group, features),
                     out_keys=[(group.name, MEMORY), ("next", recurrent_state_key(group))],
                 )
                 self.memories.append(memory)
+                self.memory_inputs.append(recurrent_in_keys(group, features))
                 # the Q-head reads the memory; with a single hidden layer it is the dueling head alone
                 features = ObservationFeatures(config.recurrent_size)
-                q_in_keys, hidden_sizes = [(group.name, MEMORY)], hidden_sizes[1:] or (config.recurrent_size,)
+                q_in_keys, hidden_sizes = (
+                    {"observation": (group.name, MEMORY)},
+                    hidden_sizes[1:] or (config.recurrent_size,),
+                )
             actor = QValueActor(
                 QNetwork(group, features, hidden_sizes, config.dueling),
                 in_keys=q_in_keys,
@@ -517,16 +522,18 @@ class DQN:
         with gradients from the stored state at each sequence's start, and the memory of every transition's (n-step)
         next observation, one GRU step from the memory of the transition's last step (without gradients: the
         target's input), so that an episode's end, a truncation and a sequence's end are all handled alike."""
-        for group, memory in zip(self.groups, self.memories):
-            hidden, _ = memory.module(*(sample.get(key) for key in memory.in_keys))
+        for group, memory, inputs in zip(self.groups, self.memories, self.memory_inputs):
+            hidden, _ = memory.module(**{name: sample.get(key) for name, key in inputs.items()})
             steps = sample.get((group.name, "steps_to_next_obs"))[..., 0, 0]  # (B, L): m of each n-step transition
             last = torch.arange(sample.shape[1]).expand_as(steps) + steps - 1
             index = last.clamp(max=sample.shape[1] - 1).view(*last.shape, 1, 1).expand_as(hidden)
-            next_inputs = [
-                sample.get(("next", *key) if isinstance(key, tuple) else ("next", key)) for key in memory.in_keys[:-2]
-            ]
+            next_inputs = {  # the features' inputs at the next observation (not its state or is_init)
+                name: sample.get(("next", *key) if isinstance(key, tuple) else ("next", key))
+                for name, key in inputs.items()
+                if name not in ("state", "is_init")
+            }
             with torch.no_grad():
-                following = memory.module.advance(*next_inputs, hidden.gather(1, index))
+                following = memory.module.advance(**next_inputs, state=hidden.gather(1, index))
             sample.set((group.name, MEMORY), hidden)
             sample.set(("next", group.name, MEMORY), following)
 

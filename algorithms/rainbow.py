@@ -153,7 +153,7 @@ class DistributionalQNetwork(nn.Module):
         self.advantage = noisy_stream(atoms * group.n_actions)
 
     def forward(self, observation: torch.Tensor, step_count: torch.Tensor | None = None) -> torch.Tensor:
-        hidden = self.observation_features(observation, step_count)
+        hidden = self.observation_features(observation, step_count=step_count)
         if self.torso is not None:
             hidden = torch.relu(self.torso(hidden))
         value = self.value(hidden).unflatten(-1, (self.atoms, 1))

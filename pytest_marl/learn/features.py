@@ -48,8 +48,8 @@ class ObservationFeatures(nn.Module):
       then the others'): with it, "move towards the screener whose flag is up" is linear in the input instead of a
       table over one-hot positions that the network has to learn cell by cell.
 
-    ``forward(observation, *extra)`` takes the extra inputs in the order of ``featurised_in_keys``: the step count if
-    ``time_horizon``, then the coverage if ``coverage_bins``.
+    ``forward(observation, step_count=..., coverage=...)`` takes the extra inputs by name (``featurised_in_keys``
+    maps each to its tensordict key): the step count where ``time_horizon``, the coverage where ``coverage_bins``.
     """
 
     def __init__(
@@ -80,9 +80,17 @@ class ObservationFeatures(nn.Module):
                 )
             self.out_features += 4 * (observation_size // 3 - 1)
 
-    def forward(self, observation: torch.Tensor, *extra: torch.Tensor | None) -> torch.Tensor:
-        step_count = extra[0] if self.time_horizon and extra else None
-        coverage = extra[1 if self.time_horizon else 0] if self.coverage_bins else None
+    def forward(
+        self, observation: torch.Tensor, step_count: torch.Tensor | None = None, coverage: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        for name, value, needed in (
+            ("step_count", step_count, self.time_horizon),
+            ("coverage", coverage, self.coverage_bins),
+        ):
+            if needed and value is None:
+                raise TypeError(
+                    f"ObservationFeatures with {name} switched on needs {name}= (featurised_in_keys names it)"
+                )
         features = observation
         if self.bins:
             scaled = ((observation - self.low) / self.scale).clamp(0, 1)  # within bounds: the clamp is rounding only

@@ -38,17 +38,25 @@ class _Featurised(nn.Module):
         super().__init__()
         self.features, self.network = features, network
 
-    def forward(self, observation: torch.Tensor, *extra: torch.Tensor) -> torch.Tensor:
-        return self.network(self.features(observation, *extra))
+    def forward(self, observation: torch.Tensor, **named: torch.Tensor) -> torch.Tensor:
+        return self.network(self.features(observation, **named))
 
 
-def featurised_in_keys(group: Group, features: ObservationFeatures) -> list:
-    """The keys a featurised module reads, in ``ObservationFeatures.forward``'s order."""
-    return [
-        (group.name, "observation"),
-        *([STEP_COUNT] if features.time_horizon else []),
-        *([(group.name, COVERAGE)] if features.coverage_bins else []),
-    ]
+def featurised_in_keys(group: Group, features: ObservationFeatures) -> dict[str, Any]:
+    """What a featurised module reads, by name: ``{argument of ObservationFeatures.forward: tensordict key}``, as
+    a ``TensorDictModule``'s ``in_keys`` takes it (the observation, and the step count and coverage where
+    ``features`` uses them)."""
+    return {
+        "observation": (group.name, "observation"),
+        **({"step_count": STEP_COUNT} if features.time_horizon else {}),
+        **({"coverage": (group.name, COVERAGE)} if features.coverage_bins else {}),
+    }
+
+
+def recurrent_in_keys(group: Group, features: ObservationFeatures) -> dict[str, Any]:
+    """What a ``RecurrentMemory`` of ``group`` reads, by name: its features' inputs, the state entering the step
+    (``recurrent_state_key``) and ``is_init``."""
+    return {**featurised_in_keys(group, features), "state": recurrent_state_key(group), "is_init": IS_INIT}
 
 
 def categorical_actor(
@@ -95,7 +103,8 @@ def recurrent_state_key(group: Group) -> str:
 class RecurrentMemory(nn.Module):
     """A group's memory over the episode's steps: features -> Linear + tanh -> ``nn.GRUCell``.
 
-    ``forward(observation, *extra, state, is_init)`` returns the memory after the step twice (as the module's output
+    ``forward(observation, state=..., is_init=..., **features' inputs)`` (``recurrent_in_keys``) returns the memory
+    after the step twice (as the module's output
     and as the state entering the next step). One step, as collected and evaluated: ``observation`` is ``(envs,
     agents, size)``, ``is_init`` ``(envs, 1)``. A sequence, as trained: ``(envs, time, agents, size)`` and ``(envs,
     time, 1)``; the GRU starts from the state stored at the sequence's first step and is reset wherever ``is_init``
@@ -110,9 +119,10 @@ class RecurrentMemory(nn.Module):
         self.encoder = nn.Sequential(nn.Linear(features.out_features, width), nn.Tanh())
         self.cell = nn.GRUCell(width, recurrent_size)
 
-    def forward(self, observation: torch.Tensor, *rest: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        *extra, state, is_init = rest
-        x = self.encoder(self.features(observation, *extra))
+    def forward(
+        self, observation: torch.Tensor, *, state: torch.Tensor, is_init: torch.Tensor, **named: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        x = self.encoder(self.features(observation, **named))
         if is_init.dim() == 2:  # one step
             h = self._step(x, state, is_init)
             return h, h
@@ -123,9 +133,8 @@ class RecurrentMemory(nn.Module):
         hidden = torch.stack(outputs, 1)
         return hidden, hidden
 
-    def advance(self, observation: torch.Tensor, *rest: torch.Tensor) -> torch.Tensor:
-        *extra, state = rest
-        return self._cell(self.encoder(self.features(observation, *extra)), state)
+    def advance(self, observation: torch.Tensor, *, state: torch.Tensor, **named: torch.Tensor) -> torch.Tensor:
+        return self._cell(self.encoder(self.features(observation, **named)), state)
 
     def _step(self, x: torch.Tensor, h: torch.Tensor, is_init: torch.Tensor) -> torch.Tensor:
         return self._cell(x, torch.where(is_init.unsqueeze(-1), torch.zeros_like(h), h))
@@ -143,8 +152,8 @@ class _RecurrentLogits(RecurrentMemory):
         super().__init__(features, hidden_sizes[0] if hidden_sizes else recurrent_size, recurrent_size)
         self.head = mlp(recurrent_size, n_actions, hidden_sizes[1:])
 
-    def forward(self, observation: torch.Tensor, *rest: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        hidden, state = super().forward(observation, *rest)
+    def forward(self, observation: torch.Tensor, **named: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        hidden, state = super().forward(observation, **named)
         return self.head(hidden), state
 
 
@@ -158,7 +167,7 @@ def recurrent_categorical_actor(
     key = recurrent_state_key(group)
     logits = TensorDictModule(
         _RecurrentLogits(features, hidden_sizes, recurrent_size, group.n_actions),
-        in_keys=[*featurised_in_keys(group, features), key, IS_INIT],
+        in_keys=recurrent_in_keys(group, features),
         out_keys=[(group.name, "logits"), ("next", key)],
     )
     return ProbabilisticActor(
