@@ -201,3 +201,70 @@ def q_network(group: Group, hidden_sizes: Sequence[int], features: ObservationFe
         in_keys=featurised_in_keys(group, features),
         out_keys=[(group.name, "action_value")],
     )
+
+
+class QNetwork(nn.Module):
+    """An MLP from the (transformed) observation to one Q-value per action, optionally with a dueling head (DQN's
+    and Ape-X's Q-network)."""
+
+    def __init__(self, group: Group, features: ObservationFeatures, hidden_sizes: tuple[int, ...], dueling: bool):
+        super().__init__()
+        self.dueling = dueling
+        width = hidden_sizes[-1]
+        self.observation_features = features
+        self.features = mlp(features.out_features, width, hidden_sizes[:-1], activation=nn.ReLU)
+        self.advantage = nn.Linear(width, group.n_actions)
+        self.value = nn.Linear(width, 1) if dueling else None
+
+    def forward(self, observation: torch.Tensor, **named: torch.Tensor) -> torch.Tensor:
+        hidden = torch.relu(self.features(self.observation_features(observation, **named)))
+        advantage = self.advantage(hidden)
+        if self.value is None:
+            return advantage
+        return self.value(hidden) + advantage - advantage.mean(-1, keepdim=True)
+
+
+MEMORY = "memory"
+"""The key under each group of its ``RecurrentMemory`` output, which a Q-head on memories reads."""
+
+
+def recurrent_memory(
+    group: Group, features: ObservationFeatures, width: int, recurrent_size: int
+) -> tuple[Any, dict[str, Any]]:
+    """A ``RecurrentMemory`` of ``group`` as a ``TensorDictModule`` writing ``(group, MEMORY)`` and the state
+    entering the next step, and its in_keys by argument name (``recurrent_in_keys``, what ``replayed_memories``
+    calls it with)."""
+    from tensordict.nn import TensorDictModule
+
+    inputs = recurrent_in_keys(group, features)
+    module = TensorDictModule(
+        RecurrentMemory(features, width, recurrent_size),
+        in_keys=inputs,
+        out_keys=[(group.name, MEMORY), ("next", recurrent_state_key(group))],
+    )
+    return module, inputs
+
+
+def replayed_memories(
+    sample: Any, groups: Sequence[Group], memories: Sequence[Any], inputs: Sequence[dict[str, Any]]
+) -> None:
+    """Write each group's memories into a batch of replayed sequences ``(B, L)`` (R2D2's stored state, without its
+    burn-in): ``(group, MEMORY)`` unrolled with gradients from the stored state at each sequence's start, and the
+    memory of every n-step transition's next observation, one GRU step from the memory of the transition's last step
+    (without gradients: the target's input), so that an episode's end, a truncation and a sequence's end are all
+    handled alike. ``memories``: each group's ``TensorDictModule`` of a ``RecurrentMemory``; ``inputs``: its in_keys
+    by argument name (``recurrent_in_keys``)."""
+    for group, memory, named in zip(groups, memories, inputs):
+        hidden, _ = memory.module(**{name: sample.get(key) for name, key in named.items()})
+        steps = sample.get((group.name, "steps_to_next_obs"))[..., 0, 0]  # (B, L): m of each n-step transition
+        last = torch.arange(sample.shape[1]).expand_as(steps) + steps - 1
+        index = last.clamp(max=sample.shape[1] - 1).view(*last.shape, 1, 1).expand_as(hidden)
+        next_inputs = {  # the features' inputs at the next observation (not its state or is_init)
+            name: sample.get(("next", *key) if isinstance(key, tuple) else ("next", key))
+            for name, key in named.items()
+            if name not in ("state", "is_init")
+        }
+        with torch.no_grad():
+            following = memory.module.advance(**next_inputs, state=hidden.gather(1, index))
+        sample.set((group.name, MEMORY), hidden)
+        sample.set(("next", group.name, MEMORY), following)

@@ -83,3 +83,24 @@ def anneal_learning_rate(optimizer: torch.optim.Optimizer, initial: float, run: 
     batch's updates; a trial pruned early stops at whatever step size it had reached."""
     for group in optimizer.param_groups:
         group["lr"] = initial * max(1.0 - run.progress, 0.0)
+
+
+def q_learning_loss(group: Group, actor: Any, *, loss_function: str, double_dqn: bool, gamma: float) -> Any:
+    """torchrl's ``DQNLoss`` of one group's ``QValueActor``, with a delayed (target) value network, a loss per
+    transition and agent (importance weights are the caller's), and n-step bootstrapping: ``gamma **
+    steps_to_next_obs``, fewer than n steps at an episode's end."""
+    from torchrl.objectives import DQNLoss
+
+    loss = DQNLoss(
+        actor,
+        loss_function=loss_function,
+        delay_value=True,
+        double_dqn=double_dqn,
+        action_space="categorical",
+        reduction="none",
+        use_prioritized_weights=False,
+    )
+    loss.set_keys(**group_keys(group, action_value="action_value", value="chosen_action_value", priority="td_error"))
+    loss.make_value_estimator(gamma=gamma)
+    loss.value_estimator.set_keys(steps_to_next_obs=(group.name, "steps_to_next_obs"))
+    return loss

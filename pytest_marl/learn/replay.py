@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Any
 
 import torch
+from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import Sampler
 
 
@@ -71,3 +72,19 @@ class ProportionalPrioritizedSampler(Sampler):
 
     def loads(self, path: Any) -> None:
         raise NotImplementedError("ProportionalPrioritizedSampler is not loaded from disk")
+
+
+def replay_buffer(
+    capacity: int, batch_size: int, *, prioritized: bool, alpha: float, beta: float, seed: int
+) -> TensorDictReplayBuffer:
+    """torchrl's ``TensorDictReplayBuffer`` on a ``LazyTensorStorage`` of ``capacity`` items, sampling
+    ``batch_size`` of them proportionally to their ``td_error`` priority (``ProportionalPrioritizedSampler``) or
+    uniformly, from a generator seeded with ``seed``."""
+    sampler = ProportionalPrioritizedSampler(capacity, alpha, beta) if prioritized else RandomSampler()
+    return TensorDictReplayBuffer(
+        storage=LazyTensorStorage(max(capacity, 1)),
+        sampler=sampler,
+        batch_size=max(batch_size, 1),
+        priority_key="td_error",
+        generator=torch.Generator().manual_seed(seed),
+    )

@@ -13,6 +13,7 @@ from pytest_marl_algorithms.random_policy import RandomAlgorithm
 from pytest_marl import get_scenario
 from pytest_marl.api import Algorithm, TrainingRun
 from pytest_marl.evaluation import evaluate
+from pytest_marl.learn.networks import replayed_memories
 
 SMALL = {"grid_width": 6, "grid_height": 6, "episode_length": 20}
 CORRIDOR = {
@@ -270,7 +271,7 @@ def test_recurrent_dqn_next_memories_continue_the_unrolled_sequences() -> None:
     algorithm.train(run)
     sample = algorithm.buffer.sample()
     assert sample.shape == (64 // 8, 8)
-    algorithm._remember(sample)
+    replayed_memories(sample, algorithm.groups, algorithm.memories, algorithm.memory_inputs)
     continues = ~sample.get(("next", "done")).reshape(sample.shape)[:, :-1]
     for group in algorithm.groups:
         unrolled = sample.get((group.name, "memory"))

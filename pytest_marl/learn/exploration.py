@@ -1,0 +1,72 @@
+"""Exploration: Ape-X's per-actor exploration rates (Horgan et al., 2018), ``epsilon_i = base ** (1 + alpha * i /
+(K - 1))`` for actor i of K, each annealed from 1 over a run's first frames, applied epsilon-greedily over every
+group's greedy action (``ApeXExploration``), in whichever process collects.
+
+It must not know Q-networks, losses or replay: it reads each group's greedy action and writes the explored one.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from ..groups import Group
+
+EPSILON = "epsilon"
+"""Root key of the exploration rate each environment's step was taken with (``ApeXExploration`` writes it, in
+whichever process collects): what a test or a diagnostic reads to see each actor's schedule."""
+
+
+def apex_epsilons(config: Any, envs_per_actor: int | None = None) -> torch.Tensor:
+    """Each environment's final epsilon: actor i's Ape-X rate (``config.num_actors``, ``apex_epsilon``,
+    ``apex_alpha``), repeated over its environments (``envs_per_actor`` of them, ``config.envs_per_actor`` unless
+    given: one actor process holds a slice of each actor's)."""
+    k = config.num_actors
+    exponents = torch.tensor([1 + config.apex_alpha * i / max(k - 1, 1) for i in range(k)], dtype=torch.float64)
+    return (config.apex_epsilon**exponents).float().repeat_interleave(envs_per_actor or config.envs_per_actor)
+
+
+class ApeXExploration(TensorDictModuleBase):
+    """Epsilon-greedy over each group's greedy action, with one annealed epsilon per environment. With
+    ``per_process`` the generator is made on first use, in the process that uses it (an actor process), from the
+    seed and that process's id, so that the actor processes do not all explore alike (and no generator has to be
+    pickled: torch cannot send one to a spawned process)."""
+
+    def __init__(
+        self,
+        groups: list[Group],
+        final_epsilons: torch.Tensor,
+        anneal_frames: int,
+        seed: int,
+        per_process: bool = False,
+    ) -> None:
+        super().__init__()
+        self.groups = groups
+        self.in_keys = [(g.name, "action") for g in groups]
+        self.anneal_frames = max(anneal_frames, 1)
+        self.out_keys = [(g.name, "action") for g in groups] + [EPSILON]
+        self.final_epsilons = final_epsilons
+        self.frames = 0
+        self.seed = seed
+        self.generator = None if per_process else torch.Generator().manual_seed(seed)
+
+    def epsilons(self) -> torch.Tensor:
+        progress = min(self.frames / self.anneal_frames, 1.0)
+        return 1.0 + (self.final_epsilons - 1.0) * progress
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        if self.generator is None:
+            self.generator = torch.Generator().manual_seed(hash((self.seed, os.getpid())) % 2**63)
+        epsilon = self.epsilons()
+        for group in self.groups:
+            greedy = td.get((group.name, "action"))
+            explore = torch.rand(greedy.shape, generator=self.generator) < epsilon.unsqueeze(-1)
+            random = torch.randint(group.n_actions, greedy.shape, generator=self.generator)
+            td.set((group.name, "action"), torch.where(explore, random, greedy))
+        td.set(EPSILON, epsilon.unsqueeze(-1).expand(td.batch_size[0], 1).clone())
+        self.frames += td.batch_size[0]
+        return td
