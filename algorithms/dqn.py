@@ -35,14 +35,20 @@ from pytest_marl import hpo
 from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.learn import (
     ASYNC_KEYS,
+    EPSILON,
+    MEMORY,
+    MIXINGS,
+    ApeXExploration,
     AsyncCollection,
     CheckpointSelection,
     ModulePolicy,
     NStepReturns,
     ObservationFeatures,
+    QNetwork,
     actor_of,
     anneal_learning_rate,
     annealing_frames,
+    apex_epsilons,
     build_config,
     collect,
     collect_async,
@@ -53,16 +59,17 @@ from pytest_marl.learn import (
     n_step_returns,
     observation_features,
     observation_layout,
+    q_learning_loss,
+    recurrent_memory,
+    replay_buffer,
+    replayed_memories,
     td_error_magnitude,
+    team_q_loss,
+    team_transitions,
     training_env,
     with_novelty_bonus,
     with_recurrent_state,
 )
-from pytest_marl.learn.exploration import EPSILON, ApeXExploration, apex_epsilons
-from pytest_marl.learn.mixing import MIXINGS, team_q_loss, team_transitions
-from pytest_marl.learn.networks import MEMORY, QNetwork, recurrent_memory, replayed_memories
-from pytest_marl.learn.optim import q_learning_loss
-from pytest_marl.learn.replay import replay_buffer
 
 __all__ = ["DQN", "EPSILON", "DQNConfig", "apex_epsilons"]
 

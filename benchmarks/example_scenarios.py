@@ -1,7 +1,8 @@
 """Every built-in learner at the ``smoke`` budget on every example scenario: does it run, and where does it land
 beside the random policy? Writes the table of docs/scenarios.md.
 
-Run it from the repository root (about two hours on a 2-core laptop; each scenario is one suite run)::
+Run it from the repository root (measured here with -n 2: 5 to 15 minutes per MPE or Gymnasium example, KAZ far
+longer; each scenario is one suite run)::
 
     python benchmarks/example_scenarios.py                      # run every example, write the table
     python benchmarks/example_scenarios.py --scenarios example-mpe-tag-v0

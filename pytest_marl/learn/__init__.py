@@ -9,13 +9,16 @@ keeps ``objectives/`` and ``objectives/value/`` apart):
   with its wall-clock overlap, ``AsyncCollection``);
 - ``features``: the learner-side observation transforms (``ObservationFeatures``), the scenario facts they need, and
   the team's coverage memory and novelty bonus (``CoverageMemory``, ``with_novelty_bonus``);
-- ``networks``: ``mlp``, ``categorical_actor``, ``value_critic``, ``q_network`` and the recurrent policy
-  (``RecurrentMemory``, ``recurrent_categorical_actor``, ``with_recurrent_state``);
+- ``networks``: ``mlp``, ``categorical_actor``, ``value_critic``, ``q_network``, the dueling ``QNetwork`` and the
+  recurrent pieces (``RecurrentMemory``, ``recurrent_categorical_actor``, ``with_recurrent_state``,
+  ``replayed_memories``);
 - ``returns``: advantages and value targets (``estimate_advantages``), V-trace (``vtrace``, ``vtrace_advantages``,
   ``lagged_advantages``) and n-step returns (``NStepReturns``);
-- ``optim``: losses' keys (``group_keys``, ``actor_critic_keys``), ``summed_loss``, ``gradient_step`` and the
-  schedules (``annealing_frames``, ``anneal_learning_rate``);
-- ``replay``: ``ProportionalPrioritizedSampler`` and ``td_error_magnitude``;
+- ``optim``: losses' keys (``group_keys``, ``actor_critic_keys``), ``q_learning_loss``, ``summed_loss``,
+  ``gradient_step`` and the schedules (``annealing_frames``, ``anneal_learning_rate``);
+- ``replay``: ``ProportionalPrioritizedSampler``, ``replay_buffer`` and ``td_error_magnitude``;
+- ``exploration``: Ape-X's per-actor epsilons (``ApeXExploration``, ``apex_epsilons``);
+- ``mixing``: value decomposition, VDN and QMIX (``team_q_loss``, ``TeamQValues``);
 - ``selection``: ``CheckpointSelection`` (early stopping on held-out episodes);
 - ``policy``: ``ModulePolicy``, a torchrl module as a ``pytest_marl.api.Policy``;
 - ``config``: ``build_config``.
@@ -40,6 +43,7 @@ from .collection import (
     with_step_count,
 )
 from .config import build_config
+from .exploration import EPSILON, ApeXExploration, apex_epsilons
 from .features import (
     COVERAGE,
     IS_INIT,
@@ -57,7 +61,10 @@ from .features import (
     observation_layout,
     with_novelty_bonus,
 )
+from .mixing import MIXINGS, TEAM, TeamQValues, team_q_loss, team_transitions
 from .networks import (
+    MEMORY,
+    QNetwork,
     RecurrentMemory,
     categorical_actor,
     featurised_in_keys,
@@ -65,7 +72,9 @@ from .networks import (
     q_network,
     recurrent_categorical_actor,
     recurrent_in_keys,
+    recurrent_memory,
     recurrent_state_key,
+    replayed_memories,
     value_critic,
     with_recurrent_state,
 )
@@ -76,10 +85,15 @@ from .optim import (
     annealing_frames,
     gradient_step,
     group_keys,
+    q_learning_loss,
     summed_loss,
 )
 from .policy import ModulePolicy
-from .replay import ProportionalPrioritizedSampler, td_error_magnitude
+from .replay import (
+    ProportionalPrioritizedSampler,
+    replay_buffer,
+    td_error_magnitude,
+)
 from .returns import (
     NStepReturns,
     estimate_advantages,
@@ -95,10 +109,15 @@ __all__ = [
     "ACTOR_CRITIC_TERMS",
     "ASYNC_KEYS",
     "COVERAGE",
+    "EPSILON",
     "IS_INIT",
+    "MEMORY",
+    "MIXINGS",
     "NOVELTY_BINS",
     "POSITIONS_TAG",
     "STEP_COUNT",
+    "TEAM",
+    "ApeXExploration",
     "AsyncCollection",
     "CheckpointSelection",
     "CoverageMemory",
@@ -108,11 +127,14 @@ __all__ = [
     "ObservationFeatures",
     "ObservationLayout",
     "ProportionalPrioritizedSampler",
+    "QNetwork",
     "RecurrentMemory",
+    "TeamQValues",
     "actor_critic_keys",
     "actor_of",
     "anneal_learning_rate",
     "annealing_frames",
+    "apex_epsilons",
     "build_config",
     "categorical_actor",
     "collect",
@@ -132,12 +154,18 @@ __all__ = [
     "n_step_returns",
     "observation_features",
     "observation_layout",
+    "q_learning_loss",
     "q_network",
     "recurrent_categorical_actor",
     "recurrent_in_keys",
+    "recurrent_memory",
     "recurrent_state_key",
+    "replay_buffer",
+    "replayed_memories",
     "summed_loss",
     "td_error_magnitude",
+    "team_q_loss",
+    "team_transitions",
     "training_env",
     "value_critic",
     "vtrace",
