@@ -145,3 +145,20 @@ def test_the_learner_pieces_never_reach_the_session_runner_items_or_plugin() -> 
     assert "pytest_marl.learn.collection" in pieces and "pytest_marl.learn.networks" in pieces  # a package
     found = {piece: sorted(reachable(graph, piece) & set(HIGHER_FLOORS)) for piece in pieces}
     assert not any(found.values()), "; ".join(f"{p} reaches {', '.join(t)}" for p, t in found.items() if t)
+
+
+def test_every_package_folder_ships_in_the_wheel() -> None:
+    """pyproject lists its packages by hand (scenarios/ and algorithms/ install under prefixed names): a folder with
+    an ``__init__.py`` that the list leaves out is missing from the wheel, though an editable install still finds it
+    (``pytest_marl.learn`` was, until scripts/check_wheel.sh failed on it)."""
+    import tomllib
+
+    root = PACKAGE.parent
+    setuptools = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
+    listed, folders = set(setuptools["packages"]), setuptools["package-dir"]
+    found = set()
+    for name, folder in folders.items():
+        for init in sorted((root / folder).rglob("__init__.py")):
+            parts = init.parent.relative_to(root / folder).parts
+            found.add(".".join((name, *parts)))
+    assert found - listed == set(), f"add to [tool.setuptools] packages in pyproject.toml: {sorted(found - listed)}"
