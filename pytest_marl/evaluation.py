@@ -19,7 +19,7 @@ import torch
 
 from .api import Policy, Scenario
 from .groups import agent_names, group_names, team_groups
-from .metrics import GATED, TEAM_PREFIX, Metric, team_metric
+from .metrics import GATED, team_metric
 from .stats import mean_and_se
 
 MAX_STEPS = 1_000_000
@@ -66,12 +66,6 @@ class EvaluationResult:
             metric = team_metric(team)
             summary[metric.name], summary[metric.se_key] = mean_and_se(returns)
         return summary
-
-    def samples(self, metric: Metric) -> list[float]:
-        """The per-episode values of ``metric`` (``metrics.reported``: a team's return too)."""
-        if metric.name.startswith(TEAM_PREFIX):
-            return self.teams[metric.name.removeprefix(TEAM_PREFIX)]
-        return list(getattr(self, metric.sample_key))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -102,6 +102,7 @@ class VectorParallelEnv(EnvBase):
             )
         self.group_map = {g: agents for g, agents in every_group.items() if g not in opponents}
         self.opponent_map = {g: agents for g, agents in every_group.items() if g in opponents}
+        self._every_group = every_group  # the learners' groups and the opponents', for rewards
         self._opponent_policy = {
             a: _opponent_policy(opponents[g], what) for g, agents in self.opponent_map.items() for a in agents
         }
@@ -147,7 +148,7 @@ class VectorParallelEnv(EnvBase):
         self.reward_spec = Composite(
             {
                 g: Composite(reward=Unbounded((n, len(ag), 1), device=self.device), shape=(n, len(ag)))
-                for g, ag in (self.group_map | self.opponent_map).items()
+                for g, ag in every_group.items()
             },
             shape=(n,),
         )
@@ -185,7 +186,7 @@ class VectorParallelEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         n = self.batch_size[0]
         actions = {g: tensordict.get((g, "action")).reshape(n, -1).cpu().numpy() for g in self.group_map}
-        everyone = self.group_map | self.opponent_map
+        everyone = self._every_group
         rewards = {g: np.zeros((n, len(ag), 1), np.float32) for g, ag in everyone.items()}
         was_done = self._done.copy()  # an environment already done stays so, with its ending, and changes nothing
         terminated = was_done & self._ended_terminated
@@ -235,7 +236,7 @@ class VectorParallelEnv(EnvBase):
                         self._obs[g][i, k] = spaces.flatten(space, value)
 
     def _group_td(self, group: str, **entries: torch.Tensor) -> TensorDict:
-        agents = len((self.group_map | self.opponent_map)[group])
+        agents = len(self._every_group[group])
         return TensorDict(entries, batch_size=(*self.batch_size, agents), device=self.device)
 
     # ------------------------------------------------------------------ lending the sub-envs

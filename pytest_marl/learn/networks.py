@@ -42,6 +42,18 @@ class _Featurised(nn.Module):
         return self.network(self.features(observation, **named))
 
 
+def _sampling(group: Group, logits: Any) -> ProbabilisticActor:
+    """The group's action sampled from the categorical over ``(group, "logits")``, with its log-probability."""
+    return ProbabilisticActor(
+        logits,
+        in_keys={"logits": (group.name, "logits")},
+        out_keys=[(group.name, "action")],
+        distribution_class=torch.distributions.Categorical,
+        return_log_prob=True,
+        log_prob_key=(group.name, "action_log_prob"),
+    )
+
+
 def featurised_in_keys(group: Group, features: ObservationFeatures) -> dict[str, Any]:
     """What a featurised module reads, by name: ``{argument of ObservationFeatures.forward: tensordict key}``, as
     a ``TensorDictModule``'s ``in_keys`` takes it (the observation, and the step count and coverage where
@@ -72,14 +84,7 @@ def categorical_actor(
         in_keys=featurised_in_keys(group, features),
         out_keys=[(group.name, "logits")],
     )
-    return ProbabilisticActor(
-        logits,
-        in_keys={"logits": (group.name, "logits")},
-        out_keys=[(group.name, "action")],
-        distribution_class=torch.distributions.Categorical,
-        return_log_prob=True,
-        log_prob_key=(group.name, "action_log_prob"),
-    )
+    return _sampling(group, logits)
 
 
 def value_critic(
@@ -170,14 +175,7 @@ def recurrent_categorical_actor(
         in_keys=recurrent_in_keys(group, features),
         out_keys=[(group.name, "logits"), ("next", key)],
     )
-    return ProbabilisticActor(
-        logits,
-        in_keys={"logits": (group.name, "logits")},
-        out_keys=[(group.name, "action")],
-        distribution_class=torch.distributions.Categorical,
-        return_log_prob=True,
-        log_prob_key=(group.name, "action_log_prob"),
-    )
+    return _sampling(group, logits)
 
 
 def with_recurrent_state(env: EnvBase, groups: Sequence[Group], recurrent_size: int) -> EnvBase:
