@@ -2,7 +2,9 @@
 
 The specs below are what the ``pytest_marl.algorithms`` entry points in ``pyproject.toml`` register, exactly as a
 third party would register its own. They name each implementation as a ``"module:attr"`` string, so listing and
-selecting cases imports no torch. One file per algorithm, readable top to bottom.
+selecting cases imports no torch. One file per algorithm, readable top to bottom; a variant (``variant_of``: the
+same learner with an addition that is not the named algorithm) is a subclass in a file of its own, and runs only
+when named.
 """
 
 from __future__ import annotations
@@ -41,6 +43,34 @@ DQN = AlgorithmSpec(
     on_policy=False,
     asynchronous=True,
     deterministic=False,
+)
+
+DQN_VDN = AlgorithmSpec(
+    name="dqn_vdn",
+    factory="pytest_marl_algorithms.dqn_mixing:VDN",
+    description="VDN on dqn's learner: one TD loss on the team's Q-value, the sum of the agents' (torchrl QMixerLoss)",
+    on_policy=False,
+    asynchronous=True,
+    deterministic=False,
+    variant_of="dqn",
+)
+
+DQN_QMIX = AlgorithmSpec(
+    name="dqn_qmix",
+    factory="pytest_marl_algorithms.dqn_mixing:QMIX",
+    description="QMIX on dqn's learner: the agents' Q-values mixed by a monotonic network (torchrl QMixerLoss)",
+    on_policy=False,
+    asynchronous=True,
+    deterministic=False,
+    variant_of="dqn",
+)
+
+DQN_RECURRENT = AlgorithmSpec(
+    name="dqn_recurrent",
+    factory="pytest_marl_algorithms.dqn_recurrent:RecurrentDQN",
+    description="dqn with memory: a GRU before each Q-head, sequences replayed from their stored state (R2D2-style)",
+    on_policy=False,
+    variant_of="dqn",
 )
 
 PG = AlgorithmSpec(

@@ -7,13 +7,13 @@ Ape-X (Horgan et al., 2018): K actors, each a slice of the batched environments 
 across the actors' batches (``NStepReturns``, 3 as in Ape-X); a transition's priority is the larger of the groups'
 TD errors; evaluated epsilon-greedy (0.05), as DQN and Ape-X are. The actors run in ``actor_processes = 2``
 processes of their own (``collect_async``: **not deterministic under a seed**, the spec says so); 0 runs them in
-this process, taking turns with the learner, for exact replay. Not kept from Ape-X: actors on other machines, and
-actors computing initial priorities.
+this process, taking turns with the learner, for exact replay. Not kept: actors on other machines computing
+initial priorities.
 
-Options that are not the paper's algorithm (off by default; docs/algorithms.md measures each) come from the shared
-pieces: value decomposition (``value_mixing``: ``pytest_marl.learn.mixing``), R2D2-style memory (``recurrent_size``:
-``RecurrentMemory``, replayed from the stored state by ``replayed_memories``), the novelty bonus, coverage memory,
-relative positions, an averaged evaluation network and checkpoint selection.
+Read in order: the hyperparameters, the build, the update, ``train``. What is not the paper's algorithm is a
+registered variant, a subclass overriding one step: value decomposition (``dqn_mixing.py``: ``dqn_vdn``,
+``dqn_qmix``) and R2D2-style memory (``dqn_recurrent.py``: ``dqn_recurrent``); lighter options are shared pieces of
+``pytest_marl.learn`` this learner passes its settings to.
 """
 
 from __future__ import annotations
@@ -25,10 +25,9 @@ from typing import Any
 
 import optuna
 import torch
+from pytest_marl_algorithms.deprecated import MovedOptions
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
-from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
-from torchrl.modules import QValueActor
 from torchrl.objectives import HardUpdate
 
 from pytest_marl import hpo
@@ -36,48 +35,45 @@ from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.learn import (
     ASYNC_KEYS,
     EPSILON,
-    MEMORY,
-    MIXINGS,
-    ApeXExploration,
     AsyncCollection,
+    CheckpointOptions,
     CheckpointSelection,
+    Group,
+    LearnerOptions,
     ModulePolicy,
     NStepReturns,
     ObservationFeatures,
-    QNetwork,
     actor_of,
     anneal_learning_rate,
     annealing_frames,
     apex_epsilons,
+    apex_exploration,
+    averaged_module,
     build_config,
     collect,
     collect_async,
     coverage_bins_for,
-    featurised_in_keys,
+    dueling_q_actor,
     gradient_step,
     groups_of,
-    n_step_returns,
     observation_features,
     observation_layout,
+    per_item,
     q_learning_loss,
-    recurrent_memory,
     replay_buffer,
-    replayed_memories,
     td_error_magnitude,
-    team_q_loss,
-    team_transitions,
     training_env,
     with_novelty_bonus,
-    with_recurrent_state,
 )
 
 __all__ = ["DQN", "EPSILON", "DQNConfig", "apex_epsilons"]
 
 
 @dataclasses.dataclass
-class DQNConfig:
-    """The hyperparameters of one run: Table 2's regions where the paper gives them; the options below the line are
-    not the paper's algorithm, off by default, and never drawn by HPO (docs/algorithms.md measures each)."""
+class DQNConfig(CheckpointOptions, LearnerOptions):
+    """The hyperparameters of one run: Table 2's regions where the paper gives them. The options inherited
+    (``LearnerOptions``, ``CheckpointOptions``) and ``loss_function`` are not the paper's algorithm: off by default,
+    never drawn by HPO, each a shared piece of ``pytest_marl.learn`` (docs/algorithms.md measures each)."""
 
     learning_rate: float = 1.5e-4
     """Adam step size (Table 2: log [1e-7, 1e-2])."""
@@ -106,9 +102,8 @@ class DQNConfig:
     envs_per_actor: int = 64
     """Environments stepped by each actor."""
     actor_processes: int = 2
-    """Processes the actors run in beside the learner (P > 0: each steps every actor's slice at 1/P of its size and
-    collects while the learner updates, **not deterministic under a seed**; 0: in the learner's process, taking
-    turns with it, exact under a seed). ``envs_per_actor`` must be a multiple of P."""
+    """Processes the actors run in beside the learner (P > 0: each steps 1/P of every actor's slice, collecting while
+    the learner updates, **not deterministic under a seed**; 0: taking turns with the learner, exact under a seed)."""
     apex_epsilon: float = 0.4
     """Ape-X's base epsilon."""
     apex_alpha: float = 7.0
@@ -126,49 +121,22 @@ class DQNConfig:
     n_steps: int = 3
     """Ape-X's n-step returns (the paper's Ape-X uses 3): each stored transition bootstraps n steps later."""
     observation_bins: int = 20
-    """Learner-side transform: each observation entry one-hot over this many bins of the scenario's bounds (0: raw;
-    off where the observation space is unbounded; ``pytest_marl.learn.ObservationFeatures``)."""
+    """Learner-side transform: each observation entry one-hot over this many bins of its bounds (0, unbounded: raw)."""
     time_feature: bool = True
     """Learner-side transform: append the steps since reset over the episode limit (off where none is declared)."""
-    # ---- options, not the paper's algorithm (eval_epsilon, the last field, is the paper's)
-    coverage_memory: int = 0
-    """The cells of a grid of this side each UAV has occupied since the reset, appended (``CoverageMemory``; 0: off)."""
-    novelty_bonus: float = 0.0
-    """Never Give Up's episodic novelty added to the training reward for each step to a cell not occupied since the
-    reset (``with_novelty_bonus``; 0: off); the scenario's reward and every evaluation stay the paper's."""
-    relative_positions: bool = False
-    """Append every other agent's position relative to this agent's (``ObservationFeatures``)."""
-    anneal_lr: bool = False
-    """Anneal the step size linearly to 0 over the run's budget, as CleanRL's PPO does (``anneal_learning_rate``)."""
+    # ---- the options (LearnerOptions, CheckpointOptions and this one) are not the paper's; eval_epsilon is
     loss_function: str = "l2"
     """TD loss of torchrl's ``DQNLoss``: "l2" (squared error), "smooth_l1" (Huber: DQN's clipped error) or "l1"."""
-    value_mixing: str = "none"
-    """"none" (independent Q-learners, one ``DQNLoss`` per group), "vdn" or "qmix" (``pytest_marl.learn.mixing``:
-    torchrl's ``QMixerLoss``, which has neither double Q-learning nor importance weights)."""
-    mixing_embed_dim: int = 32
-    """Width of QMIX's mixing network (``value_mixing = "qmix"`` only)."""
-    recurrent_size: int = 0
-    """A GRU of this many units between each Q-network's first hidden layer and its Q-head (``RecurrentMemory``),
-    trained R2D2-style on replayed sequences from their stored state, no burn-in (0: off). In-process actors and
-    independent learners only."""
-    sequence_length: int = 16
-    """Steps of every environment per collected batch and per replayed sequence, when ``recurrent_size``."""
-    eval_average: float = 0.0
-    """Evaluate an exponential moving average of the Q-networks with this decay (torch's ``AveragedModel``; 0: off)."""
-    select_checkpoints: int = 0
-    """Hand over the best of this many late checkpoints, each on ``select_episodes`` held-out episodes over the last
-    ``select_window`` of the budget (``CheckpointSelection``; 0: the last)."""
-    select_episodes: int = 500
-    """Held-out episodes per selection checkpoint (``select_checkpoints`` only)."""
-    select_window: float = 0.5
-    """The last fraction of the budget over which the selection checkpoints are spread, the last at its end."""
     eval_epsilon: float = 0.05
-    """Evaluated epsilon-greedy, as DQN's and Ape-X's evaluations are (a greedy policy that revisits a joint state
-    cycles until truncation)."""
+    """Evaluated epsilon-greedy, as DQN's and Ape-X's are (a greedy policy that revisits a joint state cycles)."""
 
 
-class DQN:
+class DQN(MovedOptions):
     """The suite's handle on one DQN (Ape-X) run: build with hyperparameters, ``train``, then ``policy``."""
+
+    name = "dqn"
+    Config: type[DQNConfig] = DQNConfig
+    item_length = 1  # transitions per stored item (dqn_recurrent stores sequences)
 
     @staticmethod
     def suggest(trial: optuna.Trial) -> dict[str, Any]:
@@ -176,128 +144,79 @@ class DQN:
         return {**hpo.suggest_common(trial), **hpo.suggest_replay(trial)}
 
     def __init__(self, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> None:
-        self.config = config = build_config(DQNConfig, hyperparameters, "dqn")
+        hyperparameters = self.without_moved(hyperparameters)  # the deprecated ones (pytest_marl_algorithms.deprecated)
+        self.config = config = build_config(self.Config, hyperparameters, self.name)
         torch.manual_seed(seed)
-        if config.loss_function not in ("l2", "smooth_l1", "l1"):
-            raise ValueError(f"dqn: loss_function must be 'l2', 'smooth_l1' or 'l1' (got {config.loss_function!r})")
-        if config.value_mixing not in MIXINGS:
-            raise ValueError(f"dqn: value_mixing must be 'none', 'vdn' or 'qmix' (got {config.value_mixing!r})")
+        self._check(config)
         processes = config.actor_processes
-        if config.recurrent_size < 0 or (config.recurrent_size and config.sequence_length < 1):
-            raise ValueError(
-                f"dqn: recurrent_size must be >= 0 and sequence_length >= 1 (got {config.recurrent_size}, "
-                f"{config.sequence_length})"
-            )
-        if config.recurrent_size and (processes or config.value_mixing != "none"):
-            raise ValueError(
-                "dqn: recurrent_size needs actor_processes = 0 and value_mixing = 'none' (got "
-                f"{processes} and {config.value_mixing!r})"
-            )
-        if processes < 0 or (processes and config.envs_per_actor % processes):
-            raise ValueError(
-                f"dqn: actor_processes = {processes} must be 0 or a positive divisor of envs_per_actor "
-                f"({config.envs_per_actor})"
-            )
         envs = config.num_actors * config.envs_per_actor // max(processes, 1)  # in this process, or in each actor's
-        self.make_env = functools.partial(
-            training_env,
-            scenario,
-            envs,
-            bool(config.time_feature),
-            coverage_bins_for(config.coverage_memory, config.novelty_bonus),
-        )
+        coverage = coverage_bins_for(config.coverage_memory, config.novelty_bonus)
+        self.make_env = functools.partial(training_env, scenario, envs, bool(config.time_feature), coverage)
         self.env = self.make_env()  # the groups' shapes, and (without actor processes) the environments stepped
         self.groups = groups_of(self.env)
         self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit
-        if config.recurrent_size:
-            self.env = with_recurrent_state(self.env, self.groups, config.recurrent_size)
+        self.env = self._with_state(self.env)
         self.env.set_seed(seed)
-        self.q_actors, self.losses, self.memories = [], [], []
-        self.memory_inputs: list[dict[str, Any]] = []  # each memory's in_keys by argument name
-        for group in self.groups:
-            features = observation_features(
-                self.layout,
-                group,
-                config.observation_bins,
-                config.time_feature,
-                coverage_bins=config.coverage_memory,
-                relative=config.relative_positions,
-            )
-            q_in_keys, hidden_sizes = featurised_in_keys(group, features), tuple(config.hidden_sizes)
-            if config.recurrent_size:  # the Q-head reads the memory (one hidden layer: the dueling head alone)
-                memory, inputs = recurrent_memory(group, features, hidden_sizes[0], config.recurrent_size)
-                self.memories.append(memory)
-                self.memory_inputs.append(inputs)
-                features = ObservationFeatures(config.recurrent_size)
-                q_in_keys, hidden_sizes = (
-                    {"observation": (group.name, MEMORY)},
-                    hidden_sizes[1:] or (config.recurrent_size,),
-                )
-            actor = QValueActor(
-                QNetwork(group, features, hidden_sizes, config.dueling),
-                in_keys=q_in_keys,
-                action_space="categorical",
-                action_value_key=(group.name, "action_value"),
-                action_key=(group.name, "action"),
-                chosen_action_value_key=(group.name, "chosen_action_value"),
-            )
-            # per transition and agent (importance weights are applied in _learn), bootstrapping n steps later
-            loss = q_learning_loss(
-                group, actor, loss_function=config.loss_function, double_dqn=config.double_dqn, gamma=config.gamma
-            )
-            self.q_actors.append(actor)
-            self.losses.append(loss)
-        if config.value_mixing != "none":
-            self.losses = [
-                team_q_loss(
-                    self.q_actors,
-                    self.groups,
-                    config.value_mixing,
-                    embed_dim=config.mixing_embed_dim,
-                    loss_function=config.loss_function,
-                    gamma=config.gamma,
-                    what="dqn",
-                )
-            ]
+        self.memories: list[Any] = []  # modules run before the Q-networks (dqn_recurrent's)
+        self.q_actors = [self._q_actor(group, self._features(group)) for group in self.groups]
+        self.losses = self._losses()
         self.target_updates = [
             HardUpdate(loss, value_network_update_interval=config.target_update_freq) for loss in self.losses
         ]
         self.seed = seed
         self.greedy = TensorDictSequential(*self.memories, *self.q_actors)
-        # with memory, the buffer holds sequences: its capacity and samples are counted in transitions all the same
-        length = config.sequence_length if config.recurrent_size else 1
-        self.buffer = replay_buffer(
-            config.buffer_size // length,
-            config.batch_size // length,
+        self.buffer = replay_buffer(  # counted in stored items, transitions or sequences
+            config.buffer_size // self.item_length,
+            config.batch_size // self.item_length,
             prioritized=config.prioritized_replay,
             alpha=config.priority_alpha,
             beta=config.priority_beta,
             seed=seed,
         )
-        self.parameters = [p for module in (*self.memories, *self.q_actors) for p in module.parameters()]
-        if config.value_mixing == "qmix":
-            self.parameters += list(self.losses[0].mixer_network_params.values(True, True))
+        self.parameters = self._parameters()
         self.optimizer = torch.optim.Adam(self.parameters, lr=config.learning_rate)
-        if not 0.0 <= config.eval_average < 1.0:
-            raise ValueError(f"dqn: eval_average must be in [0, 1) (got {config.eval_average})")
-        self.averaged = (
-            AveragedModel(self.greedy, multi_avg_fn=get_ema_multi_avg_fn(config.eval_average))
-            if config.eval_average
-            else None
-        )
+        self.averaged = averaged_module(self.greedy, config.eval_average, what=self.name)
         self.selection = CheckpointSelection(
-            scenario, config.select_checkpoints, config.select_episodes, config.select_window, what="dqn"
+            scenario, config.select_checkpoints, config.select_episodes, config.select_window, what=self.name
         )
         self.collection: AsyncCollection | None = None
 
-    def _learn(self) -> None:
-        sample = self.buffer.sample()
-        if self.config.value_mixing != "none":
-            self._learn_team(sample)
-            return
-        if self.memories:
-            replayed_memories(sample, self.groups, self.memories, self.memory_inputs)
-        weight = self._per_item(sample, "priority_weight") if self.config.prioritized_replay else None
+    # ---- the build: each a step a variant may override
+    def _check(self, config: DQNConfig) -> None:
+        if config.actor_processes < 0 or (config.actor_processes and config.envs_per_actor % config.actor_processes):
+            raise ValueError(
+                f"{self.name}: actor_processes = {config.actor_processes} must be 0 or a positive divisor of "
+                f"envs_per_actor ({config.envs_per_actor})"
+            )
+
+    def _with_state(self, env: Any) -> Any:
+        return env  # the training env as the networks need it (dqn_recurrent adds each group's recurrent state)
+
+    def _features(self, group: Group) -> ObservationFeatures:
+        c = self.config
+        options = {"coverage_bins": c.coverage_memory, "relative": c.relative_positions}
+        return observation_features(self.layout, group, c.observation_bins, c.time_feature, **options)
+
+    def _q_actor(self, group: Group, features: ObservationFeatures) -> Any:
+        return dueling_q_actor(group, features, self.config.hidden_sizes, self.config.dueling)
+
+    def _losses(self) -> list[Any]:
+        """One ``DQNLoss`` per group, per transition and agent (importance weights are applied in ``_update``)."""
+        c = self.config
+        return [
+            q_learning_loss(
+                g, actor, loss_function=c.loss_function, double_dqn=c.double_dqn, gamma=c.gamma, what=self.name
+            )
+            for g, actor in zip(self.groups, self.q_actors)
+        ]
+
+    def _parameters(self) -> list[torch.nn.Parameter]:
+        return [p for module in (*self.memories, *self.q_actors) for p in module.parameters()]
+
+    # ---- the update
+    def _update(self, sample: TensorDictBase) -> None:
+        """One gradient step of every group's loss, weighted by importance; new priorities from the TD errors."""
+        weight = per_item(sample, "priority_weight") if self.config.prioritized_replay else None
         total = 0.0
         for loss in self.losses:
             per_transition = loss(sample)["loss"].reshape(sample.shape[0], -1).mean(1)
@@ -306,16 +225,9 @@ class DQN:
         self._after_step()
         if self.config.prioritized_replay:
             # Not update_tensordict_priority: torchrl's skips any sampler that is not its own PrioritizedSampler.
-            errors = [
-                td_error_magnitude(sample.get((g.name, "td_error"))).reshape(sample.shape[0], -1) for g in self.groups
-            ]
-            self.buffer.update_priority(self._per_item(sample, "index"), torch.cat(errors, dim=1).amax(1).detach())
-
-    @staticmethod
-    def _per_item(sample: TensorDictBase, key: str) -> torch.Tensor:
-        """A sampled item's index or importance weight: one per transition, or per sequence (its first step's)."""
-        value = sample.get(key)
-        return value.reshape(sample.shape[0], -1)[:, 0]
+            errors = [td_error_magnitude(sample.get((g.name, "td_error"))) for g in self.groups]
+            errors = torch.cat([e.reshape(sample.shape[0], -1) for e in errors], dim=1).amax(1).detach()
+            self.buffer.update_priority(per_item(sample, "index"), errors)
 
     def _after_step(self) -> None:
         for update in self.target_updates:
@@ -323,13 +235,16 @@ class DQN:
         if self.averaged is not None:
             self.averaged.update_parameters(self.greedy)
 
-    def _learn_team(self, sample: TensorDictBase) -> None:
-        (loss,) = self.losses
-        gradient_step(self.optimizer, loss(sample)["loss"], self.parameters, self.config.max_grad_norm)
-        self._after_step()
-        if self.config.prioritized_replay:
-            errors = td_error_magnitude(sample.get("td_error")).reshape(sample.shape[0], -1)
-            self.buffer.update_priority(sample.get("index"), errors.amax(1).detach())
+    # ---- training
+    @property
+    def steps_per_batch(self) -> int:
+        return self.config.steps_per_batch
+
+    def _transitions(self, batch: TensorDictBase, actor: Any) -> TensorDictBase | None:
+        """What one collected batch adds to the replay: its n-step transitions, one item each (None while the first
+        batches are shorter than n steps)."""
+        transitions = self.n_step(batch, actor)
+        return None if transitions is None else transitions.reshape(-1)
 
     def train(self, run: TrainingRun) -> None:
         config, processes = self.config, self.config.actor_processes
@@ -337,39 +252,15 @@ class DQN:
         # at every budget (pytest_marl.learn.annealing_frames: a budget in episodes counts episodes x L_e), so that a
         # trial shorter than its annealing (the literal paper budget is ~14k steps) still ends exploiting.
         anneal = annealing_frames(config.epsilon_timesteps, run, self.layout.episode_limit)
-        steps_per_batch = config.sequence_length if config.recurrent_size else config.steps_per_batch
-        frames = self.env.batch_size[0] * steps_per_batch  # one batch of one process
-        if processes:
-            # an actor process counts only its own frames, 1/P of the run's
-            exploration = ApeXExploration(
-                self.groups,
-                apex_epsilons(config, config.envs_per_actor // processes),
-                anneal // processes,
-                self.seed,
-                per_process=True,
-            )
-            stats: list[AsyncCollection] = []
-            batches = collect_async(
-                self.make_env,
-                TensorDictSequential(self.greedy, exploration),
-                run,
-                actors=processes,
-                frames_per_batch=frames,
-                groups=self.groups,
-                policy=self.policy,
-                stats=stats,
-            )
+        frames = self.env.batch_size[0] * self.steps_per_batch  # one batch of one process
+        collection: dict[str, Any] = {"frames_per_batch": frames, "groups": self.groups, "policy": self.policy}
+        stats: list[AsyncCollection] = []
+        acting = TensorDictSequential(self.greedy, apex_exploration(self.groups, config, anneal, self.seed, processes))
+        if processes:  # an actor process counts only its own frames, 1/P of the run's
+            batches = collect_async(self.make_env, acting, run, actors=processes, stats=stats, **collection)
         else:
-            exploration = ApeXExploration(self.groups, apex_epsilons(config), anneal, self.seed)
-            batches = collect(
-                self.env,
-                TensorDictSequential(self.greedy, exploration),
-                run,
-                frames_per_batch=frames,
-                groups=self.groups,
-                policy=self.policy,
-            )
-        n_step = NStepReturns(self.groups, config.n_steps, config.gamma)
+            batches = collect(self.env, acting, run, **collection)
+        self.n_step = NStepReturns(self.groups, config.n_steps, config.gamma)
         owed = 0.0  # gradient steps due: updates_per_batch per frames of all actors' slices, however many processes
         for batch in batches:
             if config.anneal_lr:
@@ -379,21 +270,13 @@ class DQN:
                 self.collection = stats[0]
                 batch = batch.exclude(*ASYNC_KEYS)
             batch = with_novelty_bonus(batch, self.groups, config.novelty_bonus, config.coverage_memory)
-            # with memory, each batch is one replayed sequence: its n-step returns stop at the sequence's end
-            transitions = (
-                n_step_returns(batch, self.groups, config.n_steps, config.gamma)
-                if config.recurrent_size
-                else n_step(batch, actor)
-            )
-            if transitions is not None:  # None: the first batch was shorter than n steps
-                if config.value_mixing != "none":
-                    transitions = team_transitions(transitions, self.groups)
-                # memoryless: single transitions; with memory: every environment's batch as one sequence
-                self.buffer.extend(transitions if config.recurrent_size else transitions.reshape(-1))
+            items = self._transitions(batch, actor)
+            if items is not None:
+                self.buffer.extend(items)
             if len(self.buffer) and run.steps_done + batch.numel() >= config.learning_starts:
-                owed += config.updates_per_batch * steps_per_batch / config.steps_per_batch / max(processes, 1)
+                owed += config.updates_per_batch * self.steps_per_batch / config.steps_per_batch / max(processes, 1)
                 while owed >= 1 - 1e-9:
-                    self._learn()
+                    self._update(self.buffer.sample())
                     owed -= 1
             self.selection.after_batch(run, self.policy)
         self.selection.finish(run, self.policy)
@@ -404,6 +287,5 @@ class DQN:
             self.groups,
             deterministic=True,
             epsilon=self.config.eval_epsilon,
-            recurrent_size=self.config.recurrent_size,
             coverage_bins=self.config.coverage_memory,
         )

@@ -24,6 +24,7 @@ from torchrl.objectives import ClipPPOLoss, ValueEstimators
 from pytest_marl import hpo
 from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.learn import (
+    LearnerOptions,
     ModulePolicy,
     actor_critic_keys,
     anneal_learning_rate,
@@ -46,7 +47,10 @@ from pytest_marl.learn import (
 
 
 @dataclasses.dataclass
-class PPOConfig:
+class PPOConfig(LearnerOptions):
+    """The hyperparameters of one run; the options inherited (``LearnerOptions``: coverage memory, novelty bonus,
+    relative positions, an annealed step size) and ``recurrent_size`` are not the paper's algorithm."""
+
     learning_rate: float = 1e-3
     """Adam step size (Table 2: log [1e-7, 1e-2])."""
     hidden_sizes: tuple[int, ...] = (128, 128)
@@ -82,19 +86,6 @@ class PPOConfig:
     recurrent_size: int = 0
     """Memory: a GRU of this many units between the actor's first hidden layer and its logits, trained on each
     batch's sequences (0: a memoryless actor). Not in the paper's Table 2; the critic stays memoryless."""
-    coverage_memory: int = 0
-    """Learner-side memory: the cells of a grid of this side that each UAV has occupied since the reset, appended to
-    the observation (0: off; 20 = sar-v0's side; ``pytest_marl.learn.CoverageMemory``). Not in the paper's Table 2."""
-    novelty_bonus: float = 0.0
-    """Exploration bonus added to each agent's training reward for every step that takes it to a cell it has not
-    occupied since the episode's reset (``pytest_marl.learn.with_novelty_bonus``, as ``dqn``'s; 0: off). The
-    scenario's reward, and every evaluation, stay the paper's. Not in the paper's Table 2."""
-    relative_positions: bool = False
-    """Learner-side transform: append every other agent's position relative to this agent's (offsets and their signs;
-    ``pytest_marl.learn.ObservationFeatures``), so that moving towards a teammate is linear in the input."""
-    anneal_lr: bool = False
-    """Anneal the step size linearly from ``learning_rate`` to 0 over the run's budget, as CleanRL's PPO does
-    (``pytest_marl.learn.anneal_learning_rate``). Not in the paper's Table 2."""
     deterministic_evaluation: bool = False
     """Evaluate by sampling the policy (False) or by its most likely action (True)."""
 

@@ -3,7 +3,8 @@
 Rainbow's six parts, all kept:
 
 - double Q-learning: the online network picks the next action, the target network (``HardUpdate``) scores it;
-- dueling: value and advantage streams, ``Z(s, a) = V(s) + A(s, a) - mean_a A(s, a)`` on every atom's logit;
+- dueling: value and advantage streams, ``Z(s, a) = V(s) + A(s, a) - mean_a A(s, a)`` on every atom's logit
+  (``pytest_marl.learn.DistributionalQNetwork``);
 - prioritized replay: proportional (``pytest_marl.learn.ProportionalPrioritizedSampler``), priorities the
   distributional loss (cross-entropy) of each transition, importance weights whose exponent anneals from
   ``priority_beta`` (0.4) to 1 over the run's budget (``run.progress``: its steps, or its episodes when the budget
@@ -36,11 +37,9 @@ from typing import Any
 import optuna
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
-from torch import nn
-from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.envs import ExplorationType, set_exploration_type
-from torchrl.modules import DistributionalDQNnet, DistributionalQValueActor, NoisyLinear, reset_noise
+from torchrl.modules import DistributionalDQNnet, DistributionalQValueActor, reset_noise
 from torchrl.modules.tensordict_module.actors import DistributionalQValueModule
 from torchrl.objectives import DistributionalDQNLoss, HardUpdate
 
@@ -48,20 +47,20 @@ from pytest_marl import hpo
 from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.learn import (
     STEP_COUNT,
+    AnnealedEpsilonGreedy,
+    DistributionalQNetwork,
     Group,
     ModulePolicy,
     NStepReturns,
-    ObservationFeatures,
-    ProportionalPrioritizedSampler,
     annealing_frames,
     build_config,
     collect,
     featurised_in_keys,
     gradient_step,
     groups_of,
-    mlp,
     observation_features,
     observation_layout,
+    replay_buffer,
     with_step_count,
 )
 
@@ -127,40 +126,6 @@ class RainbowConfig:
     cycles until truncation."""
 
 
-class DistributionalQNetwork(nn.Module):
-    """The (transformed) observation to the logits ``(..., atoms, actions)`` of every action's return distribution:
-    a plain torso, then dueling value and advantage streams of noisy layers, as Rainbow's network after its
-    convolutions."""
-
-    def __init__(
-        self, group: Group, features: ObservationFeatures, hidden_sizes: tuple[int, ...], atoms: int, noise_std: float
-    ) -> None:
-        super().__init__()
-        *torso, stream = hidden_sizes
-        self.atoms, self.n_actions = atoms, group.n_actions
-        self.observation_features = features
-        self.torso = mlp(features.out_features, torso[-1], torso[:-1], activation=nn.ReLU) if torso else None
-        width = torso[-1] if torso else features.out_features
-
-        def noisy_stream(out_features: int) -> nn.Sequential:
-            return nn.Sequential(
-                NoisyLinear(width, stream, std_init=noise_std),
-                nn.ReLU(),
-                NoisyLinear(stream, out_features, std_init=noise_std),
-            )
-
-        self.value = noisy_stream(atoms)
-        self.advantage = noisy_stream(atoms * group.n_actions)
-
-    def forward(self, observation: torch.Tensor, step_count: torch.Tensor | None = None) -> torch.Tensor:
-        hidden = self.observation_features(observation, step_count=step_count)
-        if self.torso is not None:
-            hidden = torch.relu(self.torso(hidden))
-        value = self.value(hidden).unflatten(-1, (self.atoms, 1))
-        advantage = self.advantage(hidden).unflatten(-1, (self.atoms, self.n_actions))
-        return value + advantage - advantage.mean(-1, keepdim=True)
-
-
 def agent_rows(sample: TensorDictBase, group: Group) -> TensorDict:
     """One group's part of a sampled batch ``(B,)`` as ``(B * agents,)`` rows, one per (transition, agent), with
     the action, reward, done flags and n-step count at the root: torchrl's ``DistributionalDQNLoss`` reads a
@@ -183,28 +148,6 @@ def agent_rows(sample: TensorDictBase, group: Group) -> TensorDict:
         for prefix in ((), ("next",)):
             rows.set((*prefix, STEP_COUNT), sample.get((*prefix, STEP_COUNT)).expand(batch, group.n_agents))
     return rows.reshape(-1)
-
-
-class AnnealedEpsilonGreedy(TensorDictModuleBase):
-    """Epsilon-greedy over each group's (noisy) greedy action, epsilon annealed linearly over the frames collected."""
-
-    def __init__(self, groups: list[Group], initial: float, final: float, anneal_frames: int, seed: int) -> None:
-        super().__init__()
-        self.groups = groups
-        self.in_keys = self.out_keys = [(g.name, "action") for g in groups]
-        self.initial, self.final, self.anneal_frames = initial, final, max(anneal_frames, 1)
-        self.frames = 0
-        self.generator = torch.Generator().manual_seed(seed)
-
-    def forward(self, td: TensorDictBase) -> TensorDictBase:
-        epsilon = self.initial + (self.final - self.initial) * min(self.frames / self.anneal_frames, 1.0)
-        for group in self.groups:
-            greedy = td.get((group.name, "action"))
-            explore = torch.rand(greedy.shape, generator=self.generator) < epsilon
-            random = torch.randint(group.n_actions, greedy.shape, generator=self.generator)
-            td.set((group.name, "action"), torch.where(explore, random, greedy))
-        self.frames += td.batch_size[0]
-        return td
 
 
 class Rainbow:
@@ -259,16 +202,13 @@ class Rainbow:
             self.target_updates.append(HardUpdate(loss, value_network_update_interval=config.target_update_freq))
         self.seed = seed
         self.greedy = TensorDictSequential(*greedy)
-        self.sampler = (
-            ProportionalPrioritizedSampler(config.buffer_size, config.priority_alpha, config.priority_beta)
-            if config.prioritized_replay
-            else RandomSampler()
-        )
-        self.buffer = TensorDictReplayBuffer(
-            storage=LazyTensorStorage(config.buffer_size),
-            sampler=self.sampler,
-            batch_size=config.batch_size,
-            generator=torch.Generator().manual_seed(seed),
+        self.buffer = replay_buffer(
+            config.buffer_size,
+            config.batch_size,
+            prioritized=config.prioritized_replay,
+            alpha=config.priority_alpha,
+            beta=config.priority_beta,
+            seed=seed,
         )
         self.parameters = [p for network in self.networks for p in network.parameters()]
         self.optimizer = torch.optim.Adam(self.parameters, lr=config.learning_rate)
@@ -283,7 +223,7 @@ class Rainbow:
 
     def _learn(self, beta: float) -> None:
         if self.config.prioritized_replay:
-            self.sampler.beta = beta
+            self.buffer.sampler.beta = beta
         sample = self.buffer.sample()
         batch = sample.shape[0]
         weight = sample.get("priority_weight") if self.config.prioritized_replay else None

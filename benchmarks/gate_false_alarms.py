@@ -670,7 +670,7 @@ def main() -> None:
         return
     if args.ci:
         torch.set_num_threads(1)
-        learning = sorted(n for n, spec in default_registry().algorithms.items() if spec.learns)
+        learning = sorted(n for n, s in default_registry().algorithms.items() if s.learns and s.variant_of is None)
         names = [n for n in args.ci_learners.split(",") if n] or learning
         unknown = sorted(set(names) - set(learning))
         if unknown:
@@ -694,7 +694,7 @@ def main() -> None:
         every = [
             (name, hpo)
             for name, spec in sorted(registry.algorithms.items())
-            if spec.learns
+            if spec.learns and spec.variant_of is None
             for hpo in ("random", "basha")
         ]
         asked = [tuple(case.rsplit("-", 1)) for case in args.cases.split(",") if case]

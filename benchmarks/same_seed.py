@@ -1,6 +1,8 @@
 """Same seed, same numbers: train dqn (one-process actors: plain, recurrent, qmix), ppo and rainbow for 3,000 steps on
 the ci grid (seed 3) and print each one's evaluation (50 episodes). Run it on two commits and diff the output to show
-that a refactor kept behaviour: ``python benchmarks/same_seed.py > after.txt``.
+that a refactor kept behaviour: ``python benchmarks/same_seed.py > after.txt``. The recurrent and qmix cases reach
+``dqn_recurrent`` and ``dqn_qmix`` through ``dqn``'s deprecated options (a DeprecationWarning each), so that the same
+script runs on the commits before those variants were registered.
 """
 
 from __future__ import annotations

@@ -204,7 +204,7 @@ def all_learners(steps: int) -> dict[str, float]:
     torch.set_num_threads(1)
     scenario = pytest_marl.get_scenario("sar-v0")
     rates = {}
-    names = sorted(n for n, spec in default_registry().algorithms.items() if spec.learns)
+    names = sorted(n for n, spec in default_registry().algorithms.items() if spec.learns and spec.variant_of is None)
     names.sort(key=lambda n: n != "ppo")  # ppo first: the reference
     runs = [(name, name, ALL_THROUGHPUT.get(name, {})) for name in names]
     runs += [(label, name, config) for label, (name, config) in VARIANTS.items()]

@@ -89,7 +89,16 @@ Deprecated now:
 | what | since | removed in | write instead |
 | --- | --- | --- | --- |
 | `TrainingRun.checkpoint(episodes_done, policy)` | 0.1.0 | {removed} | {instead} |
+{moved}
 """
+
+
+MOVED_ROW = (
+    "| `dqn`'s `value_mixing`, `mixing_embed_dim`, `recurrent_size`, `sequence_length` "
+    '(`{"dqn": {"value_mixing": "vdn"}}`) | 0.1.0 | 0.3.0 | the registered variants `dqn_vdn`, `dqn_qmix`, '
+    '`dqn_recurrent` (`--marl-algorithms dqn_qmix`, `{"dqn_recurrent": {"recurrent_size": 64}}`) |'
+)
+"""The row of ``pytest_marl_algorithms.deprecated``: dqn's options that are variants of their own now."""
 
 
 def _first_line(obj: Any) -> str:
@@ -125,7 +134,13 @@ def public_api_page() -> str:
     for name in sorted(n for n in dir(hookspecs) if n.startswith("pytest_marl_")):
         lines.append(f"| `{name}(config)` | {_first_line(getattr(hookspecs, name))} |")
     instead = "`run.collected(policy, steps=..., episodes=...)` after every batch"
-    lines += ["", VERSION_POLICY.replace("{removed}", CHECKPOINT_REMOVED_IN).replace("{instead}", instead).rstrip()]
+    lines += [
+        "",
+        VERSION_POLICY.replace("{removed}", CHECKPOINT_REMOVED_IN)
+        .replace("{instead}", instead)
+        .replace("{moved}", MOVED_ROW)
+        .rstrip(),
+    ]
     return HEADER + "\n".join(lines) + "\n"
 
 

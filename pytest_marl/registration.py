@@ -111,4 +111,6 @@ def _capabilities(spec: Any) -> list[str]:
         flags.append("not deterministic under a seed")
     if spec.requires:
         flags.append(f"requires {', '.join(spec.requires)}")
+    if getattr(spec, "variant_of", None):
+        flags.append(f"a variant of {spec.variant_of}; runs only when --marl-algorithms names it")
     return flags

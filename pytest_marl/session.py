@@ -436,9 +436,13 @@ class MarlSession:
             "scenario",
             source=None if config.getoption(options.SCENARIOS_OPTION) else "[tool.pytest_marl] scenarios",
         )
+        # ... and every registered algorithm but the variants (``variant_of``), which run only when named
+        default_algorithms = settings.get("algorithms") or [
+            name for name, spec in sorted(registry.algorithms.items()) if spec.variant_of is None
+        ]
         algorithms = _select(
             options.ALGORITHMS_OPTION,
-            _split(config.getoption(options.ALGORITHMS_OPTION)) or settings.get("algorithms") or [],
+            _split(config.getoption(options.ALGORITHMS_OPTION)) or default_algorithms,
             registry.algorithms,
             "algorithm",
             source=None if config.getoption(options.ALGORITHMS_OPTION) else "[tool.pytest_marl] algorithms",

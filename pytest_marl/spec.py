@@ -42,12 +42,23 @@ class AlgorithmSpec:
     processes interleave declares False (and says why in its docstring); ``--marl-list`` and the case log show it."""
     requires: tuple[str, ...] = ()
     """Scenario tags the algorithm needs (``("sar",)`` for a scripted SAR policy); other pairs are skipped."""
+    variant_of: str | None = None
+    """The registered algorithm this one is a variant of: the same learner with an addition that is not the named
+    algorithm (``dqn_vdn``: ``dqn``'s learner with VDN's value decomposition). A variant runs only when
+    ``--marl-algorithms`` (or the project's ``[tool.pytest_marl] algorithms``) names it; ``--marl-list`` says so."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not ALGORITHM_NAME.match(self.name):
             raise ValueError(
                 f"algorithm name {self.name!r} is not valid: use lower-case letters, digits and underscores, "
                 "starting with a letter (for example 'ppo' or 'my_dqn')"
+            )
+        if self.variant_of is not None and (
+            not isinstance(self.variant_of, str) or not ALGORITHM_NAME.match(self.variant_of)
+        ):
+            raise ValueError(
+                f"algorithm {self.name!r}: variant_of must be the name of the algorithm it varies (for example "
+                f"'dqn'), not {self.variant_of!r}"
             )
         _check_reference("factory", self.factory, self.name)
         object.__setattr__(self, "requires", tuple(self.requires))

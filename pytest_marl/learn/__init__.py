@@ -17,11 +17,11 @@ keeps ``objectives/`` and ``objectives/value/`` apart):
 - ``optim``: losses' keys (``group_keys``, ``actor_critic_keys``), ``q_learning_loss``, ``summed_loss``,
   ``gradient_step`` and the schedules (``annealing_frames``, ``anneal_learning_rate``);
 - ``replay``: ``ProportionalPrioritizedSampler``, ``replay_buffer`` and ``td_error_magnitude``;
-- ``exploration``: Ape-X's per-actor epsilons (``ApeXExploration``, ``apex_epsilons``);
+- ``exploration``: Ape-X's per-actor epsilons (``ApeXExploration``, ``apex_exploration``), ``AnnealedEpsilonGreedy``;
 - ``mixing``: value decomposition, VDN and QMIX (``team_q_loss``, ``TeamQValues``);
-- ``selection``: ``CheckpointSelection`` (early stopping on held-out episodes);
+- ``selection``: ``CheckpointSelection`` (early stopping on held-out episodes), ``averaged_module`` (weight EMA);
 - ``policy``: ``ModulePolicy``, a torchrl module as a ``pytest_marl.api.Policy``;
-- ``config``: ``build_config``.
+- ``config``: ``build_config``, ``LearnerOptions`` (the options a learner's config may inherit).
 
 ``pytest_marl.learn`` re-exports every name an algorithm imports, so ``from pytest_marl.learn import collect`` keeps
 working whichever module holds it.
@@ -42,8 +42,8 @@ from .collection import (
     with_coverage,
     with_step_count,
 )
-from .config import build_config
-from .exploration import EPSILON, ApeXExploration, apex_epsilons
+from .config import LearnerOptions, build_config
+from .exploration import EPSILON, AnnealedEpsilonGreedy, ApeXExploration, apex_epsilons, apex_exploration
 from .features import (
     COVERAGE,
     IS_INIT,
@@ -64,9 +64,11 @@ from .features import (
 from .mixing import MIXINGS, TEAM, TeamQValues, team_q_loss, team_transitions
 from .networks import (
     MEMORY,
+    DistributionalQNetwork,
     QNetwork,
     RecurrentMemory,
     categorical_actor,
+    dueling_q_actor,
     featurised_in_keys,
     mlp,
     q_network,
@@ -80,6 +82,7 @@ from .networks import (
 )
 from .optim import (
     ACTOR_CRITIC_TERMS,
+    LOSS_FUNCTIONS,
     actor_critic_keys,
     anneal_learning_rate,
     annealing_frames,
@@ -91,6 +94,7 @@ from .optim import (
 from .policy import ModulePolicy
 from .replay import (
     ProportionalPrioritizedSampler,
+    per_item,
     replay_buffer,
     td_error_magnitude,
 )
@@ -103,7 +107,7 @@ from .returns import (
     vtrace,
     vtrace_advantages,
 )
-from .selection import CheckpointSelection
+from .selection import CheckpointOptions, CheckpointSelection, averaged_module
 
 __all__ = [
     "ACTOR_CRITIC_TERMS",
@@ -111,17 +115,22 @@ __all__ = [
     "COVERAGE",
     "EPSILON",
     "IS_INIT",
+    "LOSS_FUNCTIONS",
     "MEMORY",
     "MIXINGS",
     "NOVELTY_BINS",
     "POSITIONS_TAG",
     "STEP_COUNT",
     "TEAM",
+    "AnnealedEpsilonGreedy",
     "ApeXExploration",
     "AsyncCollection",
+    "CheckpointOptions",
     "CheckpointSelection",
     "CoverageMemory",
+    "DistributionalQNetwork",
     "Group",
+    "LearnerOptions",
     "ModulePolicy",
     "NStepReturns",
     "ObservationFeatures",
@@ -135,12 +144,15 @@ __all__ = [
     "anneal_learning_rate",
     "annealing_frames",
     "apex_epsilons",
+    "apex_exploration",
+    "averaged_module",
     "build_config",
     "categorical_actor",
     "collect",
     "collect_async",
     "coverage_bins_for",
     "coverage_cells",
+    "dueling_q_actor",
     "episode_limit_of",
     "episodic_novelty",
     "estimate_advantages",
@@ -154,6 +166,7 @@ __all__ = [
     "n_step_returns",
     "observation_features",
     "observation_layout",
+    "per_item",
     "q_learning_loss",
     "q_network",
     "recurrent_categorical_actor",

@@ -1,6 +1,7 @@
 """Exploration: Ape-X's per-actor exploration rates (Horgan et al., 2018), ``epsilon_i = base ** (1 + alpha * i /
 (K - 1))`` for actor i of K, each annealed from 1 over a run's first frames, applied epsilon-greedily over every
-group's greedy action (``ApeXExploration``), in whichever process collects.
+group's greedy action (``ApeXExploration``), in whichever process collects (``apex_exploration``: one process's);
+and one epsilon for every environment, annealed linearly (``AnnealedEpsilonGreedy``, Rainbow's on top of its noise).
 
 It must not know Q-networks, losses or replay: it reads each group's greedy action and writes the explored one.
 """
@@ -68,5 +69,38 @@ class ApeXExploration(TensorDictModuleBase):
             random = torch.randint(group.n_actions, greedy.shape, generator=self.generator)
             td.set((group.name, "action"), torch.where(explore, random, greedy))
         td.set(EPSILON, epsilon.unsqueeze(-1).expand(td.batch_size[0], 1).clone())
+        self.frames += td.batch_size[0]
+        return td
+
+
+def apex_exploration(
+    groups: list[Group], config: Any, anneal_frames: int, seed: int, processes: int = 0
+) -> ApeXExploration:
+    """Ape-X's exploration for one collecting process: every actor's environments in the learner's (``processes``
+    0), or 1/P of each actor's in each of P actor processes, each of which counts 1/P of the run's frames."""
+    if processes:
+        epsilons = apex_epsilons(config, config.envs_per_actor // processes)
+        return ApeXExploration(groups, epsilons, anneal_frames // processes, seed, per_process=True)
+    return ApeXExploration(groups, apex_epsilons(config), anneal_frames, seed)
+
+
+class AnnealedEpsilonGreedy(TensorDictModuleBase):
+    """Epsilon-greedy over each group's (noisy) greedy action, epsilon annealed linearly over the frames collected."""
+
+    def __init__(self, groups: list[Group], initial: float, final: float, anneal_frames: int, seed: int) -> None:
+        super().__init__()
+        self.groups = groups
+        self.in_keys = self.out_keys = [(g.name, "action") for g in groups]
+        self.initial, self.final, self.anneal_frames = initial, final, max(anneal_frames, 1)
+        self.frames = 0
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        epsilon = self.initial + (self.final - self.initial) * min(self.frames / self.anneal_frames, 1.0)
+        for group in self.groups:
+            greedy = td.get((group.name, "action"))
+            explore = torch.rand(greedy.shape, generator=self.generator) < epsilon
+            random = torch.randint(group.n_actions, greedy.shape, generator=self.generator)
+            td.set((group.name, "action"), torch.where(explore, random, greedy))
         self.frames += td.batch_size[0]
         return td

@@ -1,7 +1,8 @@
 """The networks of the built-in learners: ``mlp``, a categorical actor and a value critic on the features
-(``categorical_actor``, ``value_critic``), a Q-network (``q_network``), and a policy with memory (a GRU between the
-features and the logits: ``RecurrentMemory``, ``recurrent_categorical_actor``, ``with_recurrent_state``, whose state
-torchrl's ``TensorDictPrimer`` and ``InitTracker`` carry from step to step).
+(``categorical_actor``, ``value_critic``), Q-networks (``q_network``, the dueling ``dueling_q_actor``, Rainbow's
+``DistributionalQNetwork``), and memory (a GRU between the features and the logits or Q-head: ``RecurrentMemory``,
+``recurrent_categorical_actor``, ``recurrent_memory``, ``with_recurrent_state``, whose state torchrl's
+``TensorDictPrimer`` and ``InitTracker`` carry from step to step).
 
 It must not know losses, collection or training budgets: a network is built from a ``Group`` and hyperparameters.
 """
@@ -20,7 +21,7 @@ from torchrl.envs import (
     TensorDictPrimer,
     TransformedEnv,
 )
-from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
+from torchrl.modules import MLP, NoisyLinear, ProbabilisticActor, ValueOperator
 
 from ..groups import Group
 from .features import COVERAGE, IS_INIT, STEP_COUNT, ObservationFeatures
@@ -220,6 +221,58 @@ class QNetwork(nn.Module):
         if self.value is None:
             return advantage
         return self.value(hidden) + advantage - advantage.mean(-1, keepdim=True)
+
+
+def dueling_q_actor(
+    group: Group, features: ObservationFeatures, hidden_sizes: Sequence[int], dueling: bool, in_keys: Any = None
+) -> Any:
+    """torchrl's ``QValueActor`` on a ``QNetwork``: acts greedily on the group's Q-values, writing ``(group,
+    "action_value")``, ``"action"`` and ``"chosen_action_value"``; it reads the featurised observation, or
+    ``in_keys`` (``{argument: key}``) where given (a Q-head on memories)."""
+    from torchrl.modules import QValueActor
+
+    return QValueActor(
+        QNetwork(group, features, tuple(hidden_sizes), dueling),
+        in_keys=featurised_in_keys(group, features) if in_keys is None else in_keys,
+        action_space="categorical",
+        action_value_key=(group.name, "action_value"),
+        action_key=(group.name, "action"),
+        chosen_action_value_key=(group.name, "chosen_action_value"),
+    )
+
+
+class DistributionalQNetwork(nn.Module):
+    """The (transformed) observation to the logits ``(..., atoms, actions)`` of every action's return distribution:
+    a plain torso, then dueling value and advantage streams of noisy layers, as Rainbow's network after its
+    convolutions (``rainbow``'s, trained with torchrl's ``DistributionalDQNLoss``)."""
+
+    def __init__(
+        self, group: Group, features: ObservationFeatures, hidden_sizes: tuple[int, ...], atoms: int, noise_std: float
+    ) -> None:
+        super().__init__()
+        *torso, stream = hidden_sizes
+        self.atoms, self.n_actions = atoms, group.n_actions
+        self.observation_features = features
+        self.torso = mlp(features.out_features, torso[-1], torso[:-1], activation=nn.ReLU) if torso else None
+        width = torso[-1] if torso else features.out_features
+
+        def noisy_stream(out_features: int) -> nn.Sequential:
+            return nn.Sequential(
+                NoisyLinear(width, stream, std_init=noise_std),
+                nn.ReLU(),
+                NoisyLinear(stream, out_features, std_init=noise_std),
+            )
+
+        self.value = noisy_stream(atoms)
+        self.advantage = noisy_stream(atoms * group.n_actions)
+
+    def forward(self, observation: torch.Tensor, step_count: torch.Tensor | None = None) -> torch.Tensor:
+        hidden = self.observation_features(observation, step_count=step_count)
+        if self.torso is not None:
+            hidden = torch.relu(self.torso(hidden))
+        value = self.value(hidden).unflatten(-1, (self.atoms, 1))
+        advantage = self.advantage(hidden).unflatten(-1, (self.atoms, self.n_actions))
+        return value + advantage - advantage.mean(-1, keepdim=True)
 
 
 MEMORY = "memory"

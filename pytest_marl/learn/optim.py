@@ -85,11 +85,21 @@ def anneal_learning_rate(optimizer: torch.optim.Optimizer, initial: float, run: 
         group["lr"] = initial * max(1.0 - run.progress, 0.0)
 
 
-def q_learning_loss(group: Group, actor: Any, *, loss_function: str, double_dqn: bool, gamma: float) -> Any:
+LOSS_FUNCTIONS = ("l2", "smooth_l1", "l1")
+"""The TD losses of torchrl's ``DQNLoss``: squared error, Huber (DQN's clipped error), absolute error."""
+
+
+def q_learning_loss(
+    group: Group, actor: Any, *, loss_function: str, double_dqn: bool, gamma: float, what: str = "dqn"
+) -> Any:
     """torchrl's ``DQNLoss`` of one group's ``QValueActor``, with a delayed (target) value network, a loss per
     transition and agent (importance weights are the caller's), and n-step bootstrapping: ``gamma **
-    steps_to_next_obs``, fewer than n steps at an episode's end."""
+    steps_to_next_obs``, fewer than n steps at an episode's end. A ``loss_function`` not in ``LOSS_FUNCTIONS`` is
+    one sentence naming ``what`` learner asked for it."""
     from torchrl.objectives import DQNLoss
+
+    if loss_function not in LOSS_FUNCTIONS:
+        raise ValueError(f"{what}: loss_function must be 'l2', 'smooth_l1' or 'l1' (got {loss_function!r})")
 
     loss = DQNLoss(
         actor,

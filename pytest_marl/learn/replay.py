@@ -1,5 +1,5 @@
 """Replay: the proportional prioritized sampler of Ape-X (``ProportionalPrioritizedSampler``, a torchrl
-``Sampler``) and the priority of a transition (``td_error_magnitude``).
+``Sampler``), the priority of a transition (``td_error_magnitude``), a sampled item's index and weight (``per_item``).
 
 It must not know networks or collection: it samples indices of a torchrl storage.
 """
@@ -11,6 +11,11 @@ from typing import Any
 import torch
 from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import Sampler
+
+
+def per_item(sample: Any, key: str) -> torch.Tensor:
+    """A sampled item's ``index`` or ``priority_weight``: one per transition, or per sequence (its first step's)."""
+    return sample.get(key).reshape(sample.shape[0], -1)[:, 0]
 
 
 def td_error_magnitude(td_error: torch.Tensor) -> torch.Tensor:

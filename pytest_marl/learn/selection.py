@@ -1,11 +1,13 @@
 """Checkpoint selection: early stopping on held-out episodes (``CheckpointSelection``), which keeps the
-weights of the evaluation that scored best over a run's last stretch.
+weights of the evaluation that scored best over a run's last stretch; ``averaged_module``: an exponential average of
+the weights to evaluate instead; ``CheckpointOptions``: the options that switch either on, for a learner's config.
 
 It must not know any algorithm: it evaluates whatever policy it is handed, through ``pytest_marl.evaluation``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
@@ -66,3 +68,28 @@ class CheckpointSelection:
         if self.chosen is None or length < self.history[self.chosen]["length"]:
             self.chosen = len(self.history) - 1
             self._best_state = {key: value.detach().clone() for key, value in policy.state_dict().items()}
+
+
+def averaged_module(module: torch.nn.Module, decay: float, *, what: str) -> Any:
+    """torch's ``AveragedModel`` of ``module``: an exponential moving average of its weights with this decay, to
+    be evaluated instead of the last weights (None when ``decay`` is 0); a decay outside [0, 1) is one sentence."""
+    from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
+    if not 0.0 <= decay < 1.0:
+        raise ValueError(f"{what}: eval_average must be in [0, 1) (got {decay})")
+    return AveragedModel(module, multi_avg_fn=get_ema_multi_avg_fn(decay)) if decay else None
+
+
+@dataclasses.dataclass
+class CheckpointOptions:
+    """What a run hands over, as options a learner's config may inherit (off by default, never drawn by HPO)."""
+
+    eval_average: float = 0.0
+    """Evaluate an exponential moving average of the networks with this decay (``averaged_module``; 0: off)."""
+    select_checkpoints: int = 0
+    """Hand over the best of this many late checkpoints, each on ``select_episodes`` held-out episodes over the last
+    ``select_window`` of the budget (``CheckpointSelection``; 0: the last)."""
+    select_episodes: int = 500
+    """Held-out episodes per selection checkpoint (``select_checkpoints`` only)."""
+    select_window: float = 0.5
+    """The last fraction of the budget over which the selection checkpoints are spread, the last at its end."""

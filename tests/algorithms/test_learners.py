@@ -1,4 +1,5 @@
-"""PPO (and its recurrent option) and DQN with Ape-X: interface, heterogeneity, determinism, and that they learn."""
+"""PPO (and its recurrent option), DQN with Ape-X and its variants (dqn_vdn, dqn_qmix, dqn_recurrent): interface,
+heterogeneity, determinism, and that they learn."""
 
 from __future__ import annotations
 
@@ -7,6 +8,9 @@ import pytest
 import torch
 from pytest_marl_algorithms.dqn import DQN as ApeXDQN
 from pytest_marl_algorithms.dqn import EPSILON, DQNConfig, apex_epsilons
+from pytest_marl_algorithms.dqn_mixing import QMIX as MixingQMIX
+from pytest_marl_algorithms.dqn_mixing import VDN as MixingVDN
+from pytest_marl_algorithms.dqn_recurrent import RecurrentDQN as MemoryDQN
 from pytest_marl_algorithms.ppo import PPO
 from pytest_marl_algorithms.random_policy import RandomAlgorithm
 
@@ -42,18 +46,18 @@ def RecurrentPPO(scenario, hyperparameters, seed):  # named like the learner cla
 
 
 def VDN(scenario, hyperparameters, seed):
-    """DQN with value decomposition (``value_mixing = "vdn"``)."""
-    return DQN(scenario, {"value_mixing": "vdn", **hyperparameters}, seed)
+    """``dqn_vdn`` (value decomposition) with its actors in one process."""
+    return MixingVDN(scenario, {"actor_processes": 0, **hyperparameters}, seed)
 
 
 def QMIX(scenario, hyperparameters, seed):
-    """DQN with QMIX's mixing network (``value_mixing = "qmix"``)."""
-    return DQN(scenario, {"value_mixing": "qmix", **hyperparameters}, seed)
+    """``dqn_qmix`` (QMIX's mixing network) with its actors in one process."""
+    return MixingQMIX(scenario, {"actor_processes": 0, **hyperparameters}, seed)
 
 
 def RecurrentDQN(scenario, hyperparameters, seed):
-    """DQN with its recurrent option (GRU memories before the Q-heads, replayed sequences)."""
-    return DQN(scenario, {"recurrent_size": 16, "sequence_length": 8, **hyperparameters}, seed)
+    """``dqn_recurrent`` (GRU memories before the Q-heads, replayed sequences), small: 16 units, 8-step sequences."""
+    return MemoryDQN(scenario, {"recurrent_size": 16, "sequence_length": 8, **hyperparameters}, seed)
 
 
 def NoveltyPPO(scenario, hyperparameters, seed):
@@ -235,9 +239,36 @@ def test_dqn_names_an_unknown_loss_function() -> None:
         DQN(small(), {"loss_function": "huber"}, seed=0)
 
 
-def test_dqn_names_an_unknown_value_mixing() -> None:
+@pytest.mark.parametrize(
+    ("moved", "variant", "kind"),
+    [
+        ({"value_mixing": "vdn", "mixing_embed_dim": 8}, "dqn_vdn", MixingVDN),
+        ({"value_mixing": "qmix", "mixing_embed_dim": 8}, "dqn_qmix", MixingQMIX),
+        ({"recurrent_size": 8, "sequence_length": 4}, "dqn_recurrent", MemoryDQN),
+        ({"value_mixing": "none", "sequence_length": 4}, "dqn", ApeXDQN),
+    ],
+)
+def test_dqns_moved_options_build_the_variant_they_became_with_a_warning(moved, variant, kind) -> None:
+    """Until 0.3.0, ``dqn``'s options that are variants now (``value_mixing``, ``recurrent_size``) build that
+    variant, with the same weights as the variant built by its own name, and a warning naming what to write."""
+    with pytest.warns(
+        DeprecationWarning, match=r"^dqn: .* deprecated since 0\.1\.0 and will be removed in 0\.3\.0: "
+    ) as record:
+        built = ApeXDQN(small(), {"actor_processes": 0, **moved}, seed=0)
+    assert len(record) == 1 and f"this run is {variant}" in str(record[0].message)
+    assert type(built) is kind and built.name == variant
+    taken = {key: value for key, value in moved.items() if hasattr(built.config, key)}
+    assert {key: getattr(built.config, key) for key in taken} == taken
+    direct = kind(small(), {"actor_processes": 0, **taken}, seed=0)
+    for ours, theirs in zip(built.parameters, direct.parameters, strict=True):
+        torch.testing.assert_close(ours, theirs)
+
+
+def test_dqns_moved_options_name_an_unknown_mixing_and_a_combination_that_never_was() -> None:
     with pytest.raises(ValueError, match=r"^dqn: value_mixing must be 'none', 'vdn' or 'qmix' \(got 'sum'\)$"):
         DQN(small(), {"value_mixing": "sum"}, seed=0)
+    with pytest.raises(ValueError, match=r"^dqn: recurrent_size and value_mixing = 'vdn' do not combine"):
+        DQN(small(), {"value_mixing": "vdn", "recurrent_size": 8}, seed=0)
 
 
 def test_vdn_regresses_the_sum_of_the_uavs_values_on_the_team_reward() -> None:
@@ -292,9 +323,11 @@ def test_recurrent_dqn_keeps_the_replay_ratio() -> None:
     assert memoryless / frames == pytest.approx(recurrent / recurrent_frames)
 
 
-def test_recurrent_dqn_names_what_it_cannot_combine_with() -> None:
-    with pytest.raises(ValueError, match=r"^dqn: recurrent_size needs actor_processes = 0 and value_mixing = 'none' "):
-        RecurrentDQN(small(), {"value_mixing": "vdn"}, seed=0)
+def test_recurrent_dqn_names_what_it_cannot_do() -> None:
+    with pytest.raises(ValueError, match=r"^dqn_recurrent: actor_processes must be 0, recurrent_size and "):
+        RecurrentDQN(small(), {"actor_processes": 2}, seed=0)
+    with pytest.raises(ValueError, match=r"\(got 0, 0 and 8\)$"):
+        RecurrentDQN(small(), {"recurrent_size": 0}, seed=0)
 
 
 def test_dqn_hands_over_the_best_late_checkpoint_on_held_out_episodes() -> None:

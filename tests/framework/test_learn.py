@@ -197,7 +197,7 @@ def test_the_ci_budget_runs_a_small_sar_v0_with_the_learners_configurations() ->
     assert ci.scenario(registry.scenarios["sar-v0"]).params == {"grid_width": 5, "grid_height": 5, "episode_length": 15}
     assert ci.scenario(registry.scenarios["example-cartpole-v1"]) is registry.scenarios["example-cartpole-v1"]
     assert (ci.trials, ci.hpo_methods, ci.reference, ci.gate_learners) == (0, ("defaults",), "random", True)
-    learners = sorted(name for name, spec in registry.algorithms.items() if spec.learns)
+    learners = sorted(name for name, spec in registry.algorithms.items() if spec.learns and spec.variant_of is None)
     assert sorted(ci.hyperparameters) == learners
     assert sorted(key.split("-")[2] for key in ci.thresholds if key.endswith("-defaults")) == learners
 

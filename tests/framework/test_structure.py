@@ -162,3 +162,13 @@ def test_every_package_folder_ships_in_the_wheel() -> None:
             parts = init.parent.relative_to(root / folder).parts
             found.add(".".join((name, *parts)))
     assert found - listed == set(), f"add to [tool.setuptools] packages in pyproject.toml: {sorted(found - listed)}"
+
+
+def test_no_algorithm_file_is_over_300_lines() -> None:
+    """Each built-in algorithm reads top to bottom as its algorithm (CleanRL's habit): what is not the named
+    algorithm is a shared piece of ``pytest_marl.learn`` or a registered variant in a file of its own."""
+    folder = PACKAGE.parent / "algorithms"
+    lengths = {path.name: len(path.read_text().splitlines()) for path in sorted(folder.glob("*.py"))}
+    assert "dqn.py" in lengths and "rainbow.py" in lengths
+    over = {name: lines for name, lines in lengths.items() if lines > 300}
+    assert not over, f"over 300 lines (split by job: pytest_marl/learn/, or a variant): {over}"

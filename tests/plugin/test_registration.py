@@ -96,6 +96,44 @@ def test_conftest_hooks_register_without_packaging(pytester: pytest.Pytester) ->
     )
 
 
+def test_a_variant_runs_only_when_named_and_the_listing_says_so(pytester: pytest.Pytester) -> None:
+    """``variant_of``: a registered variant (``dqn_vdn`` of ``dqn``, or a project's own) is listed with what it
+    varies, stays out of the default suite, and runs when ``--marl-algorithms`` names it."""
+    pytester.makeconftest(
+        """
+        from pytest_marl import AlgorithmSpec
+
+        def pytest_marl_register_algorithms(config):
+            return [AlgorithmSpec(name="sweep_again", factory="pytest_marl_algorithms.sweep:SweepAlgorithm",
+                                  learns=False, requires=("sar",), variant_of="sweep")]
+        """
+    )
+    listing = pytester.runpytest("--marl-list")
+    listing.stdout.fnmatch_lines(
+        [
+            "  dqn_vdn *[[]learning, off-policy, asynchronous, not deterministic under a seed, a variant of dqn; runs "
+            "only when --marl-algorithms names it[]]",
+            "  sweep_again *[[]reference, requires sar, a variant of sweep; runs only when --marl-algorithms names "
+            "it[]]",
+        ]
+    )
+    default = pytester.runpytest("--marl-suite", "--marl-budget", "ci", "--collect-only", "-q")
+    collected = default.stdout.str()
+    assert "sar-v0-sweep]" in collected and "sar-v0-dqn-defaults]" in collected
+    assert "sweep_again" not in collected and "dqn_vdn" not in collected and "dqn_recurrent" not in collected
+    named = pytester.runpytest(
+        "--marl-suite", "--marl-budget", "ci", "--marl-algorithms", "sweep_again,dqn_qmix", "--collect-only", "-q"
+    )
+    named.stdout.fnmatch_lines(["*case[[]sar-v0-sweep_again[]]", "*case[[]sar-v0-dqn_qmix-defaults[]]"])
+
+
+def test_a_variant_of_must_be_an_algorithm_name() -> None:
+    from pytest_marl import AlgorithmSpec
+
+    with pytest.raises(ValueError, match=r"^algorithm 'mine': variant_of must be the name of the algorithm it varies"):
+        AlgorithmSpec(name="mine", factory="math:pi", variant_of="Not A Name")
+
+
 def test_a_raising_conftest_hook_is_named_and_the_rest_still_runs(pytester: pytest.Pytester) -> None:
     pytester.makeconftest(
         """

@@ -99,8 +99,8 @@ def test_k_and_options_select_cases(pytester: pytest.Pytester) -> None:
         (
             "--marl-algorithms",
             "nope",
-            "*--marl-algorithms: unknown algorithm 'nope'; known algorithms: a2c, a3c, appo, dqn, impala, pg, ppo, "
-            "rainbow, random, sac, sweep*",
+            "*--marl-algorithms: unknown algorithm 'nope'; known algorithms: a2c, a3c, appo, dqn, dqn_qmix, "
+            "dqn_recurrent, dqn_vdn, impala, pg, ppo, rainbow, random, sac, sweep*",
         ),
         ("--marl-scenarios", "sar-v9", "*--marl-scenarios: unknown scenario 'sar-v9'; known scenarios: *sar-v0*"),
         ("--marl-hpo", "grid", "*--marl-hpo: unknown HPO method 'grid'; known HPO methods: basha, defaults, random*"),

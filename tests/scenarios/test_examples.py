@@ -40,7 +40,7 @@ FEW_ENVS = {
     "sac": {"num_envs": 4, "learning_starts": 16, "batch_size": 16},
 }
 """Hyperparameters that make each learner step a handful of environments (its defaults step up to 512)."""
-LEARNERS = sorted(name for name, spec in default_registry().algorithms.items() if spec.learns)
+LEARNERS = sorted(n for n, spec in default_registry().algorithms.items() if spec.learns and spec.variant_of is None)
 
 
 @pytest.fixture(autouse=True)
