@@ -287,5 +287,6 @@ class DQN(MovedOptions):
             self.groups,
             deterministic=True,
             epsilon=self.config.eval_epsilon,
+            recurrent_size=getattr(self.config, "recurrent_size", 0),  # dqn_recurrent's memories carry their state
             coverage_bins=self.config.coverage_memory,
         )

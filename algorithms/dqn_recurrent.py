@@ -20,7 +20,6 @@ from tensordict import TensorDictBase
 from pytest_marl.learn import (
     MEMORY,
     Group,
-    ModulePolicy,
     ObservationFeatures,
     dueling_q_actor,
     n_step_returns,
@@ -84,8 +83,3 @@ class RecurrentDQN(DQN):
     def _transitions(self, batch: TensorDictBase, actor: Any) -> TensorDictBase | None:
         """Every environment's batch as one sequence, its n-step returns stopping at the sequence's end."""
         return n_step_returns(batch, self.groups, self.config.n_steps, self.config.gamma)
-
-    def policy(self) -> ModulePolicy:
-        policy = super().policy()
-        policy.recurrent_size = self.config.recurrent_size
-        return policy

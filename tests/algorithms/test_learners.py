@@ -353,3 +353,14 @@ def test_dqn_hands_over_the_best_late_checkpoint_on_held_out_episodes() -> None:
 def test_dqn_names_a_bad_checkpoint_selection() -> None:
     with pytest.raises(ValueError, match=r"^dqn: select_checkpoints must be >= 0, select_episodes >= 1 and "):
         DQN(small(), {"select_checkpoints": 2, "select_window": 0}, seed=0)
+
+
+def test_recurrent_dqn_hands_over_a_policy_that_carries_its_memory_from_the_first_step() -> None:
+    """The policy is built with the memories' size (not given it afterwards), so its state is there before any
+    ``reset``: it acts on a single environment straight away, and its state moves."""
+    policy = RecurrentDQN(small(), {"envs_per_actor": 4}, seed=0).policy()
+    td = small().make_batched_env(num_envs=1).reset()
+    before = {key: value.clone() for key, value in policy.state.items()}
+    actions = policy.act({g: td.get((g, "observation")) for g in GROUPS})
+    assert set(actions) == set(GROUPS) and set(before) == {f"{g}_recurrent_state" for g in GROUPS}
+    assert any(not torch.equal(before[key], policy.state[key]) for key in before)
