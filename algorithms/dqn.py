@@ -7,8 +7,8 @@ Ape-X (Horgan et al., 2018): K actors, each a slice of the batched environments 
 across the actors' batches (``NStepReturns``, 3 as in Ape-X); a transition's priority is the larger of the groups'
 TD errors; evaluated epsilon-greedy (0.05), as DQN and Ape-X are. The actors run in ``actor_processes = 2``
 processes of their own (``collect_async``: **not deterministic under a seed**, the spec says so); 0 runs them in
-this process, taking turns with the learner, for exact replay. Not kept: actors on other machines computing
-initial priorities.
+this process, taking turns with the learner, for exact replay. Not kept from Ape-X: actors on other machines, and
+actors computing initial priorities.
 
 Read in order: the hyperparameters, the build, the update, ``train``. What is not the paper's algorithm is a
 registered variant, a subclass overriding one step: value decomposition (``dqn_mixing.py``: ``dqn_vdn``,
