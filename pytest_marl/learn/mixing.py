@@ -74,7 +74,7 @@ def team_q_loss(
     ``gamma ** steps_to_next_obs`` (n-step transitions); one sentence when the groups' action counts differ."""
     if len({g.n_actions for g in groups}) > 1:
         actions = ", ".join(f"{g.name} {g.n_actions}" for g in groups)
-        raise ValueError(f"{what}: value_mixing {mixing!r} needs every group to have as many actions (got {actions})")
+        raise ValueError(f"{what}: {mixing} mixing needs every group to have as many actions (got {actions})")
     n_agents = sum(g.n_agents for g in groups)
     state_size = sum(g.n_agents * g.observation_size for g in groups)
     mixer = (

@@ -485,3 +485,15 @@ def test_the_coverage_features_refuse_a_scenario_that_does_not_declare_sar_v0s_l
             PPO(spread, {"num_envs": 2, **options}, seed=0)
     assert POSITIONS_TAG in get_scenario("sar-v0").spec.tags
     training_env(get_scenario("sar-v0"), 2, False, coverage_bins=5).close()
+
+
+def test_team_mixing_names_groups_whose_action_counts_differ() -> None:
+    """VDN and QMIX add or mix one Q-value per agent over one joint action layout: groups with different action
+    counts are one sentence naming the learner, the mixing and each group's count."""
+    from pytest_marl.learn import Group, team_q_loss
+
+    groups = [Group("lr", 1, 3, 4), Group("hr", 1, 3, 5)]
+    with pytest.raises(
+        ValueError, match=r"^dqn_qmix: qmix mixing needs every group to have as many actions \(got lr 4, hr 5\)$"
+    ):
+        team_q_loss([], groups, "qmix", embed_dim=8, loss_function="l2", gamma=0.9, what="dqn_qmix")
