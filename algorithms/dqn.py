@@ -215,25 +215,29 @@ class DQN(MovedOptions):
 
     # ---- the update
     def _update(self, sample: TensorDictBase) -> None:
-        """One gradient step of every group's loss, weighted by importance; new priorities from the TD errors."""
+        """One gradient step on the sample's loss; new priorities from the TD errors it left in the sample."""
+        gradient_step(self.optimizer, self._loss(sample), self.parameters, self.config.max_grad_norm)
+        for update in self.target_updates:
+            update.step()
+        if self.averaged is not None:
+            self.averaged.update_parameters(self.greedy)
+        if self.config.prioritized_replay:
+            # Not update_tensordict_priority: torchrl's skips any sampler that is not its own PrioritizedSampler.
+            self.buffer.update_priority(per_item(sample, "index"), self._priorities(sample))
+
+    def _loss(self, sample: TensorDictBase) -> torch.Tensor:
+        """Every group's ``DQNLoss``, each transition's weighted by its importance."""
         weight = per_item(sample, "priority_weight") if self.config.prioritized_replay else None
         total = 0.0
         for loss in self.losses:
             per_transition = loss(sample)["loss"].reshape(sample.shape[0], -1).mean(1)
             total = total + (per_transition if weight is None else per_transition * weight).mean()
-        gradient_step(self.optimizer, total, self.parameters, self.config.max_grad_norm)
-        self._after_step()
-        if self.config.prioritized_replay:
-            # Not update_tensordict_priority: torchrl's skips any sampler that is not its own PrioritizedSampler.
-            errors = [td_error_magnitude(sample.get((g.name, "td_error"))) for g in self.groups]
-            errors = torch.cat([e.reshape(sample.shape[0], -1) for e in errors], dim=1).amax(1).detach()
-            self.buffer.update_priority(per_item(sample, "index"), errors)
+        return total
 
-    def _after_step(self) -> None:
-        for update in self.target_updates:
-            update.step()
-        if self.averaged is not None:
-            self.averaged.update_parameters(self.greedy)
+    def _priorities(self, sample: TensorDictBase) -> torch.Tensor:
+        """Each item's new priority: the largest |TD error| over its groups and agents."""
+        errors = [td_error_magnitude(sample.get((g.name, "td_error"))) for g in self.groups]
+        return torch.cat([e.reshape(sample.shape[0], -1) for e in errors], dim=1).amax(1).detach()
 
     # ---- training
     @property

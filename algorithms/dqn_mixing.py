@@ -19,7 +19,7 @@ import torch
 from pytest_marl_algorithms.dqn import DQN, DQNConfig
 from tensordict import TensorDictBase
 
-from pytest_marl.learn import gradient_step, td_error_magnitude, team_q_loss, team_transitions
+from pytest_marl.learn import td_error_magnitude, team_q_loss, team_transitions
 
 __all__ = ["MIXED", "QMIX", "VDN", "QMIXConfig"]
 
@@ -40,13 +40,13 @@ class MixedDQN(DQN):
         mixer = list(loss.mixer_network_params.values(True, True)) if self.mixing == "qmix" else []
         return super()._parameters() + mixer
 
-    def _update(self, sample: TensorDictBase) -> None:
+    def _loss(self, sample: TensorDictBase) -> torch.Tensor:
         (loss,) = self.losses
-        gradient_step(self.optimizer, loss(sample)["loss"], self.parameters, self.config.max_grad_norm)
-        self._after_step()
-        if self.config.prioritized_replay:
-            errors = td_error_magnitude(sample.get("td_error")).reshape(sample.shape[0], -1)
-            self.buffer.update_priority(sample.get("index"), errors.amax(1).detach())
+        return loss(sample)["loss"]  # QMixerLoss takes no importance weights
+
+    def _priorities(self, sample: TensorDictBase) -> torch.Tensor:
+        """The largest |TD error| of the team's value over each item."""
+        return td_error_magnitude(sample.get("td_error")).reshape(sample.shape[0], -1).amax(1).detach()
 
     def _transitions(self, batch: TensorDictBase, actor: Any) -> TensorDictBase | None:
         """``dqn``'s n-step transitions with the team's action and reward at the root, where ``QMixerLoss`` reads."""
