@@ -5,6 +5,7 @@ the seed paper's best (BASHA DQN with Ape-X, 60.60).
     python benchmarks/learning_curve.py ppo dqn --steps 2000000 --seeds 3 --jobs 2
     python benchmarks/learning_curve.py ppo --hyperparameters '{"ppo": {"learning_rate": 3e-4}}'
     python benchmarks/learning_curve.py dqn --from-journal marl-runs/<run>/optuna.journal   # the best BASHA trial
+    python benchmarks/learning_curve.py a3c appo impala --budget long --steps 3000000 --seeds 3   # a budget's changes
 
 Each run trains with its default hyperparameters (or the ones given) for ``--steps`` environment steps and is
 evaluated at ``--points`` evenly spaced checkpoints on the same ``--episodes`` (200) seeded episodes as the
@@ -13,16 +14,28 @@ likely action); the last point is the policy that ``train`` hands over. It print
 error over seeds at every checkpoint and, for the handed-over policies, the gate's test against random (one-sided
 Welch of the seed means against random's episode lengths), writes the curves to a PNG (``--png``) and the raw
 numbers to JSON (``--json``). Runs are spread over ``--jobs`` processes, one torch thread each.
+
+Every learner runs, the asynchronous ones too: each run is a plain process of its own (``training_runs.run_jobs``: a
+pool's daemonic workers may not start ``a3c``'s, ``appo``'s, ``impala``'s or ``dqn``'s actor processes), and each
+run's result is written to ``--runs-dir`` as it ends, so a crash loses that run alone and the same command resumes
+with only what is missing. ``--budget`` applies a budget's changes to the defaults (``Budget.hyperparameters``) and
+its variation of ``sar-v0`` (``Budget.scenario_params``), as its cases train.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import hashlib
 import json
-import multiprocessing
+import sys
 import time
 import warnings
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # training_runs, beside this script
+
+from training_runs import run_jobs
 
 warnings.simplefilter("ignore")
 
@@ -47,19 +60,51 @@ def best_from_journal(path: str, case_suffix: str) -> dict:
     raise SystemExit(f"no study ending with {case_suffix!r} in {path}")
 
 
-def one_run(job: tuple[str, dict, int, int, int, int]) -> dict:
+@dataclasses.dataclass(frozen=True)
+class Run:
+    """One training run of the curves: what it trains and how it is evaluated."""
+
+    algorithm: str
+    hyperparameters: dict
+    seed: int
+    steps: int
+    points: int
+    episodes: int
+    scenario_params: dict
+
+    @property
+    def key(self) -> str:
+        """The run's file name in ``--runs-dir``: its name and seed, and a digest of everything else it depends on."""
+        what = json.dumps([self.hyperparameters, self.steps, self.points, self.episodes, self.scenario_params])
+        digest = hashlib.sha256(what.encode()).hexdigest()[:10]
+        return f"{self.algorithm}-seed{self.seed}-{digest}"
+
+
+def sar(scenario_params: dict):
+    from pytest_marl import get_scenario
+
+    return get_scenario("sar-v0", **scenario_params)
+
+
+def one_run(job: Run) -> dict:
     """Train one (algorithm, seed) for ``steps`` and evaluate it at ``points`` checkpoints: one process's work."""
     import torch
 
-    from pytest_marl import get_scenario
     from pytest_marl.api import TrainingRun
     from pytest_marl.evaluation import evaluate
     from pytest_marl.learn import ModulePolicy
     from pytest_marl.registry import default_registry
 
-    name, hyperparameters, seed, steps, points, episodes = job
+    name, hyperparameters, seed, steps, points, episodes = (
+        job.algorithm,
+        job.hyperparameters,
+        job.seed,
+        job.steps,
+        job.points,
+        job.episodes,
+    )
     torch.set_num_threads(1)
-    scenario = get_scenario("sar-v0")
+    scenario = sar(job.scenario_params)
     curve = []
     started = time.perf_counter()
 
@@ -91,13 +136,14 @@ def one_run(job: tuple[str, dict, int, int, int, int]) -> dict:
     return {"algorithm": name, "seed": seed, "mode": mode, "curve": curve, "steps_per_second": run.steps_done / seconds}
 
 
-def references(episodes: int = EVAL_EPISODES) -> tuple[dict[str, float], list[int]]:
+def references(
+    episodes: int = EVAL_EPISODES, scenario_params: dict | None = None
+) -> tuple[dict[str, float], list[int]]:
     """The random and sweep policies' mean episode lengths on the evaluation episodes, and random's every length."""
-    from pytest_marl import get_scenario
     from pytest_marl.evaluation import evaluate
     from pytest_marl.registry import default_registry
 
-    scenario = get_scenario("sar-v0")
+    scenario = sar(scenario_params or {})
     out, random_lengths = {}, []
     for name in ("random", "sweep"):
         policy = default_registry().algorithms[name].load()(scenario, {}, 0).policy()
@@ -135,7 +181,7 @@ def plot(runs: list[dict], refs: dict[str, float], path: Path, episodes: int = E
     figure = Figure(figsize=(8, 5))
     FigureCanvasAgg(figure)
     axes = figure.add_subplot()
-    colors = {"ppo": "tab:blue", "dqn": "tab:orange"}
+    colors = {"ppo": "tab:blue", "dqn": "tab:orange"}  # the others: the cycle's
     for name in sorted({r["algorithm"] for r in runs}):
         mine = [r for r in runs if r["algorithm"] == name]
         color = colors.get(name)
@@ -179,25 +225,52 @@ def main() -> None:
     parser.add_argument("--from-journal", default=None, help="take each algorithm's best BASHA trial from a journal")
     parser.add_argument("--png", default="docs/learning-curves/learning_curve.png")
     parser.add_argument("--json", default=None, help="also write every run's curve here")
+    parser.add_argument(
+        "--budget",
+        default=None,
+        help="train with this budget's changes to the defaults and on its variation of sar-v0 (e.g. long, ci)",
+    )
+    parser.add_argument(
+        "--runs-dir",
+        default="marl-runs/learning-curves",
+        help="one JSON file per training run, written as it ends; runs already there are not trained again",
+    )
     args = parser.parse_args()
     given = json.loads(args.hyperparameters)
+    scenario_params, changes = {}, {}
+    if args.budget:
+        from pytest_marl.budgets import BUDGETS
+
+        if args.budget not in BUDGETS:
+            raise SystemExit(f"--budget {args.budget!r} is not a built-in budget: valid are {', '.join(BUDGETS)}")
+        scenario_params = dict(BUDGETS[args.budget].scenario_params.get("sar-v0", {}))
+        changes = BUDGETS[args.budget].hyperparameters
     jobs = []
     for name in args.algorithms:
-        hyperparameters = dict(given.get(name, {}))
+        hyperparameters = {**changes.get(name, {}), **given.get(name, {})}
         if args.from_journal:
             hyperparameters = {**best_from_journal(args.from_journal, f"sar-v0-{name}-basha"), **hyperparameters}
         seeds = range(args.first_seed, args.first_seed + args.seeds)
-        jobs += [(name, hyperparameters, seed, args.steps, args.points, args.episodes) for seed in seeds]
+        jobs += [
+            Run(name, hyperparameters, seed, args.steps, args.points, args.episodes, scenario_params) for seed in seeds
+        ]
     started = time.perf_counter()
-    with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
-        refs = pool.apply_async(references, (args.episodes,))
-        runs = pool.map(one_run, jobs, chunksize=1)
-        refs, random_lengths = refs.get()
+    refs, random_lengths = references(args.episodes, scenario_params)
+    runs, failed = run_jobs(one_run, jobs, Path(args.runs_dir), processes=args.jobs)
     seconds = time.perf_counter() - started
-    print(f"sar-v0, {args.steps:,} steps per run, {args.seeds} seeds from {args.first_seed}, {seconds:.0f} s in all")
+    if failed:
+        print(f"{len(failed)} run(s) failed: {', '.join(failed)}; the table is of the {len(runs)} that ended")
+    where = f" at {scenario_params}" if scenario_params else ""
+    print(
+        f"sar-v0{where}, {args.steps:,} steps per run, {args.seeds} seeds from {args.first_seed}, "
+        f"{seconds:.0f} s in all"
+    )
     print(f"references on the same {args.episodes} episodes: " + ", ".join(f"{k} {v:.2f}" for k, v in refs.items()))
     for name in args.algorithms:
         mine = [r for r in runs if r["algorithm"] == name]
+        if not mine:
+            print(f"{name}: no run ended")
+            continue
         rates = ", ".join(f"{r['steps_per_second']:,.0f}" for r in mine)
         print(f"{name} (evaluated {mine[0]['mode']}; {rates} steps/s)")
         for i, point in enumerate(mine[0]["curve"]):
@@ -212,8 +285,18 @@ def main() -> None:
     plot(runs, refs, Path(args.png), args.episodes)
     print(f"wrote {args.png}")
     if args.json:
-        record = {"references": refs, "episodes": args.episodes, "random_lengths": random_lengths, "runs": runs}
-        Path(args.json).write_text(json.dumps(record, indent=1))
+        from pytest_marl.files import write_bytes_atomically
+
+        record = {
+            "references": refs,
+            "episodes": args.episodes,
+            "scenario_params": scenario_params,
+            "random_lengths": random_lengths,
+            "runs": runs,
+        }
+        write_bytes_atomically(args.json, (json.dumps(record, indent=1) + "\n").encode())
+    if failed:
+        raise SystemExit(1)
 
 
 if __name__ == "__main__":
