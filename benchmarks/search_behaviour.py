@@ -10,20 +10,27 @@ the target, how many cues the UAV_HR verifies, how many targets it finds without
 covers. The mean episode length says how well a team does; these say whether it divides the work as the scenario
 intends (the sweep cues in about half its episodes and verifies 94% of its cues). It prints one markdown row per
 learner (mean ± standard error over the training seeds, the unit of replication) and one per reference policy, and
-with ``--json`` writes every run's measures. Runs are spread over ``--jobs`` processes, one torch thread each.
+with ``--json`` writes every run's measures. Runs are spread over ``--jobs`` processes, one torch thread each: each
+run a plain process of its own, so the asynchronous learners run too, its measures written to ``--runs-dir`` as it
+ends, and the same command resuming what is missing (``training_runs.run_jobs``).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import json
 import math
-import multiprocessing
 import statistics
+import sys
 import time
 import warnings
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # training_runs, beside this script
+
+from training_runs import run_jobs
 
 warnings.simplefilter("ignore")
 
@@ -49,7 +56,23 @@ def measure(policy, scenario, episodes: int) -> dict[str, float]:
     return row
 
 
-def one_run(job: tuple[str, dict, int, int, int]) -> dict:
+@dataclasses.dataclass(frozen=True)
+class Run:
+    """One training run: a learner, its changes to the defaults, its seed, its steps and its measured episodes."""
+
+    algorithm: str
+    hyperparameters: dict
+    seed: int
+    steps: int
+    episodes: int
+
+    @property
+    def key(self) -> str:
+        digest = hashlib.sha256(json.dumps([self.hyperparameters, self.steps, self.episodes]).encode()).hexdigest()
+        return f"{self.algorithm}-seed{self.seed}-{digest[:10]}"
+
+
+def one_run(job: Run) -> dict:
     """Train one (algorithm, seed) for ``steps`` and measure the policy it hands over: one process's work."""
     import torch
 
@@ -57,7 +80,7 @@ def one_run(job: tuple[str, dict, int, int, int]) -> dict:
     from pytest_marl.api import TrainingRun
     from pytest_marl.registry import default_registry
 
-    name, hyperparameters, seed, steps, episodes = job
+    name, hyperparameters, seed, steps, episodes = job.algorithm, job.hyperparameters, job.seed, job.steps, job.episodes
     torch.set_num_threads(1)
     scenario = get_scenario("sar-v0")
     started = time.perf_counter()
@@ -100,17 +123,24 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=1000, help="seeded episodes each policy is measured on")
     parser.add_argument("--hyperparameters", default="{}", help='JSON: {"ppo": {...}, "dqn": {...}}')
     parser.add_argument("--json", default=None, help="also write every run's measures here")
+    parser.add_argument(
+        "--runs-dir",
+        default="marl-runs/search-behaviour",
+        help="one JSON file per training run, written as it ends; runs already there are not trained again",
+    )
     args = parser.parse_args()
     given = json.loads(args.hyperparameters)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     jobs = [
-        (name, dict(given.get(name, {})), seed, args.steps, args.episodes) for name in args.algorithms for seed in seeds
+        Run(name, dict(given.get(name, {})), seed, args.steps, args.episodes)
+        for name in args.algorithms
+        for seed in seeds
     ]
     started = time.perf_counter()
-    with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
-        references = pool.map_async(reference, [("random", args.episodes), ("sweep", args.episodes)])
-        runs = pool.map(one_run, jobs, chunksize=1)
-        references = references.get()
+    references = [reference(("random", args.episodes)), reference(("sweep", args.episodes))]
+    runs, failed = run_jobs(one_run, jobs, Path(args.runs_dir), processes=args.jobs)
+    if failed:
+        print(f"{len(failed)} run(s) failed: {', '.join(failed)}; the rows are of the {len(runs)} that ended")
     print(
         f"sar-v0, {args.steps:,} steps per run, {args.seeds} seeds from {args.first_seed}, {args.episodes} episodes, "
         f"{time.perf_counter() - started:.0f} s in all"
@@ -119,13 +149,20 @@ def main() -> None:
     print("| --- " * (len(COLUMNS) + 2) + "|")
     for name in args.algorithms:
         mine = [r for r in runs if r["algorithm"] == name]
+        if not mine:
+            continue
         label = f"`{name}` ({len(mine)} seeds)" + (f" {json.dumps(given[name])}" if given.get(name) else "")
         rates = ", ".join(f"{r['steps_per_second']:,.0f}" for r in mine)
         print(f"| {label} | " + " | ".join(cell([r[key] for r in mine]) for key, _ in COLUMNS) + f" | {rates} |")
     for row in references:
         print(f"| {row['algorithm']} | " + " | ".join(cell([row[key]]) for key, _ in COLUMNS) + " | |")
     if args.json:
-        Path(args.json).write_text(json.dumps({"references": references, "runs": runs}, indent=1))
+        from pytest_marl.files import write_bytes_atomically
+
+        payload = json.dumps({"references": references, "runs": runs}, indent=1) + "\n"
+        write_bytes_atomically(args.json, payload.encode())
+    if failed:
+        raise SystemExit(1)
 
 
 if __name__ == "__main__":
