@@ -28,6 +28,8 @@ from . import options, shell, topics
 from .case import Case, case_metadata
 from .files import JOURNAL_NAME
 from .metrics import NAMES as GATED
+from .metrics import lead
+from .ranking import RUNS_KEY, runs_of
 
 RESULT_KEY = "marl"
 """Key of the case summary in ``report.user_properties``."""
@@ -177,6 +179,9 @@ class MarlCase(pytest.Item):
                 "seconds": round(time.monotonic() - started, 1),
                 **result,
             }
+            runs = runs_of(outcome.final, result, lead(case.scenario))
+            if runs is not None:  # the ranking's input (pytest_marl.ranking): one value per training run
+                row[RUNS_KEY] = runs
             failures = misses + robustness_failures + check.failures
             log.write(topics.SUMMARY, {**row, "verdict": "failed" if failures else "passed", "failures": failures})
         if check.status == "saved":

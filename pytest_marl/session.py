@@ -32,6 +32,7 @@ from .case import Case, case_id, case_samples, stable_seed
 from .config import project_budget_table, project_settings
 from .items import RESULT_KEY, SUITE_NODE, MarlCase, MarlSuite, RegistrationFailure, short_source
 from .metrics import declared
+from .ranking import summary_lines as ranking_lines
 from .registration import build_registry
 from .registry import Registry
 from .report import format_learning_table, format_results_table, format_trials_table
@@ -615,6 +616,11 @@ class MarlSession:
                 "length: shorter); a learner that misses its threshold, or whose seeds regressed against its "
                 "baseline, fails: the threshold is one a policy acting at random cannot pass"
             )
+        ranking = ranking_lines(self.rows)
+        if ranking:
+            terminalreporter.write_sep("-", "ranking: which learner is best, over training runs")
+            for line in ranking:
+                terminalreporter.write_line(line)
         trials = format_trials_table(self.rows)
         if trials:
             terminalreporter.write_sep("-", "HPO trials: distribution over all trials (the paper's Table 3 view)")

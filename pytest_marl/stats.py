@@ -107,3 +107,51 @@ def worse_p_value(
     df = total**2 / estimated if estimated else math.inf
     df = max(df, 1.0) if math.isfinite(df) else 1e9
     return float(stats.t.cdf(t, df) if higher_is_better else stats.t.sf(t, df))
+
+
+def improvement_interval(
+    x: Sequence[float],
+    y: Sequence[float],
+    higher_is_better: bool = True,
+    confidence: float = 0.95,
+    resamples: int = 2000,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """A percentile bootstrap interval of ``probability_of_improvement(x, y)``: the runs of ``x`` and those of ``y``
+    resampled apart (rliable's stratified bootstrap: each side keeps its number of runs), seeded, so the same runs
+    give the same interval. With one run on a side the interval is that of the other side's resampling alone."""
+    import numpy as np
+
+    a, b = np.asarray(list(x), dtype=float), np.asarray(list(y), dtype=float)
+    if not len(a) or not len(b):
+        return math.nan, math.nan
+    rng = np.random.default_rng(seed)
+    xs = a[rng.integers(0, len(a), size=(resamples, len(a)))]
+    ys = b[rng.integers(0, len(b), size=(resamples, len(b)))]
+    diff = xs[:, :, None] - ys[:, None, :] if higher_is_better else ys[:, None, :] - xs[:, :, None]
+    scores = ((diff > 0) + 0.5 * (diff == 0)).mean(axis=(1, 2))
+    tail = (1.0 - confidence) / 2.0
+    return float(np.quantile(scores, tail)), float(np.quantile(scores, 1.0 - tail))
+
+
+def probability_best(
+    groups: Sequence[Sequence[float]], higher_is_better: bool = True, resamples: int = 2000, seed: int = 0
+) -> list[float]:
+    """For each group of training runs, the share of bootstrap resamples (each group's runs resampled apart) in
+    which its mean is the best of all: how sure one can be that it is the best, given the runs' spread. Ties split
+    evenly; a group with no runs gets NaN and never counts as best."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    means = np.full((resamples, len(groups)), np.nan)
+    for index, runs in enumerate(groups):
+        data = np.asarray(list(runs), dtype=float)
+        if len(data):
+            means[:, index] = data[rng.integers(0, len(data), size=(resamples, len(data)))].mean(axis=1)
+    if not len(groups) or np.isnan(means).all():
+        return [math.nan] * len(groups)
+    signed = means if higher_is_better else -means
+    signed = np.where(np.isnan(signed), -np.inf, signed)
+    best = signed == signed.max(axis=1, keepdims=True)
+    shares = (best / best.sum(axis=1, keepdims=True)).mean(axis=0)
+    return [math.nan if np.isnan(means[:, i]).all() else float(s) for i, s in enumerate(shares)]

@@ -88,6 +88,14 @@ def test_each_team_is_reported_and_a_learner_beats_random_for_the_team_it_plays(
     assert summary["reference_p_return_evaders"] < 0.01
     assert summary["mean_episode_reward"] == pytest.approx(summary["return_evaders"])  # the HPO objective
     assert "return_evaders" in output and "(return_evaders)" in output  # the learning table names what it gates
+    # the ranking: over training runs, on the metric the scenario gates, the learner above the reference
+    result.stdout.fnmatch_lines(
+        [
+            "*ranking: which learner is best, over training runs*",
+            "two-teams-v0 at teams: return_evaders (higher is better), one value per training run",
+            "*best: two-teams-v0-ppo-defaults (best in *",
+        ]
+    )
 
     # the baselines hold each team's samples, and the gate compares the evaders' return (not the pursuers')
     again = pytester.runpytest_subprocess(
