@@ -16,10 +16,11 @@ fractions of it. ``TrainingRun`` counts both from what the learner reports.
 - ``paper``: the seed paper's protocol read literally (section 4.1.3): 100 trials per algorithm and HPO method, each
   trained for 200 episodes ("200 environment runs", about 14,000 steps) and scored on 200 evaluation episodes. It
   reproduces the paper's random-search rows; at that budget no learner separates from the random policy.
-- ``long``: where learning shows: millions of steps per trial, enough trials for BASHA to prune, 5 re-training seeds
-  each scored on 1,000 episodes (the training run is the unit a learner is gated and compared on: with 3 seeds x 200
-  episodes a 3-step lead over random was not significant on the seed means); its first trial trains the defaults, the
-  other nine draw from the paper's regions.
+- ``long``: the learning budget on the paper's own 20x20 grid, sized so that the 18 learner cases (nine algorithms x
+  random search and BASHA) fit an afternoon on 2 cores: 4 trials of 1M steps (the first the defaults, BASHA pruning the
+  others at its rungs), the best re-trained on 5 fresh seeds each scored on 1,000 episodes beside the random policy on
+  the same episodes (the training run is the unit a learner is gated and compared on: with 3 seeds x 200 episodes a
+  3-step lead over random was not significant on the seed means).
 
 A project declares its own in ``pyproject.toml`` with the same fields, any field left out taken from ``smoke``::
 
@@ -266,6 +267,15 @@ CI = Budget(
     "11 default cases in 9.0 min",
 )
 
+LONG_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
+    # Sized for throughput, so that a case fits 20 minutes on one core: measured at the defaults, 200k steps on one
+    # core, sac 3.1k env steps/s (64 environments, 8 replayed samples per collected frame) and rainbow 5.1k (8
+    # updates of 256 per 1,024 frames); with these changes 7.0k and 6.2k (a replay ratio of 2 and 1, dqn's).
+    "sac": {"num_envs": 256},
+    "rainbow": {"updates_per_batch": 4},
+}
+"""Each built-in learner's changes to its defaults at ``long`` (see ``Budget.hyperparameters``)."""
+
 BUDGETS = {
     budget.name: budget
     for budget in (
@@ -287,9 +297,10 @@ BUDGETS = {
         ),
         Budget(
             "long",
-            "where learning shows (millions of steps per trial)",
-            trials=10,
-            steps_per_trial=1_500_000,
+            "the learning budget on the paper's 20x20 grid: each learner tuned, its best re-trained on 5 seeds "
+            "beside the random policy on the same episodes",
+            trials=4,
+            steps_per_trial=1_000_000,
             episodes_per_trial=None,
             trial_eval_episodes=200,
             checkpoint_eval_episodes=100,
@@ -297,11 +308,10 @@ BUDGETS = {
             retrain_seeds=5,
             gate_learners=True,
             first_trial_defaults=True,
-            case_time=(
-                "measured here with 5 re-training seeds: 81 min (ppo, 51 of them HPO) for the BASHA case beside "
-                "dqn's with -n 2, the machine shared with tests for part of the time; 73 min (26 HPO) for dqn's with "
-                "its novelty bonus, on a slower machine of the same class"
-            ),
+            hyperparameters=LONG_HYPERPARAMETERS,
+            reference="random",
+            case_time="estimated from each learner's env steps/s at its long configuration (one core, 200k steps): "
+            "10-22 min per learner case (ppo fastest, rainbow slowest); measured times are in docs/long-budget/",
         ),
     )
 }
