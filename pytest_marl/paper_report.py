@@ -177,6 +177,8 @@ class Report:
     """(table index, "length" | "reward") -> PNG written."""
     warnings: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    ranking: list[str] = field(default_factory=list)
+    """``pytest_marl.ranking``'s lines over the cases' re-trained runs (empty where no case re-trained two or more)."""
 
     def text(self) -> str:
         return render_text(self)
@@ -360,6 +362,8 @@ def render_text(report: Report) -> str:
             out.append("reference policies (over evaluation episodes):")
             out += [line(cells) for cells in body[learners:]]
         out += [f"{TERMINAL_MARK} {_rule(table)}", ""]
+    if report.ranking:
+        out += ["Which learner is best, over the re-trained runs:", *report.ranking]
     return "\n".join(out).rstrip("\n")
 
 
@@ -402,6 +406,20 @@ def render_markdown(report: Report) -> str:
             if figure is not None:
                 out += [f"![{label}]({figure.name})", ""]
         out += _training_runs_markdown(table, report.figures.get((index, "improvement")))
+    if report.ranking:
+        out += [
+            "## Which learner is best: the re-trained runs",
+            "",
+            "Each learner case's best hyperparameters re-trained on the budget's fresh seeds, one value per training "
+            "run, the reference policy pooled over the cases it was played beside: the share of bootstrap resamples "
+            "in which each is the best, and the probability that a run of one beats a run of another "
+            "(`pytest_marl.ranking`, as the pytest session's summary shows it).",
+            "",
+            "```text",
+            *report.ranking,
+            "```",
+            "",
+        ]
     out += [f"_{note}_\n" for note in report.notes]
     return "\n".join(out).rstrip("\n") + "\n"
 
@@ -581,6 +599,18 @@ def _figure_name(metric: str, table: Table, index: int, tables: int) -> str:
     return f"{base}-{slug}-{index + 1}.png"
 
 
+def _ranking(files: Sequence[Path]) -> list[str]:
+    """The ranking of the logs' learner cases over their re-trained runs, from each log's last case summary."""
+    from .ranking import summary_lines
+
+    summaries = {}
+    for path in files:
+        last = (_read(path).topic(topics.SUMMARY) or [{}])[-1]
+        if "case" in last and "scenario" in last and "budget" in last:
+            summaries[str(path)] = last
+    return summary_lines(summaries)
+
+
 def build_report(
     run_dir: str | os.PathLike[str],
     out_dir: str | os.PathLike[str] | None = None,
@@ -606,6 +636,7 @@ def build_report(
     tables = [make_table(key, rows, top) for key, rows in sorted(groups.items())]
     target = Path(out_dir) if out_dir is not None else root / "report"
     report = Report(root, target, [f for f in files if not f.name.endswith(PART_SUFFIX)], tables, warnings=warnings)
+    report.ranking = _ranking(report.logs)
     for index, table in enumerate(tables):
         if not table.learners:
             continue

@@ -368,3 +368,25 @@ def test_the_report_reads_what_each_scenario_declares_better(tmp_path: Path) -> 
     ((key, group),) = rows.items()
     teams = make_table(key, group, top=1, directions={"return_prey": "higher"})
     assert teams.best_length == set() and teams.compared_on == "reward"
+
+
+def test_the_report_ranks_the_learners_over_their_re_trained_runs(tmp_path: Path) -> None:
+    logs = tmp_path / "run" / "logs"
+    for algorithm, values, reference in (("ppo", [60.0, 61.0, 62.0], [66.0, 67.0, 66.5]), ("dqn", [64.0, 65.0], [])):
+        case = f"sar-v0-{algorithm}-basha"
+        with CaseLogWriter(logs / f"{case}.mcap", {"case": case_info(case, algorithm, "basha", "sar-v0")}) as log:
+            runs = {"metric": "mean_episode_length", "higher_is_better": False, "values": values}
+            summary = {"case": case, "scenario": "sar-v0", "budget": "long", "reference": "random"}
+            log.write("/case/summary", {**summary, "runs": {**runs, "reference": reference}, "verdict": "passed"})
+    report = build_report(tmp_path / "run")
+    text = (tmp_path / "run" / "report" / "table3.md").read_text()
+    assert "## Which learner is best: the re-trained runs" in text
+    assert "sar-v0 at long: mean_episode_length (lower is better)" in text
+    assert "best: sar-v0-ppo-basha" in text and "random (reference)" in text
+    assert "best: sar-v0-ppo-basha" in report.text()
+
+
+def test_a_run_without_re_trained_runs_has_no_ranking(run_dir: Path) -> None:
+    report = build_report(run_dir)
+    assert report.ranking == []
+    assert "Which learner is best" not in (run_dir / "report" / "table3.md").read_text()
