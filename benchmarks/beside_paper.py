@@ -5,7 +5,10 @@
 Reads the run's case logs with ``pytest_marl.paper_report`` (the same rows ``python -m pytest_marl report`` draws:
 learners over their HPO trials, mean ± SE over trials) and prints each beside the values the seed paper publishes in
 its Table 3 for the same row (section 4.2; sar-v0 read literally, 100 trials), and the difference in episode length.
-The re-trained best of each case (3 fresh seeds pooled) comes from the case's summary.
+The re-trained best of each case comes from the case's summary: the mean of its re-training seeds' means ± the
+standard error over seeds (the training run is the unit), and where the budget has a reference (``long``, ``ci``) the
+reference policy on the same episodes, the one-sided Welch p over training runs that the learner is better, and the
+case's wall time.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import math
 from pytest_marl import topics
 from pytest_marl.logs import read_log
 from pytest_marl.paper_report import load_rows, resolve
+from pytest_marl.stats import mean_and_se
 
 PAPER_TABLE_3 = {
     # row name: (mean episode length, SE, mean reward, SE), as printed in the paper's Table 3
@@ -58,26 +62,42 @@ def main() -> None:
     for (scenario, budget, _), rows in sorted(load_rows(files, lambda message: None).items()):
         print(f"{scenario}, budget {budget}\n")
         print(
-            "| row | ours over trials: length | reward | trials (pruned) | re-trained best: length | "
-            "paper: length | paper: reward | length, ours - paper |"
+            "| row | ours over trials: length | reward | trials (pruned) | re-trained best: length (seeds) | "
+            "reference on the same episodes | p (better) | case wall min | paper: length | paper: reward | "
+            "length over trials, ours - paper |"
         )
-        print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+        print("| --- " * 11 + "|")
         for row in sorted(rows, key=lambda r: (not r.learns, r.algorithm, r.hpo or "")):
             paper = PAPER_TABLE_3.get(row.name)
             best = retrained.get(row.cases[0], {}) if row.cases else {}
-            best_length = (
-                _pm(best["mean_episode_length"], best.get("mean_episode_length_se", math.nan))
-                if "mean_episode_length" in best
-                else ""
-            )
             count = f"{row.n} ({row.pruned})" if row.learns else f"{row.n} episodes"
-            cells = [row.name, _pm(*row.length), _pm(*row.reward), count, best_length]
+            cells = [row.name, _pm(*row.length), _pm(*row.reward), count, *_retrained_cells(best, row.learns)]
             if paper:
                 cells += [_pm(paper[0], paper[1]), _pm(paper[2], paper[3]), f"{row.length[0] - paper[0]:+.2f}"]
             else:
                 cells += ["", "", ""]
             print("| " + " | ".join(cells) + " |")
         print()
+
+
+def _retrained_cells(summary: dict, learns: bool) -> list[str]:
+    """Re-trained best (mean of seed means ± SE over seeds), the reference on the same episodes, p, wall minutes."""
+    if not learns or "mean_episode_length" not in summary:
+        return ["", "", "", ""]
+    seeds = (summary.get("runs") or {}).get("values") or []
+    if len(seeds) >= 2:
+        mean, se = mean_and_se(seeds)
+        length = f"{_pm(mean, se)} ({len(seeds)})"
+    else:
+        length = _pm(summary["mean_episode_length"], summary.get("mean_episode_length_se", math.nan))
+    reference = summary.get("reference_mean_episode_length")
+    p = summary.get("reference_p_mean_episode_length")
+    return [
+        length,
+        f"{reference:.2f} {summary.get('reference', '')}" if reference is not None else "",
+        f"{p:.2g}" if p is not None else "",
+        f"{summary['seconds'] / 60:.1f}" if "seconds" in summary else "",
+    ]
 
 
 if __name__ == "__main__":
