@@ -45,6 +45,14 @@ def main(argv: list[str] | None = None) -> int:
     docs = commands.add_parser("docs", help="regenerate docs/reference/ (options, log topics) from the code")
     docs.add_argument("--to", default="docs/reference", help="the folder (default: docs/reference)")
     docs.add_argument("--check", action="store_true", help="write nothing; fail when a page is stale")
+    thresholds = commands.add_parser(
+        "thresholds", help="the mean_episode_length threshold each learner's stored baseline at a budget supports"
+    )
+    thresholds.add_argument("--budget", default="ci", help="the budget of the baselines (default: ci)")
+    thresholds.add_argument("--baselines", default="baselines", help="the baselines folder (default: ./baselines)")
+    thresholds.add_argument(
+        "--alpha", type=float, default=None, help="a working learner misses it with this probability (default 0.01)"
+    )
     init = commands.add_parser("init", help="write a [tool.pytest_marl] table into ./pyproject.toml, record baselines")
     init.add_argument("--scenarios", required=True, help="comma-separated scenario ids the project's suite runs")
     init.add_argument("--algorithms", default="", help="comma-separated algorithms (default: every registered one)")
@@ -62,6 +70,11 @@ def main(argv: list[str] | None = None) -> int:
         return 1 if args.check and stale else 0
     if args.command == "init":
         return _init(args.scenarios, args.algorithms, args.budget, record=not args.no_record)
+    if args.command == "thresholds":
+        for case, value, why in suggested_thresholds(args.baselines, args.budget, args.alpha):
+            verdict = f"mean_episode_length <= {value:g}" if value is not None else "no threshold"
+            print(f"{case}@{args.budget}: {verdict} ({why})")
+        return 0
     if args.command == "topics":
         from .topics import declarations, reference
 
@@ -178,33 +191,44 @@ def _init(scenarios: str, algorithms: str, budget: str, record: bool) -> int:
     return status
 
 
+def suggested_thresholds(root: Any, budget: str, alpha: float | None = None) -> list[tuple[str, float | None, str]]:
+    """(case, threshold or None, why) for every learner baseline at ``budget`` in ``root`` with re-training seeds
+    beside a reference policy: ``thresholds.learning_threshold`` of its seeds against the reference's on the same
+    episodes (None where the two do not separate)."""
+    from pathlib import Path
+
+    from . import baselines
+    from .thresholds import LEARNING_ALPHA, learning_threshold
+
+    out = []
+    for file in sorted(Path(root).glob(f"*@{budget}.json")):
+        record = baselines.load(file)
+        lengths = record.final.get("lengths", [])
+        reference = record.summary.get("reference_seeds_mean_episode_length")
+        if record.unit != "trial" or len(lengths) < 2 or not reference:
+            continue
+        value, why = learning_threshold(lengths, list(reference), len(lengths), alpha or LEARNING_ALPHA)
+        out.append((record.case, value, why))
+    return out
+
+
 def _write_thresholds(path: Any, budget: str) -> int:
     """After the baselines are recorded: a ``mean_episode_length`` threshold per learner case whose baseline has
     re-training seeds beside a reference policy (the ``ci`` budget's random), appended to ``[tool.pytest_marl.
     thresholds]`` of ``path``; a learner that does not separate from the reference gets none, and is named."""
     import json
     import tomllib
-    from pathlib import Path
 
-    from . import baselines
     from .files import write_bytes_atomically
-    from .thresholds import learning_threshold
 
     settings = tomllib.loads(path.read_text(encoding="utf-8")).get("tool", {}).get("pytest_marl", {})
-    root = Path(settings.get("baselines", "baselines"))
     lines = []
-    for file in sorted(root.glob(f"*@{budget}.json")):
-        record = baselines.load(file)
-        lengths = record.final.get("lengths", [])
-        reference = record.summary.get("reference_seeds_mean_episode_length")
-        if record.unit != "trial" or len(lengths) < 2 or not reference:
-            continue
-        value, why = learning_threshold(lengths, list(reference), len(lengths))
+    for case, value, why in suggested_thresholds(settings.get("baselines", "baselines"), budget):
         if value is None:
-            print(f"no threshold for {record.case}@{budget}: {why}; its CI gates only against its baseline")
+            print(f"no threshold for {case}@{budget}: {why}; its CI gates only against its baseline")
             continue
-        print(f"threshold {record.case}@{budget}: mean_episode_length <= {value:g} ({why})")
-        lines.append(f'{json.dumps(record.case + "@" + budget)} = {{ mean_episode_length = "<= {value:g}" }}')
+        print(f"threshold {case}@{budget}: mean_episode_length <= {value:g} ({why})")
+        lines.append(f'{json.dumps(case + "@" + budget)} = {{ mean_episode_length = "<= {value:g}" }}')
     if lines:
         header = ["", "[tool.pytest_marl.thresholds]", f"# written by python -m pytest_marl init at {budget!r}"]
         text = path.read_text(encoding="utf-8").rstrip("\n") + "\n" + "\n".join(header + lines) + "\n"

@@ -97,3 +97,26 @@ def test_a_learning_threshold_is_the_learners_99_percent_prediction_bound_below_
     assert learning_threshold([8.0], [12.0, 12.5], 5)[0] is None
     # at alpha = 0.001 (the built-in learners' ci thresholds): t(0.999, 4) = 7.1732, 7.8 + 7.1732 x 0.3606 = 10.387
     assert learning_threshold([7.5, 8.0, 8.5, 7.0, 8.0], [12.5, 12.6, 12.4, 12.7, 12.3], 5, alpha=0.001)[0] == 10.4
+
+
+def test_the_thresholds_command_prints_what_each_stored_learner_baseline_supports(tmp_path, capsys):
+    import shutil
+    from pathlib import Path
+
+    from pytest_marl import baselines
+    from pytest_marl.__main__ import main
+    from pytest_marl.thresholds import learning_threshold
+
+    committed = Path(__file__).resolve().parents[2] / "baselines"
+    for name in ("sar-v0-ppo-defaults@ci.json", "sar-v0-random@ci.json"):
+        shutil.copy(committed / name, tmp_path / name)
+    assert main(["thresholds", "--budget", "ci", "--baselines", str(tmp_path)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 1  # the learner; the reference policy's baseline has no re-training seeds to bound
+    record = baselines.load(tmp_path / "sar-v0-ppo-defaults@ci.json")
+    value, why = learning_threshold(
+        record.final["lengths"], record.summary["reference_seeds_mean_episode_length"], len(record.final["lengths"])
+    )
+    assert lines[0] == f"sar-v0-ppo-defaults@ci: mean_episode_length <= {value:g} ({why})"
+    assert main(["thresholds", "--budget", "long", "--baselines", str(tmp_path)]) == 0  # none at that budget
+    assert capsys.readouterr().out == ""
