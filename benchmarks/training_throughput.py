@@ -7,6 +7,7 @@ Run it from the repository root::
     python benchmarks/training_throughput.py --json out.json
     python benchmarks/training_throughput.py --against 9330775  # throughput configs beside another commit
     python benchmarks/training_throughput.py --all        # every registered learner, with its ratio to ppo
+    python benchmarks/training_throughput.py --all --budget long   # and each one's long case configuration beside it
 
 One figure is ``run.steps_done / wall seconds of algorithm.train(run)``: everything inside ``train`` counts
 (collection, GAE / replay, gradient steps, the collector's start and shutdown); building the algorithm does not.
@@ -29,7 +30,10 @@ with its defaults (one-hot bins and the time feature widen the first layer: the 
 ``--all`` times every registered learner (the paper's nine) in its throughput configuration (``ALL_THROUGHPUT``,
 its defaults where none is listed) for ``--steps`` env steps, one after the other in this process with one torch
 thread, counted by ``TrainingRun`` (the asynchronous learners' steps are taken in their actor processes, whose start-up
-is included), and prints each figure with its ratio to ppo's in the same run (target: every one >= 0.25x).
+is included), and prints each figure with its ratio to ppo's in the same run (target: every one >= 0.25x). With
+``--budget B`` each learner is also timed, right after, in its case configuration at B (its defaults with B's changes,
+what trial 0 and a ``defaults`` case train) on B's variation of ``sar-v0``, and the ratio case / throughput is printed
+(target: >= 0.5x where learning allows).
 ``--quick`` times the trial at a quarter of the budget and scales its training time up (an overestimate: the
 fixed start-up cost of ``train`` is counted four times).
 """
@@ -197,25 +201,38 @@ exactly; ``dqn`` itself runs them in 2 processes of their own, its default since
 before)."""
 
 
-def all_learners(steps: int) -> dict[str, float]:
-    """env steps/s of every registered learner in its throughput configuration, one after the other."""
+def all_learners(steps: int, budget: str | None = None) -> dict[str, float]:
+    """env steps/s of every registered learner in its throughput configuration, one after the other; with
+    ``budget``, each one's case configuration at that budget right after its throughput one."""
     from pytest_marl.registry import default_registry
 
     torch.set_num_threads(1)
     scenario = pytest_marl.get_scenario("sar-v0")
+    case_scenario, changes = scenario, {}
+    if budget is not None:
+        case_scenario = pytest_marl.get_scenario("sar-v0", **BUDGETS[budget].scenario_params.get("sar-v0", {}))
+        changes = BUDGETS[budget].hyperparameters
     rates = {}
     names = sorted(n for n, spec in default_registry().algorithms.items() if spec.learns and spec.variant_of is None)
     names.sort(key=lambda n: n != "ppo")  # ppo first: the reference
     runs = [(name, name, ALL_THROUGHPUT.get(name, {})) for name in names]
     runs += [(label, name, config) for label, (name, config) in VARIANTS.items()]
-    for name, learner, config in runs:
-        factory = default_registry().algorithms[learner].load()
-        algo = factory(scenario, config, 0)
+
+    def rate_of(learner: str, config: dict, on: object) -> float:
+        algo = default_registry().algorithms[learner].load()(on, config, 0)
         run = TrainingRun(steps=steps, seed=0)
         start = time.perf_counter()
         algo.train(run)
-        rates[name] = run.steps_done / (time.perf_counter() - start)
-        print(f"  {name:<8} {rates[name]:>9,.0f} env steps/s  {rates[name] / rates['ppo']:>5.2f}x ppo", flush=True)
+        return run.steps_done / (time.perf_counter() - start)
+
+    for name, learner, config in runs:
+        rates[name] = rate_of(learner, config, scenario)
+        line = f"  {name:<8} {rates[name]:>9,.0f} env steps/s  {rates[name] / rates['ppo']:>5.2f}x ppo"
+        if budget is not None and name == learner:
+            case = rate_of(learner, dict(changes.get(learner, {})), case_scenario)
+            rates[f"{name}@{budget}"] = case
+            line += f";  {budget} case configuration {case:>9,.0f} env steps/s  {case / rates[name]:>5.2f}x throughput"
+        print(line, flush=True)
     return rates
 
 
@@ -234,11 +251,14 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="with --against: torch threads")
     parser.add_argument("--all", action="store_true", help="every registered learner, with its ratio to ppo")
     parser.add_argument("--steps", type=int, default=300_000, help="with --all: env steps per learner")
+    parser.add_argument("--budget", default=None, help="with --all: also each learner's case configuration at it")
     args = parser.parse_args()
     if args.all:
         print(f"every learner's throughput configuration, {args.steps:,} env steps each, 1 torch thread, one at a time")
         print(f"load average before: {os.getloadavg()[0]:.2f}")
-        all_learners(args.steps)
+        if args.budget is not None and args.budget not in BUDGETS:
+            parser.error(f"--budget {args.budget!r} is not a built-in budget: valid are {', '.join(BUDGETS)}")
+        all_learners(args.steps, args.budget)
         print(f"load average after: {os.getloadavg()[0]:.2f}")
         return
     if args.against:
