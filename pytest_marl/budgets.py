@@ -81,6 +81,9 @@ class Budget:
     ``defaults`` HPO method train, and what every drawn trial starts from. The shipped defaults are sized for
     ``long`` (1.5M steps on 20x20); ``ci``'s tens of thousands of steps on a 5x5 grid need other batch sizes and
     update rates."""
+    case_minutes: Mapping[str, float] = dataclasses.field(default_factory=dict)
+    """Algorithm name -> the wall minutes one of its learner cases took at this budget, as measured (on one core of a
+    2-core machine, ``-n 2``): ``--marl-list`` states them beside ``case_time``."""
     reference: str = ""
     """An algorithm (``random``) evaluated on the same episodes as every re-training seed of a learner case: the
     case reports the learner's means beside it and the one-sided Welch p-value that the learner is better, over
@@ -88,6 +91,14 @@ class Budget:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hpo_methods", tuple(self.hpo_methods))
+        if not isinstance(self.case_minutes, Mapping) or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in self.case_minutes.values()
+        ):
+            raise ValueError(
+                f"budget {self.name!r}: case_minutes must map algorithm names to minutes > 0 "
+                f"(got {self.case_minutes!r})"
+            )
+        object.__setattr__(self, "case_minutes", {str(k): float(v) for k, v in self.case_minutes.items()})
         for name in ("scenario_params", "thresholds", "hyperparameters"):
             value = getattr(self, name)
             if not isinstance(value, Mapping) or not all(isinstance(v, Mapping) for v in value.values()):
@@ -164,7 +175,11 @@ class Budget:
             text += f"; each seed beside {self.reference} on the same episodes"
         if self.thresholds:
             text += f"; a threshold of its own for {len(self.thresholds)} case pattern(s)"
-        return text + (f"; {self.case_time}" if self.case_time else "")
+        text += f"; {self.case_time}" if self.case_time else ""
+        if self.case_minutes:
+            measured = ", ".join(f"{name} {minutes:.0f}" for name, minutes in sorted(self.case_minutes.items()))
+            text += f"; minutes per learner case, measured: {measured}"
+        return text
 
     def scenario(self, spec: Any) -> Any:
         """``spec`` (a ``ScenarioSpec``) with this budget's parameter overrides for it, if any."""

@@ -184,6 +184,28 @@ def test_project_budgets_take_smoke_for_what_they_leave_out() -> None:
         project_budgets({"quick": {"thresholds": {"sar-v0-*": {"length": "<= 3"}}}})
     with pytest.raises(ValueError, match="scenario_params must be a table of tables"):
         project_budgets({"quick": {"scenario_params": {"sar-v0": 5}}})
+    with pytest.raises(ValueError, match="case_minutes must map algorithm names to minutes > 0"):
+        project_budgets({"quick": {"case_minutes": {"ppo": 0}}})
+    timed = project_budgets({"quick": {"case_minutes": {"ppo": 9.6, "sac": 14}}})["quick"]
+    assert timed.line().endswith("; minutes per learner case, measured: ppo 10, sac 14")
+
+
+def test_the_long_budget_is_the_learning_budget_on_the_paper_grid() -> None:
+    """``long``: the paper's 20x20 sar-v0 as registered, a short study per case (trial 0 the defaults), the best
+    re-trained on 5 seeds x 1,000 episodes beside random on the same episodes."""
+    from pytest_marl.budgets import BUDGETS
+    from pytest_marl.registry import default_registry
+
+    long = BUDGETS["long"]
+    spec = default_registry().scenarios["sar-v0"]
+    assert long.scenario(spec) is spec  # the paper's grid, not a variation
+    assert (long.retrain_seeds, long.eval_episodes, long.reference, long.first_trial_defaults) == (
+        5,
+        1000,
+        "random",
+        True,
+    )
+    assert long.trials >= 2 and long.hpo_methods == ()  # random search and BASHA both
 
 
 def test_the_ci_budget_runs_a_small_sar_v0_with_the_learners_configurations() -> None:
