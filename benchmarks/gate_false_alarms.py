@@ -423,7 +423,7 @@ def ci_runs(
     scenario = Scenario(spec)
     random_policy = registry.algorithms["random"].load()(scenario, {}, 0).policy()
     out: dict[str, dict[str, list]] = {}
-    if json_path and Path(json_path).is_file():  # resume: the learner x kind cells already made are kept
+    if json_path and Path(json_path).is_file():  # resume: every run already made is kept
         out = json.loads(Path(json_path).read_text())["runs"]  # (other learners' runs in the file are kept too)
     print(
         f"ci budget: {spec.id} at {budget.scenario_params['sar-v0']}, {budget.training()} per training run, "
@@ -437,10 +437,9 @@ def ci_runs(
         out.setdefault(name, {})
         for kind in ("clean", *CI_BUGS):
             Broken.KIND = None if kind == "clean" else kind
-            if len(out[name].get(kind, [])) >= (clean if kind == "clean" else sabotaged):
-                continue
-            runs = []
-            for index in range(clean if kind == "clean" else sabotaged):
+            wanted = clean if kind == "clean" else sabotaged
+            runs = list(out[name].get(kind, []))  # resume: the runs already made are kept, in seed order
+            for index in range(len(runs), wanted):
                 seed = stable_seed(index, cid, "retrain")  # the same seeds for every kind: only the bug differs
                 started = time.perf_counter()
                 trained = train_once(
@@ -467,10 +466,11 @@ def ci_runs(
                     f"{theirs['mean_episode_length']:.2f}), {runs[-1]['seconds']:.0f} s",
                     flush=True,
                 )
+                out[name][kind] = runs
+                if json_path:  # each run as it ends: a crash or Ctrl-C loses the run in progress alone
+                    payload = {"budget": dataclasses.asdict(budget), "changes": changes or {}, "runs": out}
+                    write_json_atomically(Path(json_path), payload)
             out[name][kind] = runs
-            if json_path:
-                payload = {"budget": dataclasses.asdict(budget), "changes": changes or {}, "runs": out}
-                write_json_atomically(Path(json_path), payload)
     return out
 
 

@@ -107,3 +107,35 @@ def test_the_rates_are_the_suites_verdicts_on_drawn_cases(bench) -> None:
     assert row["learns"] > 0.9 and row["p_all"] < 1e-6
     value, _ = row["suggested"]
     assert 9.0 < value < 12.5
+
+
+def test_ci_runs_are_written_as_each_ends_and_a_rerun_resumes_after_the_last(bench, tmp_path, monkeypatch):
+    """A crash in the third run keeps the two before it; the same call then trains only the third."""
+    import types
+
+    import pytest_marl.training
+
+    trained: list[int] = []
+
+    def fake_train_once(factory, name, scenario, hyperparameters, seed, **limits):
+        if len(trained) == 2 and not getattr(fake_train_once, "healed", False):
+            raise RuntimeError("planted crash in the third run")
+        trained.append(seed)
+        return types.SimpleNamespace(policy=None)
+
+    def fake_evaluate(policy, scenario, episodes, seed):
+        summary = {"mean_episode_reward": 1.0, "mean_episode_length": 10.0, "success_rate": 0.5}
+        return types.SimpleNamespace(summary=lambda: summary)
+
+    monkeypatch.setattr(pytest_marl.training, "train_once", fake_train_once)
+    monkeypatch.setattr(bench, "evaluate", fake_evaluate)
+    path = tmp_path / "runs.json"
+    with pytest.raises(RuntimeError, match="planted crash"):
+        bench.ci_runs(["ppo"], clean=3, sabotaged=0, json_path=str(path))
+    import json
+
+    assert len(json.loads(path.read_text())["runs"]["ppo"]["clean"]) == 2
+    fake_train_once.healed = True
+    out = bench.ci_runs(["ppo"], clean=3, sabotaged=0, json_path=str(path))
+    assert len(out["ppo"]["clean"]) == 3
+    assert len(trained) == 3 and len(set(trained)) == 3  # the third seed once, the first two not again
