@@ -288,6 +288,13 @@ LONG_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
     # updates of 256 per 1,024 frames); with these changes 7.0k and 6.2k (a replay ratio of 2 and 1, dqn's).
     "sac": {"num_envs": 256},
     "rainbow": {"updates_per_batch": 4},
+    # The step size is what holds ppo and dqn back at 1M steps on this grid (benchmarks/learning_curve.py --budget
+    # long --steps 1000000 --seeds 2 --episodes 500; docs/learning-curves/README.md, "Step sizes at 1M steps"): ppo
+    # 64.35 at its default 1e-3, 61.91 at 3e-3 (seeds 59.92, 63.90), 62.80 at 5e-3, 64.65 at 1e-2; dqn 64.78 at 5e-4
+    # (63.99, 65.56) against about 66 at 1.5e-4. Three times the step size collapsed a2c, a3c and pg (68-69, worse
+    # than random) and made rainbow and sac no better: they keep their defaults.
+    "ppo": {"learning_rate": 3e-3},
+    "dqn": {"learning_rate": 5e-4},
 }
 """Each built-in learner's changes to its defaults at ``long`` (see ``Budget.hyperparameters``)."""
 
