@@ -298,6 +298,19 @@ LONG_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
 }
 """Each built-in learner's changes to its defaults at ``long`` (see ``Budget.hyperparameters``)."""
 
+LONG_THRESHOLDS: dict[str, dict[str, str]] = {
+    # From each BASHA case's 5 re-training seeds at long (baselines/*-basha@long.json; `python -m pytest_marl
+    # thresholds --budget long` prints the bounds): with 5 runs measured, no learner's 99% prediction bound for a
+    # 5-run mean lies below random's 99% bound the other way (ppo's is 66.82, random's 65.48), so ci's rule sets
+    # none. Here the threshold is random's 99% bound itself (a policy acting at random passes it 1 time in 100),
+    # set only where the learner's measured mean is at least 2 standard errors of its seed means below it: ppo
+    # 64.32 (SE 0.47, bound 65.48), appo 65.59 (SE 0.25, bound 66.25). pg (65.88, SE 0.23, bound 66.15) and the
+    # learners that do not beat random at p < 0.01 get none; their cases are gated against their baselines.
+    "sar-v0-ppo-basha": {"mean_episode_length": "<= 65.4"},
+    "sar-v0-appo-basha": {"mean_episode_length": "<= 66.2"},
+}
+"""The built-in learners' thresholds at ``long`` (see ``Budget.thresholds``)."""
+
 BUDGETS = {
     budget.name: budget
     for budget in (
@@ -331,6 +344,7 @@ BUDGETS = {
             gate_learners=True,
             first_trial_defaults=True,
             hyperparameters=LONG_HYPERPARAMETERS,
+            thresholds=LONG_THRESHOLDS,
             reference="random",
             case_time="estimated from each learner's env steps/s at its long configuration (one core, 200k steps): "
             "10-22 min per learner case (ppo fastest, rainbow slowest); measured times are in docs/long-budget/",

@@ -206,6 +206,15 @@ def test_the_long_budget_is_the_learning_budget_on_the_paper_grid() -> None:
         True,
     )
     assert long.trials >= 2 and long.hpo_methods == ()  # random search and BASHA both
+    # each learner threshold lies beyond random's reach: below its long baseline's mean by more than 2 of its SEs
+    import json
+    from pathlib import Path
+
+    random = json.loads((Path(__file__).resolve().parents[2] / "baselines" / "sar-v0-random@long.json").read_text())
+    mean, se = random["summary"]["mean_episode_length"], random["summary"]["mean_episode_length_se"]
+    assert long.thresholds and all(
+        float(table["mean_episode_length"].removeprefix("<=")) < mean - 2 * se for table in long.thresholds.values()
+    )
 
 
 def test_the_ci_budget_runs_a_small_sar_v0_with_the_learners_configurations() -> None:
