@@ -206,14 +206,16 @@ def test_the_long_budget_is_the_learning_budget_on_the_paper_grid() -> None:
         True,
     )
     assert long.trials >= 2 and long.hpo_methods == ()  # random search and BASHA both
-    # each learner threshold lies beyond random's reach: below its long baseline's mean by more than 2 of its SEs
+    # each learner threshold lies beyond random's reach: a 5-seed mean of random's (each seed 1,000 episodes, with
+    # the SE of random's 1,000-episode baseline) falls below it less than 1% of the time
     import json
     from pathlib import Path
 
     random = json.loads((Path(__file__).resolve().parents[2] / "baselines" / "sar-v0-random@long.json").read_text())
     mean, se = random["summary"]["mean_episode_length"], random["summary"]["mean_episode_length_se"]
     assert long.thresholds and all(
-        float(table["mean_episode_length"].removeprefix("<=")) < mean - 2 * se for table in long.thresholds.values()
+        float(table["mean_episode_length"].removeprefix("<=")) < mean - 2.326 * se / 5**0.5
+        for table in long.thresholds.values()
     )
 
 
