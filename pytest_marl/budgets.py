@@ -347,8 +347,19 @@ BUDGETS = {
             hyperparameters=LONG_HYPERPARAMETERS,
             thresholds=LONG_THRESHOLDS,
             reference="random",
-            case_time="estimated from each learner's env steps/s at its long configuration (one core, 200k steps): "
-            "10-22 min per learner case (ppo fastest, rainbow slowest); measured times are in docs/long-budget/",
+            case_time="measured here with -n 2 (the BASHA cases, in a worktree of the commit, tests sharing the machine "
+            "part of the time): 7.5-21.7 min per learner case, the nine about 51 min of wall time on two workers",
+            case_minutes={
+                "a2c": 9.5,
+                "a3c": 10.8,
+                "appo": 7.5,
+                "dqn": 11.0,
+                "impala": 7.9,
+                "pg": 13.5,
+                "ppo": 9.5,
+                "rainbow": 21.7,
+                "sac": 10.0,
+            },
         ),
     )
 }
