@@ -348,7 +348,7 @@ BUDGETS = {
             thresholds=LONG_THRESHOLDS,
             reference="random",
             case_time="measured here with -n 2 (the BASHA cases, in a worktree of the commit, tests sharing the "
-            "machine part of the time): 7.5-21.7 min per learner case, the nine about 51 min of wall time on two workers",
+            "machine part of the time): 7.5-21.7 min per learner case, the nine about 51 min on two workers",
             case_minutes={
                 "a2c": 9.5,
                 "a3c": 10.8,
