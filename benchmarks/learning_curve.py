@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
 import json
 import sys
 import time
@@ -35,7 +34,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # training_runs, beside this script
 
-from training_runs import run_jobs
+from training_runs import run_jobs, run_key
 
 warnings.simplefilter("ignore")
 
@@ -75,9 +74,8 @@ class Run:
     @property
     def key(self) -> str:
         """The run's file name in ``--runs-dir``: its name and seed, and a digest of everything else it depends on."""
-        what = json.dumps([self.hyperparameters, self.steps, self.points, self.episodes, self.scenario_params])
-        digest = hashlib.sha256(what.encode()).hexdigest()[:10]
-        return f"{self.algorithm}-seed{self.seed}-{digest}"
+        depends_on = (self.hyperparameters, self.steps, self.points, self.episodes, self.scenario_params)
+        return run_key(self.algorithm, self.seed, *depends_on)
 
 
 def sar(scenario_params: dict):

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
 import json
 import math
 import statistics
@@ -30,7 +29,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # training_runs, beside this script
 
-from training_runs import run_jobs
+from training_runs import run_jobs, run_key
 
 warnings.simplefilter("ignore")
 
@@ -68,8 +67,7 @@ class Run:
 
     @property
     def key(self) -> str:
-        digest = hashlib.sha256(json.dumps([self.hyperparameters, self.steps, self.episodes]).encode()).hexdigest()
-        return f"{self.algorithm}-seed{self.seed}-{digest[:10]}"
+        return run_key(self.algorithm, self.seed, self.hyperparameters, self.steps, self.episodes)
 
 
 def one_run(job: Run) -> dict:

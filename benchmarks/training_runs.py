@@ -15,6 +15,7 @@ of the calling script; that function returns the run's result as a JSON-able dic
 
 from __future__ import annotations
 
+import hashlib
 import json
 import multiprocessing
 import sys
@@ -23,6 +24,13 @@ import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
+
+
+def run_key(algorithm: str, seed: int, *depends_on: object) -> str:
+    """A run's file name: its algorithm and seed, and a digest of everything else its result depends on (changes
+    to the defaults, steps, evaluation episodes, ...), so that another configuration is never taken for it."""
+    digest = hashlib.sha256(json.dumps(list(depends_on)).encode()).hexdigest()[:10]
+    return f"{algorithm}-seed{seed}-{digest}"
 
 
 def result_path(folder: Path, key: str) -> Path:

@@ -207,7 +207,9 @@ def suggested_thresholds(root: Any, budget: str, alpha: float | None = None) -> 
         reference = record.summary.get("reference_seeds_mean_episode_length")
         if record.unit != "trial" or len(lengths) < 2 or not reference:
             continue
-        value, why = learning_threshold(lengths, list(reference), len(lengths), alpha or LEARNING_ALPHA)
+        value, why = learning_threshold(
+            lengths, list(reference), len(lengths), LEARNING_ALPHA if alpha is None else alpha
+        )
         out.append((record.case, value, why))
     return out
 

@@ -78,9 +78,9 @@ class Budget:
     -> ``"<= 14.5"``): applied after the scenario's defaults and before the project's own, which can override them."""
     hyperparameters: Mapping[str, Mapping[str, Any]] = dataclasses.field(default_factory=dict)
     """Algorithm name -> changes to its defaults at this budget: what trial 0 (``first_trial_defaults``) and the
-    ``defaults`` HPO method train, and what every drawn trial starts from. The shipped defaults are sized for
-    ``long`` (1.5M steps on 20x20); ``ci``'s tens of thousands of steps on a 5x5 grid need other batch sizes and
-    update rates."""
+    ``defaults`` HPO method train, and what every drawn trial starts from. The shipped defaults were sized for
+    the ``long`` of before issue 36 (1.5M steps on 20x20); ``ci``'s tens of thousands of steps on a 5x5 grid need
+    other batch sizes and update rates."""
     case_minutes: Mapping[str, float] = dataclasses.field(default_factory=dict)
     """Algorithm name -> the wall minutes one of its learner cases took at this budget, as measured (on one core of a
     2-core machine, ``-n 2``): ``--marl-list`` states them beside ``case_time``."""
@@ -288,11 +288,12 @@ LONG_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
     # updates of 256 per 1,024 frames); with these changes 7.0k and 6.2k (a replay ratio of 2 and 1, dqn's).
     "sac": {"num_envs": 256},
     "rainbow": {"updates_per_batch": 4},
-    # The step size is what holds ppo and dqn back at 1M steps on this grid (benchmarks/learning_curve.py --budget
-    # long --steps 1000000 --seeds 2 --episodes 500; docs/learning-curves/README.md, "Step sizes at 1M steps"): ppo
-    # 64.35 at its default 1e-3, 61.91 at 3e-3 (seeds 59.92, 63.90), 62.80 at 5e-3, 64.65 at 1e-2; dqn 64.78 at 5e-4
-    # (63.99, 65.56) against about 66 at 1.5e-4. Three times the step size collapsed a2c, a3c and pg (68-69, worse
-    # than random) and made rainbow and sac no better: they keep their defaults.
+    # Step sizes from 2-seed probes at 1M steps on this grid (benchmarks/learning_curve.py --budget long --steps
+    # 1000000 --seeds 2 --episodes 500; docs/learning-curves/README.md, "Step sizes at 1M steps"): ppo 64.35 at its
+    # default 1e-3, 61.91 at 3e-3 (seeds 59.92, 63.90), 62.80 at 5e-3, 64.65 at 1e-2; dqn 64.78 at 5e-4 (63.99,
+    # 65.56) against about 66 at 1.5e-4. The long cases' 5 fresh seeds did not confirm the gain (ppo 64.32, dqn
+    # 65.50; docs/long-budget). Three times the step size collapsed a2c, a3c and pg (68-69, worse than random) and
+    # made rainbow and sac no better: they keep their defaults.
     "ppo": {"learning_rate": 3e-3},
     "dqn": {"learning_rate": 5e-4},
 }

@@ -18,7 +18,7 @@ import json
 import math
 import os
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -234,8 +234,11 @@ def _finite(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def load_rows(files: Sequence[Path], warn: Callable[[str], None]) -> dict[tuple, list[Row]]:
-    """Read the logs into rows grouped by (scenario, budget, scenario params); ``.part`` files are skipped."""
+def load_rows(
+    files: Sequence[Path], warn: Callable[[str], None], last_summaries: dict[str, dict] | None = None
+) -> dict[tuple, list[Row]]:
+    """Read the logs into rows grouped by (scenario, budget, scenario params); ``.part`` files are skipped. Each
+    log's last case summary goes into ``last_summaries`` (by path) where one is given (the ranking's input)."""
     groups: dict[tuple, dict[tuple, Row]] = {}
     for path in files:
         if path.name.endswith(PART_SUFFIX):
@@ -246,6 +249,8 @@ def load_rows(files: Sequence[Path], warn: Callable[[str], None]) -> dict[tuple,
             continue
         log = _read(path)
         info = log.info()
+        if last_summaries is not None and log.topic(topics.SUMMARY):
+            last_summaries[str(path)] = dict(log.topic(topics.SUMMARY)[-1])
         if not info.get("algorithm"):
             warn(f"skipped {path}: it has no case metadata (algorithm, scenario, ...), so it is not a case log")
             continue
@@ -599,16 +604,11 @@ def _figure_name(metric: str, table: Table, index: int, tables: int) -> str:
     return f"{base}-{slug}-{index + 1}.png"
 
 
-def _ranking(files: Sequence[Path]) -> list[str]:
+def _ranking(summaries: Mapping[str, Mapping[str, Any]]) -> list[str]:
     """The ranking of the logs' learner cases over their re-trained runs, from each log's last case summary."""
     from .ranking import summary_lines
 
-    summaries = {}
-    for path in files:
-        last = (_read(path).topic(topics.SUMMARY) or [{}])[-1]
-        if "case" in last and "scenario" in last and "budget" in last:
-            summaries[str(path)] = last
-    return summary_lines(summaries)
+    return summary_lines({k: v for k, v in summaries.items() if {"case", "scenario", "budget"} <= set(v)})
 
 
 def build_report(
@@ -629,14 +629,15 @@ def build_report(
             warn(message)
 
     root, files = resolve(run_dir)
-    groups = load_rows(files, note)
+    summaries: dict[str, dict] = {}
+    groups = load_rows(files, note, summaries)
     if not groups:
         found = "only interrupted (.mcap.part) logs" if files else "no .mcap case logs"
         raise ReportError(f"{Path(run_dir)} holds {found}, so there is nothing to report.")
     tables = [make_table(key, rows, top) for key, rows in sorted(groups.items())]
     target = Path(out_dir) if out_dir is not None else root / "report"
     report = Report(root, target, [f for f in files if not f.name.endswith(PART_SUFFIX)], tables, warnings=warnings)
-    report.ranking = _ranking(report.logs)
+    report.ranking = _ranking(summaries)
     for index, table in enumerate(tables):
         if not table.learners:
             continue

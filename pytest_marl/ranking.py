@@ -15,6 +15,7 @@ made; ``report.py`` lays out the other end-of-session tables.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -50,8 +51,9 @@ class Ranking:
     higher_is_better: bool
     entries: tuple[Entry, ...]
 
-    @property
+    @functools.cached_property
     def p_best(self) -> list[float]:
+        """Each entry's share of bootstrap resamples in which it is the best (computed once: it is 2,000 resamples)."""
         return probability_best([e.values for e in self.entries], self.higher_is_better)
 
     def improvement(self, i: int, j: int) -> float:
