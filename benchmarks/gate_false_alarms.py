@@ -348,9 +348,16 @@ CI_BUGS = {
     "lr": "learning rate / 100",
     "detached": "evaluated actions from an untrained copy",
     "reward": "training reward sign flipped",
+    "lr0.3": "learning rate x 0.3",
 }
 """The planted bugs of ``--ci``: one that slows learning, one that cuts the policy off from what was learnt, one that
-corrupts the learning signal."""
+corrupts the learning signal, and a partial one (a worse default step size: the learner still learns, slower)."""
+
+NOISE_RATES = (0.2, 0.4, 0.7)
+"""The partial breakage of our choosing, at several strengths: the trained policy of a clean run, evaluated with
+this fraction of its actions replaced by uniformly random ones (a bug in action selection, e.g. an exploration
+rate left on at evaluation). One training run gives every strength, on the same episodes as its clean evaluation;
+each strength costs the learner a fraction of its lead over random that the power table measures."""
 
 
 def flipped_batched_env(num_envs: int, device: str = "cpu", **params: Any) -> Any:
@@ -379,9 +386,9 @@ class Broken:
         import dataclasses
 
         hyperparameters = dict(hyperparameters)
-        if self.KIND == "lr":
+        if self.KIND in ("lr", "lr0.3"):
             rate = self.LEARNER(scenario, hyperparameters, seed).config.learning_rate
-            hyperparameters["learning_rate"] = rate / 100
+            hyperparameters["learning_rate"] = rate / 100 if self.KIND == "lr" else rate * 0.3
         if self.KIND == "reward":
             flipped = dataclasses.replace(scenario.spec, batched_env=f"{Path(__file__).stem}:flipped_batched_env")
             scenario = Scenario(flipped, scenario.params)
@@ -461,6 +468,15 @@ def ci_runs(
                         "seconds": round(time.perf_counter() - started, 1),
                     }
                 )
+                if kind == "clean":  # the partial breakage at each strength, on the same episodes
+                    runs[-1]["noisy"] = {
+                        f"{rate:g}": {
+                            m.sample_key: summary[m.name]
+                            for m in gate.GATED
+                            for summary in [noisy_evaluation(trained.policy, scenario, rate, seed, episodes, budget)]
+                        }
+                        for rate in NOISE_RATES
+                    }
                 print(
                     f"  {name} {kind} run {index}: length {mine['mean_episode_length']:.2f} (random "
                     f"{theirs['mean_episode_length']:.2f}), {runs[-1]['seconds']:.0f} s",
@@ -472,6 +488,16 @@ def ci_runs(
                     write_json_atomically(Path(json_path), payload)
             out[name][kind] = runs
     return out
+
+
+def noisy_evaluation(policy: Any, scenario: Scenario, rate: float, seed: int, episodes: int, budget: Any) -> dict:
+    """The summary of ``policy`` with ``rate`` of its actions uniformly random (``RandomActions``), on the seeded
+    episodes ``episodes`` of the clean evaluation."""
+    from pytest_marl.groups import groups_of
+
+    n_actions = {group.name: group.n_actions for group in groups_of(scenario.make_batched_env(1))}
+    noisy = RandomActions(policy, n_actions, rate, stable_seed(seed, "noise", rate))
+    return evaluate(noisy, scenario, budget.eval_episodes, episodes).summary()
 
 
 def write_json_atomically(path: Path, payload: Any) -> None:
@@ -585,6 +611,140 @@ def ci_rates(runs: dict[str, dict[str, list]], draws: int = 2000, pool: bool = T
     return rows
 
 
+POWER_DESIGNS = {
+    "today": (5, 5),
+    "wide baseline": (15, 5),
+    "wide baseline, 10 CI seeds": (15, 10),
+}
+"""The gate designs the power table compares, as (baseline seeds, CI seeds): today's 5 against 5 (Welch); a
+baseline of 15 training runs (``Budget.baseline_seeds``: the prediction test, ``gate.PREDICTION_MIN_SEEDS``)
+against CI's 5; and against 10."""
+LEAD_FRACTIONS = (0.25, 0.5, 1.0)
+
+
+def interpolated(points: list[tuple[float, float]], at: float, reach: float = 0.15) -> float:
+    """Detection at ``at`` of the lead lost, from measured (fraction of lead lost, detection) points: linear between
+    the two that bracket it when both lie within ``2 * reach`` of it, else the nearest within ``reach``; nan where
+    nothing was measured near it (never a line drawn across a gap)."""
+    points = sorted(points)
+    for (x0, y0), (x1, y1) in zip(points, points[1:]):
+        if x0 <= at <= x1 and at - x0 <= 2 * reach and x1 - at <= 2 * reach:
+            return y0 if x1 == x0 else y0 + (y1 - y0) * (at - x0) / (x1 - x0)
+    near = [(abs(x - at), y) for x, y in points if abs(x - at) <= reach]
+    return min(near)[1] if near else math.nan
+
+
+def ci_power(runs: dict[str, dict[str, list]], draws: int = 500) -> list[dict[str, Any]]:
+    """Per learner and design (``POWER_DESIGNS``): the false alarms (a baseline and a CI run of disjoint clean
+    runs) and the detection of every breakage (the planted bugs, and ``NOISE_RATES`` on clean runs that are not in
+    the baseline drawn), each with the fraction of the learner's lead over random it costs, deciding a case as the
+    suite does (``gate.compare_case`` on the re-trained seeds, which picks its test from the baseline's size, and the
+    budget's thresholds). Out of sample: the thresholds were fitted to earlier runs (``CI_THRESHOLDS``), the baseline
+    and the CI run never share a run."""
+    import random
+
+    from pytest_marl.budgets import BUDGETS
+    from pytest_marl.registry import default_registry
+    from pytest_marl.thresholds import resolve_thresholds
+
+    budget = BUDGETS["ci"]
+    scenario = default_registry().scenarios["sar-v0"]
+    rng = random.Random(0)
+    keys = [m.sample_key for m in gate.GATED]
+    rows = []
+    for name, pools in sorted(runs.items()):
+        cid = case_id("sar-v0", name, "defaults")
+        thresholds = resolve_thresholds(
+            cid, scenario.thresholds, "sar-v0", {}, budget.name, budget_thresholds=budget.thresholds
+        )
+
+        def fails(base: list[dict], cur: list[dict], thresholds: list = thresholds) -> bool:
+            joined = [{key: [r[key] for r in side] for key in keys} for side in (base, cur)]
+            comparisons = gate.compare_case({}, {}, baseline_final=joined[0], current_final=joined[1], unit="trial")
+            if any(c.fails for c in comparisons):
+                return True
+            summary = {m.name: statistics.fmean(joined[1][m.sample_key]) for m in gate.GATED}
+            return any(t.fails(summary) for t in thresholds)
+
+        clean = pools["clean"] + baseline_runs(name)
+        mean = statistics.fmean(r["lengths"] for r in clean)
+        lead = statistics.fmean(r["reference"]["lengths"] for r in clean) - mean
+        broken = {CI_BUGS[kind]: [(None, r) for r in pools.get(kind, [])] for kind in CI_BUGS}
+        for rate in NOISE_RATES:
+            broken[f"{rate:.0%} of actions random"] = [
+                (index, {**run["noisy"][f"{rate:g}"], "reference": run["reference"]})
+                for index, run in enumerate(clean)
+                if "noisy" in run
+            ]
+        row: dict[str, Any] = {
+            "learner": name,
+            "clean_runs": len(clean),
+            "clean_length": mean,
+            "clean_sd": statistics.stdev(r["lengths"] for r in clean),
+            "lead": lead,
+            "seconds": statistics.fmean(r["seconds"] for r in pools["clean"]),
+            "breakages": {},
+            "designs": {},
+        }
+        for label, sabotaged in broken.items():
+            if sabotaged:
+                lost = (statistics.fmean(r["lengths"] for _, r in sabotaged) - mean) / lead
+                row["breakages"][label] = {"runs": len(sabotaged), "lead_lost": lost}
+        for design, (m, n) in POWER_DESIGNS.items():
+            if len(clean) < m + n:
+                continue
+            cell: dict[str, Any] = {"baseline_seeds": m, "ci_seeds": n}
+            alarms = 0
+            for _ in range(draws):
+                drawn = rng.sample(clean, m + n)
+                alarms += fails(drawn[:m], drawn[m:])
+            cell["false_alarms"] = alarms / draws
+            for label, sabotaged in broken.items():
+                if len(sabotaged) < n:
+                    continue
+                caught = 0
+                for _ in range(draws):
+                    cur = rng.sample(sabotaged, n)
+                    used = {index for index, _ in cur if index is not None}
+                    rest = [run for index, run in enumerate(clean) if index not in used]
+                    if len(rest) < m:
+                        break
+                    caught += fails(rng.sample(rest, m), [r for _, r in cur])
+                cell[label] = caught / draws
+            points = [(row["breakages"][label]["lead_lost"], cell[label]) for label in broken if label in cell]
+            cell["at"] = {f"{f:.0%}": interpolated(points, f) for f in LEAD_FRACTIONS}
+            row["designs"][design] = cell
+        rows.append(row)
+    return rows
+
+
+def print_power_table(rows: list[dict[str, Any]]) -> None:
+    """The power table: per learner and design, detection at 25%, 50% and 100% of the lead lost (interpolated
+    between the breakages measured), false alarms, seeds, and each breakage's measured cost and detection."""
+    print("\npower of the ci gate: detection against the fraction of the lead over random lost (interpolated between")
+    print("the breakages measured), false alarms among clean runs; a case fails as the suite decides it")
+    head = (
+        "| learner | lead (clean sd) | design | seeds: baseline / CI | false alarms | 25% | 50% | 100% | wall s/seed |"
+    )
+    print(head)
+    print("|" + " --- |" * (head.count("|") - 1))
+    for row in rows:
+        for design, cell in row["designs"].items():
+            at = " | ".join(f"{v:.0%}" if v == v else "-" for v in cell["at"].values())
+            print(
+                f"| {row['learner']} | {row['lead']:.2f} ({row['clean_sd']:.2f}) | {design} | "
+                f"{cell['baseline_seeds']} / {cell['ci_seeds']} | {cell['false_alarms']:.1%} | {at} | "
+                f"{row['seconds']:.0f} |"
+            )
+    print("\neach breakage: the fraction of the lead it cost (runs), and its detection by design")
+    for row in rows:
+        parts = []
+        for label, info in row["breakages"].items():
+            found = ", ".join(f"{cell[label]:.0%}" for cell in row["designs"].values() if label in cell)
+            parts.append(f"{label}: {info['lead_lost']:.0%} of the lead ({info['runs']} runs) -> {found}")
+        print(f"  {row['learner']}: " + "; ".join(parts))
+
+
 def print_ci_table(rows: list[dict[str, Any]]) -> None:
     from pytest_marl.budgets import BUDGETS
 
@@ -658,6 +818,12 @@ def main() -> None:
         "the budget's changes to the defaults; not the budget CI gates)",
     )
     parser.add_argument("--replay-ci", nargs="+", metavar="FILE", help="the ci table from --ci --json files")
+    parser.add_argument(
+        "--power",
+        action="store_true",
+        help="with --ci or --replay-ci: also the power table (detection against the fraction of the lead lost, by "
+        "gate design)",
+    )
     args = parser.parse_args()
     if args.replay_ci:
         merged: dict[str, dict[str, list]] = {}
@@ -667,6 +833,8 @@ def main() -> None:
             merged.update(saved["runs"])
             probe = probe or bool(saved.get("changes"))
         print_ci_table(ci_rates(merged, pool=not probe))
+        if args.power:
+            print_power_table(ci_power(merged))
         return
     if args.ci:
         torch.set_num_threads(1)
@@ -677,6 +845,8 @@ def main() -> None:
             parser.error(f"--ci-learners: unknown {', '.join(unknown)}; known: {', '.join(learning)}")
         runs = ci_runs(names, args.ci, args.ci_sabotaged, args.json, args.ci_steps, args.ci_changes)
         print_ci_table(ci_rates(runs, pool=not (args.ci_changes or args.ci_steps)))
+        if args.power:
+            print_power_table(ci_power(runs))
         return
     if args.replay:
         saved = json.loads(Path(args.replay).read_text(encoding="utf-8"))

@@ -186,8 +186,9 @@ def _init(scenarios: str, algorithms: str, budget: str, record: bool) -> int:
     ]
     print("recording the baselines: " + " ".join(command[2:]))
     status = subprocess.call(command)
-    if status == 0:
-        status = _write_thresholds(path, budget)
+    if status in (0, 1):  # 1: some case failed a check, and every finished case's baseline was still written
+        written = _write_thresholds(path, budget)
+        status = status or written
     return status
 
 
@@ -227,7 +228,11 @@ def _write_thresholds(path: Any, budget: str) -> int:
     lines = []
     for case, value, why in suggested_thresholds(settings.get("baselines", "baselines"), budget):
         if value is None:
-            print(f"no threshold for {case}@{budget}: {why}; its CI gates only against its baseline")
+            print(
+                f"no threshold for {case}@{budget}: {why}; its CI holds it to its baseline and to beating the "
+                "reference over its training runs (the reference gate: [tool.pytest_marl.gate] reference_exempt "
+                "spares it)"
+            )
             continue
         print(f"threshold {case}@{budget}: mean_episode_length <= {value:g} ({why})")
         lines.append(f'{json.dumps(case + "@" + budget)} = {{ mean_episode_length = "<= {value:g}" }}')

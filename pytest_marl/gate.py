@@ -36,6 +36,7 @@ case's false-alarm rate stays at most ``alpha``. The level and the minimum effec
 from __future__ import annotations
 
 import dataclasses
+import fnmatch
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -43,17 +44,23 @@ from typing import Any
 
 from . import baselines
 from .metrics import BY_NAME, GATED, TEAM_PREFIX, Metric, lookup
-from .stats import mean_and_se, worse_p_value
+from .stats import mean_and_se, prediction_p_value, worse_p_value
 
 DEFAULT_ALPHA = 0.01
 DEFAULT_MIN_EFFECT = {metric.name: metric.min_effect for metric in GATED}
+NO_CHANGE = "no significant change"
+"""The verdict of a comparison that did not reach its bar: the data do not show a change at that level, which is
+weaker than showing there was none (a small sample says this of a real but small regression too)."""
+SMALL_CHANGE = "below the minimum effect"
+"""The verdict of a comparison whose difference reached its bar but is smaller than the metric's ``min_effect``."""
 
 
 @dataclasses.dataclass(frozen=True)
 class Comparison:
     metric: str
     verdict: str
-    """"regressed", "improved" or "unchanged"."""
+    """"regressed", "improved", ``NO_CHANGE`` (the difference did not reach its bar: not evidence of no change) or
+    ``SMALL_CHANGE`` (it did, but is smaller than the metric's minimum effect)."""
     baseline_mean: float
     baseline_se: float
     current_mean: float
@@ -66,6 +73,10 @@ class Comparison:
     current_n: int = 0
     family: str = ""
     """Which of a learner's samples: "trials" (its HPO trials) or "final" (its re-trained best, one per seed)."""
+    alpha: float = DEFAULT_ALPHA
+    """The bar this comparison was tested at: the case's level split over its families and metrics (Bonferroni)."""
+    min_effect: float = 0.0
+    """The smallest difference, in the metric's units, that counts as a regression."""
 
     @property
     def fails(self) -> bool:
@@ -83,10 +94,13 @@ def compare(
     current_shared: float = 0.0,
     unit: str = "sample",
     higher_is_better: bool | None = None,
+    test: str = "welch",
 ) -> Comparison:
     """Compare two samples of one metric; see the module docstring for the rule. ``*_shared``: the variance a
     side's samples share (a study's evaluation episodes), added to the variance of its mean. ``higher_is_better``:
-    the direction the scenario declares (``pytest_marl.metrics.declared``); None: the metric's usual one."""
+    the direction the scenario declares (``pytest_marl.metrics.declared``); None: the metric's usual one.
+    ``test``: "welch", or "prediction" (``stats.prediction_p_value``: the baseline's spread, for a baseline of many
+    training runs of the same configuration; no shared variance)."""
     known = lookup(metric)  # one sentence for an unknown name
     if len(baseline) < 2 or len(current) < 2:
         raise ValueError(
@@ -99,29 +113,45 @@ def compare(
     cur_mean, cur_se = mean_and_se(current)
     base_se, cur_se = math.sqrt(base_se**2 + baseline_shared), math.sqrt(cur_se**2 + current_shared)
     worse_by = (base_mean - cur_mean) if higher else (cur_mean - base_mean)
-    if base_se == 0 and cur_se == 0:
-        p_value = 0.0 if worse_by > 0 else 1.0
+    if test == "prediction":
+        p_value = prediction_p_value(baseline, current, higher)
+        name = f"one-sided prediction t-test on the baseline's spread ({len(baseline) - 1} df)"
+    elif base_se == 0 and cur_se == 0:
+        p_value, name = (0.0 if worse_by > 0 else 1.0), "one-sided Welch"
     else:
         p_value = worse_p_value(baseline, current, higher, baseline_shared, current_shared)
+        name = "one-sided Welch"
     if worse_by >= effect and p_value < alpha:
         verdict = "regressed"
     elif -worse_by >= effect and (1 - p_value) < alpha:
         verdict = "improved"
+    elif p_value < alpha or (1 - p_value) < alpha:
+        verdict = SMALL_CHANGE
     else:
-        verdict = "unchanged"
-    words = {"regressed": "regressed", "improved": "improved", "unchanged": "is unchanged"}[verdict]
+        verdict = NO_CHANGE
     direction = "worse" if worse_by > 0 else "better"
     # The p-value of the direction the data moved in: "worse" for a regression, "better" for an improvement.
     shown_p = p_value if worse_by > 0 else 1 - p_value
     shared = " (each side's SE includes its shared evaluation episodes)" if baseline_shared or current_shared else ""
     message = (
-        f"{metric} {words}: {cur_mean:.4g} ± {cur_se:.2g} now vs {base_mean:.4g} ± {base_se:.2g} in the baseline, "
+        f"{metric} {verdict}: {cur_mean:.4g} ± {cur_se:.2g} now vs {base_mean:.4g} ± {base_se:.2g} in the baseline, "
         f"over {len(current)} vs {len(baseline)} {unit}s{shared}, "
-        f"{direction} by {abs(worse_by):.4g} (one-sided Welch p = {shown_p:.2g} for '{direction}'; "
-        f"a regression needs p < {alpha:g} and a difference >= {effect:g})"
+        f"{direction} by {abs(worse_by):.4g} ({name} p = {shown_p:.2g} for '{direction}'; "
+        f"a regression needs p < {alpha:.2g} and a difference >= {effect:g})"
     )
     return Comparison(
-        metric, verdict, base_mean, base_se, cur_mean, cur_se, p_value, message, len(baseline), len(current)
+        metric,
+        verdict,
+        base_mean,
+        base_se,
+        cur_mean,
+        cur_se,
+        p_value,
+        message,
+        baseline_n=len(baseline),
+        current_n=len(current),
+        alpha=alpha,
+        min_effect=effect,
     )
 
 
@@ -130,7 +160,8 @@ class BaselineCheck:
     """What the gate found for one case."""
 
     status: str
-    """"unchanged", "improved", "regressed", "missing", "mismatch", "broken" (unreadable file) or "saved"."""
+    """"regressed", "improved", ``NO_CHANGE``, ``SMALL_CHANGE`` (the worst of its comparisons' verdicts), "missing",
+    "mismatch", "broken" (unreadable file) or "saved"."""
     path: Path
     comparisons: list[Comparison] = dataclasses.field(default_factory=list)
     note: str = ""
@@ -149,11 +180,33 @@ class BaselineCheck:
         }
 
 
-def gate_settings(settings: Mapping[str, Any]) -> tuple[float, dict[str, float]]:
-    """``alpha`` and the minimum effects from a ``[tool.pytest_marl.gate]`` table; bad values are one sentence."""
-    unknown = sorted(set(settings) - {"alpha", "min_effect"})
+@dataclasses.dataclass(frozen=True)
+class GateSettings:
+    """``[tool.pytest_marl.gate]``: the level, the minimum effects, and which learners are held to the reference."""
+
+    alpha: float = DEFAULT_ALPHA
+    min_effect: Mapping[str, float] = dataclasses.field(default_factory=lambda: dict(DEFAULT_MIN_EFFECT))
+    beat_reference: bool = True
+    """At a budget with a reference policy, a learner case with no threshold of its own on the lead metric fails
+    unless it beats the reference over its training runs at p < ``alpha`` (``reference_failure``)."""
+    reference_exempt: tuple[str, ...] = ()
+    """Case-id patterns (``fnmatch``; ``<pattern>@<budget>`` for one budget) that ``beat_reference`` spares."""
+
+    def holds_to_reference(self, case_id: str, budget: str) -> bool:
+        return self.beat_reference and not any(
+            fnmatch.fnmatchcase(f"{case_id}@{budget}" if "@" in pattern else case_id, pattern)
+            for pattern in self.reference_exempt
+        )
+
+
+GATE_KEYS = ("alpha", "min_effect", "beat_reference", "reference_exempt")
+
+
+def gate_settings(settings: Mapping[str, Any]) -> GateSettings:
+    """The ``[tool.pytest_marl.gate]`` table, checked; bad values are one sentence."""
+    unknown = sorted(set(settings) - set(GATE_KEYS))
     if unknown:
-        raise ValueError(f"[tool.pytest_marl.gate] has unknown keys {unknown}; it takes alpha and min_effect")
+        raise ValueError(f"[tool.pytest_marl.gate] has unknown keys {unknown}; it takes {', '.join(GATE_KEYS)}")
     alpha = settings.get("alpha", DEFAULT_ALPHA)
     if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not 0 < alpha < 1:
         raise ValueError(f"[tool.pytest_marl.gate] alpha must be a number between 0 and 1 (got {alpha!r})")
@@ -167,7 +220,37 @@ def gate_settings(settings: Mapping[str, Any]) -> tuple[float, dict[str, float]]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
             raise ValueError(f"[tool.pytest_marl.gate] min_effect.{metric} must be a number >= 0 (got {value!r})")
         effects[metric] = float(value)
-    return float(alpha), effects
+    beat = settings.get("beat_reference", True)
+    if not isinstance(beat, bool):
+        raise ValueError(f"[tool.pytest_marl.gate] beat_reference must be true or false (got {beat!r})")
+    exempt = settings.get("reference_exempt", [])
+    if not isinstance(exempt, list) or not all(isinstance(p, str) and p for p in exempt):
+        raise ValueError(
+            "[tool.pytest_marl.gate] reference_exempt must be a list of case-id patterns such as "
+            f'["sar-v0-a2c-*@long"] (got {exempt!r})'
+        )
+    return GateSettings(float(alpha), effects, beat, tuple(exempt))
+
+
+def reference_failure(summary: Mapping[str, Any], alpha: float) -> str | None:
+    """None when a learner case's re-trained seeds beat the budget's reference policy on the same episodes at
+    p < ``alpha`` (the one-sided Welch test over training runs that ``runner`` recorded as ``reference_p_<lead>``),
+    else one sentence with both means, p and the bar. Also None when the case was not run beside a reference (fewer
+    than 2 re-training seeds)."""
+    lead = summary.get("reference_metric")
+    if lead is None or f"reference_p_{lead}" not in summary:
+        return None
+    p_value = summary[f"reference_p_{lead}"]
+    if math.isfinite(p_value) and p_value < alpha:
+        return None
+    seeds = len(summary.get(f"reference_seeds_{lead}", ()))
+    return (
+        f"{lead} {summary[lead]:.4g} over {seeds} training runs is not significantly better than "
+        f"{summary.get('reference', 'the reference')}'s {summary[f'reference_{lead}']:.4g} on the same episodes "
+        f"(one-sided Welch p = {p_value:.2g}; the bar: p < {alpha:g}); a learner with no threshold of its own must "
+        "beat the reference: give it one in [tool.pytest_marl.thresholds], or exempt it with "
+        "[tool.pytest_marl.gate] reference_exempt"
+    )
 
 
 def shared_variance(samples: Mapping[str, Sequence[float]], key: str) -> float:
@@ -187,6 +270,7 @@ def compare_samples(
     unit: str = "sample",
     same_episodes: bool = False,
     metrics: Sequence[Metric] = GATED,
+    test: str = "welch",
 ) -> list[Comparison]:
     """Every gated metric (``metrics``: the scenario's declaration, ``pytest_marl.metrics.declared``) that has at
     least 2 samples on each side, each tested at ``alpha / m`` (Bonferroni over the m metrics compared), so that a
@@ -217,6 +301,7 @@ def compare_samples(
                 current_shared=shared[1],
                 unit=unit,
                 higher_is_better=declared_metric.higher_is_better,
+                test=test,
             )
         )
     return comparisons
@@ -225,6 +310,11 @@ def compare_samples(
 def _unit(unit: str) -> str:
     return "training run" if unit == "trial" else unit
 
+
+PREDICTION_MIN_SEEDS = 10
+"""A learner's re-trained seeds are compared by the prediction test (``stats.prediction_p_value``) when its
+baseline holds at least this many (``Budget.baseline_seeds``): with no change the current seeds are new draws of the
+same training-run distribution, whose spread the baseline measures on 9+ degrees of freedom; below it, Welch."""
 
 FINAL_UNIT = "re-training seed"
 """How the gate's messages count a learner's re-trained best: one sample per seed."""
@@ -259,6 +349,7 @@ def compare_case(
         families.append(("final", baseline_final or {}, current_final or {}, FINAL_UNIT, True))
     comparisons = []
     for family, base, cur, unit_name, same in families:
+        wide = family == "final" and min(len(v) for v in base.values() if v) >= PREDICTION_MIN_SEEDS
         for c in compare_samples(
             base,
             cur,
@@ -267,6 +358,7 @@ def compare_case(
             unit=unit_name,
             same_episodes=same,
             metrics=metrics,
+            test="prediction" if wide else "welch",
         ):
             message = f"re-trained best: {c.message}" if family == "final" else c.message
             comparisons.append(dataclasses.replace(c, family=family, message=message))
@@ -328,8 +420,8 @@ def check_case(
         note = f"not compared: fewer than 2 {unit}s on one side ({path})"
         return BaselineCheck("mismatch", path, note=note, failures=[note] if strict else [])
     verdicts = {c.verdict for c in comparisons}
-    status = "regressed" if "regressed" in verdicts else "improved" if "improved" in verdicts else "unchanged"
-    if status == "unchanged":
+    status = next((v for v in ("regressed", "improved", NO_CHANGE) if v in verdicts), SMALL_CHANGE)
+    if status in (NO_CHANGE, SMALL_CHANGE):
         values = ", ".join(
             f"{'re-trained best ' if c.family == 'final' else ''}{c.metric} {c.current_mean:.4g} ± {c.current_se:.2g} "
             f"(baseline {c.baseline_mean:.4g} ± {c.baseline_se:.2g})"
@@ -340,7 +432,12 @@ def check_case(
             for c in comparisons
         }
         counts = ", ".join(per_family.values())
-        note = f"unchanged vs {path.name} ({counts}): {values}; smallest p = {min(c.p_value for c in comparisons):.2g}"
+        closest = min(comparisons, key=lambda c: c.p_value / c.alpha)
+        note = (
+            f"{status} vs {path.name} ({counts}): {values}; closest to its bar: "
+            f"{'re-trained best ' if closest.family == 'final' else ''}{closest.metric} p = {closest.p_value:.2g} "
+            f"for 'worse' against p < {closest.alpha:.2g}"
+        )
     else:
         note = f"{status} vs {path.name} ({unit}s): " + "; ".join(c.message for c in comparisons if c.verdict == status)
     failures = [c.message for c in comparisons if c.fails]

@@ -130,6 +130,7 @@ class MarlCase(pytest.Item):
                 ]
                 robustness_failures = (outcome.robustness or {}).get("failures", [])
                 check = state.check_baseline(case, outcome)
+                behind = _reference_failure(case, result, state.gate_settings)
             except Exception as exc:
                 if _interrupted_by_ctrl_c(exc):
                     # Optuna 5.1 turns a Ctrl-C that lands while it stores a trial into an UnboundLocalError of
@@ -182,7 +183,19 @@ class MarlCase(pytest.Item):
             runs = runs_of(outcome.final, result, lead(case.scenario))
             if runs is not None:  # the ranking's input (pytest_marl.ranking): one value per training run
                 row[RUNS_KEY] = runs
-            failures = misses + robustness_failures + check.failures
+            by_check = {
+                "threshold": misses,
+                "baseline": check.failures,
+                "reference": [behind] if behind else [],
+                "robustness": robustness_failures,
+            }
+            failures = [  # each reason names its check ("baseline <path> is not valid JSON" already does)
+                reason if reason.startswith(name) else f"{name}: {reason}"
+                for name, reasons in by_check.items()
+                for reason in reasons
+            ]
+            row["failed_checks"] = [name for name, reasons in by_check.items() if reasons]
+            row["reference_gate"] = _reference_gate(case, state.gate_settings)
             log.write(topics.SUMMARY, {**row, "verdict": "failed" if failures else "passed", "failures": failures})
         if check.status == "saved":
             from . import baselines
@@ -231,6 +244,24 @@ class MarlCase(pytest.Item):
 
     def reportinfo(self) -> tuple[Any, int, str]:
         return self.path, 0, f"marl case {self.case.id}"
+
+
+def _reference_gate(case: Case, settings: Any) -> bool:
+    """Whether the case is held to beating its budget's reference policy: a learner at a budget with a reference,
+    with no threshold of its own (one its budget or the project set: a scenario's defaults are passed by a policy
+    acting at random), unless ``[tool.pytest_marl.gate]`` turns the rule off for it (``GateSettings``)."""
+    return (
+        case.reference is not None
+        and not any(threshold.case_specific for threshold in case.thresholds)
+        and settings.holds_to_reference(case.id, case.budget.name)
+    )
+
+
+def _reference_failure(case: Case, result: dict[str, Any], settings: Any) -> str | None:
+    """The reference check's sentence when the case is held to the reference and did not beat it."""
+    from .gate import reference_failure
+
+    return reference_failure(result, settings.alpha) if _reference_gate(case, settings) else None
 
 
 def _full_traceback(config: pytest.Config) -> bool:

@@ -51,6 +51,8 @@ def format_results_table(rows: Mapping[str, Mapping[str, Any]], outcomes: Mappin
         if row is None:
             body.append((nodeid.split("case[", 1)[-1].rstrip("]"), *["-"] * (len(columns) - 2), verdict))
             continue
+        if verdict == "failed" and row.get("failed_checks"):
+            verdict = f"failed: {', '.join(row['failed_checks'])}"  # which check failed it
         success = f"{row['success_rate']:.1%}"
         baseline = row.get("baseline", {}).get("status", "-")
         teams = (team_returns(row),) if with_teams else ()
@@ -85,7 +87,7 @@ def format_trials_table(rows: Mapping[str, Mapping[str, Any]]) -> list[str]:
     return text_table(TRIAL_COLUMNS, body) if body else []
 
 
-GATE_COLUMNS = ("case", "seeds", "length", "reference", "p (better)", "threshold", "wall s")
+GATE_COLUMNS = ("case", "seeds", "length", "reference", "p (better)", "gated on", "wall s")
 
 
 def format_learning_table(rows: Mapping[str, Mapping[str, Any]]) -> list[str]:
@@ -98,7 +100,9 @@ def format_learning_table(rows: Mapping[str, Mapping[str, Any]]) -> list[str]:
         lead = row.get("reference_metric", "mean_episode_length")  # metrics.lead: what the scenario gates first
         leads.add(lead)
         seeds = len(row.get(f"reference_seeds_{lead}", []))
-        thresholds = [t for t in row.get("thresholds", []) if t.startswith(lead + " ")]
+        thresholds = [t.removeprefix(lead + " ") for t in row.get("thresholds", []) if t.startswith(lead + " ")]
+        if row.get("reference_gate"):
+            thresholds.append(f"beat {row.get('reference', 'the reference')}")
         body.append(
             (
                 row["case"],
@@ -106,7 +110,7 @@ def format_learning_table(rows: Mapping[str, Mapping[str, Any]]) -> list[str]:
                 f"{row[lead]:.2f}" + ("" if lead == "mean_episode_length" else f" ({lead})"),
                 f"{row['reference_' + lead]:.2f} {row.get('reference', '')}",
                 f"{row['reference_p_' + lead]:.2g}",
-                ", ".join(t.removeprefix(lead + " ") for t in thresholds) or "-",
+                ", ".join(thresholds) or "-",
                 f"{row.get('seconds', float('nan')):.0f}",
             )
         )

@@ -345,7 +345,7 @@ class MarlSession:
             path = baselines.baseline_path(root, case.id, case.budget.name)
             return gate.BaselineCheck("saved", path, note=f"baseline written to {path}")
         unit, samples = case_samples(case, outcome)
-        alpha, effects = self.gate_settings
+        alpha, effects = self.gate_settings.alpha, dict(self.gate_settings.min_effect)
         check = gate.check_case(
             variations=[
                 {"overrides": item["overrides"], **item["samples"]}
@@ -613,8 +613,9 @@ class MarlSession:
                 terminalreporter.write_line(line)
             terminalreporter.write_line(
                 "p: one-sided Welch test over training runs that the learner is better than the reference (an episode "
-                "length: shorter); a learner that misses its threshold, or whose seeds regressed against its "
-                "baseline, fails: the threshold is one a policy acting at random cannot pass"
+                "length: shorter); a learner fails when it misses its threshold (one a policy acting at random "
+                "cannot pass), when its seeds regressed against its baseline, or, with no threshold of its own "
+                "('beat <reference>'), when p is not below the gate's alpha"
             )
         ranking = ranking_lines(self.rows)
         if ranking:

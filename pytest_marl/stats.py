@@ -109,6 +109,23 @@ def worse_p_value(
     return float(stats.t.cdf(t, df) if higher_is_better else stats.t.sf(t, df))
 
 
+def prediction_p_value(baseline: Sequence[float], current: Sequence[float], higher_is_better: bool) -> float:
+    """One-sided p-value of "``current`` is worse than ``baseline``" when, with no change, both come from one
+    distribution whose spread the baseline's m samples estimate: t = (mean_c - mean_b) / (s_b sqrt(1/n + 1/m)) has
+    Student's t with m - 1 degrees of freedom (the prediction interval of a mean of n new draws). With a baseline of
+    many training runs this has far more power than Welch's test, whose degrees of freedom come from the n current
+    runs too (4 to 8 with 5 and 5); a change that widens the spread without moving the mean is not what it tests."""
+    from scipy import stats
+
+    (mb, _), (mc, _) = mean_and_se(baseline), mean_and_se(current)
+    m, n = len(baseline), len(current)
+    sd = math.sqrt(math.fsum((v - mb) ** 2 for v in baseline) / (m - 1))
+    worse_by = (mb - mc) if higher_is_better else (mc - mb)
+    if sd == 0:
+        return 0.0 if worse_by > 0 else 1.0
+    return float(stats.t.sf(worse_by / (sd * math.sqrt(1 / n + 1 / m)), m - 1))
+
+
 def improvement_interval(
     x: Sequence[float],
     y: Sequence[float],

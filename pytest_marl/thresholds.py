@@ -28,6 +28,9 @@ METRICS = thresholdable()
 """Gate-able metrics and the key of each one's standard error in a case summary. The ``trials_`` ones (learners
 only) are means over all HPO trials; the others are the best hyperparameters re-trained, or the reference policy."""
 
+SCENARIO_SOURCE = "scenario "
+"""How the source of a threshold inherited from a scenario's defaults begins."""
+
 _OPS = {">=": operator.ge, "<=": operator.le, ">": operator.gt, "<": operator.lt}
 
 
@@ -55,6 +58,12 @@ class Threshold:
 
     def __str__(self) -> str:
         return f"{self.metric} {self.op} {self.value:g}"
+
+    @property
+    def case_specific(self) -> bool:
+        """Set for this case (by its budget or the project's config), not inherited from its scenario's defaults,
+        which every case on the scenario shares and a policy acting at random passes."""
+        return not self.source.startswith(SCENARIO_SOURCE)
 
 
 def parse_threshold(metric: str, text: Any, source: str) -> Threshold | None:
@@ -95,7 +104,7 @@ def resolve_thresholds(
     """Scenario defaults, then every matching entry of the budget's own thresholds (``Budget.thresholds``), then of
     ``[tool.pytest_marl.thresholds]``, each in order, later ones winning per metric."""
     chosen: dict[str, Threshold | None] = {
-        metric: parse_threshold(metric, text, f"scenario {scenario_id} defaults")
+        metric: parse_threshold(metric, text, f"{SCENARIO_SOURCE}{scenario_id} defaults")
         for metric, text in scenario_defaults.items()
     }
     layers = [(f"budget {budget} thresholds", budget_thresholds or {}), ("[tool.pytest_marl.thresholds]", overrides)]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import random
+import re
 
 import pytest
 from pytest_marl_algorithms.random_policy import RandomAlgorithm
@@ -10,7 +11,15 @@ from pytest_marl_algorithms.sweep import SweepAlgorithm
 
 from pytest_marl import get_scenario
 from pytest_marl.evaluation import evaluate
-from pytest_marl.gate import DEFAULT_ALPHA, DEFAULT_MIN_EFFECT, compare, compare_samples
+from pytest_marl.gate import (
+    DEFAULT_ALPHA,
+    DEFAULT_MIN_EFFECT,
+    check_case,
+    compare,
+    compare_samples,
+    gate_settings,
+    reference_failure,
+)
 
 
 def test_a_sabotaged_policy_is_caught() -> None:
@@ -51,7 +60,7 @@ def test_a_significant_but_tiny_difference_does_not_fail() -> None:
     baseline = [rng.gauss(10.0, 1.0) for _ in range(20000)]
     current = [rng.gauss(9.9, 1.0) for _ in range(20000)]
     comparison = compare("mean_episode_reward", baseline, current)
-    assert comparison.p_value < 1e-6 and comparison.verdict == "unchanged"
+    assert comparison.p_value < 1e-6 and comparison.verdict == "below the minimum effect"
     assert compare("mean_episode_reward", baseline, current, min_effect=0.05).fails
 
 
@@ -187,3 +196,84 @@ def test_the_gate_reads_the_scenarios_declared_metrics_and_directions() -> None:
     assert [m.name for m in declared(bare)] == ["mean_episode_reward"]
     with pytest.raises(ValueError, match=r"metrics of 'bad-v0' must map .* to 'higher' or 'lower'.*'longer'"):
         ScenarioSpec(id="bad-v0", parallel_env="a:b", metrics={"mean_episode_length": "longer"})
+
+
+def test_a_difference_short_of_its_bar_says_no_significant_change_with_p_and_the_bar() -> None:
+    """Not "unchanged": a test that does not reach its bar shows no change at that level, which is weaker than
+    showing there was none. The message carries the p-value and the bar it was held to."""
+    baseline = [10.0, 11.0, 9.0, 10.5, 9.5]
+    current = [10.4, 11.2, 9.6, 10.9, 9.9]  # worse by 0.4, p about 0.27
+    comparison = compare("mean_episode_length", baseline, current, alpha=0.005)
+    assert comparison.verdict == "no significant change" and not comparison.fails
+    assert comparison.alpha == 0.005
+    assert re.search(r"mean_episode_length no significant change: .* p = 0\.\d+ for 'worse'", comparison.message)
+    assert "a regression needs p < 0.005 and a difference >= " in comparison.message
+
+
+def test_the_case_note_names_the_comparison_closest_to_its_bar(tmp_path) -> None:
+    from pytest_marl.baselines import Baseline, save
+
+    base = {"rewards": [1.0, 1.2, 0.8, 1.1, 0.9], "lengths": [60.0, 61.0, 59.0, 60.5, 59.5], "successes": [1] * 5}
+    save(
+        Baseline(
+            case="c",
+            scenario="sar-v0",
+            algorithm="sweep",
+            hpo=None,
+            budget="ci",
+            samples=base,
+            summary={},
+            provenance={},
+        ),
+        tmp_path,
+    )
+    now = {"rewards": [1.0, 1.2, 0.8, 1.1, 0.9], "lengths": [61.0, 62.0, 60.0, 61.5, 60.5], "successes": [1] * 5}
+    check = check_case(
+        root=tmp_path, case_id="c", scenario_id="sar-v0", scenario_params={}, budget="ci", unit="episode", samples=now
+    )
+    assert check.status == "no significant change", check.note
+    # the lengths came closest (worse by 1.0); alpha 0.01 over the 2 metrics with samples' spread (successes: none)
+    closest = r"closest to its bar: mean_episode_length p = [\d.e-]+ for 'worse' against p < 0\.00\d+"
+    assert re.search(closest, check.note)
+
+
+def test_a_learner_that_does_not_beat_the_reference_fails_with_one_sentence() -> None:
+    summary = {
+        "reference": "random",
+        "reference_metric": "mean_episode_length",
+        "mean_episode_length": 66.81,
+        "reference_mean_episode_length": 66.69,
+        "reference_seeds_mean_episode_length": [66.0, 67.0, 66.5, 66.9, 67.05],
+        "reference_p_mean_episode_length": 0.66,
+    }
+    sentence = reference_failure(summary, 0.01)
+    assert sentence is not None
+    assert sentence.startswith(
+        "mean_episode_length 66.81 over 5 training runs is not significantly better than random's 66.69 on the same "
+        "episodes (one-sided Welch p = 0.66; the bar: p < 0.01)"
+    )
+    assert reference_failure({**summary, "reference_p_mean_episode_length": 0.004}, 0.01) is None
+    assert reference_failure({"mean_episode_length": 60.0}, 0.01) is None  # not run beside a reference
+
+
+def test_the_reference_rule_is_on_by_default_and_the_project_can_spare_cases() -> None:
+    assert gate_settings({}).holds_to_reference("sar-v0-a2c-basha", "long")
+    assert not gate_settings({"beat_reference": False}).holds_to_reference("sar-v0-a2c-basha", "long")
+    spared = gate_settings({"reference_exempt": ["sar-v0-a2c-*@long", "sar-v0-sac-*"]})
+    assert not spared.holds_to_reference("sar-v0-a2c-basha", "long")
+    assert spared.holds_to_reference("sar-v0-a2c-basha", "ci")
+    assert not spared.holds_to_reference("sar-v0-sac-defaults", "ci")
+    with pytest.raises(ValueError, match=r"reference_exempt must be a list of case-id patterns"):
+        gate_settings({"reference_exempt": "sar-v0-*"})
+    with pytest.raises(ValueError, match=r"beat_reference must be true or false \(got 'no'\)"):
+        gate_settings({"beat_reference": "no"})
+
+
+def test_the_prediction_test_is_students_t_with_the_baselines_degrees_of_freedom() -> None:
+    """By hand: baseline 1, 2, 3 (mean 2, sd 1), one current value 4, lower is better: t = 2 / sqrt(1 + 1/3) =
+    1.7321 with 2 degrees of freedom, whose upper tail is (1 - t / sqrt(t^2 + 2)) / 2 = 0.11270."""
+    from pytest_marl.stats import prediction_p_value
+
+    assert prediction_p_value([1.0, 2.0, 3.0], [4.0], higher_is_better=False) == pytest.approx(0.112702, abs=1e-6)
+    assert prediction_p_value([1.0, 2.0, 3.0], [4.0], higher_is_better=True) == pytest.approx(1 - 0.112702, abs=1e-6)
+    assert prediction_p_value([2.0, 2.0], [2.5], higher_is_better=False) == 0.0  # no spread: any worse value

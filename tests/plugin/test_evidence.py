@@ -134,10 +134,10 @@ def test_the_gate_catches_a_sabotaged_algorithm_but_not_a_re_seed(pytester: pyte
     sabotaged.assert_outcomes(failed=1)
     sabotaged.stdout.re_match_lines(
         [
-            r"sar-v0-mine: (success_rate|mean_episode_reward|mean_episode_length) regressed: "
+            r"sar-v0-mine: baseline: (success_rate|mean_episode_reward|mean_episode_length) regressed: "
             r"[\d.]+ ± [\d.]+ now vs [\d.]+ ± [\d.]+ in the baseline, over 200 vs 200 episodes, "
             r"worse by [\d.]+ \(one-sided Welch p = [\d.e-]+ for 'worse'; "
-            r"a regression needs p < 0.00333\d* and a difference >= .*\)"
+            r"a regression needs p < 0.0033\d* and a difference >= .*\)"
         ]
     )
     summary = read_log(pytester.path / "sabotaged" / "sar-v0-mine.mcap").topic("/case/summary")[0]
@@ -162,7 +162,7 @@ def test_missing_baselines_are_reported_and_strict_mode_fails_them(pytester: pyt
     relaxed.stdout.fnmatch_lines(["sar-v0-sweep: no baseline at *sar-v0-sweep@ci.json; record one with*"])
     strict = pytester.runpytest(*args, "--marl-strict-baselines")
     strict.assert_outcomes(failed=1)
-    strict.stdout.fnmatch_lines(["sar-v0-sweep: no baseline at *(--marl-strict-baselines)"])
+    strict.stdout.fnmatch_lines(["sar-v0-sweep: baseline: no baseline at *(--marl-strict-baselines)"])
 
 
 @pytest.mark.parametrize(
@@ -356,7 +356,7 @@ def test_a_runs_logs_can_be_promoted_to_baselines(pytester: pytest.Pytester, cap
     assert f"wrote {pytester.path / 'baselines' / 'sar-v0-sweep@ci.json'}" in capsys.readouterr().out
     again = pytester.runpytest(*args, "--marl-strict-baselines")
     again.assert_outcomes(passed=1)
-    again.stdout.fnmatch_lines(["sar-v0-sweep: unchanged vs sar-v0-sweep@ci.json (20 vs 20 episodes): *"])
+    again.stdout.fnmatch_lines(["sar-v0-sweep: no significant change vs sar-v0-sweep@ci.json (20 vs 20 episodes): *"])
     assert main(["baselines", str(pytester.path / "nowhere")]) == 1
 
 

@@ -70,7 +70,7 @@ def test_a_failing_variation_says_how_to_reproduce_it_and_the_command_does(pytes
     configure(pytester, extra=', thresholds = { mean_episode_reward = ">= 1000" }')
     failed = run(pytester)
     failed.assert_outcomes(failed=1)
-    lines = [line for line in failed.outlines if line.startswith("sar-v0-sweep: variation 0 (")]
+    lines = [line for line in failed.outlines if line.startswith("sar-v0-sweep: robustness: variation 0 (")]
     assert lines, failed.stdout.str()
     match = re.search(
         r"mean_episode_reward ([\d.]+) ± .*reproduce: \S*python\S* -m pytest --marl-suite -k sar-v0-sweep "
@@ -81,7 +81,9 @@ def test_a_failing_variation_says_how_to_reproduce_it_and_the_command_does(pytes
     reward, overrides = match.group(1), match.group(2)
     again = run(pytester, "-k", "sar-v0-sweep", "--marl-variation", overrides)
     again.assert_outcomes(failed=1)
-    again.stdout.fnmatch_lines([f"sar-v0-sweep: variation 0 (explicit {overrides}): mean_episode_reward {reward} ±*"])
+    again.stdout.fnmatch_lines(
+        [f"sar-v0-sweep: robustness: variation 0 (explicit {overrides}): mean_episode_reward {reward} ±*"]
+    )
 
 
 def test_an_explicit_variation_the_scenario_rejects_is_a_usage_error_with_its_reason(pytester: pytest.Pytester) -> None:
@@ -169,7 +171,8 @@ def test_a_variation_that_breaks_the_algorithm_fails_that_variation_not_the_sess
     result.assert_outcomes(passed=1, failed=1)
     result.stdout.fnmatch_lines(
         [
-            "sar-v0-fragile: variation 0 (grid_size *): broke the algorithm: RuntimeError: this policy only knows its "
+            "sar-v0-fragile: robustness: variation 0 (grid_size *): broke the algorithm: RuntimeError: this policy "
+            "only knows its "
             "first evaluation; reproduce: *python* -m pytest --marl-suite -k sar-v0-fragile --marl-variation *"
         ]
     )
@@ -222,14 +225,18 @@ def test_each_variation_is_compared_with_its_own_baseline(pytester: pytest.Pytes
     assert [len(v["rewards"]) for v in stored["variations"]] == [20] * 4
     unchanged = run(pytester, "--marl-strict-baselines")
     unchanged.assert_outcomes(passed=1)
-    unchanged.stdout.fnmatch_lines(["sar-v0-sweep: unchanged vs *; 4 robustness variations compared, 0 regressed*"])
+    unchanged.stdout.fnmatch_lines(
+        ["sar-v0-sweep: no significant change vs *; 4 robustness variations compared, 0 regressed*"]
+    )
     original = path.read_text()
     stored["variations"][1]["rewards"] = [1000.0] * 20  # as if this variation used to be solved far better
     path.write_text(json.dumps(stored))
     regressed = run(pytester)
     regressed.assert_outcomes(failed=1)
     key = json.dumps(stored["variations"][1]["overrides"], sort_keys=True)
-    regressed.stdout.re_match_lines([re.escape(f"sar-v0-sweep: variation {key}: mean_episode_reward regressed: ")])
+    regressed.stdout.re_match_lines(
+        [re.escape(f"sar-v0-sweep: baseline: variation {key}: mean_episode_reward regressed: ")]
+    )
     path.write_text(original)
     other_seed = run(pytester, "--marl-seed", "3")  # draws other variations (Hypothesis' simplest ones may recur)
     other_seed.assert_outcomes(passed=1)

@@ -155,11 +155,11 @@ def test_thresholds_from_pyproject_override_and_explain_a_miss(pytester: pytest.
     result.assert_outcomes(passed=1, failed=1)
     result.stdout.re_match_lines(
         [
-            r"sar-v0-sweep: success_rate 0\.\d+ ± 0\.\d+ missed threshold >= 0\.99 by 0\.\d+ "
+            r"sar-v0-sweep: threshold: success_rate 0\.\d+ ± 0\.\d+ missed threshold >= 0\.99 by 0\.\d+ "
             r"\(from \[tool\.pytest_marl\.thresholds\] 'sar-v0-sweep'\)"
         ]
     )
-    assert results_rows(result.outlines)["sar-v0-sweep"].endswith("failed")
+    assert results_rows(result.outlines)["sar-v0-sweep"].endswith("failed: threshold")
 
 
 @pytest.mark.parametrize(
@@ -253,7 +253,7 @@ def test_smoke_learners_are_gated_on_finite_metrics_only(pytester: pytest.Pytest
     result = pytester.runpytest(*args, "--marl-hpo", "random")
     # the reference policy is held to the scenario's floor at every budget, the smoke learner is not
     result.assert_outcomes(passed=1, failed=1)
-    result.stdout.fnmatch_lines(["*sar-strict-v0-random: success_rate * missed threshold >= 0.99*"])
+    result.stdout.fnmatch_lines(["*sar-strict-v0-random: threshold: success_rate * missed threshold >= 0.99*"])
 
 
 def test_a_project_selects_its_own_scenarios_and_algorithms(pytester: pytest.Pytester) -> None:
@@ -284,3 +284,32 @@ def test_a_bad_project_selection_is_one_usage_error(pytester: pytest.Pytester, l
     assert result.ret == pytest.ExitCode.USAGE_ERROR
     result.stderr.fnmatch_lines([f"ERROR: {expected}"])
     assert len(result.stderr.lines) <= 3
+
+
+def test_a_learner_with_no_threshold_of_its_own_is_held_to_the_reference(pytester: pytest.Pytester) -> None:
+    """At ci (a budget with a reference) a learner that acts at random and has no threshold of its own fails on the
+    reference check, its line and its row saying so; the project can spare it in [tool.pytest_marl.gate]."""
+    pytester.makepyfile(tiny_learner=LEARNER_MODULE)
+    pytester.syspathinsert()
+    pytester.makeconftest(
+        """
+        def pytest_marl_register_algorithms(config):
+            from tiny_learner import SPEC
+            return [SPEC]
+        """
+    )
+    held = pytester.runpytest("--marl-suite", "--marl-algorithms", "tiny_learner", "--marl-eval-episodes", "100")
+    held.assert_outcomes(failed=1)
+    held.stdout.re_match_lines(
+        [
+            r"sar-v0-tiny_learner-defaults: reference: mean_episode_length \d+\.\d+ over 5 training runs is not "
+            r"significantly better than random's \d+\.\d+ on the same episodes \(one-sided Welch p = [\d.e-]+; the "
+            r"bar: p < 0\.01\)"
+        ]
+    )
+    held.stdout.re_match_lines([r"sar-v0-tiny_learner-defaults .*% +missing +failed: reference$"])  # its row
+    held.stdout.fnmatch_lines(["sar-v0-tiny_learner-defaults * 5 * random * beat random *"])  # the learning table
+    pytester.makepyprojecttoml('[tool.pytest_marl.gate]\nreference_exempt = ["sar-v0-tiny_learner-*@ci"]\n')
+    spared = pytester.runpytest("--marl-suite", "--marl-algorithms", "tiny_learner", "--marl-eval-episodes", "100")
+    spared.assert_outcomes(passed=1)
+    assert "beat random" not in spared.stdout.str()

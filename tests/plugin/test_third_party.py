@@ -155,10 +155,10 @@ def test_init_sets_a_project_up_so_that_its_ci_gates_its_learner(pytester: pytes
     broken.assert_outcomes(passed=1, failed=1)
     broken.stdout.fnmatch_lines(
         [
-            f"sar-v0-lab_ppo-defaults: mean_episode_length * missed threshold <= {bound:g} *",
-            "sar-v0-lab_ppo-defaults: re-trained best: mean_episode_length regressed: *",
+            f"sar-v0-lab_ppo-defaults: threshold: mean_episode_length * missed threshold <= {bound:g} *",
+            "sar-v0-lab_ppo-defaults: baseline: re-trained best: mean_episode_length regressed: *",
             f"sar-v0-lab_ppo-defaults * 5 * random * <= {bound:g} *",
         ],
         consecutive=False,
     )
-    assert re.search(r"^sar-v0-random .* unchanged +passed$", broken.stdout.str(), re.MULTILINE)
+    assert re.search(r"^sar-v0-random .* no significant change +passed$", broken.stdout.str(), re.MULTILINE)

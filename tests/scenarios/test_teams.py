@@ -103,7 +103,7 @@ def test_each_team_is_reported_and_a_learner_beats_random_for_the_team_it_plays(
         "--marl-algorithms", "ppo", "-p", "no:xdist", "-p", "no:cacheprovider", "--marl-strict-baselines", "-v",
     )  # fmt: skip
     again.assert_outcomes(passed=1)
-    again.stdout.fnmatch_lines(["*two-teams-v0-ppo-defaults*unchanged*"])
+    again.stdout.fnmatch_lines(["*two-teams-v0-ppo-defaults*no significant change*"])
 
     # a threshold on a team's return holds the random evader to what only a learner reaches
     pytester.makepyprojecttoml(PYPROJECT.replace("{random}", ">= 1.5"))
@@ -112,4 +112,4 @@ def test_each_team_is_reported_and_a_learner_beats_random_for_the_team_it_plays(
         "--marl-algorithms", "random", "-p", "no:xdist", "-p", "no:cacheprovider",
     )  # fmt: skip
     held.assert_outcomes(failed=1)
-    held.stdout.fnmatch_lines(["*two-teams-v0-random: return_evaders * missed threshold >= 1.5*"])
+    held.stdout.fnmatch_lines(["*two-teams-v0-random: threshold: return_evaders * missed threshold >= 1.5*"])
