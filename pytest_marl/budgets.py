@@ -84,6 +84,11 @@ class Budget:
     case_minutes: Mapping[str, float] = dataclasses.field(default_factory=dict)
     """Algorithm name -> the wall minutes one of its learner cases took at this budget, as measured (on one core of a
     2-core machine, ``-n 2``): ``--marl-list`` states them beside ``case_time``."""
+    baseline_seeds: int = 0
+    """Re-training seeds of a learner case when it records its baseline (``--marl-save-baselines``); 0: as many as
+    ``retrain_seeds``. More than CI re-trains buys the gate power at no cost to CI: a baseline of
+    ``gate.PREDICTION_MIN_SEEDS`` or more is compared by the prediction test on its own spread
+    (``stats.prediction_p_value``), and its mean is better known (``benchmarks/gate_false_alarms.py --power``)."""
     reference: str = ""
     """An algorithm (``random``) evaluated on the same episodes as every re-training seed of a learner case: the
     case reports the learner's means beside it and the one-sided Welch p-value that the learner is better, over
@@ -123,6 +128,15 @@ class Budget:
             raise ValueError(
                 f"budget {self.name!r}: retrain_seeds must be an integer >= 0 (got {self.retrain_seeds!r})"
             )
+        if (
+            isinstance(self.baseline_seeds, bool)
+            or not isinstance(self.baseline_seeds, int)
+            or not (self.baseline_seeds == 0 or self.baseline_seeds >= self.retrain_seeds)
+        ):
+            raise ValueError(
+                f"budget {self.name!r}: baseline_seeds must be 0 (as many as retrain_seeds) or an integer >= "
+                f"retrain_seeds = {self.retrain_seeds} (got {self.baseline_seeds!r})"
+            )
         if self.trials == 0 and self.retrain_seeds == 0:
             raise ValueError(
                 f"budget {self.name!r}: with trials = 0 (no study) the case trains only its retrain_seeds: give "
@@ -142,6 +156,11 @@ class Budget:
         if self.episodes_per_trial is not None:
             parts.append(f"{self.episodes_per_trial:,} episodes")
         return " or ".join(parts)
+
+    def seeds(self, recording: bool = False) -> int:
+        """Re-training seeds of a learner case: ``baseline_seeds`` when it records its baseline, else
+        ``retrain_seeds``."""
+        return self.baseline_seeds if recording and self.baseline_seeds else self.retrain_seeds
 
     def run_limits(self) -> dict[str, int | None]:
         """One training run's budget and checkpoints, as ``training.train_once`` takes them (its ``steps``,
@@ -173,6 +192,8 @@ class Budget:
             text += f"; HPO: {', '.join(self.hpo_methods)}"
         if self.reference:
             text += f"; each seed beside {self.reference} on the same episodes"
+        if self.baseline_seeds > self.retrain_seeds:
+            text += f"; a baseline records {self.baseline_seeds} seeds"
         if self.thresholds:
             text += f"; a threshold of its own for {len(self.thresholds)} case pattern(s)"
         text += f"; {self.case_time}" if self.case_time else ""

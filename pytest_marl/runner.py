@@ -56,6 +56,8 @@ class RunContext:
     """Evaluation episodes recorded step by step for Foxglove (0: none)."""
     heartbeat: int = options.HEARTBEAT_SECONDS
     """``--marl-heartbeat``: seconds between a running trial's heartbeats in an RDB storage."""
+    recording: bool = False
+    """``--marl-save-baselines``: learner cases re-train ``Budget.baseline_seeds`` seeds."""
 
 
 @dataclasses.dataclass
@@ -121,10 +123,12 @@ def run_case(
             record=record,
         )
 
+    seeds_wanted = budget.seeds(context.recording)
+
     def retrain(index: int) -> dict[str, Any]:
         """Re-train the best trial on fresh seed ``index`` and evaluate it: each seed in one of the processes sharing
         the case. Seed 0's process also saves the policy, records its replays and evaluates the variations."""
-        if index >= budget.retrain_seeds:  # a budget without re-training: one empty slot, so the case still ends
+        if index >= seeds_wanted:  # a budget without re-training: one empty slot, so the case still ends
             return {"evaluation": dataclasses.asdict(EvaluationResult([], [], [])), "robustness": None}
 
         def report(position: int, score: dict[str, float]) -> bool:
@@ -144,7 +148,7 @@ def run_case(
         result = evaluate(trained.policy, scenario, case.eval_episodes, stable_seed(eval_seed, index), detail=True)
         _record_episodes(record, result, retrain=index, offset=index * case.eval_episodes)
         what = f"best trial {outcome.best.number}" if outcome.trials else "the configuration"
-        progress(f"trained {what} on seed {index + 1}/{budget.retrain_seeds} ({trained.steps_per_second:,.0f} steps/s)")
+        progress(f"trained {what} on seed {index + 1}/{seeds_wanted} ({trained.steps_per_second:,.0f} steps/s)")
         robustness = None
         if index == 0:
             _record_policy(log, case, scenario, trained.policy, stable_seed(eval_seed, 0), context.replay_episodes)
@@ -155,7 +159,7 @@ def run_case(
     seeds = shared.each_slot(
         f"{study_name}:final",
         storage,
-        max(1, budget.retrain_seeds),
+        max(1, seeds_wanted),
         {**hpo.fingerprint(budget, case.seed), "eval_episodes": case.eval_episodes, "best_trial": outcome.best.number},
         retrain,
         progress,

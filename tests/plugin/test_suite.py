@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import re
 
 import pytest
+
+from pytest_marl.logs import read_log
 
 SMOKE = ["--marl-budget=smoke"]  # every HPO method that searches; ci's learners have none
 EPISODES = ["--marl-eval-episodes", "200", *SMOKE]
@@ -313,3 +316,42 @@ def test_a_learner_with_no_threshold_of_its_own_is_held_to_the_reference(pyteste
     spared = pytester.runpytest("--marl-suite", "--marl-algorithms", "tiny_learner", "--marl-eval-episodes", "100")
     spared.assert_outcomes(passed=1)
     assert "beat random" not in spared.stdout.str()
+
+
+def test_a_baseline_can_record_more_seeds_than_ci_trains_and_is_then_compared_on_its_spread(
+    pytester: pytest.Pytester,
+) -> None:
+    """``baseline_seeds``: --marl-save-baselines re-trains 10 seeds, a later run its 2, and the gate compares them by
+    the prediction test on the baseline's spread (9 degrees of freedom) instead of Welch's."""
+    pytester.makepyfile(tiny_learner=LEARNER_MODULE)
+    pytester.syspathinsert()
+    pytester.makeconftest(
+        """
+        def pytest_marl_register_algorithms(config):
+            from tiny_learner import SPEC
+            return [SPEC]
+        """
+    )
+    pytester.makepyprojecttoml(
+        "[tool.pytest_marl.budgets.tiny]\ntrials = 0\nretrain_seeds = 2\nbaseline_seeds = 10\neval_episodes = 20\n"
+        "steps_per_trial = 100\nhpo_methods = ['defaults']\n"
+    )
+    args = ["--marl-suite", "--marl-algorithms", "tiny_learner", "--marl-budget", "tiny"]
+    pytester.runpytest(*args, "--marl-save-baselines").assert_outcomes(passed=1)
+    stored = json.loads((pytester.path / "baselines" / "sar-v0-tiny_learner-defaults@tiny.json").read_text())
+    assert len(stored["final"]["lengths"]) == 10
+    again = pytester.runpytest(*args)
+    again.assert_outcomes(passed=1)
+    again.stdout.fnmatch_lines(["sar-v0-tiny_learner-defaults: * (2 vs 10 re-training seeds)*"])
+    log = read_log(next((pytester.path / "marl-runs").rglob("sar-v0-tiny_learner-defaults.mcap")))
+    (summary,) = log.topic("/case/summary")
+    messages = [c["message"] for c in summary["baseline"]["comparisons"]]
+    assert any("prediction t-test on the baseline's spread (9 df)" in m for m in messages), messages
+    listing = pytester.runpytest("--marl-list")
+    listing.stdout.fnmatch_lines(["*tiny*a baseline records 10 seeds*"])
+    pytester.makepyprojecttoml("[tool.pytest_marl.budgets.tiny]\nretrain_seeds = 5\nbaseline_seeds = 3\n")
+    bad = pytester.runpytest("--marl-suite", "--collect-only", "--marl-budget", "tiny")
+    assert bad.ret == pytest.ExitCode.USAGE_ERROR
+    bad.stderr.fnmatch_lines(
+        ["*baseline_seeds must be 0 (as many as retrain_seeds) or an integer >= retrain_seeds = 5*"]
+    )
