@@ -612,13 +612,21 @@ def ci_rates(runs: dict[str, dict[str, list]], draws: int = 2000, pool: bool = T
 
 
 POWER_DESIGNS = {
-    "today": (5, 5),
-    "wide baseline": (15, 5),
-    "wide baseline, 10 CI seeds": (15, 10),
+    "today": (5, 5, False, False),
+    "wide baseline": (15, 5, False, False),
+    "wide baseline, length alone": (15, 5, False, True),
+    "wide baseline, length alone, 5+5 sequential": (15, 5, True, True),
+    "wide baseline, length alone, 10 CI seeds": (15, 10, False, True),
 }
-"""The gate designs the power table compares, as (baseline seeds, CI seeds): today's 5 against 5 (Welch); a
-baseline of 15 training runs (``Budget.baseline_seeds``: the prediction test, ``gate.PREDICTION_MIN_SEEDS``)
-against CI's 5; and against 10."""
+"""The gate designs the power table compares, as (baseline seeds, CI seeds, sequential, length alone): today's 5
+against 5 (Welch over the three metrics, Bonferroni); a baseline of 15 training runs (``Budget.baseline_seeds``: the
+prediction test, ``gate.PREDICTION_MIN_SEEDS``) against CI's 5; the same testing the scenario's lead metric (the
+episode length) alone at the whole alpha, as the reference check does (reward and success move with it on
+``sar-v0``); that, adding 5 more CI seeds only when the first 5 are undecided (``SEQUENTIAL``); and 10 CI seeds."""
+SEQUENTIAL = (0.002, 0.008, 0.25)
+"""The sequential design's levels: fail at the first look when p < 0.002 (or a threshold is missed), pass when
+p > 0.25, else train 5 more seeds and fail when p < 0.008 over all 10; the two looks' levels sum to the gate's
+0.01 (Bonferroni over looks), so its false alarms stay at most about 1%."""
 LEAD_FRACTIONS = (0.25, 0.5, 1.0)
 
 
@@ -658,13 +666,33 @@ def ci_power(runs: dict[str, dict[str, list]], draws: int = 500) -> list[dict[st
             cid, scenario.thresholds, "sar-v0", {}, budget.name, budget_thresholds=budget.thresholds
         )
 
-        def fails(base: list[dict], cur: list[dict], thresholds: list = thresholds) -> bool:
+        def verdict(
+            base: list[dict], cur: list[dict], alpha: float, lead: bool, thresholds: list = thresholds
+        ) -> tuple:
+            """(fails, the smallest p of its comparisons scaled to ``alpha``): the suite's decision at ``alpha``."""
             joined = [{key: [r[key] for r in side] for key in keys} for side in (base, cur)]
-            comparisons = gate.compare_case({}, {}, baseline_final=joined[0], current_final=joined[1], unit="trial")
-            if any(c.fails for c in comparisons):
-                return True
+            comparisons = gate.compare_case(
+                {},
+                {},
+                baseline_final=joined[0],
+                current_final=joined[1],
+                unit="trial",
+                alpha=alpha,
+                metrics=[m for m in gate.GATED if m.name == "mean_episode_length"] if lead else gate.GATED,
+            )
             summary = {m.name: statistics.fmean(joined[1][m.sample_key]) for m in gate.GATED}
-            return any(t.fails(summary) for t in thresholds)
+            failed = any(c.fails for c in comparisons) or any(t.fails(summary) for t in thresholds)
+            return failed, min(c.p_value * alpha / c.alpha for c in comparisons)
+
+        def fails(base: list[dict], cur: list[dict], more: list[dict] | None, lead: bool) -> tuple[bool, int]:
+            """(fails, CI seeds used); ``more``: the sequential design's second 5 seeds."""
+            if more is None:
+                return verdict(base, cur, gate.DEFAULT_ALPHA, lead)[0], len(cur)
+            first, second, futile = SEQUENTIAL
+            failed, p_value = verdict(base, cur, first, lead)
+            if failed or p_value > futile:
+                return failed, len(cur)
+            return verdict(base, cur + more, second, lead)[0], len(cur) + len(more)
 
         clean = pools["clean"] + baseline_runs(name)
         mean = statistics.fmean(r["lengths"] for r in clean)
@@ -690,26 +718,31 @@ def ci_power(runs: dict[str, dict[str, list]], draws: int = 500) -> list[dict[st
             if sabotaged:
                 lost = (statistics.fmean(r["lengths"] for _, r in sabotaged) - mean) / lead
                 row["breakages"][label] = {"runs": len(sabotaged), "lead_lost": lost}
-        for design, (m, n) in POWER_DESIGNS.items():
-            if len(clean) < m + n:
+        for design, (m, n, sequential, lead_only) in POWER_DESIGNS.items():
+            extra = n if sequential else 0
+            if len(clean) < m + n + extra:
                 continue
-            cell: dict[str, Any] = {"baseline_seeds": m, "ci_seeds": n}
-            alarms = 0
+            cell: dict[str, Any] = {"baseline_seeds": m, "ci_seeds": f"{n}+{extra}" if extra else str(n)}
+            alarms, used_seeds = 0, 0
             for _ in range(draws):
-                drawn = rng.sample(clean, m + n)
-                alarms += fails(drawn[:m], drawn[m:])
+                drawn = rng.sample(clean, m + n + extra)
+                failed, seeds = fails(drawn[:m], drawn[m : m + n], drawn[m + n :] if extra else None, lead_only)
+                alarms += failed
+                used_seeds += seeds
             cell["false_alarms"] = alarms / draws
+            cell["mean_ci_seeds"] = used_seeds / draws
             for label, sabotaged in broken.items():
-                if len(sabotaged) < n:
+                if len(sabotaged) < n + extra:
                     continue
                 caught = 0
                 for _ in range(draws):
-                    cur = rng.sample(sabotaged, n)
+                    cur = rng.sample(sabotaged, n + extra)
                     used = {index for index, _ in cur if index is not None}
                     rest = [run for index, run in enumerate(clean) if index not in used]
                     if len(rest) < m:
                         break
-                    caught += fails(rng.sample(rest, m), [r for _, r in cur])
+                    now = [r for _, r in cur]
+                    caught += fails(rng.sample(rest, m), now[:n], now[n:] if extra else None, lead_only)[0]
                 cell[label] = caught / draws
             points = [(row["breakages"][label]["lead_lost"], cell[label]) for label in broken if label in cell]
             cell["at"] = {f"{f:.0%}": interpolated(points, f) for f in LEAD_FRACTIONS}
@@ -724,7 +757,8 @@ def print_power_table(rows: list[dict[str, Any]]) -> None:
     print("\npower of the ci gate: detection against the fraction of the lead over random lost (interpolated between")
     print("the breakages measured), false alarms among clean runs; a case fails as the suite decides it")
     head = (
-        "| learner | lead (clean sd) | design | seeds: baseline / CI | false alarms | 25% | 50% | 100% | wall s/seed |"
+        "| learner | lead (clean sd) | design | seeds: baseline / CI (mean when clean) | false alarms | 25% | 50% "
+        "| 100% | wall s/seed |"
     )
     print(head)
     print("|" + " --- |" * (head.count("|") - 1))
@@ -733,7 +767,8 @@ def print_power_table(rows: list[dict[str, Any]]) -> None:
             at = " | ".join(f"{v:.0%}" if v == v else "-" for v in cell["at"].values())
             print(
                 f"| {row['learner']} | {row['lead']:.2f} ({row['clean_sd']:.2f}) | {design} | "
-                f"{cell['baseline_seeds']} / {cell['ci_seeds']} | {cell['false_alarms']:.1%} | {at} | "
+                f"{cell['baseline_seeds']} / {cell['ci_seeds']} ({cell['mean_ci_seeds']:.1f}) | "
+                f"{cell['false_alarms']:.1%} | {at} | "
                 f"{row['seconds']:.0f} |"
             )
     print("\neach breakage: the fraction of the lead it cost (runs), and its detection by design")
