@@ -328,7 +328,8 @@ LONG_THRESHOLDS: dict[str, dict[str, str]] = {
     # set only where the learner's measured mean is at least 2 standard errors of its seed means below it: ppo
     # 64.32 (SE 0.47, bound 65.48), appo 65.59 (SE 0.25, bound 66.25; 66.1, the bound from random's own long baseline,
     # 66.61 - 2.33 x 0.39 / sqrt(5) = 66.20, rounded down). pg (65.88, SE 0.23, bound 66.15) and the
-    # learners that do not beat random at p < 0.01 get none; their cases are gated against their baselines.
+    # learners that do not beat random at p < 0.01 get none: their cases are held to beating random over their
+    # training runs (the reference check, gate.reference_failure), which at this budget most of them fail.
     "sar-v0-ppo-basha": {"mean_episode_length": "<= 65.4"},
     "sar-v0-appo-basha": {"mean_episode_length": "<= 66.1"},
 }

@@ -340,10 +340,10 @@ def test_a_baseline_can_record_more_seeds_than_ci_trains_and_is_then_compared_on
     pytester.runpytest(*args, "--marl-save-baselines").assert_outcomes(passed=1)
     stored = json.loads((pytester.path / "baselines" / "sar-v0-tiny_learner-defaults@tiny.json").read_text())
     assert len(stored["final"]["lengths"]) == 10
-    again = pytester.runpytest(*args)
+    again = pytester.runpytest(*args, "--marl-log-dir", "again")
     again.assert_outcomes(passed=1)
     again.stdout.fnmatch_lines(["sar-v0-tiny_learner-defaults: * (2 vs 10 re-training seeds)*"])
-    log = read_log(next((pytester.path / "marl-runs").rglob("sar-v0-tiny_learner-defaults.mcap")))
+    log = read_log(pytester.path / "again" / "sar-v0-tiny_learner-defaults.mcap")
     (summary,) = log.topic("/case/summary")
     messages = [c["message"] for c in summary["baseline"]["comparisons"]]
     assert any("prediction t-test on the baseline's spread (9 df)" in m for m in messages), messages
