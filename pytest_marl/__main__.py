@@ -192,13 +192,17 @@ def _init(scenarios: str, algorithms: str, budget: str, record: bool) -> int:
     return status
 
 
-def suggested_thresholds(root: Any, budget: str, alpha: float | None = None) -> list[tuple[str, float | None, str]]:
+def suggested_thresholds(
+    root: Any, budget: str, alpha: float | None = None, budgets: dict[str, Any] | None = None
+) -> list[tuple[str, float | None, str]]:
     """(case, threshold or None, why) for every learner baseline at ``budget`` in ``root`` with re-training seeds
     beside a reference policy: ``thresholds.learning_threshold`` of its seeds against the reference's on the same
-    episodes (None where the two do not separate)."""
+    episodes, as the bound of the mean of the ``retrain_seeds`` a later run gates (a baseline may hold more,
+    ``Budget.baseline_seeds``); None where the two do not separate. ``budgets``: the built-ins and the project's."""
     from pathlib import Path
 
     from . import baselines
+    from .budgets import BUDGETS
     from .thresholds import LEARNING_ALPHA, learning_threshold
 
     out = []
@@ -208,9 +212,10 @@ def suggested_thresholds(root: Any, budget: str, alpha: float | None = None) -> 
         reference = record.summary.get("reference_seeds_mean_episode_length")
         if record.unit != "trial" or len(lengths) < 2 or not reference:
             continue
-        value, why = learning_threshold(
-            lengths, list(reference), len(lengths), LEARNING_ALPHA if alpha is None else alpha
-        )
+        # the bound of the mean a later run gates: the budget's re-training seeds (a baseline may hold more)
+        known = budgets or BUDGETS
+        gated = known[budget].retrain_seeds if budget in known else len(lengths)
+        value, why = learning_threshold(lengths, list(reference), gated, LEARNING_ALPHA if alpha is None else alpha)
         out.append((record.case, value, why))
     return out
 
@@ -226,7 +231,10 @@ def _write_thresholds(path: Any, budget: str) -> int:
 
     settings = tomllib.loads(path.read_text(encoding="utf-8")).get("tool", {}).get("pytest_marl", {})
     lines = []
-    for case, value, why in suggested_thresholds(settings.get("baselines", "baselines"), budget):
+    from .budgets import project_budgets
+
+    known = project_budgets(settings.get("budgets", {}))
+    for case, value, why in suggested_thresholds(settings.get("baselines", "baselines"), budget, budgets=known):
         if value is None:
             print(
                 f"no threshold for {case}@{budget}: {why}; its CI holds it to its baseline and to beating the "

@@ -85,10 +85,12 @@ class Budget:
     """Algorithm name -> the wall minutes one of its learner cases took at this budget, as measured (on one core of a
     2-core machine, ``-n 2``): ``--marl-list`` states them beside ``case_time``."""
     baseline_seeds: int = 0
-    """Re-training seeds of a learner case when it records its baseline (``--marl-save-baselines``); 0: as many as
-    ``retrain_seeds``. More than CI re-trains buys the gate power at no cost to CI: a baseline of
-    ``gate.PREDICTION_MIN_SEEDS`` or more is compared by the prediction test on its own spread
-    (``stats.prediction_p_value``), and its mean is better known (``benchmarks/gate_false_alarms.py --power``)."""
+    """Re-training seeds of a learner case that repeats under a seed (``AlgorithmSpec.deterministic``) when it
+    records its baseline (``--marl-save-baselines``); 0: as many as ``retrain_seeds``. More than CI re-trains buys
+    the gate power at no cost to CI: a baseline of ``gate.PREDICTION_MIN_SEEDS`` or more is compared by the
+    prediction test on its own spread (``stats.prediction_p_value``), and its mean is better known
+    (``benchmarks/gate_false_alarms.py --power``). Asynchronous learners record ``retrain_seeds``: their runs move
+    with the machine's load, which a sharper test would report as regressions on another machine."""
     reference: str = ""
     """An algorithm (``random``) evaluated on the same episodes as every re-training seed of a learner case: the
     case reports the learner's means beside it and the one-sided Welch p-value that the learner is better, over
@@ -193,7 +195,7 @@ class Budget:
         if self.reference:
             text += f"; each seed beside {self.reference} on the same episodes"
         if self.baseline_seeds > self.retrain_seeds:
-            text += f"; a baseline records {self.baseline_seeds} seeds"
+            text += f"; a baseline records {self.baseline_seeds} seeds (learners repeatable under a seed)"
         if self.thresholds:
             text += f"; a threshold of its own for {len(self.thresholds)} case pattern(s)"
         text += f"; {self.case_time}" if self.case_time else ""
@@ -292,6 +294,11 @@ CI = Budget(
     checkpoint_eval_episodes=20,
     eval_episodes=200,
     retrain_seeds=5,
+    # The baselines of the learners that repeat under a seed (ppo, pg, a2c, rainbow, sac) hold 15, so that CI's 5 are
+    # compared on the baseline's own spread (the prediction test): ppo's and rainbow's detection of half their lead
+    # lost goes from 72-78% to 96% at the same false alarms (benchmarks/gate_false_alarms.py --power; README,
+    # "What CI catches"). CI still trains 5; recording a baseline takes 3 times as long for those five.
+    baseline_seeds=15,
     gate_learners=True,
     checkpoints=1,
     scenario_params={"sar-v0": CI_GRID},
