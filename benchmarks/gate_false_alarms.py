@@ -732,7 +732,8 @@ def ci_power(runs: dict[str, dict[str, list]], draws: int = 500) -> list[dict[st
             cell["false_alarms"] = alarms / draws
             cell["mean_ci_seeds"] = used_seeds / draws
             for label, sabotaged in broken.items():
-                if len(sabotaged) < n + extra:
+                if len(sabotaged) <= n + extra:
+                    # no runs to spare: every draw would be the same set, one experiment and not a rate
                     continue
                 caught = 0
                 for _ in range(draws):

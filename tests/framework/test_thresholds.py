@@ -114,9 +114,9 @@ def test_the_thresholds_command_prints_what_each_stored_learner_baseline_support
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == 1  # the learner; the reference policy's baseline has no re-training seeds to bound
     record = baselines.load(tmp_path / "sar-v0-ppo-defaults@ci.json")
-    value, why = learning_threshold(
-        record.final["lengths"], record.summary["reference_seeds_mean_episode_length"], len(record.final["lengths"])
-    )
+    # the bound of the mean of the 5 seeds CI trains, from the baseline's 15
+    assert len(record.final["lengths"]) == 15
+    value, why = learning_threshold(record.final["lengths"], record.summary["reference_seeds_mean_episode_length"], 5)
     assert lines[0] == f"sar-v0-ppo-defaults@ci: mean_episode_length <= {value:g} ({why})"
     assert main(["thresholds", "--budget", "long", "--baselines", str(tmp_path)]) == 0  # none at that budget
     assert capsys.readouterr().out == ""
