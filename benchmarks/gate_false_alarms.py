@@ -642,7 +642,7 @@ def interpolated(points: list[tuple[float, float]], at: float, reach: float = 0.
     return min(near)[1] if near else math.nan
 
 
-def ci_power(runs: dict[str, dict[str, list]], draws: int = 500) -> list[dict[str, Any]]:
+def ci_power(runs: dict[str, dict[str, list]], draws: int = 1000) -> list[dict[str, Any]]:
     """Per learner and design (``POWER_DESIGNS``): the false alarms (a baseline and a CI run of disjoint clean
     runs) and the detection of every breakage (the planted bugs, and ``NOISE_RATES`` on clean runs that are not in
     the baseline drawn), each with the fraction of the learner's lead over random it costs, deciding a case as the
