@@ -84,13 +84,14 @@ class Budget:
     case_minutes: Mapping[str, float] = dataclasses.field(default_factory=dict)
     """Algorithm name -> the wall minutes one of its learner cases took at this budget, as measured (on one core of a
     2-core machine, ``-n 2``): ``--marl-list`` states them beside ``case_time``."""
-    baseline_seeds: int = 0
-    """Re-training seeds of a learner case that repeats under a seed (``AlgorithmSpec.deterministic``) when it
-    records its baseline (``--marl-save-baselines``); 0: as many as ``retrain_seeds``. More than CI re-trains buys
-    the gate power at no cost to CI: a baseline of ``gate.PREDICTION_MIN_SEEDS`` or more is compared by the
-    prediction test on its own spread (``stats.prediction_p_value``), and its mean is better known
-    (``benchmarks/gate_false_alarms.py --power``). Asynchronous learners record ``retrain_seeds``: their runs move
-    with the machine's load, which a sharper test would report as regressions on another machine."""
+    baseline_seeds: Mapping[str, int] = dataclasses.field(default_factory=dict)
+    """Algorithm name -> re-training seeds of its learner cases when they record their baseline
+    (``--marl-save-baselines``); an algorithm not named records ``retrain_seeds``. More than CI re-trains buys the
+    gate power at no cost to CI: a baseline of ``gate.PREDICTION_MIN_SEEDS`` or more is compared by the prediction
+    test on its own spread (``stats.prediction_p_value``), and its mean is better known
+    (``benchmarks/gate_false_alarms.py --power``). Name only learners whose runs repeat under a seed: an asynchronous
+    learner's runs move with the machine's load, which a sharper test measured under one load reports as a
+    regression on another machine."""
     reference: str = ""
     """An algorithm (``random``) evaluated on the same episodes as every re-training seed of a learner case: the
     case reports the learner's means beside it and the one-sided Welch p-value that the learner is better, over
@@ -130,15 +131,15 @@ class Budget:
             raise ValueError(
                 f"budget {self.name!r}: retrain_seeds must be an integer >= 0 (got {self.retrain_seeds!r})"
             )
-        if (
-            isinstance(self.baseline_seeds, bool)
-            or not isinstance(self.baseline_seeds, int)
-            or not (self.baseline_seeds == 0 or self.baseline_seeds >= self.retrain_seeds)
+        if not isinstance(self.baseline_seeds, Mapping) or not all(
+            isinstance(v, int) and not isinstance(v, bool) and v >= self.retrain_seeds
+            for v in self.baseline_seeds.values()
         ):
             raise ValueError(
-                f"budget {self.name!r}: baseline_seeds must be 0 (as many as retrain_seeds) or an integer >= "
-                f"retrain_seeds = {self.retrain_seeds} (got {self.baseline_seeds!r})"
+                f"budget {self.name!r}: baseline_seeds must map algorithm names to integers >= retrain_seeds = "
+                f"{self.retrain_seeds} (got {self.baseline_seeds!r})"
             )
+        object.__setattr__(self, "baseline_seeds", {str(k): int(v) for k, v in self.baseline_seeds.items()})
         if self.trials == 0 and self.retrain_seeds == 0:
             raise ValueError(
                 f"budget {self.name!r}: with trials = 0 (no study) the case trains only its retrain_seeds: give "
@@ -159,10 +160,10 @@ class Budget:
             parts.append(f"{self.episodes_per_trial:,} episodes")
         return " or ".join(parts)
 
-    def seeds(self, recording: bool = False) -> int:
-        """Re-training seeds of a learner case: ``baseline_seeds`` when it records its baseline, else
-        ``retrain_seeds``."""
-        return self.baseline_seeds if recording and self.baseline_seeds else self.retrain_seeds
+    def seeds(self, algorithm: str, recording: bool = False) -> int:
+        """Re-training seeds of a learner case of ``algorithm``: its ``baseline_seeds`` when it records its
+        baseline, else ``retrain_seeds``."""
+        return self.baseline_seeds.get(algorithm, self.retrain_seeds) if recording else self.retrain_seeds
 
     def run_limits(self) -> dict[str, int | None]:
         """One training run's budget and checkpoints, as ``training.train_once`` takes them (its ``steps``,
@@ -194,8 +195,10 @@ class Budget:
             text += f"; HPO: {', '.join(self.hpo_methods)}"
         if self.reference:
             text += f"; each seed beside {self.reference} on the same episodes"
-        if self.baseline_seeds > self.retrain_seeds:
-            text += f"; a baseline records {self.baseline_seeds} seeds (learners repeatable under a seed)"
+        more = {name: n for name, n in sorted(self.baseline_seeds.items()) if n > self.retrain_seeds}
+        if more:
+            counts = sorted(set(more.values()))
+            text += f"; a baseline records {'/'.join(map(str, counts))} seeds for {', '.join(more)}"
         if self.thresholds:
             text += f"; a threshold of its own for {len(self.thresholds)} case pattern(s)"
         text += f"; {self.case_time}" if self.case_time else ""
@@ -294,11 +297,12 @@ CI = Budget(
     checkpoint_eval_episodes=20,
     eval_episodes=200,
     retrain_seeds=5,
-    # The baselines of the learners that repeat under a seed (ppo, pg, a2c, rainbow, sac) hold 15, so that CI's 5 are
-    # compared on the baseline's own spread (the prediction test): ppo's and rainbow's detection of half their lead
-    # lost goes from 72-78% to 96% at the same false alarms (benchmarks/gate_false_alarms.py --power; README,
-    # "What CI catches"). CI still trains 5; recording a baseline takes 3 times as long for those five.
-    baseline_seeds=15,
+    # The baselines of the built-in learners that repeat under a seed hold 15, so that CI's 5 are compared on the
+    # baseline's own spread (the prediction test): ppo's detection of half its lead lost goes from 72% to 95%,
+    # rainbow's from 76% to 88%, at the same false alarms (benchmarks/gate_false_alarms.py --power; README, "What CI
+    # catches"). CI still trains 5; recording their baselines takes 3 times as long. Not the asynchronous learners
+    # (their runs move with the machine's load), and not a third party's learner unless its project says so.
+    baseline_seeds={name: 15 for name in ("a2c", "pg", "ppo", "rainbow", "sac")},
     gate_learners=True,
     checkpoints=1,
     scenario_params={"sar-v0": CI_GRID},

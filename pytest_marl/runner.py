@@ -57,7 +57,7 @@ class RunContext:
     heartbeat: int = options.HEARTBEAT_SECONDS
     """``--marl-heartbeat``: seconds between a running trial's heartbeats in an RDB storage."""
     recording: bool = False
-    """``--marl-save-baselines``: learner cases that repeat under a seed re-train ``Budget.baseline_seeds`` seeds."""
+    """``--marl-save-baselines``: a learner case re-trains its algorithm's ``Budget.baseline_seeds``."""
 
 
 @dataclasses.dataclass
@@ -123,10 +123,7 @@ def run_case(
             record=record,
         )
 
-    # more seeds for a baseline only where runs repeat under a seed: an asynchronous learner's runs move with the
-    # machine's load (a3c, appo, impala, dqn: up to 0.8 steps at ci), which a baseline of many seeds measured
-    # under one load would turn into false alarms on another machine
-    seeds_wanted = budget.seeds(context.recording and case.algorithm.deterministic)
+    seeds_wanted = budget.seeds(case.algorithm.name, context.recording)
 
     def retrain(index: int) -> dict[str, Any]:
         """Re-train the best trial on fresh seed ``index`` and evaluate it: each seed in one of the processes sharing

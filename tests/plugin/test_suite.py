@@ -333,7 +333,8 @@ def test_a_baseline_can_record_more_seeds_than_ci_trains_and_is_then_compared_on
         """
     )
     pytester.makepyprojecttoml(
-        "[tool.pytest_marl.budgets.tiny]\ntrials = 0\nretrain_seeds = 2\nbaseline_seeds = 10\neval_episodes = 20\n"
+        "[tool.pytest_marl.budgets.tiny]\ntrials = 0\nretrain_seeds = 2\nbaseline_seeds = { tiny_learner = 10 }\n"
+        "eval_episodes = 20\n"
         "steps_per_trial = 100\nhpo_methods = ['defaults']\n"
     )
     args = ["--marl-suite", "--marl-algorithms", "tiny_learner", "--marl-budget", "tiny"]
@@ -348,10 +349,10 @@ def test_a_baseline_can_record_more_seeds_than_ci_trains_and_is_then_compared_on
     messages = [c["message"] for c in summary["baseline"]["comparisons"]]
     assert any("prediction t-test on the baseline's spread (9 df)" in m for m in messages), messages
     listing = pytester.runpytest("--marl-list")
-    listing.stdout.fnmatch_lines(["*tiny*a baseline records 10 seeds*"])
-    pytester.makepyprojecttoml("[tool.pytest_marl.budgets.tiny]\nretrain_seeds = 5\nbaseline_seeds = 3\n")
+    listing.stdout.fnmatch_lines(["*tiny*a baseline records 10 seeds for tiny_learner*"])
+    pytester.makepyprojecttoml("[tool.pytest_marl.budgets.tiny]\nretrain_seeds = 5\nbaseline_seeds = { ppo = 3 }\n")
     bad = pytester.runpytest("--marl-suite", "--collect-only", "--marl-budget", "tiny")
     assert bad.ret == pytest.ExitCode.USAGE_ERROR
     bad.stderr.fnmatch_lines(
-        ["*baseline_seeds must be 0 (as many as retrain_seeds) or an integer >= retrain_seeds = 5*"]
+        ["*baseline_seeds must map algorithm names to integers >= retrain_seeds = 5 (got {'ppo': 3})*"]
     )

@@ -144,7 +144,7 @@ def test_init_sets_a_project_up_so_that_its_ci_gates_its_learner(pytester: pytes
     bound = float(table["mean_episode_length"].removeprefix("<="))
     baseline = json.loads((pytester.path / "baselines" / "sar-v0-lab_ppo-defaults@ci.json").read_text())
     reached = statistics.fmean(baseline["final"]["lengths"])
-    assert len(baseline["final"]["lengths"]) == 15  # the ci budget's baseline_seeds: lab_ppo repeats under a seed
+    assert len(baseline["final"]["lengths"]) == 5  # ci's baseline_seeds name the built-ins only
     assert reached < bound < baseline["summary"]["reference_mean_episode_length"] - 1, (reached, bound)
 
     pytester.makeconftest(
