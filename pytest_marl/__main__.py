@@ -205,6 +205,7 @@ def suggested_thresholds(
     from .budgets import BUDGETS
     from .thresholds import LEARNING_ALPHA, learning_threshold
 
+    known = budgets or BUDGETS
     out = []
     for file in sorted(Path(root).glob(f"*@{budget}.json")):
         record = baselines.load(file)
@@ -213,7 +214,6 @@ def suggested_thresholds(
         if record.unit != "trial" or len(lengths) < 2 or not reference:
             continue
         # the bound of the mean a later run gates: the budget's re-training seeds (a baseline may hold more)
-        known = budgets or BUDGETS
         gated = known[budget].retrain_seeds if budget in known else len(lengths)
         value, why = learning_threshold(lengths, list(reference), gated, LEARNING_ALPHA if alpha is None else alpha)
         out.append((record.case, value, why))

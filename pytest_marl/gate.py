@@ -36,7 +36,6 @@ case's false-alarm rate stays at most ``alpha``. The level and the minimum effec
 from __future__ import annotations
 
 import dataclasses
-import fnmatch
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -45,6 +44,7 @@ from typing import Any
 from . import baselines
 from .metrics import BY_NAME, GATED, TEAM_PREFIX, Metric, lookup
 from .stats import mean_and_se, prediction_p_value, worse_p_value
+from .thresholds import case_matches
 
 DEFAULT_ALPHA = 0.01
 DEFAULT_MIN_EFFECT = {metric.name: metric.min_effect for metric in GATED}
@@ -187,15 +187,15 @@ class GateSettings:
     alpha: float = DEFAULT_ALPHA
     min_effect: Mapping[str, float] = dataclasses.field(default_factory=lambda: dict(DEFAULT_MIN_EFFECT))
     beat_reference: bool = True
-    """At a budget with a reference policy, a learner case with no threshold of its own on the lead metric fails
-    unless it beats the reference over its training runs at p < ``alpha`` (``reference_failure``)."""
+    """At a budget with a reference policy, a learner case with no threshold of its own (its budget's or the
+    project's; a scenario's defaults do not count) fails unless it beats the reference over its training runs at
+    p < ``alpha`` (``reference_failure``)."""
     reference_exempt: tuple[str, ...] = ()
     """Case-id patterns (``fnmatch``; ``<pattern>@<budget>`` for one budget) that ``beat_reference`` spares."""
 
     def holds_to_reference(self, case_id: str, budget: str) -> bool:
         return self.beat_reference and not any(
-            fnmatch.fnmatchcase(f"{case_id}@{budget}" if "@" in pattern else case_id, pattern)
-            for pattern in self.reference_exempt
+            case_matches(pattern, case_id, budget) for pattern in self.reference_exempt
         )
 
 

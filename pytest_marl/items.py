@@ -107,6 +107,7 @@ class MarlCase(pytest.Item):
 
     def _run(self, log_path: Path) -> None:
         from .baselines import provenance
+        from .gate import reference_failure
         from .logs import CaseLogWriter
         from .runner import run_case  # torch, optuna and the algorithm are imported only now
 
@@ -130,7 +131,8 @@ class MarlCase(pytest.Item):
                 ]
                 robustness_failures = (outcome.robustness or {}).get("failures", [])
                 check = state.check_baseline(case, outcome)
-                behind = _reference_failure(case, result, state.gate_settings)
+                held = _reference_gate(case, state.gate_settings)
+                behind = reference_failure(result, state.gate_settings.alpha) if held else None
             except Exception as exc:
                 if _interrupted_by_ctrl_c(exc):
                     # Optuna 5.1 turns a Ctrl-C that lands while it stores a trial into an UnboundLocalError of
@@ -195,7 +197,7 @@ class MarlCase(pytest.Item):
                 for reason in reasons
             ]
             row["failed_checks"] = [name for name, reasons in by_check.items() if reasons]
-            row["reference_gate"] = _reference_gate(case, state.gate_settings)
+            row["reference_gate"] = held
             log.write(topics.SUMMARY, {**row, "verdict": "failed" if failures else "passed", "failures": failures})
         if check.status == "saved":
             from . import baselines
@@ -255,13 +257,6 @@ def _reference_gate(case: Case, settings: Any) -> bool:
         and not any(threshold.case_specific for threshold in case.thresholds)
         and settings.holds_to_reference(case.id, case.budget.name)
     )
-
-
-def _reference_failure(case: Case, result: dict[str, Any], settings: Any) -> str | None:
-    """The reference check's sentence when the case is held to the reference and did not beat it."""
-    from .gate import reference_failure
-
-    return reference_failure(result, settings.alpha) if _reference_gate(case, settings) else None
 
 
 def _full_traceback(config: pytest.Config) -> bool:

@@ -18,7 +18,6 @@ variation, and a failing one is printed with the command that reproduces it (``-
 from __future__ import annotations
 
 import dataclasses
-import fnmatch
 import json
 import random
 import statistics
@@ -28,7 +27,7 @@ from typing import Any
 from . import shell, topics
 from .metrics import BY_NAME, Metric, declared
 from .options import MAX_EVAL_EPISODES
-from .thresholds import Threshold, parse_threshold
+from .thresholds import Threshold, case_matches, parse_threshold
 
 ROBUSTNESS_KEYS = {"vary", "variations", "episodes", "thresholds"}
 
@@ -58,7 +57,7 @@ def resolve_plan(
     sentence. ``count`` (``--marl-variations``) overrides K; ``explicit`` replaces the drawn variations."""
     chosen: tuple[str, Mapping[str, Any]] | None = None
     for pattern, table in settings.items():
-        if fnmatch.fnmatchcase(f"{case_id}@{budget}" if "@" in pattern else case_id, pattern):
+        if case_matches(pattern, case_id, budget):
             chosen = (pattern, table)
     if chosen is None or count == 0:
         return None

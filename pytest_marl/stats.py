@@ -117,9 +117,9 @@ def prediction_p_value(baseline: Sequence[float], current: Sequence[float], high
     runs too (4 to 8 with 5 and 5); a change that widens the spread without moving the mean is not what it tests."""
     from scipy import stats
 
-    (mb, _), (mc, _) = mean_and_se(baseline), mean_and_se(current)
+    (mb, se_b), (mc, _) = mean_and_se(baseline), mean_and_se(current)
     m, n = len(baseline), len(current)
-    sd = math.sqrt(math.fsum((v - mb) ** 2 for v in baseline) / (m - 1))
+    sd = se_b * math.sqrt(m)  # the baseline's sample standard deviation
     worse_by = (mb - mc) if higher_is_better else (mc - mb)
     if sd == 0:
         return 0.0 if worse_by > 0 else 1.0

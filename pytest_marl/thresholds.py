@@ -66,6 +66,12 @@ class Threshold:
         return not self.source.startswith(SCENARIO_SOURCE)
 
 
+def case_matches(pattern: str, case_id: str, budget: str) -> bool:
+    """Whether a config key matches a case: an ``fnmatch`` pattern over the case id, or, with ``@``, over
+    ``<case id>@<budget>`` (the form of every per-case table: thresholds, robustness, the gate's exemptions)."""
+    return fnmatch.fnmatchcase(f"{case_id}@{budget}" if "@" in pattern else case_id, pattern)
+
+
 def parse_threshold(metric: str, text: Any, source: str) -> Threshold | None:
     """``parse_threshold("success_rate", ">= 0.5", ...)``; ``"off"`` gives None. Errors are one sentence."""
     if metric not in METRICS and not is_team_return(metric):
@@ -109,7 +115,7 @@ def resolve_thresholds(
     }
     layers = [(f"budget {budget} thresholds", budget_thresholds or {}), ("[tool.pytest_marl.thresholds]", overrides)]
     for where, pattern, table in ((where, k, v) for where, layer in layers for k, v in layer.items()):
-        if not fnmatch.fnmatchcase(f"{case_id}@{budget}" if "@" in pattern else case_id, pattern):
+        if not case_matches(pattern, case_id, budget):
             continue
         source = f"{where} {pattern!r}"
         if not isinstance(table, Mapping):

@@ -62,12 +62,14 @@ def test_a_python_example_runs(code: str, project: Path, monkeypatch: pytest.Mon
 def test_a_toml_example_parses_and_its_pytest_marl_table_is_valid(code: str, tmp_path: Path) -> None:
     from pytest_marl.budgets import project_budgets
     from pytest_marl.config import _check_shape
+    from pytest_marl.gate import gate_settings
 
     data = tomllib.loads(code)
     settings = data.get("tool", {}).get("pytest_marl")
     if settings is not None:
         _check_shape(settings, tmp_path / "pyproject.toml")
         project_budgets(settings.get("budgets", {}))
+        gate_settings(settings.get("gate", {}))
 
 
 def pytest_commands() -> list:

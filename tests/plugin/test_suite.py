@@ -27,6 +27,19 @@ SPEC = AlgorithmSpec(name="tiny_learner", factory="tiny_learner:TinyLearner", de
 """
 
 
+def register_tiny_learner(pytester: pytest.Pytester) -> None:
+    """``tiny_learner`` (``LEARNER_MODULE``: a learner that acts at random) registered from the project's conftest."""
+    pytester.makepyfile(tiny_learner=LEARNER_MODULE)
+    pytester.syspathinsert()
+    pytester.makeconftest(
+        """
+        def pytest_marl_register_algorithms(config):
+            from tiny_learner import SPEC
+            return [SPEC]
+        """
+    )
+
+
 def results_rows(output: list[str]) -> dict[str, str]:
     """Case id -> its row of the end-of-session table."""
     rows = {}
@@ -125,15 +138,7 @@ def test_unknown_names_are_usage_errors_listing_known_ones(
 
 
 def test_learning_algorithms_get_an_hpo_axis(pytester: pytest.Pytester) -> None:
-    pytester.makepyfile(tiny_learner=LEARNER_MODULE)
-    pytester.syspathinsert()
-    pytester.makeconftest(
-        """
-        def pytest_marl_register_algorithms(config):
-            from tiny_learner import SPEC
-            return [SPEC]
-        """
-    )
+    register_tiny_learner(pytester)
     result = pytester.runpytest("--marl-suite", "--collect-only", "-q", "--marl-algorithms", "tiny_learner")
     result.stdout.fnmatch_lines(["pytest-marl::case[[]sar-v0-tiny_learner-defaults[]]"])  # ci: no search
     result = pytester.runpytest("--marl-suite", "--collect-only", "-q", "--marl-algorithms", "tiny_learner", *SMOKE)
@@ -292,15 +297,7 @@ def test_a_bad_project_selection_is_one_usage_error(pytester: pytest.Pytester, l
 def test_a_learner_with_no_threshold_of_its_own_is_held_to_the_reference(pytester: pytest.Pytester) -> None:
     """At ci (a budget with a reference) a learner that acts at random and has no threshold of its own fails on the
     reference check, its line and its row saying so; the project can spare it in [tool.pytest_marl.gate]."""
-    pytester.makepyfile(tiny_learner=LEARNER_MODULE)
-    pytester.syspathinsert()
-    pytester.makeconftest(
-        """
-        def pytest_marl_register_algorithms(config):
-            from tiny_learner import SPEC
-            return [SPEC]
-        """
-    )
+    register_tiny_learner(pytester)
     held = pytester.runpytest("--marl-suite", "--marl-algorithms", "tiny_learner", "--marl-eval-episodes", "100")
     held.assert_outcomes(failed=1)
     held.stdout.re_match_lines(
@@ -323,15 +320,7 @@ def test_a_baseline_can_record_more_seeds_than_ci_trains_and_is_then_compared_on
 ) -> None:
     """``baseline_seeds``: --marl-save-baselines re-trains 10 seeds, a later run its 2, and the gate compares them by
     the prediction test on the baseline's spread (9 degrees of freedom) instead of Welch's."""
-    pytester.makepyfile(tiny_learner=LEARNER_MODULE)
-    pytester.syspathinsert()
-    pytester.makeconftest(
-        """
-        def pytest_marl_register_algorithms(config):
-            from tiny_learner import SPEC
-            return [SPEC]
-        """
-    )
+    register_tiny_learner(pytester)
     pytester.makepyprojecttoml(
         "[tool.pytest_marl.budgets.tiny]\ntrials = 0\nretrain_seeds = 2\nbaseline_seeds = { tiny_learner = 10 }\n"
         "eval_episodes = 20\n"
