@@ -34,10 +34,12 @@ from pytest_marl.learn import (
     coverage_bins_for,
     estimate_advantages,
     gradient_step,
+    agent_names,
     groups_of,
     observation_features,
     observation_layout,
     recurrent_categorical_actor,
+    search_map_for,
     summed_loss,
     training_env,
     value_critic,
@@ -88,6 +90,15 @@ class PPOConfig(LearnerOptions):
     batch's sequences (0: a memoryless actor). Not in the paper's Table 2; the critic stays memoryless."""
     deterministic_evaluation: bool = False
     """Evaluate by sampling the policy (False) or by its most likely action (True)."""
+    search_memory: bool = False
+    """Memory: the team's search memory (``pytest_marl.learn.search``: uncleared cells and open cues around each agent,
+    the unsearched share of each region, the nearest cue and uncleared cell), kept from the agents' observations and
+    read by the actor and the critic; only on scenarios that declare a search geometry. Not the paper's (the
+    ``ppo_search`` variant's default)."""
+    search_window: int = 4
+    """Cells on each side of the agent in the search memory's local square (a 9 x 9 square at 4)."""
+    search_blocks: int = 4
+    """The search memory's regions: the grid cut into this many by this many."""
 
 
 class PPO:
@@ -108,7 +119,12 @@ class PPO:
         self.config = config = build_config(PPOConfig, hyperparameters, "ppo")
         torch.manual_seed(seed)
         bins = coverage_bins_for(config.coverage_memory, config.novelty_bonus)
-        self.env = training_env(scenario, config.num_envs, bool(config.time_feature), bins)
+        self.search = None
+        if config.search_memory:
+            probe = scenario.make_batched_env(num_envs=1)
+            self.search = search_map_for(scenario, agent_names(probe), config.search_window, config.search_blocks)
+            probe.close()
+        self.env = training_env(scenario, config.num_envs, bool(config.time_feature), bins, search=self.search)
         self.groups = groups_of(self.env)
         self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit
         if config.recurrent_size:
@@ -123,6 +139,7 @@ class PPO:
                 config.time_feature,
                 coverage_bins=config.coverage_memory,
                 relative=config.relative_positions,
+                search_size=self.search.size if self.search else 0,
             )
             actor = (
                 recurrent_categorical_actor(group, config.hidden_sizes, features, config.recurrent_size)
@@ -176,4 +193,5 @@ class PPO:
             deterministic=self.config.deterministic_evaluation,
             recurrent_size=self.config.recurrent_size,
             coverage_bins=self.config.coverage_memory,
+            search=self.search,
         )

@@ -20,6 +20,8 @@ keeps ``objectives/`` and ``objectives/value/`` apart):
 - ``exploration``: Ape-X's per-actor epsilons (``ApeXExploration``, ``apex_exploration``), ``AnnealedEpsilonGreedy``;
 - ``mixing``: value decomposition, VDN and QMIX (``team_q_loss``, ``TeamQValues``);
 - ``selection``: ``CheckpointSelection`` (early stopping on held-out episodes), ``averaged_module`` (weight EMA);
+- ``search``: the team's search memory (``SearchMap``, ``SearchMemory``): where the target can still be and where
+  a screener's cue points, from the observations and the scenario's public geometry;
 - ``policy``: ``ModulePolicy``, a torchrl module as a ``pytest_marl.api.Policy``;
 - ``config``: ``build_config``, ``LearnerOptions`` (the options a learner's config may inherit).
 
@@ -31,7 +33,7 @@ from __future__ import annotations
 
 import logging
 
-from ..groups import Group, groups_of
+from ..groups import Group, agent_names, groups_of
 from .collection import (
     ASYNC_KEYS,
     AsyncCollection,
@@ -43,6 +45,7 @@ from .collection import (
     with_step_count,
 )
 from .config import LearnerOptions, build_config
+from .search import SEARCH, SEARCH_MAP, SearchMap, SearchMemory, search_map_for
 from .exploration import EPSILON, AnnealedEpsilonGreedy, ApeXExploration, apex_epsilons, apex_exploration
 from .features import (
     COVERAGE,
@@ -152,6 +155,12 @@ __all__ = [
     "collect_async",
     "coverage_bins_for",
     "coverage_cells",
+    "SEARCH",
+    "SEARCH_MAP",
+    "SearchMap",
+    "SearchMemory",
+    "search_map_for",
+    "agent_names",
     "dueling_q_actor",
     "episode_limit_of",
     "episodic_novelty",

@@ -27,6 +27,7 @@ from torchrl.envs import (
 from ..api import Policy, TrainingRun
 from ..groups import Group, groups_of
 from .features import POSITIONS_TAG, CoverageMemory
+from .search import SearchMap, SearchMemory
 from .returns import expand_done_keys
 
 
@@ -45,18 +46,23 @@ def with_coverage(env: EnvBase, bins: int) -> EnvBase:
     return env
 
 
-def training_env(scenario: Any, num_envs: int, step_count: bool, coverage_bins: int = 0) -> EnvBase:
+def training_env(
+    scenario: Any, num_envs: int, step_count: bool, coverage_bins: int = 0, search: SearchMap | None = None
+) -> EnvBase:
     """The scenario's batched face with ``num_envs`` environments, with ``StepCounter`` when the time feature needs
-    it and the coverage memory when ``coverage_bins``: a module-level function, so
-    ``functools.partial(training_env, ...)`` can build an actor process's env."""
+    it, the coverage memory when ``coverage_bins`` and the search memory when ``search``: a module-level function,
+    so ``functools.partial(training_env, ...)`` can build an actor process's env."""
     if coverage_bins and POSITIONS_TAG not in scenario.spec.tags:
         raise ValueError(
             f"coverage_memory and novelty_bonus read each agent's observation as (x, y, flag) triples, which scenario "
             f"{scenario.id!r} does not declare (a scenario that does has the tag {POSITIONS_TAG!r}, as sar-v0); set "
             "coverage_memory = 0 and novelty_bonus = 0 on it"
         )
-    env = with_step_count(scenario.make_batched_env(num_envs=num_envs), needed=step_count)
-    return with_coverage(env, coverage_bins)
+    env = with_coverage(with_step_count(scenario.make_batched_env(num_envs=num_envs), needed=step_count), coverage_bins)
+    if search is not None:
+        env = env if isinstance(env, TransformedEnv) else TransformedEnv(env)
+        env.append_transform(SearchMemory(groups_of(env), search))
+    return env
 
 
 def collect(

@@ -46,10 +46,13 @@ class ObservationFeatures(nn.Module):
     - ``relative``: every other agent's position relative to this agent's own is appended (``x - own x`` and
       ``y - own y`` in [-1, 1], and their signs), for observations laid out as ``sar-v0``'s (own (x, y, flag) first,
       then the others'): with it, "move towards the screener whose flag is up" is linear in the input instead of a
-      table over one-hot positions that the network has to learn cell by cell.
+      table over one-hot positions that the network has to learn cell by cell;
+    - ``search_size > 0``: the team's search memory (``pytest_marl.learn.search``: the uncleared cells and open
+      cues around the agent, the unsearched share of each region, the nearest cue and uncleared cell) is appended.
 
-    ``forward(observation, step_count=..., coverage=...)`` takes the extra inputs by name (``featurised_in_keys``
-    maps each to its tensordict key): the step count where ``time_horizon``, the coverage where ``coverage_bins``.
+    ``forward(observation, step_count=..., coverage=..., search=...)`` takes the extra inputs by name
+    (``featurised_in_keys`` maps each to its tensordict key): the step count where ``time_horizon``, the coverage
+    where ``coverage_bins``, the search features where ``search_size``.
     """
 
     def __init__(
@@ -59,6 +62,7 @@ class ObservationFeatures(nn.Module):
         time_horizon: int = 0,
         coverage_bins: int = 0,
         relative: bool = False,
+        search_size: int = 0,
         low: torch.Tensor | None = None,
         high: torch.Tensor | None = None,
     ) -> None:
@@ -69,7 +73,8 @@ class ObservationFeatures(nn.Module):
         self.register_buffer("low", low.reshape(observation_size), persistent=False)
         self.register_buffer("scale", (high - low).reshape(observation_size).clamp_min(1e-12), persistent=False)
         self.relative = bool(relative)
-        self.out_features = observation_size * (self.bins or 1) + (1 if self.time_horizon else 0)
+        self.search_size = int(search_size)
+        self.out_features = observation_size * (self.bins or 1) + (1 if self.time_horizon else 0) + self.search_size
         if self.coverage_bins:
             self.out_features += coverage_size(observation_size, self.coverage_bins)
         if self.relative:
@@ -81,11 +86,16 @@ class ObservationFeatures(nn.Module):
             self.out_features += 4 * (observation_size // 3 - 1)
 
     def forward(
-        self, observation: torch.Tensor, step_count: torch.Tensor | None = None, coverage: torch.Tensor | None = None
+        self,
+        observation: torch.Tensor,
+        step_count: torch.Tensor | None = None,
+        coverage: torch.Tensor | None = None,
+        search: torch.Tensor | None = None,
     ) -> torch.Tensor:
         for name, value, needed in (
             ("step_count", step_count, self.time_horizon),
             ("coverage", coverage, self.coverage_bins),
+            ("search", search, self.search_size),
         ):
             if needed and value is None:
                 raise TypeError(
@@ -107,6 +117,8 @@ class ObservationFeatures(nn.Module):
             xy = observation.unflatten(-1, (-1, 3))[..., :2]  # (..., agents in the observation, 2)
             offsets = (xy[..., 1:, :] - xy[..., :1, :]).flatten(-2)
             features = torch.cat((features, offsets, offsets.sign()), -1)
+        if self.search_size:
+            features = torch.cat((features, search.to(observation.dtype)), -1)
         return features
 
 
@@ -164,7 +176,8 @@ def observation_features(
 ) -> ObservationFeatures:
     """A group's ``ObservationFeatures`` with the scenario's own measures: ``bins`` one-hot bins per entry scaled by
     the group's observation bounds (off where they are unbounded), and with ``time_feature`` the elapsed time over
-    the scenario's episode limit (off where it declares none). ``options``: ``coverage_bins``, ``relative``."""
+    the scenario's episode limit (off where it declares none). ``options``: ``coverage_bins``, ``relative``,
+    ``search_size``."""
     bounds = layout.bounds.get(group.name)
     horizon = layout.episode_limit if time_feature and layout.episode_limit else 0
     low, high = bounds if bounds is not None else (None, None)

@@ -25,6 +25,7 @@ from torchrl.modules import MLP, NoisyLinear, ProbabilisticActor, ValueOperator
 
 from ..groups import Group
 from .features import COVERAGE, IS_INIT, STEP_COUNT, ObservationFeatures
+from .search import SEARCH
 
 
 def mlp(in_features: int, out_features: int, hidden_sizes: Sequence[int], activation: type[nn.Module] = nn.Tanh) -> MLP:
@@ -58,11 +59,12 @@ def _sampling(group: Group, logits: Any) -> ProbabilisticActor:
 def featurised_in_keys(group: Group, features: ObservationFeatures) -> dict[str, Any]:
     """What a featurised module reads, by name: ``{argument of ObservationFeatures.forward: tensordict key}``, as
     a ``TensorDictModule``'s ``in_keys`` takes it (the observation, and the step count and coverage where
-    ``features`` uses them)."""
+    ``features`` uses them, and the search features)."""
     return {
         "observation": (group.name, "observation"),
         **({"step_count": STEP_COUNT} if features.time_horizon else {}),
         **({"coverage": (group.name, COVERAGE)} if features.coverage_bins else {}),
+        **({"search": (group.name, SEARCH)} if features.search_size else {}),
     }
 
 

@@ -19,6 +19,7 @@ from torchrl.envs import (
 from ..groups import Group
 from .features import COVERAGE, IS_INIT, STEP_COUNT, coverage_cells
 from .networks import recurrent_state_key
+from .search import SEARCH, SearchMap
 
 
 class ModulePolicy:
@@ -29,7 +30,8 @@ class ModulePolicy:
     ``epsilon-greedy <e>``: a uniformly random action with probability e, else the greedy one. It counts the steps
     since ``reset`` itself, for a module that reads ``step_count``, with ``recurrent_size`` carries a recurrent
     module's state (``recurrent_state_key``) from each step to the next, zeros after ``reset``, and with
-    ``coverage_bins`` keeps the coverage memory (``CoverageMemory``) the module was trained with."""
+    ``coverage_bins`` keeps the coverage memory (``CoverageMemory``) the module was trained with, with ``search`` the
+    search memory (``SearchMemory``)."""
 
     def __init__(
         self,
@@ -39,8 +41,10 @@ class ModulePolicy:
         epsilon: float = 0.0,
         recurrent_size: int = 0,
         coverage_bins: int = 0,
+        search: SearchMap | None = None,
     ) -> None:
         self.module = module
+        self.search = search
         self.coverage_bins = int(coverage_bins)
         self.groups = list(groups)
         self.exploration = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
@@ -56,6 +60,7 @@ class ModulePolicy:
             for g in (self.groups if self.recurrent_size else ())
         }
         self.coverage: dict[str, torch.Tensor] = {}
+        self.beliefs: dict[str, torch.Tensor] = {}
 
     def act(self, observations: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         batch = next(iter(observations.values())).shape[0]
@@ -72,6 +77,14 @@ class ModulePolicy:
                 first = (self.steps == 0).reshape(-1, *[1] * (cells.dim() - 1))
                 self.coverage[g.name] = torch.where(first, cells, self.coverage.get(g.name, cells) | cells)
                 td.set((g.name, COVERAGE), self.coverage[g.name])
+        if self.search is not None:
+            for g in self.groups:
+                observation = observations[g.name]
+                fresh = self.search.empty(observation.shape[:-2], g.name)
+                first = (self.steps == 0).reshape(-1, *[1] * (fresh.dim() - 1))
+                belief = torch.where(first, fresh, self.beliefs.get(g.name, fresh))
+                self.beliefs[g.name] = belief = self.search.update(belief, observation, g.name)
+                td.set((g.name, SEARCH), self.search.features(belief, observation))
         with torch.no_grad(), set_exploration_type(self.exploration):
             td = self.module(td)
         self.steps += 1
@@ -92,6 +105,7 @@ class ModulePolicy:
             deterministic=True,
             recurrent_size=self.recurrent_size,
             coverage_bins=self.coverage_bins,
+            search=self.search,
         )
 
     def state_dict(self) -> dict[str, torch.Tensor]:

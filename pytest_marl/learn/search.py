@@ -1,0 +1,206 @@
+"""The team's search memory: where the target can still be, and where a screener's cue points, computed by each
+agent from its own observations (``SearchMap``), kept by the training env (``SearchMemory``) and by ``ModulePolicy``
+alike, and read by a learner's networks as ``(group, "search")`` features.
+
+A memoryless policy on ``sar-v0`` cannot know which cells the team has already looked at, nor where the screener's
+flag went up three steps ago. Every agent's observation holds every agent's position and flag, so each agent can
+keep the same belief map the scripted ``sweep`` keeps: a cell inside an agent's view while its flag is down holds no
+unverified target (cleared); the cells of a screener's view while its flag is up are cued. From the map and the
+agent's own cell come its features:
+
+- the uncleared cells and the open cues (cued, not cleared) in a ``(2 * window + 1)``-cell square around the agent
+  (cells off the grid read as cleared);
+- the share of uncleared cells in each of ``blocks`` x ``blocks`` regions of the grid (where the unsearched area is);
+- the offset to the nearest open cue, its signs and whether there is one; the offset to the nearest uncleared cell
+  and its signs (offsets scaled by the grid's side, so "move towards it" is linear in the input).
+
+It reads only the observations and the scenario's public geometry (``Scenario.geometry()``: the grid, each agent's
+footprint, which agents screen and which verify), never the scenario's hidden state (the target). It must not know
+the networks that read the features, nor any algorithm.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import Transform
+
+from ..groups import Group
+
+SEARCH = "search"
+"""Group key, ``(group, "search")``, of the search features (float) that ``SearchMemory`` and ``ModulePolicy`` write."""
+
+SEARCH_MAP = "search_map"
+"""Group key, ``(group, "search_map")``, of each agent's belief map (bool, ``(..., agents, 2, cells)``: cleared,
+cued), the state the features are computed from."""
+
+SEARCH_TAG = "sar"
+"""The scenario tag whose geometry (``Scenario.geometry()``: grid, footprints, which agents screen) the search
+memory reads; a scenario without it gets a clear error from ``search_map_for``."""
+
+
+class SearchMap:
+    """The tables of one scenario's search memory, and the two functions that use them: ``update`` (the belief maps
+    after an observation) and ``features`` (what a network reads).
+
+    ``geometry`` is a ``sar`` scenario's ``Scenario.geometry()`` (``grid_width``, ``grid_height``, ``n_lr``,
+    ``agent_names``, ``footprint_of``, ``footprint_offsets``); ``group_agents`` maps each group of the batched face to
+    its agents' names, in the order of the group's agent dimension. Agent ``a``'s observation is its own
+    (x, y, flag) triple, then every other agent's in the geometry's order."""
+
+    def __init__(
+        self, geometry: Any, group_agents: Mapping[str, Sequence[str]], window: int = 4, blocks: int = 4
+    ) -> None:
+        if window < 0 or blocks < 1:
+            raise ValueError(f"search memory: window must be >= 0 and blocks >= 1 (got {window} and {blocks})")
+        self.width, self.height = int(geometry.grid_width), int(geometry.grid_height)
+        self.window, self.blocks = int(window), int(blocks)
+        self.cells = cells = self.width * self.height
+        names = list(geometry.agent_names)
+        n = len(names)
+        ys, xs = torch.meshgrid(torch.arange(self.height), torch.arange(self.width), indexing="ij")
+        self.cell_xy = torch.stack((xs.reshape(-1), ys.reshape(-1)), -1)  # (cells, 2), cell = y * width + x
+        # One view table per agent: views[a * cells + c] = the cells agent a sees from cell c.
+        views = []
+        for a in range(n):
+            dx_low, dx_high, dy_low, dy_high = geometry.footprint_offsets(geometry.footprint_of(a))
+            delta = self.cell_xy.unsqueeze(0) - self.cell_xy.unsqueeze(1)  # (from, to, 2)
+            views.append(
+                (delta[..., 0] >= dx_low) & (delta[..., 0] <= dx_high) & (delta[..., 1] >= dy_low) & (delta[..., 1] <= dy_high)
+            )
+        self.views = torch.cat(views)  # (n * cells, cells)
+        # For each group: the agent index of every triple of each of its agents' observations.
+        self.triples: dict[str, torch.Tensor] = {}
+        for group, agents in group_agents.items():
+            order = []
+            for name in agents:
+                if name not in names:
+                    raise ValueError(
+                        f"search memory: group {group!r} has agent {name!r}, which the scenario's geometry does not "
+                        f"name (it names {', '.join(names)})"
+                    )
+                a = names.index(name)
+                order.append([a] + [b for b in range(n) if b != a])
+            self.triples[group] = torch.tensor(order)  # (agents in group, n)
+        self.verifies = torch.tensor([a >= int(geometry.n_lr) for a in range(n)])  # a verifier's flag is a find
+        # The window around each cell, as indices into a map padded with one "off the grid" cell at the end.
+        side = 2 * self.window + 1
+        offsets = torch.stack(
+            torch.meshgrid(torch.arange(-self.window, self.window + 1), torch.arange(-self.window, self.window + 1), indexing="ij"),
+            -1,
+        ).reshape(-1, 2)  # (side**2, 2) as (dy, dx)
+        x = self.cell_xy[:, 0:1] + offsets[:, 1]
+        y = self.cell_xy[:, 1:2] + offsets[:, 0]
+        inside = (x >= 0) & (x < self.width) & (y >= 0) & (y < self.height)
+        self.window_index = torch.where(inside, y * self.width + x, torch.full_like(x, cells))  # (cells, side**2)
+        self.window_cells = side * side
+        block = torch.div(self.cell_xy[:, 1] * self.blocks, self.height, rounding_mode="floor") * self.blocks + torch.div(
+            self.cell_xy[:, 0] * self.blocks, self.width, rounding_mode="floor"
+        )
+        self.block_of = torch.nn.functional.one_hot(block, self.blocks * self.blocks).float()  # (cells, blocks**2)
+        self.block_of = self.block_of / self.block_of.sum(0, keepdim=True).clamp_min(1)
+        self.scale = torch.tensor([max(self.width - 1, 1), max(self.height - 1, 1)])
+        self.size = 2 * self.window_cells + self.blocks * self.blocks + 5 + 4
+
+    def empty(self, batch: Sequence[int], group: str) -> torch.Tensor:
+        """A fresh belief map for a group: nothing cleared, nothing cued, ``(*batch, agents, 2, cells)``."""
+        return torch.zeros((*batch, self.triples[group].shape[0], 2, self.cells), dtype=torch.bool)
+
+    def _decode(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        triples = observation.unflatten(-1, (-1, 3))  # (..., agents, n, 3)
+        xy = (triples[..., :2].clamp(0, 1) * self.scale).round().long()
+        return xy[..., 1] * self.width + xy[..., 0], triples[..., 2] > 0.5
+
+    def update(self, belief: torch.Tensor, observation: torch.Tensor, group: str) -> torch.Tensor:
+        """The group's belief maps after seeing ``observation`` (``(..., agents, 3 * n)``)."""
+        cell, flag = self._decode(observation)  # (..., agents, n)
+        triples = self.triples[group].to(cell.device)
+        seen = self.views[triples * self.cells + cell]  # (..., agents, n, cells)
+        verifies = self.verifies[triples]  # (agents, n)
+        cleared = (seen & (~flag | verifies).unsqueeze(-1)).any(-2)
+        cued = (seen & (flag & ~verifies).unsqueeze(-1)).any(-2)
+        return belief | torch.stack((cleared, cued), -2)
+
+    def features(self, belief: torch.Tensor, observation: torch.Tensor) -> torch.Tensor:
+        """The search features ``(..., agents, size)`` of each agent from its belief map and its own cell."""
+        cell, _ = self._decode(observation)
+        own = cell[..., 0]  # (..., agents)
+        open_cells = ~belief[..., 0, :]  # (..., agents, cells)
+        cues = belief[..., 1, :] & open_cells
+        pad = torch.zeros((*open_cells.shape[:-1], 1), dtype=torch.bool, device=open_cells.device)
+        index = self.window_index[own]  # (..., agents, window cells)
+        near_open = torch.cat((open_cells, pad), -1).gather(-1, index)
+        near_cues = torch.cat((cues, pad), -1).gather(-1, index)
+        regions = open_cells.float() @ self.block_of  # (..., agents, blocks**2)
+        own_xy = self.cell_xy[own]  # (..., agents, 2)
+        parts = [near_open.float(), near_cues.float(), regions]
+        for mask, flagged in ((cues, True), (open_cells, False)):
+            distance = (self.cell_xy - own_xy.unsqueeze(-2)).abs().sum(-1)  # (..., agents, cells)
+            nearest = distance.masked_fill(~mask, self.cells * 4).argmin(-1)
+            offset = (self.cell_xy[nearest] - own_xy).float() / self.scale
+            exists = mask.any(-1, keepdim=True)
+            offset = offset * exists
+            parts += [offset, offset.sign()] + ([exists.float()] if flagged else [])
+        return torch.cat(parts, -1)
+
+
+def search_map_for(scenario: Any, group_agents: Mapping[str, Sequence[str]], window: int, blocks: int) -> SearchMap:
+    """The ``SearchMap`` of a scenario that declares a search geometry (the ``sar`` tag); one sentence otherwise."""
+    if SEARCH_TAG not in scenario.spec.tags:
+        raise ValueError(
+            f"the search memory reads a search-and-rescue geometry (grid, footprints, screeners and verifiers), which "
+            f"scenario {scenario.id!r} does not declare (a scenario that does has the tag {SEARCH_TAG!r}, as sar-v0); "
+            "set search_memory = False on it"
+        )
+    return SearchMap(scenario.geometry(), group_agents, window, blocks)
+
+
+class SearchMemory(Transform):
+    """Keeps each group's belief map (``(group, "search_map")``) from step to step, cleared where an environment
+    resets, and writes its features (``(group, "search")``): the training env's half of the search memory,
+    ``ModulePolicy`` keeping the other when the policy is evaluated."""
+
+    def __init__(self, groups: Sequence[Group], search: SearchMap) -> None:
+        self.groups, self.search = list(groups), search
+        keys = [(g.name, k) for g in self.groups for k in (SEARCH_MAP, SEARCH)]
+        super().__init__(in_keys=[(g.name, "observation") for g in self.groups], out_keys=keys)
+
+    def _write(self, td: TensorDictBase, group: str, belief: torch.Tensor) -> None:
+        observation = td.get((group, "observation"))
+        td.set((group, SEARCH_MAP), belief)
+        td.set((group, SEARCH), self.search.features(belief, observation))
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        reset = None if tensordict is None else tensordict.get("_reset", None)
+        for group in self.groups:
+            observation = tensordict_reset.get((group.name, "observation"))
+            fresh = self.search.update(self.search.empty(observation.shape[:-2], group.name), observation, group.name)
+            previous = None if tensordict is None else tensordict.get((group.name, SEARCH_MAP), None)
+            if reset is not None and previous is not None:  # a partial reset: the others keep their memory
+                fresh = torch.where(reset.reshape(-1, *[1] * (fresh.dim() - 1)), fresh, previous)
+            self._write(tensordict_reset, group.name, fresh)
+        return tensordict_reset
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        for group in self.groups:
+            observation = next_tensordict.get((group.name, "observation"))
+            belief = self.search.update(tensordict.get((group.name, SEARCH_MAP)), observation, group.name)
+            self._write(next_tensordict, group.name, belief)
+        return next_tensordict
+
+    def transform_observation_spec(self, observation_spec: Any) -> Any:
+        from torchrl.data import Binary, Unbounded
+
+        for group in self.groups:
+            spec = observation_spec[(group.name, "observation")]
+            batch = spec.shape[:-1]
+            observation_spec[(group.name, SEARCH_MAP)] = Binary(
+                n=self.search.cells, shape=(*batch, 2, self.search.cells), dtype=torch.bool, device=spec.device
+            )
+            observation_spec[(group.name, SEARCH)] = Unbounded(
+                shape=(*batch, self.search.size), dtype=torch.float32, device=spec.device
+            )
+        return observation_spec
