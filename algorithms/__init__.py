@@ -33,6 +33,18 @@ PPO = AlgorithmSpec(
     on_policy=True,
 )
 
+PPO_SEARCH = AlgorithmSpec(
+    name="ppo_search",
+    factory="pytest_marl_algorithms.ppo_search:SearchPPO",
+    description=(
+        "ppo with the team's search memory: uncleared cells and the screener's cues, kept from the observations "
+        "(not the paper's; the strong reference on search-and-rescue scenarios)"
+    ),
+    on_policy=True,
+    requires=("sar",),
+    variant_of="ppo",
+)
+
 DQN = AlgorithmSpec(
     name="dqn",
     factory="pytest_marl_algorithms.dqn:DQN",

@@ -24,6 +24,7 @@ from torchrl.objectives import ClipPPOLoss, ValueEstimators
 from pytest_marl import hpo
 from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.learn import (
+    SEARCH_PARTS,
     LearnerOptions,
     ModulePolicy,
     actor_critic_keys,
@@ -99,10 +100,16 @@ class PPOConfig(LearnerOptions):
     """Cells on each side of the agent in the search memory's local square (a 9 x 9 square at 4)."""
     search_blocks: int = 4
     """The search memory's regions: the grid cut into this many by this many."""
+    search_parts: tuple[str, ...] = SEARCH_PARTS
+    """Which of the search memory's features the networks read (``pytest_marl.learn.search.PARTS``: each removed in
+    turn in docs/algorithms.md)."""
 
 
 class PPO:
     """The suite's handle on one PPO run: build with hyperparameters, ``train``, then ``policy``."""
+
+    name = "ppo"
+    Config = PPOConfig
 
     @staticmethod
     def suggest(trial: optuna.Trial) -> dict[str, Any]:
@@ -116,13 +123,15 @@ class PPO:
         }
 
     def __init__(self, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> None:
-        self.config = config = build_config(PPOConfig, hyperparameters, "ppo")
+        self.config = config = build_config(self.Config, hyperparameters, self.name)
         torch.manual_seed(seed)
         bins = coverage_bins_for(config.coverage_memory, config.novelty_bonus)
         self.search = None
         if config.search_memory:
             probe = scenario.make_batched_env(num_envs=1)
-            self.search = search_map_for(scenario, agent_names(probe), config.search_window, config.search_blocks)
+            self.search = search_map_for(
+                scenario, agent_names(probe), config.search_window, config.search_blocks, config.search_parts
+            )
             probe.close()
         self.env = training_env(scenario, config.num_envs, bool(config.time_feature), bins, search=self.search)
         self.groups = groups_of(self.env)

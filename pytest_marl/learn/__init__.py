@@ -45,6 +45,7 @@ from .collection import (
     with_step_count,
 )
 from .config import LearnerOptions, build_config
+from .search import PARTS as SEARCH_PARTS
 from .search import SEARCH, SEARCH_MAP, SearchMap, SearchMemory, search_map_for
 from .exploration import EPSILON, AnnealedEpsilonGreedy, ApeXExploration, apex_epsilons, apex_exploration
 from .features import (
@@ -157,6 +158,7 @@ __all__ = [
     "coverage_cells",
     "SEARCH",
     "SEARCH_MAP",
+    "SEARCH_PARTS",
     "SearchMap",
     "SearchMemory",
     "search_map_for",

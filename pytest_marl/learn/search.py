@@ -42,6 +42,12 @@ SEARCH_TAG = "sar"
 memory reads; a scenario without it gets a clear error from ``search_map_for``."""
 
 
+PARTS = ("open_cells", "open_cues", "regions", "nearest_cue", "nearest_open")
+"""The search features, in the order ``SearchMap.features`` writes them: the uncleared cells and the open cues in the
+square around the agent, the uncleared share of each region, the offset to the nearest open cue (with its signs and
+whether there is one) and to the nearest uncleared cell (with its signs)."""
+
+
 class SearchMap:
     """The tables of one scenario's search memory, and the two functions that use them: ``update`` (the belief maps
     after an observation) and ``features`` (what a network reads).
@@ -52,10 +58,21 @@ class SearchMap:
     (x, y, flag) triple, then every other agent's in the geometry's order."""
 
     def __init__(
-        self, geometry: Any, group_agents: Mapping[str, Sequence[str]], window: int = 4, blocks: int = 4
+        self,
+        geometry: Any,
+        group_agents: Mapping[str, Sequence[str]],
+        window: int = 4,
+        blocks: int = 4,
+        parts: Sequence[str] = PARTS,
     ) -> None:
         if window < 0 or blocks < 1:
             raise ValueError(f"search memory: window must be >= 0 and blocks >= 1 (got {window} and {blocks})")
+        unknown = [p for p in parts if p not in PARTS]
+        if unknown or not parts:
+            raise ValueError(
+                f"search memory: parts must be one or more of {', '.join(PARTS)} (got {', '.join(map(str, parts)) or 'none'})"
+            )
+        self.parts = tuple(p for p in PARTS if p in parts)
         self.width, self.height = int(geometry.grid_width), int(geometry.grid_height)
         self.window, self.blocks = int(window), int(blocks)
         self.cells = cells = self.width * self.height
@@ -103,7 +120,14 @@ class SearchMap:
         self.block_of = torch.nn.functional.one_hot(block, self.blocks * self.blocks).float()  # (cells, blocks**2)
         self.block_of = self.block_of / self.block_of.sum(0, keepdim=True).clamp_min(1)
         self.scale = torch.tensor([max(self.width - 1, 1), max(self.height - 1, 1)])
-        self.size = 2 * self.window_cells + self.blocks * self.blocks + 5 + 4
+        sizes = {
+            "open_cells": self.window_cells,
+            "open_cues": self.window_cells,
+            "regions": self.blocks * self.blocks,
+            "nearest_cue": 5,
+            "nearest_open": 4,
+        }
+        self.size = sum(sizes[p] for p in self.parts)
 
     def empty(self, batch: Sequence[int], group: str) -> torch.Tensor:
         """A fresh belief map for a group: nothing cleared, nothing cued, ``(*batch, agents, 2, cells)``."""
@@ -132,22 +156,27 @@ class SearchMap:
         cues = belief[..., 1, :] & open_cells
         pad = torch.zeros((*open_cells.shape[:-1], 1), dtype=torch.bool, device=open_cells.device)
         index = self.window_index[own]  # (..., agents, window cells)
-        near_open = torch.cat((open_cells, pad), -1).gather(-1, index)
-        near_cues = torch.cat((cues, pad), -1).gather(-1, index)
-        regions = open_cells.float() @ self.block_of  # (..., agents, blocks**2)
         own_xy = self.cell_xy[own]  # (..., agents, 2)
-        parts = [near_open.float(), near_cues.float(), regions]
-        for mask, flagged in ((cues, True), (open_cells, False)):
-            distance = (self.cell_xy - own_xy.unsqueeze(-2)).abs().sum(-1)  # (..., agents, cells)
-            nearest = distance.masked_fill(~mask, self.cells * 4).argmin(-1)
-            offset = (self.cell_xy[nearest] - own_xy).float() / self.scale
-            exists = mask.any(-1, keepdim=True)
-            offset = offset * exists
-            parts += [offset, offset.sign()] + ([exists.float()] if flagged else [])
-        return torch.cat(parts, -1)
+        out = []
+        for part in self.parts:
+            if part in ("open_cells", "open_cues"):
+                mask = open_cells if part == "open_cells" else cues
+                out.append(torch.cat((mask, pad), -1).gather(-1, index).float())
+            elif part == "regions":
+                out.append(open_cells.float() @ self.block_of)  # (..., agents, blocks**2)
+            else:
+                mask = cues if part == "nearest_cue" else open_cells
+                distance = (self.cell_xy - own_xy.unsqueeze(-2)).abs().sum(-1)  # (..., agents, cells)
+                nearest = distance.masked_fill(~mask, self.cells * 4).argmin(-1)
+                exists = mask.any(-1, keepdim=True)
+                offset = (self.cell_xy[nearest] - own_xy).float() / self.scale * exists
+                out += [offset, offset.sign()] + ([exists.float()] if part == "nearest_cue" else [])
+        return torch.cat(out, -1)
 
 
-def search_map_for(scenario: Any, group_agents: Mapping[str, Sequence[str]], window: int, blocks: int) -> SearchMap:
+def search_map_for(
+    scenario: Any, group_agents: Mapping[str, Sequence[str]], window: int, blocks: int, parts: Sequence[str] = PARTS
+) -> SearchMap:
     """The ``SearchMap`` of a scenario that declares a search geometry (the ``sar`` tag); one sentence otherwise."""
     if SEARCH_TAG not in scenario.spec.tags:
         raise ValueError(
@@ -155,7 +184,7 @@ def search_map_for(scenario: Any, group_agents: Mapping[str, Sequence[str]], win
             f"scenario {scenario.id!r} does not declare (a scenario that does has the tag {SEARCH_TAG!r}, as sar-v0); "
             "set search_memory = False on it"
         )
-    return SearchMap(scenario.geometry(), group_agents, window, blocks)
+    return SearchMap(scenario.geometry(), group_agents, window, blocks, parts)
 
 
 class SearchMemory(Transform):

@@ -12,6 +12,7 @@ from pytest_marl_algorithms.dqn_mixing import QMIX as MixingQMIX
 from pytest_marl_algorithms.dqn_mixing import VDN as MixingVDN
 from pytest_marl_algorithms.dqn_recurrent import RecurrentDQN as MemoryDQN
 from pytest_marl_algorithms.ppo import PPO
+from pytest_marl_algorithms.ppo_search import SearchPPO
 from pytest_marl_algorithms.random_policy import RandomAlgorithm
 
 from pytest_marl import get_scenario
@@ -72,7 +73,7 @@ def NoveltyDQN(scenario, hyperparameters, seed):
 
 RecurrentPPO.suggest = NoveltyPPO.suggest = PPO.suggest
 VDN.suggest = QMIX.suggest = RecurrentDQN.suggest = NoveltyDQN.suggest = DQN.suggest
-LEARNERS = [PPO, RecurrentPPO, NoveltyPPO, DQN, VDN, QMIX, RecurrentDQN, NoveltyDQN]
+LEARNERS = [PPO, RecurrentPPO, NoveltyPPO, SearchPPO, DQN, VDN, QMIX, RecurrentDQN, NoveltyDQN]
 GROUPS = ("lr", "hr")
 
 
