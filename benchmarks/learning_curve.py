@@ -229,6 +229,11 @@ def main() -> None:
         help="train with this budget's changes to the defaults and on its variation of sar-v0 (e.g. long, ci)",
     )
     parser.add_argument(
+        "--scenario-params",
+        default="{}",
+        help='JSON: sar-v0 parameters over the budget\'s, e.g. {"grid_width": 40, "grid_height": 40, "episode_length": 280}',
+    )
+    parser.add_argument(
         "--runs-dir",
         default="marl-runs/learning-curves",
         help="one JSON file per training run, written as it ends; runs already there are not trained again",
@@ -243,6 +248,7 @@ def main() -> None:
             raise SystemExit(f"--budget {args.budget!r} is not a built-in budget: valid are {', '.join(BUDGETS)}")
         scenario_params = dict(BUDGETS[args.budget].scenario_params.get("sar-v0", {}))
         changes = BUDGETS[args.budget].hyperparameters
+    scenario_params.update(json.loads(args.scenario_params))
     jobs = []
     for name in args.algorithms:
         hyperparameters = {**changes.get(name, {}), **given.get(name, {})}

@@ -161,6 +161,7 @@ def test_training_stops_when_pruned(factory) -> None:
         pytest.param(
             RecurrentPPO, SMALL, {"learning_rate": 1e-3, "num_envs": 64}, 4000, marks=pytest.mark.slow(seconds=35)
         ),
+        pytest.param(SearchPPO, SMALL, {"num_envs": 64}, 1500, marks=pytest.mark.slow(seconds=15)),
         # A greedy Q-policy without memory loops on an open grid (see README, "Results"); a corridor it can solve.
         (DQN, CORRIDOR, {"learning_starts": 200, "epsilon_timesteps": 2000}, 600),
         (VDN, CORRIDOR, {"learning_starts": 200, "epsilon_timesteps": 2000}, 600),
@@ -365,3 +366,4 @@ def test_recurrent_dqn_hands_over_a_policy_that_carries_its_memory_from_the_firs
     actions = policy.act({g: td.get((g, "observation")) for g in GROUPS})
     assert set(actions) == set(GROUPS) and set(before) == {f"{g}_recurrent_state" for g in GROUPS}
     assert any(not torch.equal(before[key], policy.state[key]) for key in before)
+

@@ -116,7 +116,7 @@ def test_k_and_options_select_cases(pytester: pytest.Pytester) -> None:
             "--marl-algorithms",
             "nope",
             "*--marl-algorithms: unknown algorithm 'nope'; known algorithms: a2c, a3c, appo, dqn, dqn_qmix, "
-            "dqn_recurrent, dqn_vdn, impala, pg, ppo, rainbow, random, sac, sweep*",
+            "dqn_recurrent, dqn_vdn, impala, pg, ppo, ppo_search, rainbow, random, sac, sweep*",
         ),
         ("--marl-scenarios", "sar-v9", "*--marl-scenarios: unknown scenario 'sar-v9'; known scenarios: *sar-v0*"),
         ("--marl-hpo", "grid", "*--marl-hpo: unknown HPO method 'grid'; known HPO methods: basha, defaults, random*"),
@@ -345,3 +345,30 @@ def test_a_baseline_can_record_more_seeds_than_ci_trains_and_is_then_compared_on
     bad.stderr.fnmatch_lines(
         ["*baseline_seeds must map algorithm names to integers >= retrain_seeds = 5 (got {'ppo': 3})*"]
     )
+
+
+SEARCH_BUDGET = """
+[tool.pytest_marl.budgets.tiny-search]
+trials = 2
+steps_per_trial = 8192
+retrain_seeds = 1
+trial_eval_episodes = 20
+eval_episodes = 50
+scenario_params = { sar-v0 = { grid_width = 6, grid_height = 6, episode_length = 20 } }
+hyperparameters = { ppo_search = { num_envs = 64 } }
+"""
+
+
+@pytest.mark.slow(seconds=40)
+def test_ppo_search_runs_as_an_ordinary_case_under_both_hpo_methods(pytester: pytest.Pytester) -> None:
+    """The strong reference is a case like any other: named, it gets one case per HPO method that searches (its
+    search region is ppo's plus the memory's square), each trains, re-trains and logs; on a scenario without a
+    search geometry its cases are skipped, saying why."""
+    pytester.makepyprojecttoml(SEARCH_BUDGET)
+    args = ["--marl-suite", "--marl-budget", "tiny-search", "--marl-algorithms", "ppo_search", "--marl-hpo", "basha,random"]
+    result = pytester.runpytest(*args, "-p", "no:cacheprovider")
+    result.assert_outcomes(passed=2)
+    result.stdout.fnmatch_lines(["*sar-v0-ppo_search-basha*", "*sar-v0-ppo_search-random*"])
+    examples = pytester.runpytest(*args, "--marl-scenarios", "example-mpe-spread-v0", "-rs")
+    examples.assert_outcomes(skipped=2)
+    examples.stdout.fnmatch_lines(["*algorithm 'ppo_search' requires scenario tags sar, which 'example-mpe-spread-v0'*"])
