@@ -369,6 +369,21 @@ def test_ppo_search_runs_as_an_ordinary_case_under_both_hpo_methods(pytester: py
     result = pytester.runpytest(*args, "-p", "no:cacheprovider")
     result.assert_outcomes(passed=2)
     result.stdout.fnmatch_lines(["*sar-v0-ppo_search-basha*", "*sar-v0-ppo_search-random*"])
+    # benchmarks/replay_story.py tells a recorded episode of the case log step by step
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "replay_story.py"
+    (log,) = pytester.path.glob("marl-runs/*/logs/sar-v0-ppo_search-basha.mcap")
+    story = subprocess.run([sys.executable, str(script), str(log), "--episode", "0"], capture_output=True, text=True)
+    assert story.returncode == 0, story.stderr
+    lines = story.stdout.splitlines()
+    assert lines[0].startswith("sar-v0-ppo_search-basha, recorded episode 0: target at (")
+    steps = [line for line in lines if line.startswith("  step ")]
+    summary = lines[-1]
+    assert f"(episode length {len(steps)}," in summary
+    assert ("verified at step never" in summary) == (not steps[-1].endswith("- verified"))
     examples = pytester.runpytest(*args, "--marl-scenarios", "example-mpe-spread-v0", "-rs")
     examples.assert_outcomes(skipped=2)
     examples.stdout.fnmatch_lines(["*algorithm 'ppo_search' requires scenario tags sar, which 'example-mpe-spread-v0'*"])
