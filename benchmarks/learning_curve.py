@@ -172,14 +172,17 @@ def mean_and_se(values: list[float]) -> tuple[float, float]:
     return stats(values)
 
 
-def plot(runs: list[dict], refs: dict[str, float], path: Path, episodes: int = EVAL_EPISODES) -> None:
+def plot(
+    runs: list[dict], refs: dict[str, float], path: Path, episodes: int = EVAL_EPISODES, scenario_params: dict | None = None
+) -> None:
+    """The curves of ``runs`` beside the references; the paper's best only on the paper's grid (no ``scenario_params``)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     figure = Figure(figsize=(8, 5))
     FigureCanvasAgg(figure)
     axes = figure.add_subplot()
-    colors = {"ppo": "tab:blue", "dqn": "tab:orange"}  # the others: the cycle's
+    colors = {"ppo": "tab:blue", "dqn": "tab:orange", "ppo_search": "tab:green"}  # the others: the cycle's
     for name in sorted({r["algorithm"] for r in runs}):
         mine = [r for r in runs if r["algorithm"] == name]
         color = colors.get(name)
@@ -196,10 +199,12 @@ def plot(runs: list[dict], refs: dict[str, float], path: Path, episodes: int = E
                     axes.plot(steps, [p[key] for p in r["curve"]], "-", color=color, alpha=0.25, linewidth=0.8)
     for name, style in (("random", "--"), ("sweep", "-.")):
         axes.axhline(refs[name], linestyle=style, color="gray", label=f"{name} policy ({refs[name]:.2f})")
-    axes.axhline(PAPER_BEST_LENGTH, linestyle=":", color="black", label=f"paper's best ({PAPER_BEST_LENGTH})")
+    if not scenario_params:
+        axes.axhline(PAPER_BEST_LENGTH, linestyle=":", color="black", label=f"paper's best ({PAPER_BEST_LENGTH})")
     axes.set_xlabel("environment steps of training")
     axes.set_ylabel(f"mean episode length on {episodes} seeded episodes (lower is better)")
-    axes.set_title("sar-v0: learning curves (mean ± SE over training seeds)")
+    where = ", ".join(f"{k}={v}" for k, v in (scenario_params or {}).items())
+    axes.set_title(f"sar-v0{f' ({where})' if where else ''}: learning curves (mean ± SE over training seeds)")
     axes.legend(fontsize=7)
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path, dpi=110)
@@ -286,7 +291,7 @@ def main() -> None:
                 f"greedy {greedy[0]:.2f} ± {greedy[1]:.2f}"
             )
         print("  " + against_random([r["curve"][-1]["length"] for r in mine], random_lengths))
-    plot(runs, refs, Path(args.png), args.episodes)
+    plot(runs, refs, Path(args.png), args.episodes, scenario_params)
     print(f"wrote {args.png}")
     if args.json:
         from pytest_marl.files import write_bytes_atomically
