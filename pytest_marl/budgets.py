@@ -343,6 +343,11 @@ LONG_THRESHOLDS: dict[str, dict[str, str]] = {
     # training runs (the reference check, gate.reference_failure), which at this budget most of them fail.
     "sar-v0-ppo-basha": {"mean_episode_length": "<= 65.4"},
     "sar-v0-appo-basha": {"mean_episode_length": "<= 66.1"},
+    # ppo_search (not one of the paper's: ppo with the team's search memory), from its cases' 5 re-training seeds at
+    # ac7ed85: the learner's own 99% prediction bound for a 5-run mean (53.51, seed sd 2.01 -> 58.27; 52.55, sd
+    # 2.00 -> 57.28), far below random's bound the other way (65.98, 65.82)
+    "sar-v0-ppo_search-basha": {"mean_episode_length": "<= 58.3"},
+    "sar-v0-ppo_search-random": {"mean_episode_length": "<= 57.3"},
 }
 """The built-in learners' thresholds at ``long`` (see ``Budget.thresholds``)."""
 
@@ -391,6 +396,8 @@ BUDGETS = {
                 "impala": 7.9,
                 "pg": 13.5,
                 "ppo": 9.5,
+                # its BASHA case at ac7ed85 (the random-search case, every trial to the end: 31.5)
+                "ppo_search": 28.8,
                 "rainbow": 21.7,
                 "sac": 10.0,
             },
