@@ -195,15 +195,19 @@ ALL_THROUGHPUT = {
     "sac": {"num_envs": 256, "steps_per_batch": 4, "updates_per_batch": 1, "hidden_sizes": (64, 64)},
 }
 """Throughput configurations of every learner: large batches, small networks, few updates per collected step."""
-VARIANTS = {"dqn_1proc": ("dqn", {**THROUGHPUT["dqn"], "actor_processes": 0})}
+VARIANTS = {
+    "dqn_1proc": ("dqn", {**THROUGHPUT["dqn"], "actor_processes": 0}),
+    "ppo_search": ("ppo_search", {}),
+}
 """Beside the nine: dqn with its Ape-X actors in the learner's process (``actor_processes = 0``, the form that replays
 exactly; ``dqn`` itself runs them in 2 processes of their own, its default since issue 27, named ``dqn_apex``
-before)."""
+before), and ``ppo_search`` (ppo with the team's search memory) at its defaults, its case configuration."""
 
 
-def all_learners(steps: int, budget: str | None = None) -> dict[str, float]:
+def all_learners(steps: int, budget: str | None = None, only: list[str] | None = None) -> dict[str, float]:
     """env steps/s of every registered learner in its throughput configuration, one after the other; with
-    ``budget``, each one's case configuration at that budget right after its throughput one."""
+    ``budget``, each one's case configuration at that budget right after its throughput one; with ``only``, those
+    of the nine and of ``VARIANTS`` alone (``ppo``, the reference, always first)."""
     from pytest_marl.registry import default_registry
 
     torch.set_num_threads(1)
@@ -217,6 +221,13 @@ def all_learners(steps: int, budget: str | None = None) -> dict[str, float]:
     names.sort(key=lambda n: n != "ppo")  # ppo first: the reference
     runs = [(name, name, ALL_THROUGHPUT.get(name, {})) for name in names]
     runs += [(label, name, config) for label, (name, config) in VARIANTS.items()]
+    if only:
+        unknown = sorted(set(only) - {label for label, _, _ in runs})
+        if unknown:
+            raise SystemExit(
+                f"--learners: unknown {', '.join(unknown)}; valid: {', '.join(label for label, _, _ in runs)}"
+            )
+        runs = [run for run in runs if run[0] == "ppo" or run[0] in only]
 
     def rate_of(learner: str, config: dict, on: object) -> float:
         algo = default_registry().algorithms[learner].load()(on, config, 0)
@@ -227,7 +238,7 @@ def all_learners(steps: int, budget: str | None = None) -> dict[str, float]:
 
     for name, learner, config in runs:
         rates[name] = rate_of(learner, config, scenario)
-        line = f"  {name:<8} {rates[name]:>9,.0f} env steps/s  {rates[name] / rates['ppo']:>5.2f}x ppo"
+        line = f"  {name:<10} {rates[name]:>9,.0f} env steps/s  {rates[name] / rates['ppo']:>5.2f}x ppo"
         if budget is not None and name == learner:
             case = rate_of(learner, dict(changes.get(learner, {})), case_scenario)
             rates[f"{name}@{budget}"] = case
@@ -252,13 +263,16 @@ def main() -> None:
     parser.add_argument("--all", action="store_true", help="every registered learner, with its ratio to ppo")
     parser.add_argument("--steps", type=int, default=300_000, help="with --all: env steps per learner")
     parser.add_argument("--budget", default=None, help="with --all: also each learner's case configuration at it")
+    parser.add_argument(
+        "--learners", default=None, help="with --all: only these, comma-separated (ppo always), e.g. ppo_search"
+    )
     args = parser.parse_args()
     if args.all:
         print(f"every learner's throughput configuration, {args.steps:,} env steps each, 1 torch thread, one at a time")
         print(f"load average before: {os.getloadavg()[0]:.2f}")
         if args.budget is not None and args.budget not in BUDGETS:
             parser.error(f"--budget {args.budget!r} is not a built-in budget: valid are {', '.join(BUDGETS)}")
-        all_learners(args.steps, args.budget)
+        all_learners(args.steps, args.budget, args.learners.split(",") if args.learners else None)
         print(f"load average after: {os.getloadavg()[0]:.2f}")
         return
     if args.against:
