@@ -1,6 +1,7 @@
 """Is one case better than another? Two committed baselines compared over their training runs.
 
-    python benchmarks/compare_baselines.py baselines/sar-v0-ppo_search-basha@long.json baselines/sar-v0-ppo-basha@long.json
+    python benchmarks/compare_baselines.py baselines/sar-v0-ppo_search-basha@long.json \
+        baselines/sar-v0-ppo-basha@long.json
 
 Reads each baseline's re-trained seeds (``final``: one mean per training run, the unit of replication) and prints,
 for the mean episode length (lower is better) and the mean reward, each case's mean ± SE over its runs, the
@@ -26,8 +27,8 @@ def runs_of(path: Path) -> tuple[str, dict[str, list[float]]]:
         return f"{record['case']}@{record['budget']}", {key: [float(v) for v in final[key]] for key, _, _ in MEASURES}
     except (OSError, ValueError, KeyError, TypeError) as error:
         raise SystemExit(
-            f"{path}: not a pytest-marl baseline with re-trained seeds ({error!r}); give a baselines/<case>@<budget>.json "
-            "recorded by --marl-save-baselines"
+            f"{path}: not a pytest-marl baseline with re-trained seeds ({error!r}); give a "
+            "baselines/<case>@<budget>.json recorded by --marl-save-baselines"
         ) from None
 
 

@@ -173,9 +173,14 @@ def mean_and_se(values: list[float]) -> tuple[float, float]:
 
 
 def plot(
-    runs: list[dict], refs: dict[str, float], path: Path, episodes: int = EVAL_EPISODES, scenario_params: dict | None = None
+    runs: list[dict],
+    refs: dict[str, float],
+    path: Path,
+    episodes: int = EVAL_EPISODES,
+    scenario_params: dict | None = None,
 ) -> None:
-    """The curves of ``runs`` beside the references; the paper's best only on the paper's grid (no ``scenario_params``)."""
+    """The curves of ``runs`` beside the references; the paper's best only on the paper's grid (no
+    ``scenario_params``)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -236,7 +241,7 @@ def main() -> None:
     parser.add_argument(
         "--scenario-params",
         default="{}",
-        help='JSON: sar-v0 parameters over the budget\'s, e.g. {"grid_width": 40, "grid_height": 40, "episode_length": 280}',
+        help='JSON: sar-v0 parameters over the budget\'s, e.g. {"grid_width": 40, "grid_height": 40}',
     )
     parser.add_argument(
         "--runs-dir",

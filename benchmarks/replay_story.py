@@ -66,7 +66,8 @@ def main() -> None:
     end = steps[-1]["step"]
     print(
         f"cue at step {cued if cued is not None else 'never'}, verified at step "
-        f"{verified if verified is not None else 'never'} (episode length {end}, reward {steps[-1]['total_reward']:.2f}); "
+        f"{verified if verified is not None else 'never'} (episode length {end}, "
+        f"reward {steps[-1]['total_reward']:.2f}); "
         + ", ".join(f"{name} occupied {len(cells)} cells" for name, cells in visited.items())
     )
 

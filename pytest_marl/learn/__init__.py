@@ -45,8 +45,6 @@ from .collection import (
     with_step_count,
 )
 from .config import LearnerOptions, build_config
-from .search import PARTS as SEARCH_PARTS
-from .search import SEARCH, SEARCH_MAP, SearchMap, SearchMemory, search_map_for
 from .exploration import EPSILON, AnnealedEpsilonGreedy, ApeXExploration, apex_epsilons, apex_exploration
 from .features import (
     COVERAGE,
@@ -111,6 +109,8 @@ from .returns import (
     vtrace,
     vtrace_advantages,
 )
+from .search import PARTS as SEARCH_PARTS
+from .search import SEARCH, SEARCH_MAP, SearchMap, SearchMemory, search_map_for
 from .selection import CheckpointOptions, CheckpointSelection, averaged_module
 
 __all__ = [
@@ -124,6 +124,9 @@ __all__ = [
     "MIXINGS",
     "NOVELTY_BINS",
     "POSITIONS_TAG",
+    "SEARCH",
+    "SEARCH_MAP",
+    "SEARCH_PARTS",
     "STEP_COUNT",
     "TEAM",
     "AnnealedEpsilonGreedy",
@@ -142,9 +145,12 @@ __all__ = [
     "ProportionalPrioritizedSampler",
     "QNetwork",
     "RecurrentMemory",
+    "SearchMap",
+    "SearchMemory",
     "TeamQValues",
     "actor_critic_keys",
     "actor_of",
+    "agent_names",
     "anneal_learning_rate",
     "annealing_frames",
     "apex_epsilons",
@@ -156,13 +162,6 @@ __all__ = [
     "collect_async",
     "coverage_bins_for",
     "coverage_cells",
-    "SEARCH",
-    "SEARCH_MAP",
-    "SEARCH_PARTS",
-    "SearchMap",
-    "SearchMemory",
-    "search_map_for",
-    "agent_names",
     "dueling_q_actor",
     "episode_limit_of",
     "episodic_novelty",
@@ -186,6 +185,7 @@ __all__ = [
     "recurrent_state_key",
     "replay_buffer",
     "replayed_memories",
+    "search_map_for",
     "summed_loss",
     "td_error_magnitude",
     "team_q_loss",

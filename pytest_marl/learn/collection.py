@@ -27,8 +27,8 @@ from torchrl.envs import (
 from ..api import Policy, TrainingRun
 from ..groups import Group, groups_of
 from .features import POSITIONS_TAG, CoverageMemory
-from .search import SearchMap, SearchMemory
 from .returns import expand_done_keys
+from .search import SearchMap, SearchMemory
 
 
 def with_step_count(env: EnvBase, needed: bool = True) -> EnvBase:

@@ -70,7 +70,8 @@ class SearchMap:
         unknown = [p for p in parts if p not in PARTS]
         if unknown or not parts:
             raise ValueError(
-                f"search memory: parts must be one or more of {', '.join(PARTS)} (got {', '.join(map(str, parts)) or 'none'})"
+                f"search memory: parts must be one or more of {', '.join(PARTS)} "
+                f"(got {', '.join(map(str, parts)) or 'none'})"
             )
         self.parts = tuple(p for p in PARTS if p in parts)
         self.width, self.height = int(geometry.grid_width), int(geometry.grid_height)
@@ -86,7 +87,10 @@ class SearchMap:
             dx_low, dx_high, dy_low, dy_high = geometry.footprint_offsets(geometry.footprint_of(a))
             delta = self.cell_xy.unsqueeze(0) - self.cell_xy.unsqueeze(1)  # (from, to, 2)
             views.append(
-                (delta[..., 0] >= dx_low) & (delta[..., 0] <= dx_high) & (delta[..., 1] >= dy_low) & (delta[..., 1] <= dy_high)
+                (delta[..., 0] >= dx_low)
+                & (delta[..., 0] <= dx_high)
+                & (delta[..., 1] >= dy_low)
+                & (delta[..., 1] <= dy_high)
             )
         self.views = torch.cat(views)  # (n * cells, cells)
         # For each group: the agent index of every triple of each of its agents' observations.
@@ -106,7 +110,9 @@ class SearchMap:
         # The window around each cell, as indices into a map padded with one "off the grid" cell at the end.
         side = 2 * self.window + 1
         offsets = torch.stack(
-            torch.meshgrid(torch.arange(-self.window, self.window + 1), torch.arange(-self.window, self.window + 1), indexing="ij"),
+            torch.meshgrid(
+                torch.arange(-self.window, self.window + 1), torch.arange(-self.window, self.window + 1), indexing="ij"
+            ),
             -1,
         ).reshape(-1, 2)  # (side**2, 2) as (dy, dx)
         x = self.cell_xy[:, 0:1] + offsets[:, 1]
@@ -114,9 +120,9 @@ class SearchMap:
         inside = (x >= 0) & (x < self.width) & (y >= 0) & (y < self.height)
         self.window_index = torch.where(inside, y * self.width + x, torch.full_like(x, cells))  # (cells, side**2)
         self.window_cells = side * side
-        block = torch.div(self.cell_xy[:, 1] * self.blocks, self.height, rounding_mode="floor") * self.blocks + torch.div(
-            self.cell_xy[:, 0] * self.blocks, self.width, rounding_mode="floor"
-        )
+        block = torch.div(
+            self.cell_xy[:, 1] * self.blocks, self.height, rounding_mode="floor"
+        ) * self.blocks + torch.div(self.cell_xy[:, 0] * self.blocks, self.width, rounding_mode="floor")
         self.block_of = torch.nn.functional.one_hot(block, self.blocks * self.blocks).float()  # (cells, blocks**2)
         self.block_of = self.block_of / self.block_of.sum(0, keepdim=True).clamp_min(1)
         self.scale = torch.tensor([max(self.width - 1, 1), max(self.height - 1, 1)])

@@ -366,4 +366,3 @@ def test_recurrent_dqn_hands_over_a_policy_that_carries_its_memory_from_the_firs
     actions = policy.act({g: td.get((g, "observation")) for g in GROUPS})
     assert set(actions) == set(GROUPS) and set(before) == {f"{g}_recurrent_state" for g in GROUPS}
     assert any(not torch.equal(before[key], policy.state[key]) for key in before)
-

@@ -14,7 +14,9 @@ SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "compare_baselines
 
 def baseline(path: Path, case: str, lengths: list[float]) -> Path:
     path.write_text(
-        json.dumps({"case": case, "budget": "long", "final": {"lengths": lengths, "rewards": [70 - v for v in lengths]}})
+        json.dumps(
+            {"case": case, "budget": "long", "final": {"lengths": lengths, "rewards": [70 - v for v in lengths]}}
+        )
     )
     return path
 

@@ -365,7 +365,15 @@ def test_ppo_search_runs_as_an_ordinary_case_under_both_hpo_methods(pytester: py
     search region is ppo's plus the memory's square), each trains, re-trains and logs; on a scenario without a
     search geometry its cases are skipped, saying why."""
     pytester.makepyprojecttoml(SEARCH_BUDGET)
-    args = ["--marl-suite", "--marl-budget", "tiny-search", "--marl-algorithms", "ppo_search", "--marl-hpo", "basha,random"]
+    args = [
+        "--marl-suite",
+        "--marl-budget",
+        "tiny-search",
+        "--marl-algorithms",
+        "ppo_search",
+        "--marl-hpo",
+        "basha,random",
+    ]
     result = pytester.runpytest(*args, "-p", "no:cacheprovider")
     result.assert_outcomes(passed=2)
     result.stdout.fnmatch_lines(["*sar-v0-ppo_search-basha*", "*sar-v0-ppo_search-random*"])
@@ -386,4 +394,6 @@ def test_ppo_search_runs_as_an_ordinary_case_under_both_hpo_methods(pytester: py
     assert ("verified at step never" in summary) == (not steps[-1].endswith("- verified"))
     examples = pytester.runpytest(*args, "--marl-scenarios", "example-mpe-spread-v0", "-rs")
     examples.assert_outcomes(skipped=2)
-    examples.stdout.fnmatch_lines(["*algorithm 'ppo_search' requires scenario tags sar, which 'example-mpe-spread-v0'*"])
+    examples.stdout.fnmatch_lines(
+        ["*algorithm 'ppo_search' requires scenario tags sar, which 'example-mpe-spread-v0'*"]
+    )
