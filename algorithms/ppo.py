@@ -46,6 +46,7 @@ from pytest_marl.learn import (
     value_critic,
     with_novelty_bonus,
     with_recurrent_state,
+    with_search,
 )
 
 
@@ -102,7 +103,7 @@ class PPOConfig(LearnerOptions):
     """The search memory's regions: the grid cut into this many by this many."""
     search_parts: tuple[str, ...] = SEARCH_PARTS
     """Which of the search memory's features the networks read (``pytest_marl.learn.search.PARTS``: each removed in
-    turn in docs/algorithms.md)."""
+    turn in docs/beyond-the-paper)."""
 
 
 class PPO:
@@ -126,14 +127,13 @@ class PPO:
         self.config = config = build_config(self.Config, hyperparameters, self.name)
         torch.manual_seed(seed)
         bins = coverage_bins_for(config.coverage_memory, config.novelty_bonus)
+        self.env = training_env(scenario, config.num_envs, bool(config.time_feature), bins)
         self.search = None
-        if config.search_memory:
-            probe = scenario.make_batched_env(num_envs=1)
+        if config.search_memory:  # its tables need the env's groups, so it is added to the env built above
             self.search = search_map_for(
-                scenario, agent_names(probe), config.search_window, config.search_blocks, config.search_parts
+                scenario, agent_names(self.env), config.search_window, config.search_blocks, config.search_parts
             )
-            probe.close()
-        self.env = training_env(scenario, config.num_envs, bool(config.time_feature), bins, search=self.search)
+            self.env = with_search(self.env, self.search)
         self.groups = groups_of(self.env)
         self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit
         if config.recurrent_size:

@@ -33,8 +33,8 @@ class SearchPPOConfig(PPOConfig):
     search_memory: bool = True
     """The team's search memory, read by the actor and the critic (``ppo``'s option, on here)."""
     learning_rate: float = 3e-3
-    """Adam step size: ``ppo``'s at the ``long`` budget (first measured with the memory at it: 51.27 and 54.63 at
-    1M steps on seeds 0 and 1, docs/algorithms.md)."""
+    """Adam step size: ``ppo``'s at the ``long`` budget (with the memory, 53.79 ± 0.84 at 1M steps over 4 seeds; 1e-3
+    gave 52.16 ± 0.81, not separated: docs/beyond-the-paper)."""
 
 
 class SearchPPO(PPO):

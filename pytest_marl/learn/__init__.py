@@ -42,6 +42,7 @@ from .collection import (
     collect_async,
     training_env,
     with_coverage,
+    with_search,
     with_step_count,
 )
 from .config import LearnerOptions, build_config
@@ -197,6 +198,7 @@ __all__ = [
     "with_coverage",
     "with_novelty_bonus",
     "with_recurrent_state",
+    "with_search",
     "with_step_count",
 ]
 

@@ -46,6 +46,15 @@ def with_coverage(env: EnvBase, bins: int) -> EnvBase:
     return env
 
 
+def with_search(env: EnvBase, search: SearchMap | None) -> EnvBase:
+    """The env with the learner's ``SearchMemory`` over ``search``'s tables (None: the env itself)."""
+    if search is None:
+        return env
+    env = env if isinstance(env, TransformedEnv) else TransformedEnv(env)
+    env.append_transform(SearchMemory(groups_of(env), search))
+    return env
+
+
 def training_env(
     scenario: Any, num_envs: int, step_count: bool, coverage_bins: int = 0, search: SearchMap | None = None
 ) -> EnvBase:
@@ -59,10 +68,7 @@ def training_env(
             "coverage_memory = 0 and novelty_bonus = 0 on it"
         )
     env = with_coverage(with_step_count(scenario.make_batched_env(num_envs=num_envs), needed=step_count), coverage_bins)
-    if search is not None:
-        env = env if isinstance(env, TransformedEnv) else TransformedEnv(env)
-        env.append_transform(SearchMemory(groups_of(env), search))
-    return env
+    return with_search(env, search)
 
 
 def collect(

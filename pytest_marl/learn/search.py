@@ -83,9 +83,9 @@ class SearchMap:
         self.cell_xy = torch.stack((xs.reshape(-1), ys.reshape(-1)), -1)  # (cells, 2), cell = y * width + x
         # One view table per agent: views[a * cells + c] = the cells agent a sees from cell c.
         views = []
+        delta = self.cell_xy.unsqueeze(0) - self.cell_xy.unsqueeze(1)  # (from, to, 2)
         for a in range(n):
             dx_low, dx_high, dy_low, dy_high = geometry.footprint_offsets(geometry.footprint_of(a))
-            delta = self.cell_xy.unsqueeze(0) - self.cell_xy.unsqueeze(1)  # (from, to, 2)
             views.append(
                 (delta[..., 0] >= dx_low)
                 & (delta[..., 0] <= dx_high)
@@ -163,6 +163,7 @@ class SearchMap:
         pad = torch.zeros((*open_cells.shape[:-1], 1), dtype=torch.bool, device=open_cells.device)
         index = self.window_index[own]  # (..., agents, window cells)
         own_xy = self.cell_xy[own]  # (..., agents, 2)
+        distance = None  # from the agent's cell to every cell, computed once for both nearest-cell parts
         out = []
         for part in self.parts:
             if part in ("open_cells", "open_cues"):
@@ -172,7 +173,8 @@ class SearchMap:
                 out.append(open_cells.float() @ self.block_of)  # (..., agents, blocks**2)
             else:
                 mask = cues if part == "nearest_cue" else open_cells
-                distance = (self.cell_xy - own_xy.unsqueeze(-2)).abs().sum(-1)  # (..., agents, cells)
+                if distance is None:
+                    distance = (self.cell_xy - own_xy.unsqueeze(-2)).abs().sum(-1)  # (..., agents, cells)
                 nearest = distance.masked_fill(~mask, self.cells * 4).argmin(-1)
                 exists = mask.any(-1, keepdim=True)
                 offset = (self.cell_xy[nearest] - own_xy).float() / self.scale * exists
