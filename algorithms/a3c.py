@@ -37,7 +37,7 @@ from torchrl.objectives import A2CLoss, ValueEstimators
 
 from pytest_marl import hpo
 from pytest_marl.api import Scenario, TrainingRun
-from pytest_marl.case import stable_seed
+from pytest_marl.core.case import stable_seed
 from pytest_marl.learn import (
     ModulePolicy,
     ObservationLayout,

@@ -2,7 +2,7 @@
 
     python benchmarks/beside_paper.py marl-runs-paper/<run>          # the run's logs/ folder works too
 
-Reads the run's case logs with ``pytest_marl.paper_report`` (the same rows ``python -m pytest_marl report`` draws:
+Reads the run's case logs with ``pytest_marl.evidence.paper_report`` (the rows ``python -m pytest_marl report`` draws:
 learners over their HPO trials, mean ± SE over trials) and prints each beside the values the seed paper publishes in
 its Table 3 for the same row (section 4.2; sar-v0 read literally, 100 trials), and the difference in episode length.
 The re-trained best of each case comes from the case's summary: the mean of its re-training seeds' means ± the
@@ -16,10 +16,10 @@ from __future__ import annotations
 import argparse
 import math
 
-from pytest_marl import topics
+from pytest_marl.core import topics
+from pytest_marl.core.stats import mean_and_se
+from pytest_marl.evidence.paper_report import load_rows, resolve
 from pytest_marl.logs import read_log
-from pytest_marl.paper_report import load_rows, resolve
-from pytest_marl.stats import mean_and_se
 
 PAPER_TABLE_3 = {
     # row name: (mean episode length, SE, mean reward, SE), as printed in the paper's Table 3

@@ -5,7 +5,8 @@
 
 Reads each baseline's re-trained seeds (``final``: one mean per training run, the unit of replication) and prints,
 for the mean episode length (lower is better) and the mean reward, each case's mean ± SE over its runs, the
-difference, and the one-sided Welch p that the first case is better than the second (``pytest_marl.stats``, the test
+difference, and the one-sided Welch p that the first case is better than the second (``pytest_marl.core.stats``, the
+test
 the gate uses). Baselines are JSON, read as such; a file that is not one is named with what was expected.
 """
 
@@ -15,7 +16,7 @@ import argparse
 import json
 from pathlib import Path
 
-from pytest_marl.stats import mean_and_se, worse_p_value
+from pytest_marl.core.stats import mean_and_se, worse_p_value
 
 MEASURES = (("lengths", "mean episode length", False), ("rewards", "mean episode reward", True))
 

@@ -42,7 +42,7 @@ from pytest_marl_scenarios.sar.parallel_env import SARParallelEnv
 from pytest_marl_scenarios.sar.params import SARParams
 from pytest_marl_scenarios.sar.torchrl_env import SARTorchEnv
 
-from pytest_marl.files import write_json_atomically
+from pytest_marl.core.files import write_json_atomically
 
 SIZES = (1, 64, 1024, 4096)
 BATCHED_TARGET = 10_000_000  # env steps/s at N = 4096, one core
@@ -241,7 +241,7 @@ def suite_face_loop(scenario, n: int) -> Callable[[int], None]:
 def examples(seconds: float, results: dict) -> None:
     import warnings
 
-    from pytest_marl.registry import default_registry
+    from pytest_marl.core.registry import default_registry
 
     warnings.simplefilter("ignore")
     from pytest_marl.api import Scenario

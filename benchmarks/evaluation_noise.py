@@ -34,8 +34,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from pytest_marl import get_scenario
     from pytest_marl.api import TrainingRun
+    from pytest_marl.core.registry import default_registry
     from pytest_marl.evaluation import evaluate
-    from pytest_marl.registry import default_registry
 
     torch.set_num_threads(1)
     scenario = get_scenario("sar-v0")

@@ -33,10 +33,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pytest_marl import topics  # noqa: E402
-from pytest_marl.files import write_bytes_atomically  # noqa: E402
+from pytest_marl.core.files import write_bytes_atomically  # noqa: E402
+from pytest_marl.core.metrics import TEAM_PREFIX  # noqa: E402
+from pytest_marl.core.registry import default_registry  # noqa: E402
 from pytest_marl.logs import read_run  # noqa: E402
-from pytest_marl.metrics import TEAM_PREFIX  # noqa: E402
-from pytest_marl.registry import default_registry  # noqa: E402
 
 RUNS = ROOT / "docs" / "example-smoke-runs.json"
 PAGE = ROOT / "docs" / "scenarios.md"

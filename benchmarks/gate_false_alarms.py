@@ -10,7 +10,7 @@ catch a sabotaged one? Prints the false-alarm rate and the detection rate.
 
 Every run is built exactly as the suite builds its case (case seed from ``--marl-seed`` and the case id, evaluation
 seed from the case seed), with base seeds 0, 1, 2, ... standing in for ``--marl-seed``. For a pair (baseline run,
-current run) the gate compares the three gated metrics as ``pytest_marl.gate.check_case`` does
+current run) the gate compares the three gated metrics as ``pytest_marl.evidence.gate.check_case`` does
 (``gate.compare_samples``, on the suite's sample unit: episodes for reference policies, HPO trials for learners);
 the pair is a false alarm when any metric "regressed". For learners it also prints, from the same runs, what the
 gate before issue 12 said (a Welch test over the trial means alone, blind to the evaluation episodes every trial of
@@ -57,11 +57,11 @@ import torch  # noqa: E402
 
 from pytest_marl import gate  # noqa: E402
 from pytest_marl.api import Scenario  # noqa: E402
-from pytest_marl.baselines import episode_samples  # noqa: E402
-from pytest_marl.budgets import BUDGETS  # noqa: E402
-from pytest_marl.case import Case, case_id, case_samples, stable_seed  # noqa: E402
+from pytest_marl.core.budgets import BUDGETS  # noqa: E402
+from pytest_marl.core.case import Case, case_id, stable_seed  # noqa: E402
+from pytest_marl.core.registry import default_registry  # noqa: E402
 from pytest_marl.evaluation import evaluate  # noqa: E402
-from pytest_marl.registry import default_registry  # noqa: E402
+from pytest_marl.evidence.baselines import case_samples, episode_samples  # noqa: E402
 
 
 class HalfRandomVerifier:
@@ -122,7 +122,7 @@ def references(pairs: int, episodes: int) -> None:
 
 
 def learners(runs: int, cases: list[tuple[str, str]]) -> None:
-    from pytest_marl.runner import RunContext, run_case
+    from pytest_marl.run.runner import RunContext, run_case
 
     registry = default_registry()
     scenario_spec = registry.scenarios["sar-v0"]
@@ -164,7 +164,7 @@ LR_FACTOR = 0.01
 
 
 def detect_budget(retrain_seeds: int) -> Any:
-    from pytest_marl.budgets import Budget
+    from pytest_marl.core.budgets import Budget
 
     return Budget(
         "detect",
@@ -294,7 +294,7 @@ def sabotage(
 ) -> None:
     import dataclasses
 
-    from pytest_marl.runner import RunContext, run_case
+    from pytest_marl.run.runner import RunContext, run_case
 
     registry = default_registry()
     scenario_spec = dataclasses.replace(registry.scenarios["sar-v0"], params={**SMALL})
@@ -366,7 +366,7 @@ def flipped_batched_env(num_envs: int, device: str = "cpu", **params: Any) -> An
     import torch
     from torchrl.envs import TransformedEnv, UnaryTransform
 
-    from pytest_marl.registry import default_registry
+    from pytest_marl.core.registry import default_registry
 
     spec = default_registry().scenarios["sar-v0"]
     env = Scenario(spec).make_batched_env(num_envs, device, **params)
@@ -419,8 +419,8 @@ def ci_runs(
     its wall time."""
     import dataclasses
 
-    from pytest_marl.budgets import BUDGETS
-    from pytest_marl.training import train_once
+    from pytest_marl.core.budgets import BUDGETS
+    from pytest_marl.run.training import train_once
 
     registry = default_registry()
     budget = BUDGETS["ci"]
@@ -493,7 +493,7 @@ def ci_runs(
 def noisy_evaluation(policy: Any, scenario: Scenario, rate: float, seed: int, episodes: int, budget: Any) -> dict:
     """The summary of ``policy`` with ``rate`` of its actions uniformly random (``RandomActions``), on the seeded
     episodes ``episodes`` of the clean evaluation."""
-    from pytest_marl.groups import groups_of
+    from pytest_marl.core.groups import groups_of
 
     n_actions = {group.name: group.n_actions for group in groups_of(scenario.make_batched_env(1))}
     noisy = RandomActions(policy, n_actions, rate, stable_seed(seed, "noise", rate))
@@ -501,7 +501,7 @@ def noisy_evaluation(policy: Any, scenario: Scenario, rate: float, seed: int, ep
 
 
 def write_json_atomically(path: Path, payload: Any) -> None:
-    from pytest_marl.files import write_bytes_atomically
+    from pytest_marl.core.files import write_bytes_atomically
 
     write_bytes_atomically(path, (json.dumps(payload, indent=1) + "\n").encode())
 
@@ -515,7 +515,7 @@ every CI run, and the asynchronous learners' seeds in the suite ran up to 0.8 st
 def baseline_runs(name: str, root: Path = Path("baselines")) -> list[dict]:
     """The seeds of ``name``'s recorded ci baseline as clean runs (the suite's own training runs of the same
     configuration, with random on the same episodes), or none where it has no baseline."""
-    from pytest_marl import baselines
+    from pytest_marl.evidence import baselines
 
     path = root / f"{case_id('sar-v0', name, 'defaults')}@ci.json"
     if not path.is_file():
@@ -536,8 +536,8 @@ def baseline_runs(name: str, root: Path = Path("baselines")) -> list[dict]:
 
 def beats_random(runs: list[dict]) -> float:
     """The one-sided Welch p-value over training runs that these runs are shorter than the random policy's on the same
-    episodes (``pytest_marl.stats.worse_p_value``, as the ci case's ``reference_p_mean_episode_length``)."""
-    from pytest_marl.stats import worse_p_value
+    episodes (``pytest_marl.core.stats.worse_p_value``, as the ci case's ``reference_p_mean_episode_length``)."""
+    from pytest_marl.core.stats import worse_p_value
 
     return worse_p_value([r["lengths"] for r in runs], [r["reference"]["lengths"] for r in runs], False)
 
@@ -548,9 +548,9 @@ def ci_rates(runs: dict[str, dict[str, list]], draws: int = 2000, pool: bool = T
     per case) or a threshold of the case missed (the budget's and the scenario's, ``resolve_thresholds``)."""
     import random
 
-    from pytest_marl.budgets import BUDGETS
-    from pytest_marl.registry import default_registry
-    from pytest_marl.thresholds import learning_threshold, resolve_thresholds
+    from pytest_marl.core.budgets import BUDGETS
+    from pytest_marl.core.registry import default_registry
+    from pytest_marl.core.thresholds import learning_threshold, resolve_thresholds
 
     budget = BUDGETS["ci"]
     k = budget.retrain_seeds
@@ -651,9 +651,9 @@ def ci_power(runs: dict[str, dict[str, list]], draws: int = 1000) -> list[dict[s
     and the CI run never share a run."""
     import random
 
-    from pytest_marl.budgets import BUDGETS
-    from pytest_marl.registry import default_registry
-    from pytest_marl.thresholds import resolve_thresholds
+    from pytest_marl.core.budgets import BUDGETS
+    from pytest_marl.core.registry import default_registry
+    from pytest_marl.core.thresholds import resolve_thresholds
 
     budget = BUDGETS["ci"]
     scenario = default_registry().scenarios["sar-v0"]
@@ -782,7 +782,7 @@ def print_power_table(rows: list[dict[str, Any]]) -> None:
 
 
 def print_ci_table(rows: list[dict[str, Any]]) -> None:
-    from pytest_marl.budgets import BUDGETS
+    from pytest_marl.core.budgets import BUDGETS
 
     k = BUDGETS["ci"].retrain_seeds
     print(f"\n{k} re-training seeds per side; rates over draws of training runs from the runs made")
@@ -804,7 +804,7 @@ def print_ci_table(rows: list[dict[str, Any]]) -> None:
             + " | ".join(cells)
             + f" | {row['clean_runs']} / {sabotaged} |"
         )
-    print("\nthresholds the clean runs suggest (pytest_marl.thresholds.learning_threshold):")
+    print("\nthresholds the clean runs suggest (pytest_marl.core.thresholds.learning_threshold):")
     for row in rows:
         value, why = row["suggested"]
         print(f"  {row['learner']}: {'none' if value is None else f'<= {value:g}'} ({why})")

@@ -18,9 +18,9 @@ from pathlib import Path
 
 from scipy import stats
 
-from pytest_marl import topics
+from pytest_marl.core import topics
+from pytest_marl.core.stats import mean_and_se
 from pytest_marl.logs import read_run
-from pytest_marl.stats import mean_and_se
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -89,9 +89,9 @@ def one_run(job: Run) -> dict:
     import torch
 
     from pytest_marl.api import TrainingRun
+    from pytest_marl.core.registry import default_registry
     from pytest_marl.evaluation import evaluate
     from pytest_marl.learn import ModulePolicy
-    from pytest_marl.registry import default_registry
 
     name, hyperparameters, seed, steps, points, episodes = (
         job.algorithm,
@@ -138,8 +138,8 @@ def references(
     episodes: int = EVAL_EPISODES, scenario_params: dict | None = None
 ) -> tuple[dict[str, float], list[int]]:
     """The random and sweep policies' mean episode lengths on the evaluation episodes, and random's every length."""
+    from pytest_marl.core.registry import default_registry
     from pytest_marl.evaluation import evaluate
-    from pytest_marl.registry import default_registry
 
     scenario = sar(scenario_params or {})
     out, random_lengths = {}, []
@@ -167,7 +167,7 @@ def against_random(finals: list[float], random_lengths: list[int]) -> str:
 
 
 def mean_and_se(values: list[float]) -> tuple[float, float]:
-    from pytest_marl.stats import mean_and_se as stats
+    from pytest_marl.core.stats import mean_and_se as stats
 
     return stats(values)
 
@@ -252,7 +252,7 @@ def main() -> None:
     given = json.loads(args.hyperparameters)
     scenario_params, changes = {}, {}
     if args.budget:
-        from pytest_marl.budgets import BUDGETS
+        from pytest_marl.core.budgets import BUDGETS
 
         if args.budget not in BUDGETS:
             raise SystemExit(f"--budget {args.budget!r} is not a built-in budget: valid are {', '.join(BUDGETS)}")
@@ -299,7 +299,7 @@ def main() -> None:
     plot(runs, refs, Path(args.png), args.episodes, scenario_params)
     print(f"wrote {args.png}")
     if args.json:
-        from pytest_marl.files import write_bytes_atomically
+        from pytest_marl.core.files import write_bytes_atomically
 
         record = {
             "references": refs,

@@ -11,8 +11,8 @@ import torch
 
 from pytest_marl import get_scenario
 from pytest_marl.api import TrainingRun
+from pytest_marl.core.registry import default_registry
 from pytest_marl.evaluation import evaluate
-from pytest_marl.registry import default_registry
 
 sc = get_scenario("sar-v0", grid_width=5, grid_height=5, episode_length=15)
 ONE_PROCESS = {"actor_processes": 0, "num_actors": 2, "envs_per_actor": 8, "learning_starts": 64, "batch_size": 32}

@@ -76,7 +76,7 @@ def one_run(job: Run) -> dict:
 
     from pytest_marl import get_scenario
     from pytest_marl.api import TrainingRun
-    from pytest_marl.registry import default_registry
+    from pytest_marl.core.registry import default_registry
 
     name, hyperparameters, seed, steps, episodes = job.algorithm, job.hyperparameters, job.seed, job.steps, job.episodes
     torch.set_num_threads(1)
@@ -92,7 +92,7 @@ def one_run(job: Run) -> dict:
 
 def reference(job: tuple[str, int]) -> dict:
     from pytest_marl import get_scenario
-    from pytest_marl.registry import default_registry
+    from pytest_marl.core.registry import default_registry
 
     name, episodes = job
     scenario = get_scenario("sar-v0")
@@ -155,7 +155,7 @@ def main() -> None:
     for row in references:
         print(f"| {row['algorithm']} | " + " | ".join(cell([row[key]]) for key, _ in COLUMNS) + " | |")
     if args.json:
-        from pytest_marl.files import write_bytes_atomically
+        from pytest_marl.core.files import write_bytes_atomically
 
         payload = json.dumps({"references": references, "runs": runs}, indent=1) + "\n"
         write_bytes_atomically(args.json, payload.encode())

@@ -30,7 +30,8 @@ from pathlib import Path
 import optuna
 from optuna.trial import TrialState
 
-from pytest_marl import hpo, shared
+from pytest_marl.run.hpo import slots
+from pytest_marl.run.hpo.storage import make_storage
 from pytest_marl.testing import postgres
 
 PYPROJECT = """
@@ -69,20 +70,20 @@ def run_processes(url: str, project: Path, run: str, count: int, algorithm: str,
 
 def storage_seconds_per_trial(url: str, trials: int) -> float:
     """The suite's own storage work for one trial over this server, without training: claim, heartbeat, the
-    trial's record and tell (what ``hpo.run_study`` adds around a trial), averaged over ``trials``."""
-    storage = hpo.make_storage(url, Path("."), heartbeat=1)
-    study = shared.open_study(f"overhead-{time.time_ns()}", storage, trials, {"budget": "bench", "seed": 0})
+    trial's record and tell (what ``run_study`` adds around a trial), averaged over ``trials``."""
+    storage = make_storage(url, Path("."), heartbeat=1)
+    study = slots.open_study(f"overhead-{time.time_ns()}", storage, trials, {"budget": "bench", "seed": 0})
     record = {"summary": {"mean_episode_reward": 1.0, "mean_episode_length": 70.0}, "hyperparameters": {"x": 1}}
     started = time.perf_counter()
-    while (trial := shared.claim(study)) is not None:
-        with shared.heartbeat(study, trial):
+    while (trial := slots.claim(study)) is not None:
+        with slots.heartbeat(study, trial):
             trial.suggest_float("x", 0.0, 1.0)
             trial.report(1.0, 1)
             trial.should_prune()
             for name, value in (("pytest_marl.trial", record), ("summary", record["summary"]), ("h", {"x": 1})):
                 trial.set_user_attr(name, value)
             study.tell(trial, 1.0)
-        shared.counts(study)  # the progress line's read of the whole study
+        slots.counts(study)  # the progress line's read of the whole study
     return (time.perf_counter() - started) / trials
 
 

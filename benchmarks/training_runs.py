@@ -4,7 +4,7 @@ written as it ends, the same command resuming what is missing.
 - **A plain process per run** (``multiprocessing`` spawn, not a ``Pool``): a pool's workers are daemonic and a daemonic
   process may not start children, so a pool cannot run the learners that start actor processes (``a3c``, ``appo``,
   ``impala``, the Ape-X ``dqn``: ``AssertionError: daemonic processes are not allowed to have children``).
-- **One JSON file per run** in ``folder``, written atomically when the run ends (``pytest_marl.files``): a run that
+- **One JSON file per run** in ``folder``, written atomically when the run ends (``pytest_marl.core.files``): a run that
   crashes loses itself, not the runs already done, and its error is printed with its key.
 - **Resume**: a run whose file is already in ``folder`` is not started again, so re-running the same command after an
   interruption or a crash trains only what is missing (delete a file to train that run again).
@@ -39,7 +39,7 @@ def result_path(folder: Path, key: str) -> Path:
 
 def _child(work: Callable[[Any], dict], job: Any, path: str) -> None:
     """One run in its own process: its result to ``path`` when it ends; on an error, the traceback and exit code 1."""
-    from pytest_marl.files import jsonable, write_bytes_atomically
+    from pytest_marl.core.files import jsonable, write_bytes_atomically
 
     try:
         result = work(job)

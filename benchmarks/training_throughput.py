@@ -54,9 +54,9 @@ from pytest_marl_algorithms.ppo import PPO  # noqa: E402
 
 import pytest_marl  # noqa: E402
 from pytest_marl.api import TrainingRun  # noqa: E402
-from pytest_marl.budgets import BUDGETS  # noqa: E402
+from pytest_marl.core.budgets import BUDGETS  # noqa: E402
+from pytest_marl.core.files import write_json_atomically  # noqa: E402
 from pytest_marl.evaluation import evaluate  # noqa: E402
-from pytest_marl.files import write_json_atomically  # noqa: E402
 
 FACTORIES = {"ppo": PPO, "dqn": DQN}
 THROUGHPUT = {
@@ -208,7 +208,7 @@ def all_learners(steps: int, budget: str | None = None, only: list[str] | None =
     """env steps/s of every registered learner in its throughput configuration, one after the other; with
     ``budget``, each one's case configuration at that budget right after its throughput one; with ``only``, those
     of the nine and of ``VARIANTS`` alone (``ppo``, the reference, always first)."""
-    from pytest_marl.registry import default_registry
+    from pytest_marl.core.registry import default_registry
 
     torch.set_num_threads(1)
     scenario = pytest_marl.get_scenario("sar-v0")

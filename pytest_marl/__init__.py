@@ -25,6 +25,10 @@ _LAZY = {
 
 __all__ = ["__version__", "get_scenario", "make_env", "make_batched_env", *_LAZY]
 
+from . import moved as _moved  # noqa: E402  (the modules' old paths, with a DeprecationWarning: pytest_marl/moved.py)
+
+_moved.install()
+
 if TYPE_CHECKING:
     from .api import Algorithm, Learner, Policy, Scenario, TrainingRun  # noqa: F401
     from .evaluation import EvaluationResult, evaluate  # noqa: F401
@@ -44,7 +48,7 @@ def get_scenario(scenario_id: str, **params: Any) -> Scenario:
     the session's registration (a conftest's included); a ValueError names the registered ids, or both sources of
     an id that two distributions register."""
     from .api import Scenario
-    from .registration import current_registry
+    from .plugin.registration import current_registry
 
     return Scenario(current_registry().lookup("scenario", scenario_id), params)
 

@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     init.add_argument("--no-record", action="store_true", help="write the table only; record no baselines")
     args = parser.parse_args(argv)
     if args.command == "docs":
-        from .docs import write
+        from .cli.docs import write
 
         stale = write(args.to, check=args.check)
         for path in stale:
@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{case}@{args.budget}: {verdict} ({why})")
         return 0
     if args.command == "topics":
-        from .topics import declarations, reference
+        from .core.topics import declarations, reference
 
         print("\n".join([*reference(), "", *declarations()]))
         return 0
@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         counts = ", ".join(f"{len(v)} on {k}" for k, v in sorted(log.messages.items())) or "no messages"
         print(f"salvaged {log.path}: {counts}")
     elif args.command == "report":
-        from .paper_report import ReportError, build_report
+        from .evidence.paper_report import ReportError, build_report
 
         try:
             result = build_report(
@@ -115,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _promote(run_dir: str, root: str) -> int:
-    from . import baselines
+    from .evidence import baselines
     from .logs import log_files, read_log
 
     try:
@@ -146,7 +146,7 @@ def _init(scenarios: str, algorithms: str, budget: str, record: bool) -> int:
     import tomllib
     from pathlib import Path
 
-    from .files import write_bytes_atomically
+    from .core.files import write_bytes_atomically
 
     names = {
         key: [n.strip() for n in text.split(",") if n.strip()]
@@ -201,9 +201,9 @@ def suggested_thresholds(
     ``Budget.baseline_seeds``); None where the two do not separate. ``budgets``: the built-ins and the project's."""
     from pathlib import Path
 
-    from . import baselines
-    from .budgets import BUDGETS
-    from .thresholds import LEARNING_ALPHA, learning_threshold
+    from .core.budgets import BUDGETS
+    from .core.thresholds import LEARNING_ALPHA, learning_threshold
+    from .evidence import baselines
 
     known = budgets or BUDGETS
     out = []
@@ -227,11 +227,11 @@ def _write_thresholds(path: Any, budget: str) -> int:
     import json
     import tomllib
 
-    from .files import write_bytes_atomically
+    from .core.files import write_bytes_atomically
 
     settings = tomllib.loads(path.read_text(encoding="utf-8")).get("tool", {}).get("pytest_marl", {})
     lines = []
-    from .budgets import project_budgets
+    from .core.budgets import project_budgets
 
     known = project_budgets(settings.get("budgets", {}))
     for case, value, why in suggested_thresholds(settings.get("baselines", "baselines"), budget, budgets=known):

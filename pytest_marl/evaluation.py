@@ -18,9 +18,9 @@ from typing import Any
 import torch
 
 from .api import Policy, Scenario
-from .groups import agent_names, group_names, team_groups
-from .metrics import GATED, team_metric
-from .stats import mean_and_se
+from .core.groups import agent_names, group_names, team_groups
+from .core.metrics import GATED, team_metric
+from .core.stats import mean_and_se
 
 MAX_STEPS = 1_000_000
 """A guard against a scenario that never ends an episode."""

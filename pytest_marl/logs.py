@@ -33,8 +33,9 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from . import __version__, shell
-from .topics import CASE_METADATA, STATUS_METADATA, WEIGHTS_ATTACHMENT, schema_of
+from . import __version__
+from .core import shell
+from .core.topics import CASE_METADATA, STATUS_METADATA, WEIGHTS_ATTACHMENT, schema_of
 
 PART_SUFFIX = ".part"
 
@@ -44,7 +45,7 @@ class LogWriteError(OSError):
     stays in the ``.part`` file."""
 
     sentence = True
-    """Shown alone as a case's failure (``pytest_marl.items``)."""
+    """Shown alone as a case's failure (``pytest_marl.plugin.items``)."""
 
     def __init__(self, partial: Path, error: OSError) -> None:
         reason = "no space left on device" if error.errno in (errno.ENOSPC, errno.EDQUOT) else error.strerror or error
@@ -141,7 +142,7 @@ class CaseLogWriter:
         schema: Mapping[str, Any] | None = None,
     ) -> None:
         """One JSON message. ``schema`` (a JSON schema whose ``title`` names it, e.g. ``foxglove.Grid``) is used
-        when the topic is first written; by default a topic gets its schema from ``pytest_marl.topics``."""
+        when the topic is first written; by default a topic gets its schema from ``pytest_marl.core.topics``."""
         stamp = time.time_ns() if time_ns is None else time_ns
         data = json.dumps(message, sort_keys=True, default=str).encode()
         with self._writing():

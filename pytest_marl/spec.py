@@ -119,7 +119,7 @@ class ScenarioSpec:
     metrics: Mapping[str, str] = dataclasses.field(default_factory=dict)
     """The metrics its cases gate, each with which way is better: ``{"mean_episode_reward": "higher",
     "mean_episode_length": "lower", "success_rate": "higher"}`` (sar-v0's). Empty: the episode reward alone, higher
-    is better (``pytest_marl.metrics.UNDECLARED``); the other metrics are reported, not gated."""
+    is better (``pytest_marl.core.metrics.UNDECLARED``); the other metrics are reported, not gated."""
     geometry: str | None = None
     """``"module:attr"`` of a callable ``(params) -> object``: what a scripted policy may read about the scenario
     under these parameters (``sar-v0``: its ``SARParams``, with the action meanings and footprint offsets), through
@@ -140,7 +140,7 @@ class ScenarioSpec:
         object.__setattr__(self, "tags", tuple(self.tags))
         object.__setattr__(self, "params", dict(self.params))
         object.__setattr__(self, "thresholds", dict(self.thresholds))
-        from .metrics import check_declaration  # a leaf module: names and directions only
+        from .core.metrics import check_declaration  # a leaf module: names and directions only
 
         object.__setattr__(self, "teams", {str(team): tuple(groups) for team, groups in dict(self.teams).items()})
         object.__setattr__(self, "opponents", dict(self.opponents))

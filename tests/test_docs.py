@@ -60,9 +60,9 @@ def test_a_python_example_runs(code: str, project: Path, monkeypatch: pytest.Mon
 
 @pytest.mark.parametrize("code", blocks("toml"))
 def test_a_toml_example_parses_and_its_pytest_marl_table_is_valid(code: str, tmp_path: Path) -> None:
-    from pytest_marl.budgets import project_budgets
-    from pytest_marl.config import _check_shape
-    from pytest_marl.gate import gate_settings
+    from pytest_marl.core.budgets import project_budgets
+    from pytest_marl.evidence.gate import gate_settings
+    from pytest_marl.plugin.config import _check_shape
 
     data = tomllib.loads(code)
     settings = data.get("tool", {}).get("pytest_marl")
@@ -98,7 +98,7 @@ def test_a_pytest_command_of_the_docs_is_collected(args: list[str]) -> None:
 
 
 def test_the_reference_pages_are_what_the_code_generates() -> None:
-    from pytest_marl.docs import write
+    from pytest_marl.cli.docs import write
 
     stale = write(ROOT / "docs" / "reference", check=True)
     assert not stale, f"regenerate them: python -m pytest_marl docs ({', '.join(map(str, stale))} are stale)"

@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).parent))  # slowed_learners, for this proc
 def pytest_marl_register_algorithms(config):
     from slowed_learners import FACTOR
 
-    from pytest_marl.registry import default_registry
+    from pytest_marl.core.registry import default_registry
 
     specs = default_registry().algorithms.values()
     return [

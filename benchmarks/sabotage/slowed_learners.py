@@ -13,7 +13,7 @@ FACTOR = float(os.environ.get("MARL_SABOTAGE_LR", "0.3"))
 
 @functools.cache
 def slowed(name: str) -> type:
-    from pytest_marl.registry import default_registry
+    from pytest_marl.core.registry import default_registry
 
     learner = default_registry().algorithms[name].load()
 

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import logging
 
-from ..groups import Group, agent_names, groups_of
+from ..core.groups import Group, agent_names, groups_of
 from .collection import (
     ASYNC_KEYS,
     AsyncCollection,
@@ -95,12 +95,7 @@ from .optim import (
     summed_loss,
 )
 from .policy import ModulePolicy
-from .replay import (
-    ProportionalPrioritizedSampler,
-    per_item,
-    replay_buffer,
-    td_error_magnitude,
-)
+from .replay import ProportionalPrioritizedSampler, per_item, replay_buffer, td_error_magnitude
 from .returns import (
     NStepReturns,
     estimate_advantages,

@@ -25,7 +25,7 @@ from torchrl.envs import (
 )
 
 from ..api import Policy, TrainingRun
-from ..groups import Group, groups_of
+from ..core.groups import Group, groups_of
 from .features import POSITIONS_TAG, CoverageMemory
 from .returns import expand_done_keys
 from .search import SearchMap, SearchMemory

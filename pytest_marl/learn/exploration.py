@@ -15,7 +15,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from ..groups import Group
+from ..core.groups import Group
 
 EPSILON = "epsilon"
 """Root key of the exploration rate each environment's step was taken with (``ApeXExploration`` writes it, in

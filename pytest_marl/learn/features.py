@@ -21,7 +21,7 @@ from torchrl.envs import (
     Transform,
 )
 
-from ..groups import Group
+from ..core.groups import Group
 
 STEP_COUNT = "step_count"
 """Root key of the steps since the episode's reset (torchrl's ``StepCounter``; ``ModulePolicy`` keeps its own)."""
@@ -151,7 +151,7 @@ def observation_layout(scenario: Any, env: EnvBase) -> ObservationLayout:
     groups of its batched face ``env``."""
     import numpy as np
 
-    from ..groups import agent_names
+    from ..core.groups import agent_names
 
     parallel = scenario.make_parallel_env()
     bounds: dict[str, tuple[torch.Tensor, torch.Tensor] | None] = {}

@@ -17,7 +17,7 @@ from torch import nn
 from torchrl.modules import QMixer, QValueActor, VDNMixer
 from torchrl.objectives import QMixerLoss
 
-from ..groups import Group
+from ..core.groups import Group
 
 TEAM = "team"
 """The nested key under which ``TeamQValues`` writes the stacked values of every agent."""

@@ -23,7 +23,7 @@ from torchrl.envs import (
 )
 from torchrl.modules import MLP, NoisyLinear, ProbabilisticActor, ValueOperator
 
-from ..groups import Group
+from ..core.groups import Group
 from .features import COVERAGE, IS_INIT, STEP_COUNT, ObservationFeatures
 from .search import SEARCH
 

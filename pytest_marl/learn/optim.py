@@ -15,7 +15,7 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from ..api import TrainingRun
-from ..groups import Group
+from ..core.groups import Group
 
 
 def group_keys(group: Group, **keys: str) -> dict[str, tuple[str, str]]:

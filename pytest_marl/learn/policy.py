@@ -16,7 +16,7 @@ from torchrl.envs import (
     set_exploration_type,
 )
 
-from ..groups import Group
+from ..core.groups import Group
 from .features import COVERAGE, IS_INIT, STEP_COUNT, coverage_cells
 from .networks import recurrent_state_key
 from .search import SEARCH, SearchMap

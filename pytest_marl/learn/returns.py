@@ -13,7 +13,7 @@ import torch
 from tensordict import TensorDictBase
 from torch import nn
 
-from ..groups import Group
+from ..core.groups import Group
 
 
 def estimate_advantages(batch: TensorDictBase, losses: Sequence[nn.Module]) -> None:

@@ -28,7 +28,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs import Transform
 
-from ..groups import Group
+from ..core.groups import Group
 
 SEARCH = "search"
 """Group key, ``(group, "search")``, of the search features (float) that ``SearchMemory`` and ``ModulePolicy`` write."""

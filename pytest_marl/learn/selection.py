@@ -58,7 +58,7 @@ class CheckpointSelection:
         final.load_state_dict(self._best_state)
 
     def _evaluate(self, run: TrainingRun, policy: Any) -> None:
-        from ..case import stable_seed
+        from ..core.case import stable_seed
         from ..evaluation import evaluate
 
         result = evaluate(policy, self.scenario, self.episodes, stable_seed(run.seed, "checkpoint selection"))

@@ -29,13 +29,7 @@ check needs them.
 
 from __future__ import annotations
 
-from .checks import (
-    CHECKS,
-    check_conformance,
-    check_faces_agree,
-    check_parallel_api,
-    check_same_seed_same_episode,
-)
+from .checks import CHECKS, check_conformance, check_faces_agree, check_parallel_api, check_same_seed_same_episode
 from .driver import check_scenario
 from .invariants import check_episode_limit, check_reward_bounds, check_team_reward, check_termination_rule
 

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from ..api import Scenario
-from ..groups import agent_names
+from ..core.groups import agent_names
 from ..spec import ScenarioSpec
 from ..strategies import strategies_of
 from .harness import (

@@ -48,7 +48,7 @@ def _as_spec(spec: ScenarioSpec | str) -> ScenarioSpec:
         return spec.spec
     if not isinstance(spec, str):
         raise TypeError(f"expected a ScenarioSpec or a registered scenario id, got {spec!r}")
-    from ..registration import current_registry
+    from ..plugin.registration import current_registry
 
     return current_registry().lookup("scenario", spec)
 

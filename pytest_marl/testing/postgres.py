@@ -5,7 +5,7 @@
 server as the ``postgres`` user (``initdb`` refuses root). ``find_binaries()`` says where ``initdb`` and ``pg_ctl``
 are, or why not; ``pip install 'pytest-marl[postgres]'`` brings the Python driver (psycopg 3; psycopg2 works too).
 The URL is the form the docs give a user, ``postgresql://`` without a driver (``--marl-storage`` picks the installed
-one, ``pytest_marl.shared.storage_url``)::
+one, ``pytest_marl.run.hpo.slots.storage_url``)::
 
     from pytest_marl.testing.postgres import local_server
 

@@ -17,8 +17,8 @@ import pytest
 
 from pytest_marl import get_scenario
 from pytest_marl.api import Algorithm, Learner, TrainingRun
+from pytest_marl.core.registry import default_registry
 from pytest_marl.evaluation import evaluate
-from pytest_marl.registry import default_registry
 
 SMALL = {"grid_width": 6, "grid_height": 6, "episode_length": 20}
 LEARNERS = sorted(name for name, spec in default_registry().algorithms.items() if spec.learns)

@@ -335,7 +335,7 @@ def test_recurrent_dqn_names_what_it_cannot_do() -> None:
 def test_dqn_hands_over_the_best_late_checkpoint_on_held_out_episodes() -> None:
     """Selection evaluates without disturbing training (its last checkpoint scores what the same run without
     selection ends with), keeps the best of its checkpoints, and the policy handed over is that one."""
-    from pytest_marl.case import stable_seed
+    from pytest_marl.core.case import stable_seed
 
     selecting = DQN(small(), {"select_checkpoints": 4, "select_episodes": 100, "select_window": 0.75}, seed=2)
     plain = DQN(small(), {}, seed=2)

@@ -25,9 +25,9 @@ def bench():
 
 
 def ci_scenario():
-    from pytest_marl.budgets import BUDGETS
-    from pytest_marl.registry import default_registry
-    from pytest_marl.training import Scenario
+    from pytest_marl.core.budgets import BUDGETS
+    from pytest_marl.core.registry import default_registry
+    from pytest_marl.run.training import Scenario
 
     return Scenario(BUDGETS["ci"].scenario(default_registry().scenarios["sar-v0"]))
 
@@ -56,7 +56,7 @@ def test_the_reward_bug_negates_every_reward(bench) -> None:
 
 
 def test_the_lr_bug_divides_the_learning_rate_and_the_detached_one_hands_out_an_untrained_copy(bench) -> None:
-    from pytest_marl.registry import default_registry
+    from pytest_marl.core.registry import default_registry
 
     scenario = ci_scenario()
     bench.Broken.LEARNER = default_registry().algorithms["ppo"].load()
@@ -113,7 +113,7 @@ def test_ci_runs_are_written_as_each_ends_and_a_rerun_resumes_after_the_last(ben
     """A crash in the third run keeps the two before it; the same call then trains only the third."""
     import types
 
-    import pytest_marl.training
+    import pytest_marl.run.training
 
     trained: list[int] = []
 
@@ -127,7 +127,7 @@ def test_ci_runs_are_written_as_each_ends_and_a_rerun_resumes_after_the_last(ben
         summary = {"mean_episode_reward": 1.0, "mean_episode_length": 10.0, "success_rate": 0.5}
         return types.SimpleNamespace(summary=lambda: summary)
 
-    monkeypatch.setattr(pytest_marl.training, "train_once", fake_train_once)
+    monkeypatch.setattr(pytest_marl.run.training, "train_once", fake_train_once)
     monkeypatch.setattr(bench, "evaluate", fake_evaluate)
     path = tmp_path / "runs.json"
     with pytest.raises(RuntimeError, match="planted crash"):

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from pytest_marl.baselines import Baseline, baseline_path, load, mismatch, provenance, save
+from pytest_marl.evidence.baselines import Baseline, baseline_path, load, mismatch, provenance, save
 
 
 def example(**changes) -> Baseline:
@@ -93,7 +93,7 @@ def _case_log(path: Path, learns: bool, status_summary: str = "passed"):
 
 
 def test_a_finished_log_becomes_a_baseline_of_the_right_unit(tmp_path: Path) -> None:
-    from pytest_marl.baselines import from_log
+    from pytest_marl.evidence.baselines import from_log
     from pytest_marl.logs import read_log
 
     learner = from_log(read_log(_case_log(tmp_path / "l.mcap", learns=True)))
@@ -115,7 +115,7 @@ def test_a_finished_log_becomes_a_baseline_of_the_right_unit(tmp_path: Path) -> 
 
 
 def test_an_unfinished_log_is_refused(tmp_path: Path) -> None:
-    from pytest_marl.baselines import from_log
+    from pytest_marl.evidence.baselines import from_log
     from pytest_marl.logs import read_log
 
     with pytest.raises(ValueError, match="is not the log of a finished case"):

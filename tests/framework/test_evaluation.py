@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from pytest_marl import get_scenario
+from pytest_marl.core.stats import mean_and_se
 from pytest_marl.evaluation import EvaluationResult, evaluate
-from pytest_marl.stats import mean_and_se
 
 
 class AlwaysUp:

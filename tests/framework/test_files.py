@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from pytest_marl.files import write_json_atomically
+from pytest_marl.core.files import write_json_atomically
 
 
 def test_writes_and_replaces(tmp_path: Path) -> None:

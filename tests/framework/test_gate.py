@@ -11,7 +11,7 @@ from pytest_marl_algorithms.sweep import SweepAlgorithm
 
 from pytest_marl import get_scenario
 from pytest_marl.evaluation import evaluate
-from pytest_marl.gate import (
+from pytest_marl.evidence.gate import (
     DEFAULT_ALPHA,
     DEFAULT_MIN_EFFECT,
     check_case,
@@ -113,7 +113,7 @@ def test_trial_comparisons_say_how_many_training_runs_each_side_had() -> None:
 def test_without_shared_variance_the_test_is_scipys_welch() -> None:
     from scipy import stats
 
-    from pytest_marl.stats import worse_p_value
+    from pytest_marl.core.stats import worse_p_value
 
     a, b = [1.0, 2.0, 3.5, 4.0], [0.0, 1.0, 2.0, 2.5, 1.5]
     assert worse_p_value(a, b, True) == pytest.approx(stats.ttest_ind(b, a, equal_var=False, alternative="less").pvalue)
@@ -137,7 +137,7 @@ def _seeds(rng: random.Random, mean: float, n: int) -> dict:
 def test_a_learners_re_trained_best_is_a_second_family_at_half_the_level() -> None:
     """Trials that learn nothing (as most of a wide search region's draws do) cannot show that the best
     configuration got worse; its re-training seeds can. The gate compares both, each at alpha / 2."""
-    from pytest_marl.gate import compare_case
+    from pytest_marl.evidence.gate import compare_case
 
     rng = random.Random(3)
     trials = {"lengths": [16.4, 16.6, 16.5, 16.3], "lengths_se": [0.2] * 4}
@@ -157,7 +157,7 @@ def test_a_learners_re_trained_best_is_a_second_family_at_half_the_level() -> No
 
 
 def test_re_training_seeds_of_an_unchanged_learner_do_not_false_alarm() -> None:
-    from pytest_marl.gate import compare_case
+    from pytest_marl.evidence.gate import compare_case
 
     rng = random.Random(4)
     trials = {"lengths": [16.4, 16.6, 16.5], "lengths_se": [0.2] * 3}
@@ -177,7 +177,7 @@ def test_re_training_seeds_of_an_unchanged_learner_do_not_false_alarm() -> None:
 def test_the_gate_reads_the_scenarios_declared_metrics_and_directions() -> None:
     """A scenario's ``metrics`` say what is gated and which way is better: on a CartPole-like declaration a longer
     episode is an improvement and success is not compared; undeclared, only the reward is."""
-    from pytest_marl.metrics import declared
+    from pytest_marl.core.metrics import declared
     from pytest_marl.spec import ScenarioSpec
 
     pole = ScenarioSpec(
@@ -211,7 +211,7 @@ def test_a_difference_short_of_its_bar_says_no_significant_change_with_p_and_the
 
 
 def test_the_case_note_names_the_comparison_closest_to_its_bar(tmp_path) -> None:
-    from pytest_marl.baselines import Baseline, save
+    from pytest_marl.evidence.baselines import Baseline, save
 
     base = {"rewards": [1.0, 1.2, 0.8, 1.1, 0.9], "lengths": [60.0, 61.0, 59.0, 60.5, 59.5], "successes": [1] * 5}
     save(
@@ -272,7 +272,7 @@ def test_the_reference_rule_is_on_by_default_and_the_project_can_spare_cases() -
 def test_the_prediction_test_is_students_t_with_the_baselines_degrees_of_freedom() -> None:
     """By hand: baseline 1, 2, 3 (mean 2, sd 1), one current value 4, lower is better: t = 2 / sqrt(1 + 1/3) =
     1.7321 with 2 degrees of freedom, whose upper tail is (1 - t / sqrt(t^2 + 2)) / 2 = 0.11270."""
-    from pytest_marl.stats import prediction_p_value
+    from pytest_marl.core.stats import prediction_p_value
 
     assert prediction_p_value([1.0, 2.0, 3.0], [4.0], higher_is_better=False) == pytest.approx(0.112702, abs=1e-6)
     assert prediction_p_value([1.0, 2.0, 3.0], [4.0], higher_is_better=True) == pytest.approx(1 - 0.112702, abs=1e-6)

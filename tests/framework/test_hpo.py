@@ -14,8 +14,10 @@ from pytest_marl_algorithms.sweep import SweepAlgorithm
 
 from pytest_marl import get_scenario, hpo
 from pytest_marl.api import TrainingRun
-from pytest_marl.budgets import SMOKE
-from pytest_marl.hpo_methods import BASHA, RANDOM
+from pytest_marl.core.budgets import SMOKE
+from pytest_marl.run.hpo.methods import BASHA, RANDOM
+from pytest_marl.run.hpo.storage import make_storage
+from pytest_marl.run.hpo.study import StudyOutcome, TrialRecord, run_study, trial_objective
 from pytest_marl.spec import HpoMethodSpec
 
 
@@ -114,28 +116,31 @@ class FakeLearner:
 METHODS = {"random": RANDOM, "basha": BASHA}
 
 
-def study(method: str, tmp_path: Path, name: str = "case", trials: int = 12, **budget: object) -> hpo.StudyOutcome:
-    return hpo.run_study(
-        scenario=get_scenario("sar-v0", grid_width=8, grid_height=8, episode_length=20),
-        factory=FakeLearner,
-        name="fake",
-        method=METHODS[method],
+def study(method: str, tmp_path: Path, name: str = "case", trials: int = 12, **budget: object) -> StudyOutcome:
+    budget = dataclasses.replace(
+        SMOKE,
+        trials=trials,
+        steps_per_trial=None,
+        episodes_per_trial=40,
+        trial_eval_episodes=20,
+        checkpoint_eval_episodes=10,
+        **budget,
+    )
+    scenario = get_scenario("sar-v0", grid_width=8, grid_height=8, episode_length=20)
+    objective = trial_objective(
+        scenario=scenario, factory=FakeLearner, name="fake", method=METHODS[method], budget=budget, seed=7
+    )
+    return run_study(
         study_name=name,
-        storage=hpo.make_storage(None, tmp_path),
-        budget=dataclasses.replace(
-            SMOKE,
-            trials=trials,
-            steps_per_trial=None,
-            episodes_per_trial=40,
-            trial_eval_episodes=20,
-            checkpoint_eval_episodes=10,
-            **budget,
-        ),
+        storage=make_storage(None, tmp_path),
+        method=METHODS[method],
+        budget=budget,
         seed=7,
+        objective=objective,
     )
 
 
-def skill(trial: hpo.TrialRecord) -> float:
+def skill(trial: TrialRecord) -> float:
     return trial.params["skill"]
 
 
@@ -194,7 +199,7 @@ def test_journal_storage_is_safe_for_several_processes(tmp_path: Path) -> None:
     for worker in workers:
         worker.join(timeout=120)
     assert [w.exitcode for w in workers] == [0, 0, 0]
-    storage = hpo.make_storage(None, tmp_path)
+    storage = make_storage(None, tmp_path)
     names = sorted(s.study_name for s in optuna.get_all_study_summaries(storage))
     assert names == ["case-0", "case-1", "case-2"]
 
@@ -214,7 +219,7 @@ def test_bashas_tpe_models_the_later_trials_at_every_shipped_budget(trials: int,
 
 
 def test_an_rdb_url_is_used_as_storage(tmp_path: Path) -> None:
-    storage = hpo.make_storage(f"sqlite:///{tmp_path / 'studies.db'}", tmp_path)
+    storage = make_storage(f"sqlite:///{tmp_path / 'studies.db'}", tmp_path)
     assert isinstance(storage, optuna.storages.RDBStorage)
 
 
@@ -233,13 +238,6 @@ def test_a_learner_without_suggest_cannot_be_tuned(tmp_path: Path) -> None:
             pass
 
     with pytest.raises(TypeError, match=r"algorithm 'nosuggest': .* has no suggest\(trial\) method"):
-        hpo.run_study(
-            scenario=get_scenario("sar-v0"),
-            factory=NoSuggest,
-            name="nosuggest",
-            method=RANDOM,
-            study_name="x",
-            storage=hpo.make_storage(None, tmp_path),
-            budget=SMOKE,
-            seed=0,
+        trial_objective(
+            scenario=get_scenario("sar-v0"), factory=NoSuggest, name="nosuggest", method=RANDOM, budget=SMOKE, seed=0
         )

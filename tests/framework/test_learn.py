@@ -48,7 +48,7 @@ def test_update_through_the_buffer_with_sampled_indices() -> None:
 
 
 def test_n_step_returns_stop_at_episode_and_batch_ends() -> None:
-    from pytest_marl.groups import Group
+    from pytest_marl.core.groups import Group
     from pytest_marl.learn import n_step_returns
 
     # one env, 5 steps, rewards 1, 2, 3, 4, 5 and the episode ends after step 2 (index 1)
@@ -99,7 +99,7 @@ def _rewards_batch(first: int, steps: int, actor: int = 0, done_at: int | None =
 def test_n_step_returns_carry_across_batch_boundaries() -> None:
     """Every transition gets its n steps unless its episode ended: a batch's last n - 1 steps wait for the next
     batch of the same actor (the defect it pins: returns cut at every batch end gave 3, 3, 2, 1 steps)."""
-    from pytest_marl.groups import Group
+    from pytest_marl.core.groups import Group
     from pytest_marl.learn import NStepReturns
 
     n_step = NStepReturns([Group("g", 1, 1, 4)], n=3, gamma=0.5)
@@ -118,7 +118,7 @@ def test_n_step_returns_carry_across_batch_boundaries() -> None:
 
 
 def test_n_step_returns_wait_for_batches_shorter_than_n() -> None:
-    from pytest_marl.groups import Group
+    from pytest_marl.core.groups import Group
     from pytest_marl.learn import NStepReturns
 
     n_step = NStepReturns([Group("g", 1, 1, 4)], n=3, gamma=1.0)
@@ -129,7 +129,7 @@ def test_n_step_returns_wait_for_batches_shorter_than_n() -> None:
 
 
 def test_n_step_returns_keep_each_actors_batches_apart() -> None:
-    from pytest_marl.groups import Group
+    from pytest_marl.core.groups import Group
     from pytest_marl.learn import NStepReturns
 
     n_step = NStepReturns([Group("g", 1, 1, 4)], n=2, gamma=1.0)
@@ -168,7 +168,7 @@ def test_a_training_run_counts_steps_and_checkpoints_at_the_budget_fractions() -
 def test_project_budgets_take_smoke_for_what_they_leave_out() -> None:
     import pytest
 
-    from pytest_marl.budgets import SMOKE, project_budgets
+    from pytest_marl.core.budgets import SMOKE, project_budgets
 
     budgets = project_budgets({"quick": {"trials": 2}})
     assert budgets["quick"].trials == 2 and budgets["quick"].steps_per_trial == SMOKE.steps_per_trial
@@ -193,8 +193,8 @@ def test_project_budgets_take_smoke_for_what_they_leave_out() -> None:
 def test_the_long_budget_is_the_learning_budget_on_the_paper_grid() -> None:
     """``long``: the paper's 20x20 sar-v0 as registered, a short study per case (trial 0 the defaults), the best
     re-trained on 5 seeds x 1,000 episodes beside random on the same episodes."""
-    from pytest_marl.budgets import BUDGETS
-    from pytest_marl.registry import default_registry
+    from pytest_marl.core.budgets import BUDGETS
+    from pytest_marl.core.registry import default_registry
 
     long = BUDGETS["long"]
     spec = default_registry().scenarios["sar-v0"]
@@ -222,8 +222,8 @@ def test_the_long_budget_is_the_learning_budget_on_the_paper_grid() -> None:
 def test_the_ci_budget_runs_a_small_sar_v0_with_the_learners_configurations() -> None:
     """What CI gates: sar-v0 at 5x5 with 15-step episodes (the other scenarios as registered), no study, the
     ``defaults`` method, the random policy beside every seed, and a threshold for each of the nine learners."""
-    from pytest_marl.budgets import BUDGETS
-    from pytest_marl.registry import default_registry
+    from pytest_marl.core.budgets import BUDGETS
+    from pytest_marl.core.registry import default_registry
 
     registry = default_registry()
     ci = BUDGETS["ci"]
@@ -466,7 +466,7 @@ def test_observation_features_read_the_scenarios_bounds_and_episode_limit() -> N
     [0, 1]); the elapsed time is over its own max_cycles; sar-v0 keeps its bins over [0, 1] and L_e = 70."""
     pytest.importorskip("mpe2")
     from pytest_marl import get_scenario
-    from pytest_marl.groups import groups_of
+    from pytest_marl.core.groups import groups_of
     from pytest_marl.learn import observation_features, observation_layout
 
     scenario = get_scenario("example-mpe-spread-v0")

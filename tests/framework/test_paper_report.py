@@ -10,8 +10,7 @@ from pathlib import Path
 import pytest
 
 from pytest_marl.__main__ import main
-from pytest_marl.logs import CaseLogWriter
-from pytest_marl.paper_report import (
+from pytest_marl.evidence.paper_report import (
     LENGTH_COLUMN,
     REWARD_COLUMN,
     ReportError,
@@ -20,6 +19,7 @@ from pytest_marl.paper_report import (
     row_name,
     top_indices,
 )
+from pytest_marl.logs import CaseLogWriter
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -316,7 +316,7 @@ def test_salvage_still_works(tmp_path: Path, capsys: pytest.CaptureFixture[str])
 
 
 def test_import_is_light() -> None:
-    code = "import sys, pytest_marl.paper_report; print('matplotlib' in sys.modules, 'torch' in sys.modules)"
+    code = "import sys, pytest_marl.evidence.paper_report; print('matplotlib' in sys.modules, 'torch' in sys.modules)"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert result.stdout.split() == ["False", "False"]
 
@@ -324,8 +324,8 @@ def test_import_is_light() -> None:
 def test_training_runs_view_iqm_and_probability_of_improvement(run_dir: Path) -> None:
     """Each learner's trials as training runs: IQM with a bootstrap interval that contains it, and a probability
     of improvement matrix whose mirrored cells add up to 1."""
-    from pytest_marl.paper_report import improvement_matrix
-    from pytest_marl.stats import bootstrap_ci, interquartile_mean
+    from pytest_marl.core.stats import bootstrap_ci, interquartile_mean
+    from pytest_marl.evidence.paper_report import improvement_matrix
 
     report = build_report(run_dir)
     text = (run_dir / "report" / "table3.md").read_text()
@@ -346,7 +346,7 @@ def test_the_report_reads_what_each_scenario_declares_better(tmp_path: Path) -> 
     """A scenario on which longer episodes are better (cartpole's declaration, recorded in each case log's
     ``metrics``) marks the longest, says so under its title, and compares training runs the same way round; one
     that does not gate its length (a team return instead) marks no length and compares on reward."""
-    from pytest_marl.paper_report import load_rows, make_table
+    from pytest_marl.evidence.paper_report import load_rows, make_table
 
     logs = tmp_path / "run" / "logs"
     for algorithm, lengths in (("long", [400.0, 420.0]), ("short", [20.0, 22.0])):

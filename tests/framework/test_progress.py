@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pytest_marl.progress import ProgressTail, file_writer
+from pytest_marl.plugin.progress import ProgressTail, file_writer
 
 
 def test_lines_from_several_writers_arrive_whole_and_once(tmp_path: Path) -> None:

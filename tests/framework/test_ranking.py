@@ -1,13 +1,13 @@
-"""The ranking (``pytest_marl.ranking``) and the statistics it rests on, pinned on cases small enough to compute by
-hand: which learner is best, the probability that a run of one beats a run of another with its interval, and the
-share of bootstrap resamples in which each is the best."""
+"""The ranking (``pytest_marl.evidence.ranking``) and the statistics it rests on, pinned on cases small enough to
+compute by hand: which learner is best, the probability that a run of one beats a run of another with its interval,
+and the share of bootstrap resamples in which each is the best."""
 
 from __future__ import annotations
 
 import pytest
 
-from pytest_marl.ranking import rankings, summary_lines
-from pytest_marl.stats import improvement_interval, probability_best
+from pytest_marl.core.stats import improvement_interval, probability_best
+from pytest_marl.evidence.ranking import rankings, summary_lines
 
 
 def test_the_interval_of_a_probability_of_improvement_is_its_bootstrap_by_hand():

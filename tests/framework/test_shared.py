@@ -1,5 +1,5 @@
-"""A case's HPO shared through its storage (``pytest_marl.shared``), on the journal file: slots claimed once each,
-samplers seeded per slot, dead processes' trials retried, each re-training seed run once. The same through a real
+"""A case's HPO shared through its storage (``pytest_marl.run.hpo.slots``), on the journal file: slots claimed once
+each, samplers seeded per slot, dead processes' trials retried, each re-training seed run once. The same through a real
 PostgreSQL and several pytest processes is in ``tests/plugin/test_shared_run.py``."""
 
 from __future__ import annotations
@@ -12,8 +12,11 @@ import pytest
 from optuna.storages.journal import JournalFileBackend
 from optuna.trial import TrialState
 
-from pytest_marl import hpo, shared, shell
-from pytest_marl.hpo_methods import random_sampler, tpe_sampler
+from pytest_marl.core import shell
+from pytest_marl.run.hpo import slots
+from pytest_marl.run.hpo.methods import random_sampler, tpe_sampler
+from pytest_marl.run.hpo.storage import storage_url
+from pytest_marl.run.hpo.study import SlotSeededSampler
 
 FINGERPRINT = {"budget": "tiny", "seed": 0}
 
@@ -24,56 +27,56 @@ def storage(tmp_path):
 
 
 def test_the_creator_enqueues_the_slots_and_a_second_process_loads_them(storage) -> None:
-    first = shared.open_study("run/case", storage, 5, FINGERPRINT)
-    second = shared.open_study("run/case", storage, 5, FINGERPRINT)
+    first = slots.open_study("run/case", storage, 5, FINGERPRINT)
+    second = slots.open_study("run/case", storage, 5, FINGERPRINT)
     assert [t.number for t in second.get_trials(states=(TrialState.WAITING,))] == [0, 1, 2, 3, 4]
     assert len(first.get_trials()) == 5  # loading enqueued nothing more
 
 
 def test_a_study_whose_creator_died_while_enqueueing_is_finished_by_the_next_process(storage) -> None:
     study = optuna.create_study(study_name="run/case", storage=storage, direction="maximize")
-    study.set_user_attr(shared.CREATOR_ATTR, {"host": shared.HOST, "pid": _dead_pid()})
+    study.set_user_attr(slots.CREATOR_ATTR, {"host": slots.HOST, "pid": _dead_pid()})
     for slot in range(2):  # 2 of 5 slots enqueued, never marked ready
         study.enqueue_trial({}, user_attrs={"slot": slot})
-    resumed = shared.open_study("run/case", storage, 5, FINGERPRINT)
+    resumed = slots.open_study("run/case", storage, 5, FINGERPRINT)
     assert sorted(t.user_attrs["slot"] for t in resumed.get_trials(states=(TrialState.WAITING,))) == [0, 1, 2, 3, 4]
 
 
 def test_a_study_made_for_another_budget_is_refused_in_one_sentence(storage) -> None:
-    shared.open_study("run/case", storage, 5, FINGERPRINT)
-    with pytest.raises(shared.StudyMismatch, match=r"slots 5 there, 6 here.*another --marl-run name"):
-        shared.open_study("run/case", storage, 6, FINGERPRINT)
-    with pytest.raises(shared.StudyMismatch, match=r"seed 0 there, 1 here"):
-        shared.open_study("run/case", storage, 5, {**FINGERPRINT, "seed": 1})
+    slots.open_study("run/case", storage, 5, FINGERPRINT)
+    with pytest.raises(slots.StudyMismatch, match=r"slots 5 there, 6 here.*another --marl-run name"):
+        slots.open_study("run/case", storage, 6, FINGERPRINT)
+    with pytest.raises(slots.StudyMismatch, match=r"seed 0 there, 1 here"):
+        slots.open_study("run/case", storage, 5, {**FINGERPRINT, "seed": 1})
 
 
 def test_each_slot_is_claimed_once_whichever_process_asks(storage) -> None:
-    a = shared.open_study("run/case", storage, 6, FINGERPRINT)
-    b = shared.open_study("run/case", storage, 6, FINGERPRINT)
+    a = slots.open_study("run/case", storage, 6, FINGERPRINT)
+    b = slots.open_study("run/case", storage, 6, FINGERPRINT)
     claimed = []
     for study in (a, b, b, a, a, b, a, b):
-        trial = shared.claim(study)
+        trial = slots.claim(study)
         if trial is not None:
-            claimed.append(shared.trial_slot(trial))
+            claimed.append(slots.trial_slot(trial))
     assert sorted(claimed) == [0, 1, 2, 3, 4, 5]
-    assert shared.counts(a) == {"finished": 0, "running": 6, "waiting": 0, "lost": 0}
+    assert slots.counts(a) == {"finished": 0, "running": 6, "waiting": 0, "lost": 0}
 
 
 def _draws(storage, name: str, order_of_studies: list[int], make) -> dict[int, float]:
     """Run every slot of a random-search study, alternating between study handles as ``order_of_studies`` says."""
     studies = [
-        shared.open_study(
-            name, storage, 6, FINGERPRINT, sampler=hpo.SlotSeededSampler(make, 7), pruner=optuna.pruners.NopPruner()
+        slots.open_study(
+            name, storage, 6, FINGERPRINT, sampler=SlotSeededSampler(make, 7), pruner=optuna.pruners.NopPruner()
         )
         for _ in range(max(order_of_studies) + 1)
     ]
     draws = {}
     for index in order_of_studies:
-        trial = shared.claim(studies[index])
+        trial = slots.claim(studies[index])
         if trial is None:
             break
-        draws[shared.trial_slot(trial)] = trial.suggest_float("x", 0.0, 1.0)
-        studies[index].tell(trial, draws[shared.trial_slot(trial)])
+        draws[slots.trial_slot(trial)] = trial.suggest_float("x", 0.0, 1.0)
+        studies[index].tell(trial, draws[slots.trial_slot(trial)])
     return draws
 
 
@@ -95,32 +98,32 @@ def _dead_pid() -> int:
 
 
 def test_a_trial_whose_process_died_is_failed_and_retried_with_its_slot_and_params(storage) -> None:
-    study = shared.open_study("run/case", storage, 2, FINGERPRINT)
-    trial = shared.claim(study)
+    study = slots.open_study("run/case", storage, 2, FINGERPRINT)
+    trial = slots.claim(study)
     x = trial.suggest_float("x", 0.0, 1.0)
-    storage.set_trial_system_attr(trial._trial_id, shared.OWNER_ATTR, {"host": shared.HOST, "pid": _dead_pid()})
-    shared.fail_dead(study)
+    storage.set_trial_system_attr(trial._trial_id, slots.OWNER_ATTR, {"host": slots.HOST, "pid": _dead_pid()})
+    slots.fail_dead(study)
     states = {t.number: t.state for t in study.get_trials()}
     assert states == {0: TrialState.FAIL, 1: TrialState.WAITING, 2: TrialState.WAITING}
-    retried = shared.claim(study)
-    assert shared.trial_slot(retried) == 0  # the first waiting slot in slot order is the retry of slot 0
+    retried = slots.claim(study)
+    assert slots.trial_slot(retried) == 0  # the first waiting slot in slot order is the retry of slot 0
     assert retried.suggest_float("x", 0.0, 1.0) == x
 
 
 def test_a_live_process_trial_is_left_alone(storage) -> None:
-    study = shared.open_study("run/case", storage, 1, FINGERPRINT)
-    shared.claim(study)
-    shared.fail_dead(study)
+    study = slots.open_study("run/case", storage, 1, FINGERPRINT)
+    slots.claim(study)
+    slots.fail_dead(study)
     assert [t.state for t in study.get_trials()] == [TrialState.RUNNING]
 
 
 def test_a_slot_that_keeps_failing_is_lost_after_the_retries(storage) -> None:
-    study = shared.open_study("run/case", storage, 1, FINGERPRINT)
-    for _ in range(shared.MAX_RETRY + 1):
-        shared.fail(study, shared.claim(study), ValueError("the learner broke"))
-    assert shared.claim(study) is None
-    assert shared.counts(study)["lost"] == 1
-    assert shared.lost_error(study) == (
+    study = slots.open_study("run/case", storage, 1, FINGERPRINT)
+    for _ in range(slots.MAX_RETRY + 1):
+        slots.fail(study, slots.claim(study), ValueError("the learner broke"))
+    assert slots.claim(study) is None
+    assert slots.counts(study)["lost"] == 1
+    assert slots.lost_error(study) == (
         "trial slot 0 of study 'run/case' failed 4 times (last: ValueError: the learner broke), so the case cannot "
         "finish; fix the cause and run again with a new --marl-run name"
     )
@@ -133,9 +136,9 @@ def test_each_finale_slot_runs_once_and_every_process_gets_every_result(storage)
         calls.append(slot)
         return {"reward": 1.5 + slot}
 
-    first = shared.each_slot("run/case:final", storage, 3, FINGERPRINT, work)
+    first = slots.each_slot("run/case:final", storage, slot_count=3, fingerprint=FINGERPRINT, work=work)
     assert first == [({"reward": 1.5}, True), ({"reward": 2.5}, True), ({"reward": 3.5}, True)]
-    again = shared.each_slot("run/case:final", storage, 3, FINGERPRINT, work)
+    again = slots.each_slot("run/case:final", storage, slot_count=3, fingerprint=FINGERPRINT, work=work)
     assert again == [({"reward": 1.5}, False), ({"reward": 2.5}, False), ({"reward": 3.5}, False)]
     assert calls == [0, 1, 2]
 
@@ -147,8 +150,14 @@ def test_a_finale_slot_that_raised_is_retried_by_the_next_process(storage) -> No
         return {"slot": slot}
 
     with pytest.raises(RuntimeError):
-        shared.each_slot("run/case:final", storage, 2, FINGERPRINT, broken)
-    results = shared.each_slot("run/case:final", storage, 2, FINGERPRINT, lambda slot: {"slot": slot, "again": True})
+        slots.each_slot("run/case:final", storage, slot_count=2, fingerprint=FINGERPRINT, work=broken)
+    results = slots.each_slot(
+        "run/case:final",
+        storage,
+        slot_count=2,
+        fingerprint=FINGERPRINT,
+        work=lambda slot: {"slot": slot, "again": True},
+    )
     assert results == [({"slot": 0}, False), ({"slot": 1, "again": True}, True)]
 
 
@@ -172,11 +181,11 @@ def test_a_postgresql_url_without_a_driver_names_an_installed_one(monkeypatch: p
     installed = {"psycopg2"}
     monkeypatch.setattr(importlib.util, "find_spec", lambda name: object() if name in installed else None)
     monkeypatch.setattr(postgresql.dialect, "driver", "psycopg")  # SQLAlchemy 2.1's default, not installed here
-    assert shared.storage_url("postgresql://u:p@h:5/db") == "postgresql+psycopg2://u:p@h:5/db"
+    assert storage_url("postgresql://u:p@h:5/db") == "postgresql+psycopg2://u:p@h:5/db"
     installed.add("psycopg")
-    assert shared.storage_url("postgres://u@h/db") == "postgresql+psycopg://u@h/db"  # the default first
-    assert shared.storage_url("postgresql+psycopg2://u@h/db") == "postgresql+psycopg2://u@h/db"  # named: kept
-    assert shared.storage_url("sqlite:///x.db") == "sqlite:///x.db"
+    assert storage_url("postgres://u@h/db") == "postgresql+psycopg://u@h/db"  # the default first
+    assert storage_url("postgresql+psycopg2://u@h/db") == "postgresql+psycopg2://u@h/db"  # named: kept
+    assert storage_url("sqlite:///x.db") == "sqlite:///x.db"
     installed.clear()
     with pytest.raises(ValueError, match=r"no PostgreSQL driver is installed .*pytest-marl\[postgres\]"):
-        shared.storage_url("postgresql://u@h/db")
+        storage_url("postgresql://u@h/db")

@@ -1,5 +1,6 @@
-"""The framework's structure: no import cycle among ``pytest_marl`` modules, function-level imports included, and the
-framework never imports the built-in plugins (scenarios and algorithms reach it through their specs)."""
+"""The framework's structure: its layers (each a folder, or the public modules beside them) import only downward,
+no import cycle among ``pytest_marl`` modules, function-level imports included, and the framework never imports the
+built-in plugins (scenarios and algorithms reach it through their specs)."""
 
 from __future__ import annotations
 
@@ -11,8 +12,8 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[2] / "pytest_marl"
 
 
-def module_name(path: Path) -> str:
-    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+def module_name(path: Path, package: Path = PACKAGE) -> str:
+    parts = path.relative_to(package.parent).with_suffix("").parts
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
@@ -23,9 +24,9 @@ def _is_type_checking(node: ast.If) -> bool:
     )
 
 
-def runtime_imports(path: Path, modules: set[str]) -> set[str]:
+def runtime_imports(path: Path, modules: set[str], package_folder: Path = PACKAGE) -> set[str]:
     """Every module of ``modules`` that ``path`` imports anywhere (inside functions too), except under TYPE_CHECKING."""
-    name = module_name(path)
+    name = module_name(path, package_folder)
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found: set[str] = set()
 
@@ -42,8 +43,10 @@ def runtime_imports(path: Path, modules: set[str]) -> set[str]:
                 target = ".".join(base + ([node.module] if node.module else []))
             else:
                 target = node.module or ""
-            found.add(target)
-            found.update(f"{target}.{alias.name}" for alias in node.names)  # "from . import hpo": a submodule
+            submodules = {f"{target}.{alias.name}" for alias in node.names} & modules  # "from . import slots"
+            found.update(submodules)
+            if len(submodules) < len(node.names) and [a.name for a in node.names] != ["__version__"]:
+                found.add(target)  # a name defined in the module (or package) itself; __version__ is a constant
         for child in ast.iter_child_nodes(node):
             visit(child)
 
@@ -94,9 +97,104 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_the_graph_sees_function_level_imports() -> None:
     graph = import_graph()
-    assert "pytest_marl.session" in graph["pytest_marl.plugin"]  # imported inside pytest_configure
-    assert "pytest_marl.runner" in graph["pytest_marl.items"]  # imported inside MarlCase.runtest
-    assert "pytest_marl.spec" not in graph["pytest_marl.hookspecs"]  # a TYPE_CHECKING import is not a runtime one
+    assert "pytest_marl.plugin.session" in graph["pytest_marl.plugin.hooks"]  # imported inside pytest_configure
+    assert "pytest_marl.run.runner" in graph["pytest_marl.plugin.items"]  # imported inside MarlCase.runtest
+    assert (
+        "pytest_marl.spec" not in graph["pytest_marl.plugin.hookspecs"]
+    )  # a TYPE_CHECKING import is not a runtime one
+
+
+LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("core", ("pytest_marl.core", "pytest_marl.spec")),
+    (
+        "face",
+        (
+            "pytest_marl.api",
+            "pytest_marl.vector_env",
+            "pytest_marl.evaluation",
+            "pytest_marl.strategies",
+            "pytest_marl.logs",
+        ),
+    ),
+    ("learn", ("pytest_marl.learn",)),
+    ("evidence", ("pytest_marl.evidence",)),
+    ("run", ("pytest_marl.run",)),
+    ("plugin", ("pytest_marl.plugin",)),
+    ("testing", ("pytest_marl.testing",)),
+    ("faces", ("pytest_marl.hpo", "pytest_marl.moved")),
+    ("cli", ("pytest_marl.cli", "pytest_marl.__main__")),
+)
+"""The layers, bottom first: a module may import its own layer and those below, never one above.
+
+``core`` is plain data and helpers (``spec`` sits there, at the top level because third parties import it);
+``face`` is the rest of the public contract an algorithm or scenario is written against; ``learn`` the learners'
+shared pieces; ``evidence`` baselines, the gate and the reports; ``run`` a case's run and its HPO; ``plugin`` pytest;
+``testing`` the conformance checks (they resolve ids through the plugin's registration); ``faces`` re-exports for
+users (``pytest_marl.hpo``'s Table 2 regions, the moved modules' old paths), which only ``cli`` (the docs it writes)
+reads; ``cli`` the command line. The package itself (``pytest_marl``: the lazy public names) stands above them all
+and only ``cli`` imports it (``from pytest_marl import __version__``, a constant, aside).
+"""
+
+TOP = "pytest_marl"
+
+
+def layer_of(module: str) -> int | None:
+    if module == TOP:
+        return len(LAYERS) - 1  # with cli: the package root re-exports, and cli documents it
+    for rank, (_, prefixes) in enumerate(LAYERS):
+        if any(module == prefix or module.startswith(prefix + ".") for prefix in prefixes):
+            return rank
+    return None
+
+
+def upward_imports(graph: dict[str, set[str]]) -> list[str]:
+    """Each import from a lower layer to a higher one, as "importer (layer) -> imported (layer)"."""
+    found = []
+    for module, targets in sorted(graph.items()):
+        rank = layer_of(module)
+        if rank is None:
+            continue
+        for target in sorted(targets):
+            target_rank = layer_of(target)
+            if target_rank is not None and target_rank > rank:
+                where = LAYERS[target_rank][0]
+                found.append(f"{module} ({LAYERS[rank][0]}) -> {target} ({where})")
+    return found
+
+
+def test_every_framework_module_is_in_a_layer_or_a_face() -> None:
+    loose = [m for m in import_graph() if layer_of(m) is None]
+    assert not loose, f"modules in no layer (add them to a layer's folder, or to LAYERS): {loose}"
+
+
+def test_an_upward_import_is_found() -> None:
+    graph = import_graph()
+    graph["pytest_marl.core.budgets"] = graph["pytest_marl.core.budgets"] | {"pytest_marl.run.runner"}
+    graph["pytest_marl.learn.returns"] = graph["pytest_marl.learn.returns"] | {"pytest_marl.hpo"}
+    assert upward_imports(graph) == [
+        "pytest_marl.core.budgets (core) -> pytest_marl.run.runner (run)",
+        "pytest_marl.learn.returns (learn) -> pytest_marl.hpo (faces)",
+    ]
+
+
+def test_no_layer_imports_a_higher_one(tmp_path: Path) -> None:
+    found = upward_imports(import_graph())
+    assert not found, "imports that climb a layer (move the code down, or pass it in): " + "; ".join(found)
+
+
+def test_a_planted_upward_import_fails_the_structure_test(tmp_path: Path) -> None:
+    """The check reads the files themselves: a copy of the package with one function-level upward import planted in
+    a core module fails it, naming the import."""
+    import shutil
+
+    copy = tmp_path / "pytest_marl"
+    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    stats = copy / "core" / "stats.py"
+    stats.write_text(stats.read_text() + "\n\ndef planted():\n    from ..evidence import gate\n\n    return gate\n")
+    files = sorted(copy.rglob("*.py"))
+    names = {module_name(path, copy): path for path in files}
+    graph = {name: runtime_imports(path, set(names), copy) for name, path in names.items()}
+    assert upward_imports(graph) == ["pytest_marl.core.stats (core) -> pytest_marl.evidence.gate (evidence)"]
 
 
 def test_cycles_are_found() -> None:
@@ -122,7 +220,12 @@ def test_the_framework_does_not_import_its_plugins(plugin_package: str) -> None:
     assert not importers, f"{', '.join(sorted(set(importers)))} import {plugin_package}: reach it through its spec"
 
 
-HIGHER_FLOORS = ("pytest_marl.session", "pytest_marl.runner", "pytest_marl.items", "pytest_marl.plugin")
+HIGHER_FLOORS = (
+    "pytest_marl.plugin.session",
+    "pytest_marl.run.runner",
+    "pytest_marl.plugin.items",
+    "pytest_marl.plugin",
+)
 """What the learner pieces must never reach: they are read by algorithms, which run inside a case, not around it."""
 
 

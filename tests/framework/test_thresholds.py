@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from pytest_marl.thresholds import Threshold, parse_threshold, resolve_thresholds
+from pytest_marl.core.thresholds import Threshold, parse_threshold, resolve_thresholds
 
 SUMMARY = {
     "mean_episode_length": 50.0,
@@ -84,7 +84,7 @@ def test_trial_distribution_metrics_can_be_gated() -> None:
 def test_a_learning_threshold_is_the_learners_99_percent_prediction_bound_below_the_references() -> None:
     """By hand: 5 runs 7.5, 8.0, 8.5, 7.0, 8.0 have mean 7.8 and sd sqrt(1.3 / 4) = 0.5701; t(0.99, 4) = 3.7469, and
     sqrt(1/5 + 1/5) = 0.6325, so the bound for a 5-seed mean is 7.8 + 1.3510 = 9.151, rounded up to 9.2."""
-    from pytest_marl.thresholds import learning_threshold, prediction_margin
+    from pytest_marl.core.thresholds import learning_threshold, prediction_margin
 
     assert prediction_margin(math.sqrt(1.3 / 4), 5, 5) == pytest.approx(1.3510, abs=1e-4)
     value, why = learning_threshold([7.5, 8.0, 8.5, 7.0, 8.0], [12.5, 12.6, 12.4, 12.7, 12.3], 5)
@@ -103,9 +103,9 @@ def test_the_thresholds_command_prints_what_each_stored_learner_baseline_support
     import shutil
     from pathlib import Path
 
-    from pytest_marl import baselines
     from pytest_marl.__main__ import main
-    from pytest_marl.thresholds import learning_threshold
+    from pytest_marl.core.thresholds import learning_threshold
+    from pytest_marl.evidence import baselines
 
     committed = Path(__file__).resolve().parents[2] / "baselines"
     for name in ("sar-v0-ppo-defaults@ci.json", "sar-v0-random@ci.json"):

@@ -14,10 +14,11 @@ from pathlib import Path
 
 import pytest
 
-from pytest_marl import baselines, logs
+from pytest_marl import logs
 from pytest_marl.__main__ import main
+from pytest_marl.core.shell import PYTHON
+from pytest_marl.evidence import baselines
 from pytest_marl.logs import read_log, salvage
-from pytest_marl.shell import PYTHON
 
 SWEEP = [
     "--marl-suite",
@@ -263,7 +264,7 @@ def test_a_scenario_registered_with_a_wrong_parameter_fails_with_its_sentence(py
 def test_an_algorithm_that_raises_shows_its_own_frames_only(pytester: pytest.Pytester) -> None:
     pytester.makeconftest(LEARNERS)
     args = ["--marl-suite", "--marl-algorithms", "boom", "--marl-hpo", "random", "--marl-scenarios", "sar-v0"]
-    args += ["--marl-budget=smoke"]  # a study: its frames (pytest_marl/hpo.py) are what --tb=long adds
+    args += ["--marl-budget=smoke"]  # a study: its frames (pytest_marl/run/hpo/) are what --tb=long adds
     result = pytester.runpytest(*args)
     result.assert_outcomes(failed=1)
     report = failure_report(result)
@@ -277,7 +278,7 @@ def test_an_algorithm_that_raises_shows_its_own_frames_only(pytester: pytest.Pyt
     assert len(line.outlines) < 25, line.stdout.str()
     assert any("my learner blew up" in out for out in line.outlines)
     full = failure_report(pytester.runpytest(*args, "--tb=long"))
-    assert len(full) > 100 and any("pytest_marl/hpo.py" in out for out in full)
+    assert len(full) > 100 and any("pytest_marl/run/hpo/study.py" in out for out in full)
 
 
 def _fill_the_disk_after(limit: int, monkeypatch: pytest.MonkeyPatch) -> None:

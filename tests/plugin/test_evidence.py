@@ -237,10 +237,10 @@ def test_a_learner_log_holds_trials_progress_and_weights_that_reproduce_it(pytes
     import torch
 
     from pytest_marl.api import Scenario
-    from pytest_marl.case import stable_seed
+    from pytest_marl.core.case import stable_seed
+    from pytest_marl.core.registry import default_registry
     from pytest_marl.evaluation import evaluate
     from pytest_marl.logs import load_weights
-    from pytest_marl.registry import default_registry
 
     log = read_log(learner_log_with_weights(pytester))
     trials = log.topic("/hpo/trial")

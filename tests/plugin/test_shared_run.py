@@ -21,7 +21,8 @@ import optuna
 import pytest
 from optuna.trial import TrialState
 
-from pytest_marl import shared
+from pytest_marl.run.hpo import slots
+from pytest_marl.run.hpo.storage import storage_url
 from pytest_marl.testing import postgres
 
 pytestmark = pytest.mark.slow
@@ -75,7 +76,7 @@ def pytest_marl_register_algorithms(config):
 def server():
     try:
         postgres.find_binaries()
-        shared.storage_url("postgresql://probe")  # a driver is installed (ValueError when none is)
+        storage_url("postgresql://probe")  # a driver is installed (ValueError when none is)
     except (FileNotFoundError, ValueError) as exc:
         if os.environ.get("PYTEST_MARL_REQUIRE_POSTGRES") == "1":
             raise
@@ -142,7 +143,7 @@ def wait_for(condition, timeout: float = 120.0) -> None:
 
 
 def owners(trials: list[optuna.trial.FrozenTrial]) -> set[int]:
-    return {t.system_attrs[shared.OWNER_ATTR]["pid"] for t in trials}
+    return {t.system_attrs[slots.OWNER_ATTR]["pid"] for t in trials}
 
 
 # Three processes, not also two: three share the slots in every way two do (and the joined logs count them), in
@@ -180,9 +181,9 @@ def test_a_killed_process_trial_is_retried_by_a_live_one(server, project) -> Non
     failed = [t for t in trials if t.state == TrialState.FAIL]
     assert len(failed) == 1 and owners(failed) == {victim.pid}
     retries = [t for t in trials if t.system_attrs.get("retry_history")]
-    assert [shared.slot_of(t) for t in retries] == [failed[0].number]
+    assert [slots.slot_of(t) for t in retries] == [failed[0].number]
     assert retries[0].state == TrialState.COMPLETE and retries[0].params == failed[0].params
-    assert sorted({shared.slot_of(t) for t in trials if t.state == TrialState.COMPLETE}) == list(range(TRIALS))
+    assert sorted({slots.slot_of(t) for t in trials if t.state == TrialState.COMPLETE}) == list(range(TRIALS))
     assert CASE in output and "passed" in output
 
 
@@ -198,7 +199,7 @@ def test_an_interrupted_run_resumes_the_missing_trials(server, project) -> None:
     assert second.returncode == 0, output[-3000:]
     trials = study(server, run).get_trials()
     complete = [t for t in trials if t.state == TrialState.COMPLETE]
-    assert sorted(shared.slot_of(t) for t in complete) == list(range(TRIALS))
+    assert sorted(slots.slot_of(t) for t in complete) == list(range(TRIALS))
     assert owners([t for t in complete if t.number in done_before]) == {first.pid}  # kept, not run again
     assert owners([t for t in complete if t.number not in done_before]) == {second.pid}
 
@@ -239,7 +240,7 @@ def test_a_database_that_goes_away_mid_run_is_one_line_and_the_study_survives_to
         resumed = finish(again)
         assert again.returncode == 0, resumed[-3000:]
         complete = study(url, "gone").get_trials(states=(TrialState.COMPLETE,))
-        assert sorted({shared.slot_of(t) for t in complete}) == list(range(TRIALS))
+        assert sorted({slots.slot_of(t) for t in complete}) == list(range(TRIALS))
     assert process.returncode == 1
     failure = [line for line in output.splitlines() if line.startswith(f"{CASE}: the Optuna storage")]
     assert len(failure) == 1, output[-3000:]  # the case's whole failure report is this one line

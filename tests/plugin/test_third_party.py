@@ -116,7 +116,7 @@ def test_a_third_party_hpo_method_registers_by_entry_point_and_tunes(
     result.stdout.fnmatch_lines(["sar-v0-greedy_hr-hyperband * 4 * #*"])
     # the study was built from the spec: its pruner once, its sampler once per trial slot (seeded by the slot)
     assert (pytester.path / "made.txt").read_text() == "pruner,sampler,sampler,sampler,sampler"
-    from pytest_marl.paper_report import build_report
+    from pytest_marl.evidence.paper_report import build_report
 
     report = build_report(pytester.path / "logs")
     assert [row.name for row in report.tables[0].rows] == ["Hyperband GREEDY_HR"]

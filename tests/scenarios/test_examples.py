@@ -16,8 +16,8 @@ import pytest
 
 from pytest_marl import get_scenario
 from pytest_marl.api import TrainingRun
+from pytest_marl.core.registry import default_registry
 from pytest_marl.evaluation import evaluate
-from pytest_marl.registry import default_registry
 from pytest_marl.testing import check_scenario
 
 pytest.importorskip("mpe2", reason="the example scenarios need pip install 'pytest-marl[examples]'")

@@ -8,7 +8,7 @@ from pytest_marl_scenarios.sar.behaviour import search_behaviour
 from pytest_marl_scenarios.sar.params import UP
 
 from pytest_marl import get_scenario
-from pytest_marl.registry import default_registry
+from pytest_marl.core.registry import default_registry
 
 
 class AlwaysUp:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from pytest_marl import topics
+from pytest_marl.core import topics
 from pytest_marl.logs import read_run
 
 FRAMEWORK = Path(__file__).parents[1] / "framework"

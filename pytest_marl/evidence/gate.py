@@ -26,7 +26,7 @@ compares them too, at ``alpha`` split over the two families: this is the family 
 configuration got worse even when most of a study's trials (drawn from wide regions) learn nothing and so have
 nothing to lose (``benchmarks/gate_false_alarms.py --sabotage``).
 
-``check_case`` is what a case runs: find its baseline (``pytest_marl.baselines``), refuse to compare across a
+``check_case`` is what a case runs: find its baseline (``pytest_marl.evidence.baselines``), refuse to compare across a
 scenario version, parameters, budget or sample unit (reported instead), and compare every gated metric.
 A case fails when any of its m gated metrics regresses, so each is tested at ``alpha / m`` (Bonferroni): the
 case's false-alarm rate stays at most ``alpha``. The level and the minimum effects can be set in
@@ -41,10 +41,10 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from ..core.metrics import BY_NAME, GATED, TEAM_PREFIX, Metric, lookup
+from ..core.stats import mean_and_se, prediction_p_value, worse_p_value
+from ..core.thresholds import case_matches
 from . import baselines
-from .metrics import BY_NAME, GATED, TEAM_PREFIX, Metric, lookup
-from .stats import mean_and_se, prediction_p_value, worse_p_value
-from .thresholds import case_matches
 
 DEFAULT_ALPHA = 0.01
 DEFAULT_MIN_EFFECT = {metric.name: metric.min_effect for metric in GATED}
@@ -98,7 +98,7 @@ def compare(
 ) -> Comparison:
     """Compare two samples of one metric; see the module docstring for the rule. ``*_shared``: the variance a
     side's samples share (a study's evaluation episodes), added to the variance of its mean. ``higher_is_better``:
-    the direction the scenario declares (``pytest_marl.metrics.declared``); None: the metric's usual one.
+    the direction the scenario declares (``pytest_marl.core.metrics.declared``); None: the metric's usual one.
     ``test``: "welch", or "prediction" (``stats.prediction_p_value``: the baseline's spread, for a baseline of many
     training runs of the same configuration; no shared variance)."""
     known = lookup(metric)  # one sentence for an unknown name
@@ -272,7 +272,7 @@ def compare_samples(
     metrics: Sequence[Metric] = GATED,
     test: str = "welch",
 ) -> list[Comparison]:
-    """Every gated metric (``metrics``: the scenario's declaration, ``pytest_marl.metrics.declared``) that has at
+    """Every gated metric (``metrics``: the scenario's declaration, ``pytest_marl.core.metrics.declared``) that has at
     least 2 samples on each side, each tested at ``alpha / m`` (Bonferroni over the m metrics compared), so that a
     case, which fails when any metric regresses, false-alarms at most ``alpha``. ``same_episodes``: both sides were
     evaluated on the same seeded episodes, so the variance their trials share cancels and is not counted."""

@@ -14,8 +14,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from .metrics import TEAM_PREFIX
-from .tables import text_table
+from ..core.metrics import TEAM_PREFIX
+from ..core.tables import text_table
 
 CASE_COLUMNS = ("case", "mean episode length ± SE", "mean reward ± SE", "success", "baseline", "verdict")
 TRIAL_COLUMNS = ("case", "trials", "pruned", "length over trials ± SE", "reward over trials ± SE", "best trial")

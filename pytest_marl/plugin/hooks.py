@@ -3,8 +3,8 @@
 Without ``--marl-suite`` (or ``--marl-list``) this module only adds options and hook specs: it imports nothing beyond
 pytest and the standard library, builds no registry and adds no test items, so a project that merely has
 pytest-marl installed pays nothing. With ``--marl-suite``, ``pytest_configure`` registers a ``MarlSession`` (in
-``pytest_marl.session``) that generates the cases, runs them and prints the summary table. Option names live in
-``pytest_marl.options``, so nothing else needs to import this module.
+``pytest_marl.plugin.session``) that generates the cases, runs them and prints the summary table. Option names live in
+``pytest_marl.core.options``, so nothing else needs to import this module.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import weakref
 
 import pytest
 
-from .options import (
+from ..core.options import (
     ALGORITHMS_OPTION,
     BASELINES_OPTION,
     BUDGET_OPTION,

@@ -23,11 +23,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from . import shell, topics
-from .files import write_bytes_atomically
-from .logs import PART_SUFFIX, log_files, read_log
-from .stats import bootstrap_ci, interquartile_mean, mean_and_se, probability_of_improvement
-from .tables import column_widths, text_line
+from ..core import shell, topics
+from ..core.files import write_bytes_atomically
+from ..core.stats import bootstrap_ci, interquartile_mean, mean_and_se, probability_of_improvement
+from ..core.tables import column_widths, text_line
+from ..logs import PART_SUFFIX, log_files, read_log
 
 LENGTH_COLUMN = "Mean Episode Length ± Standard Error"
 REWARD_COLUMN = "Mean Reward ± Standard Error"
@@ -52,7 +52,7 @@ def row_name(algorithm: str, hpo: str | None, learns: bool, hpo_label: str | Non
 
 def _registered_label(hpo: str) -> str:
     """The label of an installed HPO method, for a log written before logs carried ``hpo_label``."""
-    from .registry import default_registry
+    from ..core.registry import default_registry
 
     spec = default_registry().hpo_methods.get(hpo)
     return spec.label if spec is not None else hpo.capitalize()
@@ -178,7 +178,8 @@ class Report:
     warnings: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     ranking: list[str] = field(default_factory=list)
-    """``pytest_marl.ranking``'s lines over the cases' re-trained runs (empty where no case re-trained two or more)."""
+    """``pytest_marl.evidence.ranking``'s lines over the cases' re-trained runs (empty where no case re-trained two or
+    more)."""
 
     def text(self) -> str:
         return render_text(self)
@@ -418,7 +419,7 @@ def render_markdown(report: Report) -> str:
             "Each learner case's best hyperparameters re-trained on the budget's fresh seeds, one value per training "
             "run, the reference policy pooled over the cases it was played beside: the share of bootstrap resamples "
             "in which each is the best, and the probability that a run of one beats a run of another "
-            "(`pytest_marl.ranking`, as the pytest session's summary shows it).",
+            "(`pytest_marl.evidence.ranking`, as the pytest session's summary shows it).",
             "",
             "```text",
             *report.ranking,

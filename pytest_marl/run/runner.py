@@ -1,6 +1,6 @@
 """Runs one evaluation case: what ``MarlCase.runtest`` does, kept apart so the suite module stays light.
 
-A reference algorithm is evaluated as it is. A learning algorithm is tuned by an HPO study (``pytest_marl.hpo``),
+A reference algorithm is evaluated as it is. A learning algorithm is tuned by an HPO study (``pytest_marl.run.hpo``),
 then reported in two views:
 
 - the distribution over all trials, as the paper's Table 3 and Figures 7-8 show it: the mean over trials of each
@@ -26,15 +26,17 @@ from typing import Any
 
 import torch
 
-from . import hpo, metrics, options, shared, topics
-from .api import Policy, Scenario
-from .case import Case, stable_seed
-from .evaluation import EvaluationResult, evaluate
-from .files import jsonable
-from .logs import CaseLogWriter
-from .metrics import GATED, TRIALS_PREFIX, Metric, declared
-from .spec import resolve
-from .stats import mean_and_se
+from ..api import Policy, Scenario
+from ..core import metrics, options, topics
+from ..core.case import Case, stable_seed
+from ..core.files import jsonable
+from ..core.metrics import GATED, TRIALS_PREFIX, Metric, declared
+from ..core.stats import mean_and_se
+from ..evaluation import EvaluationResult, evaluate
+from ..logs import CaseLogWriter
+from ..spec import resolve
+from .hpo import slots, study
+from .hpo.storage import make_storage
 from .training import build, train_once
 
 with warnings.catch_warnings():
@@ -67,9 +69,9 @@ class CaseOutcome:
     evaluation: EvaluationResult
     """Every final evaluation episode (pooled over re-training seeds for a learner)."""
     trials: list[Any] = dataclasses.field(default_factory=list)
-    """``hpo.TrialRecord`` of every trial (learners only)."""
+    """``study.TrialRecord`` of every trial (learners only)."""
     robustness: dict[str, Any] | None = None
-    """The policy on generated scenario variations (``pytest_marl.robustness``), when the case declares them."""
+    """The policy on generated scenario variations (``pytest_marl.run.robustness``), when the case declares them."""
     final: dict[str, list[float]] = dataclasses.field(default_factory=dict)
     """A learner's re-trained best, one sample per re-training seed (``baselines.final_samples``): the gate's second
     family of training runs."""
@@ -102,23 +104,30 @@ def run_case(
         return CaseOutcome(result.summary(), result, robustness=_robustness(case, policy, record))
 
     budget = case.budget
-    storage = hpo.make_storage(context.storage_url, context.run_dir, context.heartbeat)
+    storage = make_storage(context.storage_url, context.run_dir, context.heartbeat)
     study_name = f"{context.run_id}/{case.id}"
     if budget.trials == 0:
         # no study: the case's configuration is the algorithm's defaults with the budget's changes, trained on the
         # re-training seeds alone (the ci budget: a trial of that configuration would be one more seed, evaluated
         # on other episodes, and cost as much)
-        outcome = hpo.no_study(case.algorithm.name, budget)
+        outcome = study.no_study(case.algorithm.name, budget)
     else:
-        outcome = hpo.run_study(
+        objective = study.trial_objective(
             scenario=scenario,
             factory=factory,
             name=case.algorithm.name,
             method=case.hpo_method,
-            study_name=study_name,
-            storage=storage,
             budget=budget,
             seed=case.seed,
+            record=record,
+        )
+        outcome = study.run_study(
+            study_name=study_name,
+            storage=storage,
+            method=case.hpo_method,
+            budget=budget,
+            seed=case.seed,
+            objective=objective,
             progress=progress,
             record=record,
         )
@@ -156,13 +165,17 @@ def run_case(
         # through JSON here too, so the process that ran a seed reports exactly what the others read back
         return json.loads(json.dumps(jsonable({"evaluation": dataclasses.asdict(result), "robustness": robustness})))
 
-    seeds = shared.each_slot(
+    seeds = slots.each_slot(
         f"{study_name}:final",
         storage,
-        max(1, seeds_wanted),
-        {**hpo.fingerprint(budget, case.seed), "eval_episodes": case.eval_episodes, "best_trial": outcome.best.number},
-        retrain,
-        progress,
+        slot_count=max(1, seeds_wanted),
+        fingerprint={
+            **study.fingerprint(budget, case.seed),
+            "eval_episodes": case.eval_episodes,
+            "best_trial": outcome.best.number,
+        },
+        work=retrain,
+        progress=progress,
     )
     pooled = EvaluationResult([], [], [])
     reported = metrics.reported(case.scenario)
@@ -195,7 +208,7 @@ def _beside_reference(
     """The budget's reference policy (``random``) on the episodes of each re-training seed: per gated metric its
     mean (``reference_<metric>``; per seed: ``reference_seeds_<metric>``) and the one-sided Welch p-value, over
     training runs (one mean per seed on each side), that the learner is better (``reference_p_<metric>``)."""
-    from .stats import worse_p_value
+    from ..core.stats import worse_p_value
 
     assert case.reference is not None
     policy = build(case.reference.load(), case.reference.name, scenario, {}, case.seed).policy()

@@ -28,7 +28,7 @@ TABLE_EXAMPLES = {
 
 def project_budget_table(config: pytest.Config) -> dict[str, Any]:
     """The built-in budgets and the project's ``[tool.pytest_marl.budgets]``; a bad table is a usage error."""
-    from .budgets import project_budgets
+    from ..core.budgets import project_budgets
 
     try:
         return project_budgets(project_settings(config).get("budgets", {}))

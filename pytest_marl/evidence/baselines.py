@@ -1,6 +1,6 @@
 """Stored baselines: one small, human-reviewable JSON file per case and budget, ``baselines/<case>@<budget>.json``.
 
-A baseline keeps the samples the gate compares (``pytest_marl.gate``), the summary a reviewer reads, and the
+A baseline keeps the samples the gate compares (``pytest_marl.evidence.gate``), the summary a reviewer reads, and the
 provenance of the run that made it (seed, package versions, git commit, machine). Samples are per evaluation
 episode for a reference policy (``unit = "episode"``) and per HPO trial for a learner (``unit = "trial"``): a
 re-run of a learner with another seed trains other networks, so its independent units are its trials, not the
@@ -26,9 +26,9 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from . import topics
-from .files import write_bytes_atomically
-from .metrics import GATED, TEAM_PREFIX, episode_value, lookup, team_metric
+from ..core import topics
+from ..core.files import write_bytes_atomically
+from ..core.metrics import GATED, TEAM_PREFIX, episode_value, lookup, team_metric
 
 FORMAT = 1
 """Bumped when the file layout changes; a file of another format is reported, not read."""
@@ -96,7 +96,7 @@ class Baseline:
     scenario_params: dict[str, Any] = dataclasses.field(default_factory=dict)
     """The scenario's parameter overrides when recorded (a changed default is a mismatch, not a regression)."""
     variations: list[dict[str, Any]] = dataclasses.field(default_factory=list)
-    """Robustness variations (``pytest_marl.robustness``): each ``overrides`` with its per-episode ``rewards``,
+    """Robustness variations (``pytest_marl.run.robustness``): each ``overrides`` with its per-episode ``rewards``,
     ``lengths`` and ``successes``; the same seed draws the same variations, so each is compared with its own."""
     final: dict[str, list[float]] = dataclasses.field(default_factory=dict)
     """A learner's re-trained best, one sample per re-training seed (``final_samples``); empty for a reference
@@ -316,3 +316,11 @@ def provenance(seed: int, root: str | Path | None = None) -> dict[str, Any]:
         "machine": f"{platform.system()} {platform.machine()}, Python {platform.python_version()}",
         "recorded": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
+
+
+def case_samples(case: Any, outcome: Any) -> tuple[str, dict[str, list[float]]]:
+    """The gate's samples: per evaluation episode for a reference policy, per HPO trial for a learner."""
+    if case.algorithm.learns:
+        return "trial", trial_samples(t.summary for t in outcome.trials)
+    evaluation = outcome.evaluation
+    return "episode", episode_samples(evaluation.rewards, evaluation.lengths, evaluation.successes, evaluation.teams)

@@ -12,9 +12,9 @@ import dataclasses
 import hashlib
 from typing import Any
 
+from ..spec import AlgorithmSpec, HpoMethodSpec, ScenarioSpec
 from .budgets import Budget
 from .metrics import declared
-from .spec import AlgorithmSpec, HpoMethodSpec, ScenarioSpec
 from .thresholds import Threshold
 
 
@@ -78,13 +78,3 @@ def case_metadata(case: Case) -> dict[str, Any]:
         "reference": case.reference.name if case.reference is not None else None,
         "metrics": {m.name: "higher" if m.higher_is_better else "lower" for m in declared(case.scenario)},
     }
-
-
-def case_samples(case: Case, outcome: Any) -> tuple[str, dict[str, list[float]]]:
-    """The gate's samples: per evaluation episode for a reference policy, per HPO trial for a learner."""
-    from .baselines import episode_samples, trial_samples
-
-    if case.algorithm.learns:
-        return "trial", trial_samples(t.summary for t in outcome.trials)
-    evaluation = outcome.evaluation
-    return "episode", episode_samples(evaluation.rewards, evaluation.lengths, evaluation.successes, evaluation.teams)

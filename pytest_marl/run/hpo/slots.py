@@ -31,50 +31,10 @@ import threading
 import time
 import warnings
 from collections.abc import Callable, Iterator
-from typing import Any
+from typing import Any, TypeVar
 
 import optuna
 from optuna.trial import FrozenTrial, TrialState
-
-POSTGRES_DRIVERS = ("psycopg", "psycopg2")
-"""The PostgreSQL drivers SQLAlchemy knows by these names: psycopg 3 (``pytest-marl[postgres]``) and psycopg2."""
-
-
-def storage_url(url: str) -> str:
-    """The URL Optuna is given for ``--marl-storage``: a ``postgresql://`` (or ``postgres://``) URL without a driver
-    names an installed one, SQLAlchemy's default for the scheme first (psycopg 3 from SQLAlchemy 2.1 on, psycopg2
-    before), so the documented form works with either driver installed; any other URL as it is."""
-    scheme, separator, rest = url.partition("://")
-    if not separator or scheme not in ("postgresql", "postgres"):
-        return url
-    import importlib.util
-
-    from sqlalchemy.dialects import postgresql
-
-    default = postgresql.dialect.driver
-    for driver in (default, *(d for d in POSTGRES_DRIVERS if d != default)):
-        if importlib.util.find_spec(driver) is not None:
-            return f"postgresql+{driver}://{rest}"
-    raise ValueError(
-        "no PostgreSQL driver is installed (neither psycopg nor psycopg2); pip install 'pytest-marl[postgres]'"
-    )
-
-
-def create_schema(url: str) -> str:
-    """Create the RDB schema at ``url`` once, before any worker starts (several processes creating it at once race:
-    SQLite's "UNIQUE constraint failed: alembic_version"; the losers try again); returns the URL used
-    (``storage_url``). Raises what SQLAlchemy or Optuna raised when the database cannot be used."""
-    used = storage_url(url)
-    for attempt in range(3):
-        try:
-            optuna.storages.RDBStorage(used)
-            break
-        except Exception as exc:
-            if type(exc).__name__ not in ("IntegrityError", "ProgrammingError") or attempt == 2:
-                raise
-            time.sleep(1.0)
-    return used
-
 
 MAX_RETRY = 3
 """Times a slot is re-enqueued after its process died or it raised; then the case fails with the slot's error."""
@@ -96,13 +56,14 @@ CREATOR_ATTR = "pytest_marl.creator"
 HOST = socket.gethostname()
 FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
 Progress = Callable[[str], None]
+T = TypeVar("T")
 
 
 class StudyMismatch(Exception):
     """A study of this run name exists but was made for something else (another budget or seed)."""
 
     sentence = True
-    """Shown alone as the case's failure (``pytest_marl.items``)."""
+    """Shown alone as the case's failure (``pytest_marl.plugin.items``)."""
 
 
 class SlotFailed(Exception):
@@ -314,49 +275,75 @@ def lost_error(study: optuna.Study) -> str:
     )
 
 
+def run_slots(
+    study: optuna.Study,
+    work: Callable[[optuna.Trial], T],
+    *,
+    waiting_line: Callable[[dict[str, int]], str],
+    done: Callable[[T], None] | None = None,
+    progress: Progress | None = None,
+) -> set[int]:
+    """THE slot loop, for a case's HPO study and its finale alike: claim a free slot of ``study``, run ``work(trial)``
+    under its heartbeat (``work`` tells the trial its outcome), then ``done(what work returned)``; with nothing
+    left to claim, wait for the slots running elsewhere (retrying any whose process died), showing
+    ``waiting_line(counts)`` when it changes. Returns the slots this process ran; raises ``SlotFailed`` when a slot
+    failed more than ``MAX_RETRY`` times, and re-raises what ``work`` raised after failing its trial."""
+    mine: set[int] = set()
+    shown = ""
+    while True:
+        fail_dead(study)
+        trial = claim(study)
+        if trial is None:
+            now = counts(study)
+            if now["running"] == 0 and now["waiting"] == 0:
+                break
+            line = waiting_line(now)
+            if progress is not None and line != shown:
+                progress(line)
+            shown = line
+            time.sleep(POLL_SECONDS)
+            continue
+        slot = trial_slot(trial)
+        try:
+            with heartbeat(study, trial):
+                outcome = work(trial)
+        except BaseException as exc:
+            fail(study, trial, exc)
+            raise
+        mine.add(slot)
+        if done is not None:
+            done(outcome)
+    if counts(study)["lost"]:
+        raise SlotFailed(lost_error(study))
+    return mine
+
+
 # --------------------------------------------------------------------------- the finale
 
 
 def each_slot(
     study_name: str,
     storage: optuna.storages.BaseStorage,
-    slots: int,
+    *,
+    slot_count: int,
     fingerprint: dict[str, Any],
     work: Callable[[int], dict[str, Any]],
     progress: Progress | None = None,
 ) -> list[tuple[dict[str, Any], bool]]:
-    """Run ``work(slot)`` for each of ``slots`` slots, each in exactly one of the processes sharing ``storage``
+    """Run ``work(slot)`` for each of ``slot_count`` slots, each in exactly one of the processes sharing ``storage``
     (again elsewhere if that process dies), and return every slot's JSON result to all of them, in slot order, each
     with whether this process ran it. A process works on free slots, then waits for the ones running elsewhere."""
-    study = open_study(study_name, storage, slots, fingerprint)
-    mine: set[int] = set()
-    waiting_line = ""
-    while True:
-        fail_dead(study)
-        trial = claim(study)
-        if trial is not None:
-            slot = trial_slot(trial)
-            try:
-                with heartbeat(study, trial):
-                    result = work(slot)
-                    storage.set_trial_user_attr(trial._trial_id, RESULT_ATTR, result)
-            except BaseException as exc:
-                fail(study, trial, exc)
-                raise
-            study.tell(trial, 0.0)
-            mine.add(slot)
-            continue
-        now = counts(study)
-        if now["running"] == 0 and now["waiting"] == 0:
-            break
+    study = open_study(study_name, storage, slot_count, fingerprint)
+
+    def run(trial: optuna.Trial) -> None:
+        storage.set_trial_user_attr(trial._trial_id, RESULT_ATTR, work(trial_slot(trial)))
+        study.tell(trial, 0.0)
+
+    def waiting_line(now: dict[str, int]) -> str:
         running = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
         who = ", ".join(sorted({owner_text(t.system_attrs.get(OWNER_ATTR)) for t in running})) or "another process"
-        line = f"waiting for {who} ({now['finished']}/{slots} done)"
-        if progress is not None and line != waiting_line:
-            progress(line)
-        waiting_line = line
-        time.sleep(POLL_SECONDS)
-    if counts(study)["lost"]:
-        raise SlotFailed(lost_error(study))
+        return f"waiting for {who} ({now['finished']}/{slot_count} done)"
+
+    mine = run_slots(study, run, waiting_line=waiting_line, progress=progress)
     results = {slot_of(t): t.user_attrs[RESULT_ATTR] for t in study.get_trials(states=(TrialState.COMPLETE,))}
-    return [(results[slot], slot in mine) for slot in range(slots)]
+    return [(results[slot], slot in mine) for slot in range(slot_count)]

@@ -19,8 +19,8 @@ import functools
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from .stats import improvement_interval, mean_and_se, probability_best, probability_of_improvement
-from .tables import text_table
+from ..core.stats import improvement_interval, mean_and_se, probability_best, probability_of_improvement
+from ..core.tables import text_table
 
 RUNS_KEY = "runs"
 """Key of a row's training runs: ``{"metric": name, "higher_is_better": bool, "values": [...], "reference": [...]}``

@@ -24,12 +24,12 @@ from typing import Any
 
 import pytest
 
-from . import options, shell, topics
-from .case import Case, case_metadata
-from .files import JOURNAL_NAME
-from .metrics import NAMES as GATED
-from .metrics import lead
-from .ranking import RUNS_KEY, runs_of
+from ..core import options, shell, topics
+from ..core.case import Case, case_metadata
+from ..core.files import JOURNAL_NAME
+from ..core.metrics import NAMES as GATED
+from ..core.metrics import lead
+from ..evidence.ranking import RUNS_KEY, runs_of
 
 RESULT_KEY = "marl"
 """Key of the case summary in ``report.user_properties``."""
@@ -106,10 +106,10 @@ class MarlCase(pytest.Item):
             optuna_log.removeFilter(quiet)
 
     def _run(self, log_path: Path) -> None:
-        from .baselines import provenance
-        from .gate import reference_failure
-        from .logs import CaseLogWriter
-        from .runner import run_case  # torch, optuna and the algorithm are imported only now
+        from ..evidence.baselines import provenance
+        from ..evidence.gate import reference_failure
+        from ..logs import CaseLogWriter
+        from ..run.runner import run_case  # torch, optuna and the algorithm are imported only now
 
         case, state = self.case, self.session_state
         metadata = {
@@ -183,7 +183,7 @@ class MarlCase(pytest.Item):
                 **result,
             }
             runs = runs_of(outcome.final, result, lead(case.scenario))
-            if runs is not None:  # the ranking's input (pytest_marl.ranking): one value per training run
+            if runs is not None:  # the ranking's input (pytest_marl.evidence.ranking): one value per training run
                 row[RUNS_KEY] = runs
             by_check = {
                 "threshold": misses,
@@ -200,8 +200,8 @@ class MarlCase(pytest.Item):
             row["reference_gate"] = held
             log.write(topics.SUMMARY, {**row, "verdict": "failed" if failures else "passed", "failures": failures})
         if check.status == "saved":
-            from . import baselines
-            from .logs import read_log
+            from ..evidence import baselines
+            from ..logs import read_log
 
             target = baselines.baseline_path(state.baselines_dir(), case.id, case.budget.name)
             try:
@@ -297,7 +297,7 @@ def _check_scenario_params(case: Case, state: Any) -> None:
     checked = state.scenario_checks
     spec = case.scenario
     if spec.id not in checked:
-        from .strategies import valid_variation
+        from ..strategies import valid_variation
 
         checked[spec.id] = valid_variation(spec, dict(spec.params))
     reason = checked[spec.id]
@@ -311,7 +311,7 @@ def _check_scenario_params(case: Case, state: Any) -> None:
 def _without_samples(robustness: Any) -> Any:
     if robustness is None:
         return None
-    from .robustness import without_samples
+    from ..run.robustness import without_samples
 
     return without_samples(robustness)
 

@@ -15,8 +15,8 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from .api import Algorithm, Policy, Scenario, TrainingRun
-from .evaluation import evaluate
+from ..api import Algorithm, Policy, Scenario, TrainingRun
+from ..evaluation import evaluate
 
 Report = Callable[[int, dict[str, float]], bool]
 """``report(episodes_done, score)`` -> True to stop the run now; ``score`` is an evaluation's summary."""
@@ -86,7 +86,7 @@ def train_once(
 def episode_limit(scenario: Scenario) -> int | None:
     """The most steps an episode of ``scenario`` lasts, as its PettingZoo env declares it (None where it does not):
     what an episode reported through the deprecated ``TrainingRun.checkpoint`` counts as on a steps budget."""
-    from .learn import episode_limit_of
+    from ..learn import episode_limit_of
 
     env = scenario.make_parallel_env()
     try:

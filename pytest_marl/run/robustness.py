@@ -24,10 +24,10 @@ import statistics
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from . import shell, topics
-from .metrics import BY_NAME, Metric, declared
-from .options import MAX_EVAL_EPISODES
-from .thresholds import Threshold, case_matches, parse_threshold
+from ..core import shell, topics
+from ..core.metrics import BY_NAME, Metric, declared
+from ..core.options import MAX_EVAL_EPISODES
+from ..core.thresholds import Threshold, case_matches, parse_threshold
 
 ROBUSTNESS_KEYS = {"vary", "variations", "episodes", "thresholds"}
 
@@ -107,7 +107,7 @@ def draw_variations(spec: Any, plan: RobustnessPlan, seed: int) -> tuple[list[di
     from hypothesis import seed as hypothesis_seed
     from hypothesis import strategies as st
 
-    from .strategies import valid_variation, variations
+    from ..strategies import valid_variation, variations
 
     if plan.explicit:
         drawn = [{"family": "explicit", "overrides": o} for o in plan.explicit_overrides()]
@@ -170,7 +170,7 @@ def _keep_valid(spec: Any, drawn: list[dict], count: int, valid_variation: Any) 
 
 def _resolved_params(spec: Any, overrides: Mapping[str, Any]) -> Any:
     """The env's own resolved parameters (``env.params``) where it exposes them, to spot a no-op variation."""
-    from .api import Scenario
+    from ..api import Scenario
 
     env = Scenario(spec, {**spec.params, **overrides}).make_parallel_env()
     try:
@@ -183,10 +183,10 @@ def evaluate_variations(
     spec: Any, policy: Any, plan: RobustnessPlan, seed: int, case_id: str, record: Any = None
 ) -> dict[str, Any]:
     """Evaluate ``policy`` on the plan's variations; the result travels on the case's report row."""
-    from .api import Scenario
-    from .baselines import episode_samples, variation_key
-    from .case import stable_seed
-    from .evaluation import evaluate
+    from ..api import Scenario
+    from ..core.case import stable_seed
+    from ..evaluation import evaluate
+    from ..evidence.baselines import episode_samples, variation_key
 
     kept, filtered = draw_variations(spec, plan, stable_seed(seed, "variations"))
     items = []

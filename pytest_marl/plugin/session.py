@@ -27,17 +27,19 @@ from typing import Any
 
 import pytest
 
-from . import options, progress, shell
-from .case import Case, case_id, case_samples, stable_seed
+from ..core import options, shell
+from ..core.case import Case, case_id, stable_seed
+from ..core.metrics import declared
+from ..core.registry import Registry
+from ..core.thresholds import resolve_thresholds
+from ..evidence.baselines import case_samples
+from ..evidence.ranking import summary_lines as ranking_lines
+from ..evidence.report import format_learning_table, format_results_table, format_trials_table
+from ..spec import ScenarioSpec
+from . import progress
 from .config import project_budget_table, project_settings
 from .items import RESULT_KEY, SUITE_NODE, MarlCase, MarlSuite, RegistrationFailure, short_source
-from .metrics import declared
-from .ranking import summary_lines as ranking_lines
 from .registration import build_registry
-from .registry import Registry
-from .report import format_learning_table, format_results_table, format_trials_table
-from .spec import ScenarioSpec
-from .thresholds import resolve_thresholds
 
 RUN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
 
@@ -83,7 +85,7 @@ def _check_explicit_variations(explicit: list[dict[str, Any]], scenarios: list[S
         return
     import json
 
-    from .strategies import valid_variation
+    from ..strategies import valid_variation
 
     for overrides in explicit:
         for scenario in scenarios:
@@ -100,8 +102,8 @@ def _robustness_plan(
 ) -> Any:
     if not settings and not explicit:
         return None  # nothing declared: robustness.py (and Hypothesis) stay unimported
-    from .robustness import resolve_plan
-    from .strategies import strategies_of
+    from ..run.robustness import resolve_plan
+    from ..strategies import strategies_of
 
     if explicit and not settings:
         settings = {"*": {"vary": ["explicit"]}}
@@ -257,7 +259,7 @@ class MarlSession:
                     f"rootdir, so the project's [tool.pytest_marl] settings and baselines/ may be missed; write "
                     f"{option}={value} (with '=')"
                 )
-        from .gate import gate_settings  # light: scipy and torch are imported only when a case is compared
+        from ..evidence.gate import gate_settings  # light: scipy and torch are imported only when a case is compared
 
         try:
             self.gate_settings = gate_settings(project_settings(config).get("gate", {}))
@@ -266,10 +268,10 @@ class MarlSession:
         storage_url = config.getoption(options.STORAGE_OPTION)
         if storage_url and not self.is_worker and config.getoption(options.SUITE_OPTION):
             # the schema once, here, before any worker starts; workers then only add studies
-            from . import shared
+            from ..run.hpo.storage import create_schema
 
             try:
-                self.storage_used = shared.create_schema(storage_url)
+                self.storage_used = create_schema(storage_url)
             except Exception as exc:
                 raise pytest.UsageError(
                     f"{options.STORAGE_OPTION} {shell.redacted(storage_url)}: cannot use it as an Optuna storage "
@@ -324,7 +326,7 @@ class MarlSession:
         return (self.config.invocation_params.dir / value).resolve() if value else default
 
     def run_context(self) -> Any:
-        from .runner import RunContext  # imports torch: only when a case runs
+        from ..run.runner import RunContext  # imports torch: only when a case runs
 
         return RunContext(
             run_dir=self.run_dir(),
@@ -338,7 +340,7 @@ class MarlSession:
 
     def check_baseline(self, case: Case, outcome: Any) -> Any:
         """Save this case's baseline (``--marl-save-baselines``) or compare it with the stored one."""
-        from . import baselines, gate
+        from ..evidence import baselines, gate
 
         root = self.baselines_dir()
         if self.config.getoption(options.SAVE_BASELINES_OPTION):
@@ -640,7 +642,7 @@ class MarlSession:
                 )
         robust = {row["case"]: row["robustness"] for row in self.rows.values() if row.get("robustness")}
         if robust:
-            from .robustness import summary_line
+            from ..run.robustness import summary_line
 
             terminalreporter.write_sep("-", "robustness: the evaluated policy on generated scenario variations")
             for name, robustness in sorted(robust.items()):

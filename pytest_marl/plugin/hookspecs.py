@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import pytest
 
 if TYPE_CHECKING:
-    from .spec import AlgorithmSpec, HpoMethodSpec, ScenarioSpec
+    from ..spec import AlgorithmSpec, HpoMethodSpec, ScenarioSpec
 
 
 @pytest.hookspec

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .spec import HpoMethodSpec
+from ...spec import HpoMethodSpec
 
 
 def random_sampler(seed: int) -> Any:
@@ -49,15 +49,15 @@ def successive_halving() -> Any:
 
 RANDOM = HpoMethodSpec(
     name="random",
-    sampler="pytest_marl.hpo_methods:random_sampler",
+    sampler="pytest_marl.run.hpo.methods:random_sampler",
     description="random search (Optuna RandomSampler)",
     label="Random",
 )
 
 BASHA = HpoMethodSpec(
     name="basha",
-    sampler="pytest_marl.hpo_methods:tpe_sampler",
-    pruner="pytest_marl.hpo_methods:successive_halving",
+    sampler="pytest_marl.run.hpo.methods:tpe_sampler",
+    pruner="pytest_marl.run.hpo.methods:successive_halving",
     description=(
         "Bayesian optimisation with asynchronous successive halving (Optuna TPE after min(10, max(2, trials // 3)) "
         "random start-up trials + SuccessiveHalvingPruner)"
@@ -67,7 +67,7 @@ BASHA = HpoMethodSpec(
 
 DEFAULTS = HpoMethodSpec(
     name="defaults",
-    sampler="pytest_marl.hpo_methods:random_sampler",  # never asked: a trial of this method draws nothing
+    sampler="pytest_marl.run.hpo.methods:random_sampler",  # never asked: a trial of this method draws nothing
     description="no search: every trial trains the algorithm's defaults with the budget's changes (the ci budget's)",
     label="Defaults",
     searches=False,

@@ -266,7 +266,7 @@ CI_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
 """Each built-in learner's changes to its defaults at ``ci`` (see ``Budget.hyperparameters``)."""
 
 CI_THRESHOLDS: dict[str, dict[str, str]] = {
-    # Each learner's one-sided 99.9% prediction bound for a 5-seed mean (pytest_marl.thresholds.learning_threshold)
+    # Each learner's one-sided 99.9% prediction bound for a 5-seed mean (pytest_marl.core.thresholds.learning_threshold)
     # from 17 clean training runs of its ci configuration: 12 of `python benchmarks/gate_false_alarms.py --pairs 0
     # --ci 12 --ci-sabotaged 6` (docs/explanation/ci-sabotage-runs.json) and the 5 seeds of its ci baseline; the
     # comment gives their mean and seed sd (random on the same episodes: 12.35 to 12.51). Each lies below random's

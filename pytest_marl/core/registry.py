@@ -7,8 +7,8 @@ Two entry points of different distributions registering the same name are a ``Co
 (the cases that use it fail, and ``lookup`` raises, with one line naming both sources) while every other name works;
 the same entry point registering a name twice is an error. A registration hook
 (a conftest or a plugin) may replace what an entry point or a lower-priority hook registered, and the replacement
-is reported as a ``Replacement`` (the suite warns with both sources). ``pytest_marl.registration`` fills a registry
-from pytest's hooks; ``default_registry`` is what code outside pytest sees (entry points only).
+is reported as a ``Replacement`` (the suite warns with both sources). ``pytest_marl.plugin.registration`` fills a
+registry from pytest's hooks; ``default_registry`` is what code outside pytest sees (entry points only).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import functools
 from importlib import metadata
 from typing import Any
 
-from .spec import AlgorithmSpec, HpoMethodSpec, ScenarioSpec
+from ..spec import AlgorithmSpec, HpoMethodSpec, ScenarioSpec
 
 ALGORITHM_GROUP = "pytest_marl.algorithms"
 SCENARIO_GROUP = "pytest_marl.scenarios"

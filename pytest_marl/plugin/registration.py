@@ -14,9 +14,9 @@ from typing import Any
 
 import pytest
 
+from ..core.options import running_config
+from ..core.registry import KINDS, RegistrationError, Registry, default_registry, spec_key
 from .config import project_budget_table
-from .options import running_config
-from .registry import KINDS, RegistrationError, Registry, default_registry, spec_key
 
 BUILTIN_PLUGIN = "pytest_marl.plugin"
 """The module whose ``trylast`` hook implementations register the entry points."""

@@ -36,7 +36,7 @@ class _Parser:
 
 
 def options_page() -> str:
-    from . import plugin
+    from ..plugin import hooks as plugin
 
     parser = _Parser()
     plugin.pytest_addoption(parser)  # type: ignore[arg-type]
@@ -61,7 +61,7 @@ def options_page() -> str:
 
 
 def topics_page() -> str:
-    from .topics import reference
+    from ..core.topics import reference
 
     lines = [
         "# Case-log topics",
@@ -80,9 +80,11 @@ import, register or call. Before 1.0 (this is 0.1), a name here changes incompat
 release in which using it raises a `DeprecationWarning` that says what to write instead, and no sooner than two
 minor releases after that warning first shipped (warned in 0.1, removed in 0.3 at the earliest); from 1.0 on,
 semantic versioning. A scenario's behaviour is versioned by its id (`sar-v0`): a change that moves results gets a
-new id. Everything else (`pytest_marl.session`, `runner`, `items`, `plugin`, ...) is internal and may change in any
-release. `pytest_marl.learn` holds the pieces the built-in learners share (collection, networks, returns, replay):
-usable by your own learner, but provisional: it changes with a note in the release, without a deprecation period.
+new id. Everything else (`pytest_marl.plugin`, `pytest_marl.run`, `pytest_marl.evidence`, ...) is internal and may
+change in any release; an internal module that moves keeps its old path for two minor releases, with a warning
+(`pytest_marl/moved.py`). `pytest_marl.learn` holds the pieces the built-in learners share (collection, networks,
+returns, replay): usable by your own learner, but provisional: it changes with a note in the release, without a
+deprecation period.
 
 Deprecated now:
 
@@ -90,7 +92,16 @@ Deprecated now:
 | --- | --- | --- | --- |
 | `TrainingRun.checkpoint(episodes_done, policy)` | 0.1.0 | {removed} | {instead} |
 {moved}
+{layers}
 """
+
+LAYERS_ROW = (
+    "| the flat module paths (`pytest_marl.budgets`, `pytest_marl.runner`, `pytest_marl.hpo.run_study`, ...; the "
+    "table in `pytest_marl/moved.py`) | 0.1.0 | 0.3.0 | the layered paths (`pytest_marl.core.budgets`, "
+    "`pytest_marl.run.runner`, `pytest_marl.run.hpo.study.run_study`); `pytest_marl.hpo` stays, for Table 2's "
+    "regions |"
+)
+"""The row of the package's move into layers (``pytest_marl.moved``)."""
 
 
 MOVED_ROW = (
@@ -110,9 +121,9 @@ def public_api_page() -> str:
     import pytest_marl
     import pytest_marl.testing as testing
 
-    from . import hookspecs
-    from .api import CHECKPOINT_REMOVED_IN
-    from .registry import GROUPS
+    from ..api import CHECKPOINT_REMOVED_IN
+    from ..core.registry import GROUPS
+    from ..plugin import hookspecs
 
     lines = ["# The public API", "", "What a third party may rely on; see the version policy below.", ""]
     lines += ["## `pytest_marl`", "", "| name | what it is |", "| --- | --- |"]
@@ -139,6 +150,7 @@ def public_api_page() -> str:
         VERSION_POLICY.replace("{removed}", CHECKPOINT_REMOVED_IN)
         .replace("{instead}", instead)
         .replace("{moved}", MOVED_ROW)
+        .replace("{layers}", LAYERS_ROW)
         .rstrip(),
     ]
     return HEADER + "\n".join(lines) + "\n"
@@ -149,7 +161,7 @@ PAGES = {"options.md": options_page, "log-topics.md": topics_page, "public-api.m
 
 def write(folder: str | Path = "docs/reference", check: bool = False) -> list[Path]:
     """Write the pages into ``folder`` (atomically); with ``check``, write nothing and return the stale ones."""
-    from .files import write_bytes_atomically
+    from ..core.files import write_bytes_atomically
 
     stale = []
     for name, build in PAGES.items():

@@ -1,0 +1,1 @@
+"""``python -m pytest_marl`` and ``pytest-marl``: the command line beside pytest (reports, baselines, docs)."""
