@@ -137,7 +137,15 @@ def learners(runs: int, cases: list[tuple[str, str]]) -> None:
             samples = []
             for base_seed in range(runs):
                 method = registry.hpo_methods[hpo]
-                case = Case(scenario_spec, spec, method, budget, budget.eval_episodes, stable_seed(base_seed, cid), ())
+                case = Case(
+                    scenario=scenario_spec,
+                    algorithm=spec,
+                    hpo_method=method,
+                    budget=budget,
+                    eval_episodes=budget.eval_episodes,
+                    seed=stable_seed(base_seed, cid),
+                    thresholds=(),
+                )
                 context = RunContext(Path(tmp) / f"{cid}-{base_seed}", f"bench-{base_seed}", None, 1, 0)
                 samples.append(case_samples(case, run_case(case, context, lambda text: None))[1])
             pairs = [(a, b) for a, b in itertools.permutations(range(runs), 2)]
@@ -321,7 +329,15 @@ def sabotage(
                 for base_seed in range(runs):
                     method = registry.hpo_methods[hpo]
                     seed = stable_seed(base_seed, cid)  # the same seeds for every kind: only the bug differs
-                    case = Case(scenario_spec, configured, method, budget, budget.eval_episodes, seed, ())
+                    case = Case(
+                        scenario=scenario_spec,
+                        algorithm=configured,
+                        hpo_method=method,
+                        budget=budget,
+                        eval_episodes=budget.eval_episodes,
+                        seed=seed,
+                        thresholds=(),
+                    )
                     folder = Path(tmp) / f"{cid}-{kind}-{base_seed}"
                     context = RunContext(folder, f"bench-{kind}-{base_seed}", None, 1, 0)
                     outcome = run_case(case, context, lambda text: None)

@@ -28,7 +28,7 @@ def case_id(scenario_id: str, algorithm: str, hpo: str | None) -> str:
     return f"{scenario_id}-{algorithm}" + (f"-{hpo}" if hpo else "")
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class Case:
     scenario: ScenarioSpec
     algorithm: AlgorithmSpec

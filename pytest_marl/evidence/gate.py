@@ -39,12 +39,15 @@ import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from ..core.metrics import BY_NAME, GATED, TEAM_PREFIX, Metric, lookup
+from ..core.metrics import BY_NAME, GATED, NAMES, TEAM_PREFIX, Metric, declared, lookup
 from ..core.stats import mean_and_se, prediction_p_value, worse_p_value
 from ..core.thresholds import case_matches
 from . import baselines
+
+if TYPE_CHECKING:
+    from ..core.case import Case
 
 DEFAULT_ALPHA = 0.01
 DEFAULT_MIN_EFFECT = {metric.name: metric.min_effect for metric in GATED}
@@ -388,9 +391,55 @@ def check_case(
     provenance also records; the same seed means the same evaluation episodes on both sides. ``final``: a learner's
     re-trained best, one sample per re-training seed (``compare_case``)."""
     path = baselines.baseline_path(root, case_id, budget)
-    record = "record one with --marl-save-baselines"
+    stored = _stored_baseline(
+        path, case_id, scenario_id, budget, unit=unit, scenario_params=scenario_params, strict=strict
+    )
+    if isinstance(stored, BaselineCheck):
+        return stored
+    comparisons = compare_case(
+        stored.samples,
+        samples,
+        baseline_final=stored.final,
+        current_final=final,
+        alpha=alpha,
+        min_effect=min_effect,
+        unit=unit,
+        same_episodes=seed is not None and stored.provenance.get("seed") == seed,
+        metrics=metrics,
+    )
+    if not comparisons:
+        note = f"not compared: fewer than 2 {unit}s on one side ({path})"
+        return BaselineCheck("mismatch", path, note=note, failures=[note] if strict else [])
+    verdicts = {c.verdict for c in comparisons}
+    status = next((v for v in ("regressed", "improved", NO_CHANGE) if v in verdicts), SMALL_CHANGE)
+    note = _comparisons_note(status, comparisons, path=path, unit=unit)
+    failures = [c.message for c in comparisons if c.fails]
+    if variations and stored.variations:
+        regressed, note_tail = _compare_variations(
+            variations, stored.variations, alpha=alpha, min_effect=min_effect, metrics=metrics
+        )
+        failures += regressed
+        note += note_tail
+        if regressed:
+            status = "regressed"
+    return BaselineCheck(status, path, comparisons, note, failures)
+
+
+def _stored_baseline(
+    path: Path,
+    case_id: str,
+    scenario_id: str,
+    budget: str,
+    *,
+    unit: str,
+    scenario_params: dict[str, Any],
+    strict: bool,
+) -> Any:
+    """The stored baseline of the case, or the ``BaselineCheck`` that says why there is none to compare with
+    (missing, broken, or of another case, scenario, budget or unit): a failure only under ``strict``, but a broken
+    file always fails."""
     if not path.exists():
-        note = f"no baseline at {path}; {record}"
+        note = f"no baseline at {path}; record one with --marl-save-baselines"
         return BaselineCheck(
             "missing", path, note=note, failures=[note + " (--marl-strict-baselines)"] if strict else []
         )
@@ -404,62 +453,151 @@ def check_case(
         return BaselineCheck(
             "mismatch", path, note=note, failures=[note + " (--marl-strict-baselines)"] if strict else []
         )
-    same_episodes = seed is not None and baseline.provenance.get("seed") == seed
-    comparisons = compare_case(
-        baseline.samples,
-        samples,
-        baseline_final=baseline.final,
-        current_final=final,
-        alpha=alpha,
-        min_effect=min_effect,
-        unit=unit,
-        same_episodes=same_episodes,
-        metrics=metrics,
+    return baseline
+
+
+def _comparisons_note(status: str, comparisons: Sequence[Comparison], *, path: Path, unit: str) -> str:
+    """The verdict's line: with no significant change, every metric's two means and the comparison closest to its
+    bar (its p and the bar); otherwise the messages of the comparisons that gave the verdict."""
+    if status not in (NO_CHANGE, SMALL_CHANGE):
+        return f"{status} vs {path.name} ({unit}s): " + "; ".join(c.message for c in comparisons if c.verdict == status)
+    values = ", ".join(
+        f"{'re-trained best ' if c.family == 'final' else ''}{c.metric} {c.current_mean:.4g} ± {c.current_se:.2g} "
+        f"(baseline {c.baseline_mean:.4g} ± {c.baseline_se:.2g})"
+        for c in comparisons
     )
-    if not comparisons:
-        note = f"not compared: fewer than 2 {unit}s on one side ({path})"
-        return BaselineCheck("mismatch", path, note=note, failures=[note] if strict else [])
-    verdicts = {c.verdict for c in comparisons}
-    status = next((v for v in ("regressed", "improved", NO_CHANGE) if v in verdicts), SMALL_CHANGE)
-    if status in (NO_CHANGE, SMALL_CHANGE):
-        values = ", ".join(
-            f"{'re-trained best ' if c.family == 'final' else ''}{c.metric} {c.current_mean:.4g} ± {c.current_se:.2g} "
-            f"(baseline {c.baseline_mean:.4g} ± {c.baseline_se:.2g})"
-            for c in comparisons
+    per_family = {
+        c.family: f"{c.current_n} vs {c.baseline_n} {FINAL_UNIT if c.family == 'final' else _unit(unit)}s"
+        for c in comparisons
+    }
+    closest = min(comparisons, key=lambda c: c.p_value / c.alpha)
+    return (
+        f"{status} vs {path.name} ({', '.join(per_family.values())}): {values}; closest to its bar: "
+        f"{'re-trained best ' if closest.family == 'final' else ''}{closest.metric} p = {closest.p_value:.2g} "
+        f"for 'worse' against p < {closest.alpha:.2g}"
+    )
+
+
+def _compare_variations(
+    variations: Sequence[Mapping[str, Any]],
+    stored: Sequence[Mapping[str, Any]],
+    *,
+    alpha: float,
+    min_effect: Mapping[str, float] | None,
+    metrics: Sequence[Metric],
+) -> tuple[list[str], str]:
+    """Each robustness variation beside the baseline's of the same overrides, at ``alpha`` split over those matched
+    (Bonferroni): the regressions, and the note's tail (how many compared, regressed, missing)."""
+    by_key = {baselines.variation_key(v["overrides"]): v for v in stored}
+    matched = [
+        (v, by_key[baselines.variation_key(v["overrides"])])
+        for v in variations
+        if baselines.variation_key(v["overrides"]) in by_key
+    ]
+    regressed = []
+    for current, base in matched:
+        for c in compare_samples(
+            base, current, alpha=alpha / len(matched), min_effect=min_effect, unit="episode", metrics=metrics
+        ):
+            if c.fails:
+                regressed.append(f"variation {baselines.variation_key(current['overrides'])}: {c.message}")
+    note = f"; {len(matched)} robustness variations compared, {len(regressed)} regressed metric(s)"
+    missing = len(variations) - len(matched)
+    if missing:
+        note += f", {missing} not in the baseline (drawn with another seed or families: re-record it)"
+    return regressed, note
+
+
+# --------------------------------------------------------------------------- a case's verdict
+
+
+def judge_baseline(case: Case, outcome: Any, *, root: Path, settings: GateSettings, strict: bool) -> BaselineCheck:
+    """Compare a finished case with its stored baseline (``check_case`` on the case's samples, its re-trained runs
+    and its robustness variations). A learner that is not repeatable under a seed (asynchronous actors) re-runs as if
+    re-seeded: at a budget that does not gate learners (smoke) its regression is reported, and cannot fail it."""
+    unit, samples = baselines.case_samples(case, outcome)
+    check = check_case(
+        variations=[
+            {"overrides": item["overrides"], **item["samples"]}
+            for item in (outcome.robustness or {}).get("variations", [])
+            if "samples" in item
+        ],
+        root=root,
+        case_id=case.id,
+        scenario_id=case.scenario.id,
+        scenario_params=dict(case.scenario.params),
+        budget=case.budget.name,
+        unit=unit,
+        samples=samples,
+        final=outcome.final,
+        metrics=declared(case.scenario),
+        strict=strict,
+        alpha=settings.alpha,
+        min_effect=dict(settings.min_effect),
+        seed=case.seed,
+    )
+    if check.status == "regressed" and not case.algorithm.deterministic and not case.budget.gate_learners:
+        check = dataclasses.replace(
+            check,
+            failures=[],
+            note=f"{check.note} (reported only: {case.algorithm.name} is not deterministic under a seed, and "
+            f"the {case.budget.name} budget does not gate learners)",
         )
-        per_family = {
-            c.family: f"{c.current_n} vs {c.baseline_n} {FINAL_UNIT if c.family == 'final' else _unit(unit)}s"
-            for c in comparisons
-        }
-        counts = ", ".join(per_family.values())
-        closest = min(comparisons, key=lambda c: c.p_value / c.alpha)
-        note = (
-            f"{status} vs {path.name} ({counts}): {values}; closest to its bar: "
-            f"{'re-trained best ' if closest.family == 'final' else ''}{closest.metric} p = {closest.p_value:.2g} "
-            f"for 'worse' against p < {closest.alpha:.2g}"
-        )
-    else:
-        note = f"{status} vs {path.name} ({unit}s): " + "; ".join(c.message for c in comparisons if c.verdict == status)
-    failures = [c.message for c in comparisons if c.fails]
-    if variations and baseline.variations:
-        stored = {baselines.variation_key(v["overrides"]): v for v in baseline.variations}
-        matched = [
-            (v, stored[baselines.variation_key(v["overrides"])])
-            for v in variations
-            if baselines.variation_key(v["overrides"]) in stored
+    return check
+
+
+def held_to_reference(case: Case, settings: GateSettings) -> bool:
+    """Whether the case is held to beating its budget's reference policy: a learner at a budget with a reference,
+    with no threshold of its own (one its budget or the project set: a scenario's defaults are passed by a policy
+    acting at random), unless ``[tool.pytest_marl.gate]`` turns the rule off for it (``GateSettings``)."""
+    return (
+        case.reference is not None
+        and not any(threshold.case_specific for threshold in case.thresholds)
+        and settings.holds_to_reference(case.id, case.budget.name)
+    )
+
+
+CHECKS = ("threshold", "baseline", "reference", "robustness")
+"""The checks a case passes or fails, in the order its failure lists them."""
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Verdict:
+    """Which of a case's checks failed, and why: each reason a sentence with the numbers."""
+
+    reasons: dict[str, list[str]]
+    """Check name (``CHECKS``) -> its failures; an empty list: passed."""
+    reference_gate: bool
+    """Whether the case was held to beating the reference (``held_to_reference``)."""
+
+    @property
+    def failures(self) -> list[str]:
+        """Every failure, each prefixed by its check ("baseline <path> is not valid JSON" already names it)."""
+        return [
+            reason if reason.startswith(name) else f"{name}: {reason}"
+            for name, reasons in self.reasons.items()
+            for reason in reasons
         ]
-        regressed = []
-        for current, base in matched:
-            for c in compare_samples(
-                base, current, alpha=alpha / len(matched), min_effect=min_effect, unit="episode", metrics=metrics
-            ):
-                if c.fails:
-                    regressed.append(f"variation {baselines.variation_key(current['overrides'])}: {c.message}")
-        failures += regressed
-        missing = len(variations) - len(matched)
-        note += f"; {len(matched)} robustness variations compared, {len(regressed)} regressed metric(s)"
-        if missing:
-            note += f", {missing} not in the baseline (drawn with another seed or families: re-record it)"
-        if regressed:
-            status = "regressed"
-    return BaselineCheck(status, path, comparisons, note, failures)
+
+    @property
+    def failed_checks(self) -> list[str]:
+        return [name for name, reasons in self.reasons.items() if reasons]
+
+
+def verdict(case: Case, outcome: Any, *, baseline: BaselineCheck, settings: GateSettings) -> Verdict:
+    """The case's verdict: its thresholds (and every gated metric finite), its baseline comparison, the reference
+    (where it is held to it) and its robustness variations."""
+    result = outcome.summary
+    misses = [miss for threshold in case.thresholds if (miss := threshold.fails(result))]
+    misses += [
+        f"{metric} is {result[metric]} (not a finite number)" for metric in NAMES if not math.isfinite(result[metric])
+    ]
+    held = held_to_reference(case, settings)
+    behind = reference_failure(result, settings.alpha) if held else None
+    reasons = {
+        "threshold": misses,
+        "baseline": list(baseline.failures),
+        "reference": [behind] if behind else [],
+        "robustness": list((outcome.robustness or {}).get("failures", [])),
+    }
+    return Verdict(reasons=reasons, reference_gate=held)

@@ -4,7 +4,7 @@ the ``MarlSuite`` node (``pytest-marl::case[sar-v0-sweep]``).
 A case's result travels to the controller on ``report.user_properties`` (``RESULT_KEY``), never through globals, so
 the summary works under ``pytest -n``. Importing this module stays light (no torch): ``MarlCase.runtest`` imports
 the runner only when a case runs. The items reach the session's state (folders, storage, progress, the gate) through
-the ``session_state`` object they are given; they never import the session module.
+the ``CaseSession`` they are given; they never import the session module.
 
 A case's failure is short: a missed threshold or a regression is one line per miss (``CaseFailed``); an error that
 one sentence says in full (``CaseError``, a case log that cannot be written) is that sentence; any other error
@@ -16,26 +16,46 @@ from __future__ import annotations
 
 import errno
 import logging
-import math
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import pytest
 
 from ..core import options, shell, topics
 from ..core.case import Case, case_metadata
 from ..core.files import JOURNAL_NAME
-from ..core.metrics import NAMES as GATED
 from ..core.metrics import lead
 from ..evidence.ranking import RUNS_KEY, runs_of
+
+if TYPE_CHECKING:
+    from ..evidence.gate import BaselineCheck, GateSettings
+    from ..run.runner import CaseOutcome, RunContext
 
 RESULT_KEY = "marl"
 """Key of the case summary in ``report.user_properties``."""
 
 SUITE_NODE = "pytest-marl"
 """Node id of the parent of every case: cases read ``pytest-marl::case[sar-v0-sweep]``."""
+
+
+class CaseSession(Protocol):
+    """What a case item reads of its session (``session.MarlSession`` is one): typed here, so the items never import
+    the session module (which imports them)."""
+
+    config: pytest.Config
+    run_id: str
+    gate_settings: GateSettings
+    scenario_checks: dict[str, str | None]
+    """Scenario id -> why it rejects its registered parameters (None: it accepts them), checked once."""
+
+    def case_log(self, case_id: str, final: bool = False) -> Path: ...
+    def baselines_dir(self) -> Path: ...
+    def run_context(self) -> RunContext: ...
+    def progress_writer(self, case_id: str) -> Callable[[str], None]: ...
+    def check_baseline(self, case: Case, outcome: CaseOutcome) -> BaselineCheck: ...
 
 
 class CaseFailed(Exception):
@@ -81,24 +101,25 @@ class _NoOptunaTraceback(logging.Filter):
 class MarlCase(pytest.Item):
     """One evaluation case; its outcome is its thresholds and its baseline, its summary row travels on the report."""
 
-    def __init__(self, *, case: Case, session_state: Any, **kwargs: Any) -> None:
+    def __init__(self, *, case: Case, marl_session: CaseSession, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.case = case
-        self.session_state = session_state
+        self.marl_session = marl_session
+        """The suite session's state (pytest's own ``self.session`` is the pytest session)."""
         self.collision: str | None = None
         """Set by the session where a name the case uses was registered by two entry points: the case fails so."""
         self.add_marker("marl")
         self.extra_keyword_matches.update({case.scenario.id, case.algorithm.name, *([case.hpo] if case.hpo else [])})
 
     def runtest(self) -> None:
-        case, state = self.case, self.session_state
+        case, session = self.case, self.marl_session
         if self.collision is not None:
             pytest.fail(self.collision, pytrace=False)
-        _check_scenario_params(case, state)
-        log_path = state.case_log(case.id)
+        _check_scenario_params(case, session)
+        log_path = session.case_log(case.id)
         optuna_log = logging.getLogger("optuna.study._optimize")
         quiet = _NoOptunaTraceback()
-        if not _full_traceback(state.config):
+        if not _full_traceback(session.config):
             optuna_log.addFilter(quiet)
         try:
             self._run(log_path)
@@ -107,32 +128,24 @@ class MarlCase(pytest.Item):
 
     def _run(self, log_path: Path) -> None:
         from ..evidence.baselines import provenance
-        from ..evidence.gate import reference_failure
+        from ..evidence.gate import verdict
         from ..logs import CaseLogWriter
         from ..run.runner import run_case  # torch, optuna and the algorithm are imported only now
 
-        case, state = self.case, self.session_state
+        case, session = self.case, self.marl_session
         metadata = {
             topics.CASE_METADATA: case_metadata(case),
-            topics.PROVENANCE_METADATA: provenance(case.seed, state.config.rootpath),
+            topics.PROVENANCE_METADATA: provenance(case.seed, session.config.rootpath),
         }
         started = time.monotonic()
         with CaseLogWriter(log_path, metadata=metadata) as log:
             try:
-                outcome = run_case(case, state.run_context(), state.progress_writer(case.id), log)
+                outcome = run_case(case, session.run_context(), session.progress_writer(case.id), log)
                 if outcome.ran_finale:  # in a shared run, the complete log takes the case's own name
-                    log.path = log_path = state.case_log(case.id, final=True)
+                    log.path = log_path = session.case_log(case.id, final=True)
                 result = outcome.summary
-                misses = [miss for threshold in case.thresholds if (miss := threshold.fails(result))]
-                misses += [
-                    f"{metric} is {result[metric]} (not a finite number)"
-                    for metric in GATED
-                    if not math.isfinite(result[metric])
-                ]
-                robustness_failures = (outcome.robustness or {}).get("failures", [])
-                check = state.check_baseline(case, outcome)
-                held = _reference_gate(case, state.gate_settings)
-                behind = reference_failure(result, state.gate_settings.alpha) if held else None
+                check = session.check_baseline(case, outcome)
+                judged = verdict(case, outcome, baseline=check, settings=session.gate_settings)
             except Exception as exc:
                 if _interrupted_by_ctrl_c(exc):
                     # Optuna 5.1 turns a Ctrl-C that lands while it stores a trial into an UnboundLocalError of
@@ -141,28 +154,14 @@ class MarlCase(pytest.Item):
                     raise KeyboardInterrupt from exc
                 if getattr(exc, "sentence", False) and isinstance(exc, OSError):
                     raise  # the log itself cannot be written: nothing more can go into it
-                lost = _storage_lost(exc)
-                if lost is not None:
-                    raise CaseError(
-                        f"the Optuna storage {shell.redacted(state.config.getoption(options.STORAGE_OPTION))} stopped "
-                        f"answering during this case ({lost}); its studies are intact (every write is a transaction), "
-                        f"this case's log {log.partial} keeps what it recorded; when the database is back, run the "
-                        f"same command with {options.RUN_OPTION} {state.run_id} to resume"
-                    ) from exc
-                full = _no_space(exc)
-                if full is not None and str(full.filename).endswith(JOURNAL_NAME):
-                    raise CaseError(
-                        f"no space left on device while writing the Optuna journal {full.filename}: that write was "
-                        f"rolled back, so the journal holds every trial finished before it (this case's log "
-                        f"{log.partial} keeps what it recorded); free some space and run the same command with "
-                        f"{options.RUN_OPTION} {state.run_id} to resume"
-                    ) from exc
-                if full is not None:
-                    raise CaseError(
-                        f"no space left on device while writing {full.filename or 'a file of the run'}: that file "
-                        f"is incomplete, everything written before is intact (this case's log {log.partial} keeps "
-                        f"what it recorded); free some space and re-run the case"
-                    ) from exc
+                sentence = _error_sentence(
+                    exc,
+                    storage=session.config.getoption(options.STORAGE_OPTION),
+                    run_id=session.run_id,
+                    partial=log.partial,
+                )
+                if sentence is not None:
+                    raise CaseError(sentence) from exc
                 log.write(
                     topics.SUMMARY, {"case": case.id, "verdict": "error", "error": f"{type(exc).__name__}: {exc}"}
                 )
@@ -175,7 +174,7 @@ class MarlCase(pytest.Item):
                 "budget": case.budget.name,
                 "seed": case.seed,
                 "thresholds": [str(t) for t in case.thresholds],
-                "misses": misses,
+                "misses": judged.reasons["threshold"],
                 "baseline": check.row(),
                 "robustness": _without_samples(outcome.robustness),
                 "log": str(log_path),
@@ -185,33 +184,23 @@ class MarlCase(pytest.Item):
             runs = runs_of(outcome.final, result, lead(case.scenario))
             if runs is not None:  # the ranking's input (pytest_marl.evidence.ranking): one value per training run
                 row[RUNS_KEY] = runs
-            by_check = {
-                "threshold": misses,
-                "baseline": check.failures,
-                "reference": [behind] if behind else [],
-                "robustness": robustness_failures,
-            }
-            failures = [  # each reason names its check ("baseline <path> is not valid JSON" already does)
-                reason if reason.startswith(name) else f"{name}: {reason}"
-                for name, reasons in by_check.items()
-                for reason in reasons
-            ]
-            row["failed_checks"] = [name for name, reasons in by_check.items() if reasons]
-            row["reference_gate"] = held
+            failures = judged.failures
+            row["failed_checks"] = judged.failed_checks
+            row["reference_gate"] = judged.reference_gate
             log.write(topics.SUMMARY, {**row, "verdict": "failed" if failures else "passed", "failures": failures})
         if check.status == "saved":
             from ..evidence import baselines
             from ..logs import read_log
 
-            target = baselines.baseline_path(state.baselines_dir(), case.id, case.budget.name)
+            target = baselines.baseline_path(session.baselines_dir(), case.id, case.budget.name)
             try:
-                baselines.save(baselines.from_log(read_log(log_path)), state.baselines_dir())
+                baselines.save(baselines.from_log(read_log(log_path)), session.baselines_dir())
             except OSError as exc:
                 raise CaseError(
                     f"cannot write the baseline {target} ({exc.strerror or exc}): any baseline already there is "
                     f"unchanged and the case's log {log_path} is complete; free some space, then write the baseline "
                     f"from the log with "
-                    f"`{shell.PYTHON} -m pytest_marl baselines {log_path} --to {state.baselines_dir()}`"
+                    f"`{shell.PYTHON} -m pytest_marl baselines {log_path} --to {session.baselines_dir()}`"
                 ) from exc
         self.user_properties.append((RESULT_KEY, row))
         if failures:
@@ -248,15 +237,31 @@ class MarlCase(pytest.Item):
         return self.path, 0, f"marl case {self.case.id}"
 
 
-def _reference_gate(case: Case, settings: Any) -> bool:
-    """Whether the case is held to beating its budget's reference policy: a learner at a budget with a reference,
-    with no threshold of its own (one its budget or the project set: a scenario's defaults are passed by a policy
-    acting at random), unless ``[tool.pytest_marl.gate]`` turns the rule off for it (``GateSettings``)."""
-    return (
-        case.reference is not None
-        and not any(threshold.case_specific for threshold in case.thresholds)
-        and settings.holds_to_reference(case.id, case.budget.name)
-    )
+def _error_sentence(exc: BaseException, *, storage: str | None, run_id: str, partial: Any) -> str | None:
+    """The one sentence a case's error is shown as, where the suite knows what went wrong and what to do (the
+    storage stopped answering; no space left for the journal or another file), else None (the error as it is).
+    ``partial``: the case log as it stands (its ``.part`` file)."""
+    lost = _storage_lost(exc)
+    if lost is not None:
+        return (
+            f"the Optuna storage {shell.redacted(storage)} stopped answering during this case ({lost}); its studies "
+            f"are intact (every write is a transaction), this case's log {partial} keeps what it recorded; when the "
+            f"database is back, run the same command with {options.RUN_OPTION} {run_id} to resume"
+        )
+    full = _no_space(exc)
+    if full is not None and str(full.filename).endswith(JOURNAL_NAME):
+        return (
+            f"no space left on device while writing the Optuna journal {full.filename}: that write was rolled back, "
+            f"so the journal holds every trial finished before it (this case's log {partial} keeps what it "
+            f"recorded); free some space and run the same command with {options.RUN_OPTION} {run_id} to resume"
+        )
+    if full is not None:
+        return (
+            f"no space left on device while writing {full.filename or 'a file of the run'}: that file is "
+            f"incomplete, everything written before is intact (this case's log {partial} keeps what it recorded); "
+            f"free some space and re-run the case"
+        )
+    return None
 
 
 def _full_traceback(config: pytest.Config) -> bool:
@@ -291,10 +296,10 @@ def _storage_lost(error: BaseException | None) -> str | None:
     return shell.first_line(next((e for e in found if type(e).__name__ != "StorageInternalError"), found[0]))
 
 
-def _check_scenario_params(case: Case, state: Any) -> None:
+def _check_scenario_params(case: Case, session: CaseSession) -> None:
     """A scenario registered with parameters it rejects fails its cases with the scenario's own sentence (checked
     once per scenario and session)."""
-    checked = state.scenario_checks
+    checked = session.scenario_checks
     spec = case.scenario
     if spec.id not in checked:
         from ..strategies import valid_variation
