@@ -32,6 +32,10 @@ RUN_OPTION = "--marl-run"
 HEARTBEAT_OPTION = "--marl-heartbeat"
 HEARTBEAT_SECONDS = 20
 """``--marl-heartbeat``'s default."""
+OUTAGE_OPTION = "--marl-storage-outage"
+OUTAGE_SECONDS = 40.0
+"""``--marl-storage-outage``'s default: how long a case waits for an RDB storage that stopped answering (a server
+restart takes seconds; 40 s rides through one of up to 30 s)."""
 PROGRESS_OPTION = "--marl-progress"
 LOG_DIR_OPTION = "--marl-log-dir"
 REPLAY_OPTION = "--marl-replay-episodes"

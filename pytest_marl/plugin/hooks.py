@@ -23,6 +23,8 @@ from ..core.options import (
     HPO_OPTION,
     LIST_OPTION,
     LOG_DIR_OPTION,
+    OUTAGE_OPTION,
+    OUTAGE_SECONDS,
     OUTPUT_OPTION,
     PROGRESS_OPTION,
     REPLAY_OPTION,
@@ -131,6 +133,14 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         metavar="SECONDS",
         help="seconds between a running trial's heartbeats in an RDB storage; a trial silent for twice that is taken "
         "for dead and retried by a live process (default %(default)s).",
+    )
+    group.addoption(
+        OUTAGE_OPTION,
+        type=float,
+        default=OUTAGE_SECONDS,
+        metavar="SECONDS",
+        help="how long a case waits for an RDB storage that stopped answering (a database restart) before it fails "
+        "with the command that resumes it; every storage call is retried until then (default %(default)s).",
     )
     group.addoption(
         PROGRESS_OPTION,

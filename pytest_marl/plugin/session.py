@@ -117,6 +117,7 @@ class MarlSession:
             threads=self.config.getoption(options.THREADS_OPTION),
             replay_episodes=self.config.getoption(options.REPLAY_OPTION),
             heartbeat=self.config.getoption(options.HEARTBEAT_OPTION),
+            outage_seconds=self.config.getoption(options.OUTAGE_OPTION),
             recording=bool(self.config.getoption(options.SAVE_BASELINES_OPTION)),
         )
 

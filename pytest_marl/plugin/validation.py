@@ -32,6 +32,12 @@ def check_options(config: pytest.Config) -> None:
             f"{options.HEARTBEAT_OPTION} must be a whole number of seconds >= 1 "
             f"(got {config.getoption(options.HEARTBEAT_OPTION)})"
         )
+    if not config.getoption(options.OUTAGE_OPTION) >= 0:
+        raise pytest.UsageError(
+            f"{options.OUTAGE_OPTION} must be a number of seconds >= 0, how long a case waits for a database that "
+            f"stopped answering (got {config.getoption(options.OUTAGE_OPTION)}); the default is "
+            f"{options.OUTAGE_SECONDS:.0f}"
+        )
     if config.getoption(options.SAVE_BASELINES_OPTION) and config.getoption(options.STRICT_BASELINES_OPTION):
         raise pytest.UsageError(
             f"{options.SAVE_BASELINES_OPTION} writes the baselines and {options.STRICT_BASELINES_OPTION} compares "

@@ -58,6 +58,8 @@ class RunContext:
     """Evaluation episodes recorded step by step for Foxglove (0: none)."""
     heartbeat: int = options.HEARTBEAT_SECONDS
     """``--marl-heartbeat``: seconds between a running trial's heartbeats in an RDB storage."""
+    outage_seconds: float = options.OUTAGE_SECONDS
+    """``--marl-storage-outage``: how long the case waits for an RDB storage that stopped answering."""
     recording: bool = False
     """``--marl-save-baselines``: a learner case re-trains its algorithm's ``Budget.baseline_seeds``."""
 
@@ -104,7 +106,13 @@ def run_case(
         return CaseOutcome(result.summary(), result, robustness=_robustness(case, policy, record))
 
     budget = case.budget
-    storage = make_storage(context.storage_url, context.run_dir, context.heartbeat)
+    storage = make_storage(
+        context.storage_url,
+        context.run_dir,
+        heartbeat=context.heartbeat,
+        outage_seconds=context.outage_seconds,
+        progress=progress,
+    )
     study_name = f"{context.run_id}/{case.id}"
     if budget.trials == 0:
         # no study: the case's configuration is the algorithm's defaults with the budget's changes, trained on the

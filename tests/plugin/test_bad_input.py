@@ -107,6 +107,16 @@ def test_torch_threads_must_be_positive(pytester: pytest.Pytester, value: str) -
     assert not (pytester.path / "marl-runs").exists()  # refused before anything ran
 
 
+@pytest.mark.parametrize("value", ["-1", "nan"])
+def test_the_storage_outage_wait_must_be_seconds_of_zero_or_more(pytester: pytest.Pytester, value: str) -> None:
+    error = usage_error(pytester.runpytest(*SWEEP, "--marl-storage-outage", value))
+    assert error == (
+        f"ERROR: --marl-storage-outage must be a number of seconds >= 0, how long a case waits for a database that "
+        f"stopped answering (got {float(value)}); the default is 40"
+    )
+    assert not (pytester.path / "marl-runs").exists()
+
+
 @pytest.mark.parametrize(("value", "shown"), [("0", "0"), ("-5", "-5"), ("100000000", "100,000,000")])
 def test_eval_episodes_must_be_between_1_and_the_maximum(pytester: pytest.Pytester, value: str, shown: str) -> None:
     error = usage_error(pytester.runpytest("--marl-suite", "--marl-algorithms", "sweep", "--marl-eval-episodes", value))

@@ -231,10 +231,13 @@ def test_a_database_that_goes_away_mid_run_is_one_line_and_the_study_survives_to
     except FileNotFoundError as exc:
         pytest.skip(str(exc))
     with postgres.local_server() as url:
-        process = start(project, url, "gone", seconds=4.0)
+        # a database away for longer than the case waits (5 s here; 40 s by default: docs/how-to/shared-runs)
+        process = start(project, url, "gone", 4.0, "--marl-storage-outage", "5")
         wait_for(lambda: _running(url, "gone"))
         postgres.stop(url)
+        stopped = time.monotonic()
         output = finish(process)
+        assert time.monotonic() - stopped >= 5
         postgres.start(url)  # the database is back: the same command resumes the same study
         again = start(project, url, "gone", seconds=0.2)
         resumed = finish(again)
@@ -246,7 +249,34 @@ def test_a_database_that_goes_away_mid_run_is_one_line_and_the_study_survives_to
     assert len(failure) == 1, output[-3000:]  # the case's whole failure report is this one line
     assert "stopped answering during this case (" in failure[0] and "connection" in failure[0], failure[0]
     assert "run the same command with --marl-run gone to resume" in failure[0]
+    assert "the Optuna storage stopped answering (" in output and "retrying for up to 5 s" in output
     assert "Traceback" not in output
+
+
+def test_a_database_restart_mid_trial_is_ridden_through_with_the_result_of_an_uninterrupted_run(server, project):
+    """The server stopped for 10 s while a trial runs, then started again: the storage's calls wait for it
+    (``ReconnectingRDBStorage``), the terminal says so twice, and the case ends as an uninterrupted run of it does:
+    the same trials, the same re-trained result."""
+    calm = start(project, server, "calm", seconds=3.0)
+    calm_output = finish(calm)
+    assert calm.returncode == 0, calm_output[-3000:]
+    process = start(project, server, "restart", seconds=3.0)
+    wait_for(lambda: _running(server, "restart"))
+    postgres.stop(server)
+    time.sleep(10)
+    postgres.start(server)
+    output = finish(process)
+    assert process.returncode == 0, output[-3000:]
+    assert re.search(r"the Optuna storage stopped answering \(\w+ in \w+\): retrying for up to 40 s", output), output
+    assert re.search(r"the Optuna storage answers again, after \d+ s", output), output
+    assert row(output) == row(calm_output)
+
+    def values(run: str, suffix: str = "") -> dict[int, object]:
+        trials = study(server, run, suffix).get_trials(states=(TrialState.COMPLETE,))
+        return {slots.slot_of(t): (t.value, t.user_attrs.get(slots.RESULT_ATTR)) for t in trials}
+
+    assert values("restart") == values("calm") and len(values("calm")) == TRIALS
+    assert values("restart", ":final") == values("calm", ":final")
 
 
 def study_or_none(url: str, run: str, state: TrialState) -> list[optuna.trial.FrozenTrial]:
