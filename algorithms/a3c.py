@@ -50,8 +50,8 @@ from pytest_marl.learn import (
     observation_features,
     observation_layout,
     summed_loss,
+    training_env,
     value_critic,
-    with_step_count,
 )
 
 
@@ -185,9 +185,7 @@ def _work(shared: _Shared, index: int, run_seed: int, counters: Any, stop: Any, 
         config = shared.config
         seed = stable_seed(run_seed, "a3c-worker", index)
         torch.manual_seed(seed)
-        env = with_step_count(
-            shared.scenario.make_batched_env(num_envs=config.envs_per_worker), needed=bool(config.time_feature)
-        )
+        env = training_env(shared.scenario, config.envs_per_worker, step_count=bool(config.time_feature))
         env.set_seed(seed)
         local = copy.deepcopy(shared.networks)
         local_parameters = list(local.parameters())

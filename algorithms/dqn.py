@@ -1,19 +1,15 @@
 """``dqn``: DQN with Ape-X exploration (the paper's "DQN with Ape-X") for heterogeneous agent groups, on torchrl.
 
-Ape-X (Horgan et al., 2018): K actors, each a slice of the batched environments with its own exploration rate
-(``pytest_marl.learn.exploration``: annealed from 1 by half the run at the latest), feed one prioritized replay
-(``ProportionalPrioritizedSampler``) that one learner samples: double, dueling Q-networks, one per agent group
-(UAV_LR and UAV_HR share no parameters), torchrl's ``DQNLoss`` with a ``HardUpdate`` target, n-step returns carried
-across the actors' batches (``NStepReturns``, 3 as in Ape-X); a transition's priority is the larger of the groups'
-TD errors; evaluated epsilon-greedy (0.05), as DQN and Ape-X are. The actors run in ``actor_processes = 2``
-processes of their own (``collect_async``: **not deterministic under a seed**, the spec says so); 0 runs them in
-this process, taking turns with the learner, for exact replay. Not kept from Ape-X: actors on other machines, and
-actors computing initial priorities.
+Ape-X (Horgan et al., 2018): K actors, each a slice of the environments with its own exploration rate
+(``pytest_marl.learn.exploration``), feed one prioritized replay that one learner samples: double, dueling
+Q-networks per agent group, torchrl's ``DQNLoss`` with a ``HardUpdate`` target, 3-step returns carried across the
+actors' batches (``NStepReturns``); a transition's priority is its groups' largest TD error; evaluated
+epsilon-greedy (0.05). The actors run in ``actor_processes = 2`` processes (``collect_async``: **not deterministic
+under a seed**); 0 runs them in this process, for exact replay. Not kept: remote actors, actor-side priorities.
 
 Read in order: the hyperparameters, the build, the update, ``train``. What is not the paper's algorithm is a
-registered variant, a subclass overriding one step: value decomposition (``dqn_mixing.py``: ``dqn_vdn``,
-``dqn_qmix``) and R2D2-style memory (``dqn_recurrent.py``: ``dqn_recurrent``); lighter options are shared pieces of
-``pytest_marl.learn`` this learner passes its settings to.
+registered variant overriding one step (``dqn_mixing.py``: ``dqn_vdn``, ``dqn_qmix``; ``dqn_recurrent.py``) or a
+shared piece of ``pytest_marl.learn``.
 """
 
 from __future__ import annotations
@@ -34,7 +30,7 @@ from pytest_marl import hpo
 from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.learn import (
     ASYNC_KEYS,
-    EPSILON,
+    ApeXActors,
     AsyncCollection,
     CheckpointOptions,
     CheckpointSelection,
@@ -46,7 +42,6 @@ from pytest_marl.learn import (
     actor_of,
     anneal_learning_rate,
     annealing_frames,
-    apex_epsilons,
     apex_exploration,
     averaged_module,
     build_config,
@@ -66,7 +61,7 @@ from pytest_marl.learn import (
     with_novelty_bonus,
 )
 
-__all__ = ["DQN", "EPSILON", "DQNConfig", "apex_epsilons"]
+__all__ = ["DQN", "DQNConfig"]
 
 
 @dataclasses.dataclass
@@ -94,9 +89,8 @@ class DQNConfig(CheckpointOptions, LearnerOptions):
     target_update_freq: int = 200
     """Gradient steps between copies of the online network into the target network (Table 2: [1, 1000])."""
     double_dqn: bool = True
-    """Select the next action with the online network, evaluate it with the target network."""
     dueling: bool = True
-    """Separate state-value and advantage heads."""
+    """Double DQN (the online network selects the next action, the target network evaluates it), dueling heads."""
     num_actors: int = 4
     """Ape-X actors, each a slice of the environments with its own exploration rate."""
     envs_per_actor: int = 64
@@ -105,9 +99,8 @@ class DQNConfig(CheckpointOptions, LearnerOptions):
     """Processes the actors run in beside the learner (P > 0: each steps 1/P of every actor's slice, collecting while
     the learner updates, **not deterministic under a seed**; 0: taking turns with the learner, exact under a seed)."""
     apex_epsilon: float = 0.4
-    """Ape-X's base epsilon."""
     apex_alpha: float = 7.0
-    """Ape-X's spread of epsilons over the actors."""
+    """Ape-X's base epsilon and its spread over the actors: actor i of K explores with eps ** (1 + alpha i / (K-1))."""
     steps_per_batch: int = 4
     """Steps of every environment between learner phases."""
     updates_per_batch: int = 4
@@ -115,9 +108,8 @@ class DQNConfig(CheckpointOptions, LearnerOptions):
     batch_size: int = 256
     """Transitions per gradient step."""
     priority_alpha: float = 0.6
-    """Prioritization exponent."""
     priority_beta: float = 0.4
-    """Importance-sampling exponent."""
+    """Prioritization and importance-sampling exponents of the replay (Schaul et al., 2016)."""
     n_steps: int = 3
     """Ape-X's n-step returns (the paper's Ape-X uses 3): each stored transition bootstraps n steps later."""
     observation_bins: int = 20
@@ -151,7 +143,9 @@ class DQN(MovedOptions):
         processes = config.actor_processes
         envs = config.num_actors * config.envs_per_actor // max(processes, 1)  # in this process, or in each actor's
         coverage = coverage_bins_for(config.coverage_memory, config.novelty_bonus)
-        self.make_env = functools.partial(training_env, scenario, envs, bool(config.time_feature), coverage)
+        self.make_env = functools.partial(
+            training_env, scenario, envs, step_count=bool(config.time_feature), coverage_bins=coverage
+        )
         self.env = self.make_env()  # the groups' shapes, and (without actor processes) the environments stepped
         self.groups = groups_of(self.env)
         self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit
@@ -164,6 +158,12 @@ class DQN(MovedOptions):
             HardUpdate(loss, value_network_update_interval=config.target_update_freq) for loss in self.losses
         ]
         self.seed = seed
+        self.actors = ApeXActors(
+            count=config.num_actors,
+            envs_per_actor=config.envs_per_actor,
+            epsilon=config.apex_epsilon,
+            alpha=config.apex_alpha,
+        )
         self.greedy = TensorDictSequential(*self.memories, *self.q_actors)
         self.buffer = replay_buffer(  # counted in stored items, transitions or sequences
             config.buffer_size // self.item_length,
@@ -192,13 +192,16 @@ class DQN(MovedOptions):
     def _with_state(self, env: Any) -> Any:
         return env  # the training env as the networks need it (dqn_recurrent adds each group's recurrent state)
 
+    def _memory_size(self) -> int:
+        return 0  # the recurrent state the policy carries between steps (dqn_recurrent's memories have one)
+
     def _features(self, group: Group) -> ObservationFeatures:
         c = self.config
         options = {"coverage_bins": c.coverage_memory, "relative": c.relative_positions}
         return observation_features(self.layout, group, c.observation_bins, c.time_feature, **options)
 
     def _q_actor(self, group: Group, features: ObservationFeatures) -> Any:
-        return dueling_q_actor(group, features, self.config.hidden_sizes, self.config.dueling)
+        return dueling_q_actor(group, features, self.config.hidden_sizes, dueling=self.config.dueling)
 
     def _losses(self) -> list[Any]:
         """One ``DQNLoss`` per group, per transition and agent (importance weights are applied in ``_update``)."""
@@ -244,10 +247,10 @@ class DQN(MovedOptions):
     def steps_per_batch(self) -> int:
         return self.config.steps_per_batch
 
-    def _transitions(self, batch: TensorDictBase, actor: Any) -> TensorDictBase | None:
-        """What one collected batch adds to the replay: its n-step transitions, one item each (None while the first
-        batches are shorter than n steps)."""
-        transitions = self.n_step(batch, actor)
+    def _transitions(self, batch: TensorDictBase, actor: Any, n_step: NStepReturns) -> TensorDictBase | None:
+        """What one collected batch adds to the replay: its n-step transitions (``n_step``, the run's, which keeps
+        each actor's steps not yet n long), one item each (None while the first batches are shorter than n steps)."""
+        transitions = n_step(batch, actor)
         return None if transitions is None else transitions.reshape(-1)
 
     def train(self, run: TrainingRun) -> None:
@@ -259,12 +262,13 @@ class DQN(MovedOptions):
         frames = self.env.batch_size[0] * self.steps_per_batch  # one batch of one process
         collection: dict[str, Any] = {"frames_per_batch": frames, "groups": self.groups, "policy": self.policy}
         stats: list[AsyncCollection] = []
-        acting = TensorDictSequential(self.greedy, apex_exploration(self.groups, config, anneal, self.seed, processes))
+        explore = apex_exploration(self.groups, self.actors, anneal_frames=anneal, seed=self.seed, processes=processes)
+        acting = TensorDictSequential(self.greedy, explore)
         if processes:  # an actor process counts only its own frames, 1/P of the run's
             batches = collect_async(self.make_env, acting, run, actors=processes, stats=stats, **collection)
         else:
             batches = collect(self.env, acting, run, **collection)
-        self.n_step = NStepReturns(self.groups, config.n_steps, config.gamma)
+        n_step = NStepReturns(self.groups, config.n_steps, config.gamma)
         owed = 0.0  # gradient steps due: updates_per_batch per frames of all actors' slices, however many processes
         for batch in batches:
             if config.anneal_lr:
@@ -274,7 +278,7 @@ class DQN(MovedOptions):
                 self.collection = stats[0]
                 batch = batch.exclude(*ASYNC_KEYS)
             batch = with_novelty_bonus(batch, self.groups, config.novelty_bonus, config.coverage_memory)
-            items = self._transitions(batch, actor)
+            items = self._transitions(batch, actor, n_step)
             if items is not None:
                 self.buffer.extend(items)
             if len(self.buffer) and run.steps_done + batch.numel() >= config.learning_starts:
@@ -291,6 +295,6 @@ class DQN(MovedOptions):
             self.groups,
             deterministic=True,
             epsilon=self.config.eval_epsilon,
-            recurrent_size=getattr(self.config, "recurrent_size", 0),  # dqn_recurrent's memories carry their state
+            recurrent_size=self._memory_size(),
             coverage_bins=self.config.coverage_memory,
         )

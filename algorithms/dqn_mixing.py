@@ -48,9 +48,9 @@ class MixedDQN(DQN):
         """The largest |TD error| of the team's value over each item."""
         return td_error_magnitude(sample.get("td_error")).reshape(sample.shape[0], -1).amax(1).detach()
 
-    def _transitions(self, batch: TensorDictBase, actor: Any) -> TensorDictBase | None:
+    def _transitions(self, batch: TensorDictBase, actor: Any, n_step: Any) -> TensorDictBase | None:
         """``dqn``'s n-step transitions with the team's action and reward at the root, where ``QMixerLoss`` reads."""
-        transitions = super()._transitions(batch, actor)
+        transitions = super()._transitions(batch, actor, n_step)
         return None if transitions is None else team_transitions(transitions, self.groups)
 
 

@@ -74,12 +74,18 @@ class RecurrentDQN(DQN):
         self.memory_inputs.append(inputs)
         head = ObservationFeatures(config.recurrent_size)
         in_keys = {"observation": (group.name, MEMORY)}  # one hidden layer: the dueling head alone
-        return dueling_q_actor(group, head, hidden_sizes[1:] or (config.recurrent_size,), config.dueling, in_keys)
+        return dueling_q_actor(
+            group, head, hidden_sizes[1:] or (config.recurrent_size,), dueling=config.dueling, in_keys=in_keys
+        )
+
+    def _memory_size(self) -> int:
+        return self.config.recurrent_size  # the policy carries each group's recurrent state between steps
 
     def _update(self, sample: TensorDictBase) -> None:
         replayed_memories(sample, self.groups, self.memories, self.memory_inputs)
         super()._update(sample)
 
-    def _transitions(self, batch: TensorDictBase, actor: Any) -> TensorDictBase | None:
-        """Every environment's batch as one sequence, its n-step returns stopping at the sequence's end."""
+    def _transitions(self, batch: TensorDictBase, actor: Any, n_step: Any) -> TensorDictBase | None:
+        """Every environment's batch as one sequence, its n-step returns stopping at the sequence's end (the run's
+        ``n_step``, which carries steps across batches, is not used: a sequence never spans two batches)."""
         return n_step_returns(batch, self.groups, self.config.n_steps, self.config.gamma)

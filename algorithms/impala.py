@@ -100,7 +100,9 @@ class IMPALA:
     def __init__(self, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> None:
         self.config = config = build_config(IMPALAConfig, hyperparameters, "impala")
         torch.manual_seed(seed)
-        self.make_env = functools.partial(training_env, scenario, config.envs_per_actor, bool(config.time_feature))
+        self.make_env = functools.partial(
+            training_env, scenario, config.envs_per_actor, step_count=bool(config.time_feature)
+        )
         self.env = self.make_env()  # the groups' shapes, and this learner's side of the batched face
         self.groups = groups_of(self.env)
         self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit
@@ -145,7 +147,7 @@ class IMPALA:
 
     def advantages(self, batch: TensorDictBase) -> None:
         """The batch's advantages and value targets (``pytest_marl.learn.lagged_advantages``: V-trace, or GAE)."""
-        lagged_advantages(batch, self.losses, self.groups, self.config.gamma, self.config.use_vtrace)
+        lagged_advantages(batch, self.losses, self.groups, gamma=self.config.gamma, use_vtrace=self.config.use_vtrace)
 
     def policy(self) -> ModulePolicy:
         """Evaluated by sampling from the policy, as it was trained."""

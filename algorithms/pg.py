@@ -36,8 +36,8 @@ from pytest_marl.learn import (
     observation_features,
     observation_layout,
     summed_loss,
+    training_env,
     value_critic,
-    with_step_count,
 )
 
 
@@ -74,9 +74,7 @@ class PG:
     def __init__(self, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> None:
         self.config = config = build_config(PGConfig, hyperparameters, "pg")
         torch.manual_seed(seed)
-        self.env = with_step_count(
-            scenario.make_batched_env(num_envs=config.num_envs), needed=bool(config.time_feature)
-        )
+        self.env = training_env(scenario, config.num_envs, step_count=bool(config.time_feature))
         self.env.set_seed(seed)
         self.groups = groups_of(self.env)
         self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit

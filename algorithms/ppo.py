@@ -127,7 +127,7 @@ class PPO:
         self.config = config = build_config(self.Config, hyperparameters, self.name)
         torch.manual_seed(seed)
         bins = coverage_bins_for(config.coverage_memory, config.novelty_bonus)
-        self.env = training_env(scenario, config.num_envs, bool(config.time_feature), bins)
+        self.env = training_env(scenario, config.num_envs, step_count=bool(config.time_feature), coverage_bins=bins)
         self.search = None
         if config.search_memory:  # its tables need the env's groups, so it is added to the env built above
             self.search = search_map_for(

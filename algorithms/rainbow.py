@@ -61,7 +61,7 @@ from pytest_marl.learn import (
     observation_features,
     observation_layout,
     replay_buffer,
-    with_step_count,
+    training_env,
 )
 
 
@@ -161,9 +161,7 @@ class Rainbow:
     def __init__(self, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> None:
         self.config = config = build_config(RainbowConfig, hyperparameters, "rainbow")
         torch.manual_seed(seed)  # the weights, and the noise: NoisyLinear draws from torch's global generator
-        self.env = with_step_count(
-            scenario.make_batched_env(num_envs=config.num_envs), needed=bool(config.time_feature)
-        )
+        self.env = training_env(scenario, config.num_envs, step_count=bool(config.time_feature))
         self.env.set_seed(seed)
         self.groups = groups_of(self.env)
         self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit

@@ -146,7 +146,13 @@ def learners(runs: int, cases: list[tuple[str, str]]) -> None:
                     seed=stable_seed(base_seed, cid),
                     thresholds=(),
                 )
-                context = RunContext(Path(tmp) / f"{cid}-{base_seed}", f"bench-{base_seed}", None, 1, 0)
+                context = RunContext(
+                    run_dir=Path(tmp) / f"{cid}-{base_seed}",
+                    run_id=f"bench-{base_seed}",
+                    storage_url=None,
+                    threads=1,
+                    replay_episodes=0,
+                )
                 samples.append(case_samples(case, run_case(case, context, lambda text: None))[1])
             pairs = [(a, b) for a, b in itertools.permutations(range(runs), 2)]
             alarms = sum(bool(regressed(samples[a], samples[b])) for a, b in pairs)
@@ -339,7 +345,13 @@ def sabotage(
                         thresholds=(),
                     )
                     folder = Path(tmp) / f"{cid}-{kind}-{base_seed}"
-                    context = RunContext(folder, f"bench-{kind}-{base_seed}", None, 1, 0)
+                    context = RunContext(
+                        run_dir=folder,
+                        run_id=f"bench-{kind}-{base_seed}",
+                        storage_url=None,
+                        threads=1,
+                        replay_episodes=0,
+                    )
                     outcome = run_case(case, context, lambda text: None)
                     runs_of[kind].append({"samples": case_samples(case, outcome)[1], "final": outcome.final})
                 clean, lengths = runs_of["clean"], [m for run in runs_of[kind] for m in run["final"]["lengths"]]

@@ -72,7 +72,9 @@ def storage_seconds_per_trial(url: str, trials: int) -> float:
     """The suite's own storage work for one trial over this server, without training: claim, heartbeat, the
     trial's record and tell (what ``run_study`` adds around a trial), averaged over ``trials``."""
     storage = make_storage(url, Path("."), heartbeat=1)
-    study = slots.open_study(f"overhead-{time.time_ns()}", storage, trials, {"budget": "bench", "seed": 0})
+    study = slots.open_study(
+        f"overhead-{time.time_ns()}", storage, slot_count=trials, fingerprint={"budget": "bench", "seed": 0}
+    )
     record = {"summary": {"mean_episode_reward": 1.0, "mean_episode_length": 70.0}, "hyperparameters": {"x": 1}}
     started = time.perf_counter()
     while (trial := slots.claim(study)) is not None:

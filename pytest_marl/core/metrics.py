@@ -15,7 +15,7 @@ from collections.abc import Mapping
 from typing import Any
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class Metric:
     name: str
     higher_is_better: bool
@@ -34,9 +34,30 @@ class Metric:
 
 
 GATED = (
-    Metric("mean_episode_reward", True, 1.0, "rewards", "reward", "team reward summed once per step"),
-    Metric("mean_episode_length", False, 1.0, "lengths", "length", "steps until every target was verified, or L_e"),
-    Metric("success_rate", True, 0.05, "successes", "found", "fraction of episodes that terminated before L_e"),
+    Metric(
+        name="mean_episode_reward",
+        higher_is_better=True,
+        min_effect=1.0,
+        sample_key="rewards",
+        episode_field="reward",
+        description="team reward summed once per step",
+    ),
+    Metric(
+        name="mean_episode_length",
+        higher_is_better=False,
+        min_effect=1.0,
+        sample_key="lengths",
+        episode_field="length",
+        description="steps until every target was verified, or L_e",
+    ),
+    Metric(
+        name="success_rate",
+        higher_is_better=True,
+        min_effect=0.05,
+        sample_key="successes",
+        episode_field="found",
+        description="fraction of episodes that terminated before L_e",
+    ),
 )
 """Every metric a case reports and the gate compares, in the order the gate reports them."""
 
@@ -63,7 +84,14 @@ def team_metric(team: str) -> Metric:
     """Team ``team``'s episode return: the reward of its agents (once per step with ``team_reward``), summed over the
     episode; its samples are ``rewards_<team>``, its field in an ``/evaluation/episode`` message ``teams.<team>``."""
     description = f"team {team}'s reward summed over the episode"
-    return Metric(TEAM_PREFIX + team, True, 1.0, f"rewards_{team}", f"teams.{team}", description)
+    return Metric(
+        name=TEAM_PREFIX + team,
+        higher_is_better=True,
+        min_effect=1.0,
+        sample_key=f"rewards_{team}",
+        episode_field=f"teams.{team}",
+        description=description,
+    )
 
 
 def is_team_return(name: str) -> bool:

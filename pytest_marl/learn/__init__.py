@@ -46,7 +46,7 @@ from .collection import (
     with_step_count,
 )
 from .config import LearnerOptions, build_config
-from .exploration import EPSILON, AnnealedEpsilonGreedy, ApeXExploration, apex_epsilons, apex_exploration
+from .exploration import EPSILON, AnnealedEpsilonGreedy, ApeXActors, ApeXExploration, apex_epsilons, apex_exploration
 from .features import (
     COVERAGE,
     IS_INIT,
@@ -126,6 +126,7 @@ __all__ = [
     "STEP_COUNT",
     "TEAM",
     "AnnealedEpsilonGreedy",
+    "ApeXActors",
     "ApeXExploration",
     "AsyncCollection",
     "CheckpointOptions",

@@ -56,11 +56,12 @@ def with_search(env: EnvBase, search: SearchMap | None) -> EnvBase:
 
 
 def training_env(
-    scenario: Any, num_envs: int, step_count: bool, coverage_bins: int = 0, search: SearchMap | None = None
+    scenario: Any, num_envs: int, *, step_count: bool, coverage_bins: int = 0, search: SearchMap | None = None
 ) -> EnvBase:
     """The scenario's batched face with ``num_envs`` environments, with ``StepCounter`` when the time feature needs
-    it, the coverage memory when ``coverage_bins`` and the search memory when ``search``: a module-level function,
-    so ``functools.partial(training_env, ...)`` can build an actor process's env."""
+    it, the coverage memory when ``coverage_bins`` and the search memory when ``search``: the one way every
+    learner builds its env, a module-level function, so ``functools.partial(training_env, ...)`` can build an actor
+    process's env."""
     if coverage_bins and POSITIONS_TAG not in scenario.spec.tags:
         raise ValueError(
             f"coverage_memory and novelty_bonus read each agent's observation as (x, y, flag) triples, which scenario "

@@ -8,8 +8,8 @@ It must not know Q-networks, losses or replay: it reads each group's greedy acti
 
 from __future__ import annotations
 
+import dataclasses
 import os
-from typing import Any
 
 import torch
 from tensordict import TensorDictBase
@@ -22,13 +22,24 @@ EPSILON = "epsilon"
 whichever process collects): what a test or a diagnostic reads to see each actor's schedule."""
 
 
-def apex_epsilons(config: Any, envs_per_actor: int | None = None) -> torch.Tensor:
-    """Each environment's final epsilon: actor i's Ape-X rate (``config.num_actors``, ``apex_epsilon``,
-    ``apex_alpha``), repeated over its environments (``envs_per_actor`` of them, ``config.envs_per_actor`` unless
-    given: one actor process holds a slice of each actor's)."""
-    k = config.num_actors
-    exponents = torch.tensor([1 + config.apex_alpha * i / max(k - 1, 1) for i in range(k)], dtype=torch.float64)
-    return (config.apex_epsilon**exponents).float().repeat_interleave(envs_per_actor or config.envs_per_actor)
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class ApeXActors:
+    """Ape-X's actors: how many, how many environments each steps, and the law of their exploration rates."""
+
+    count: int
+    """K, the number of actors."""
+    envs_per_actor: int
+    epsilon: float
+    """The base rate: actor i explores with ``epsilon ** (1 + alpha * i / (K - 1))``."""
+    alpha: float
+
+
+def apex_epsilons(actors: ApeXActors, envs_per_actor: int | None = None) -> torch.Tensor:
+    """Each environment's final epsilon: actor i's Ape-X rate, repeated over its environments (``envs_per_actor``
+    of them, ``actors.envs_per_actor`` unless given: one actor process holds a slice of each actor's)."""
+    k = actors.count
+    exponents = torch.tensor([1 + actors.alpha * i / max(k - 1, 1) for i in range(k)], dtype=torch.float64)
+    return (actors.epsilon**exponents).float().repeat_interleave(envs_per_actor or actors.envs_per_actor)
 
 
 class ApeXExploration(TensorDictModuleBase):
@@ -74,14 +85,14 @@ class ApeXExploration(TensorDictModuleBase):
 
 
 def apex_exploration(
-    groups: list[Group], config: Any, anneal_frames: int, seed: int, processes: int = 0
+    groups: list[Group], actors: ApeXActors, *, anneal_frames: int, seed: int, processes: int = 0
 ) -> ApeXExploration:
     """Ape-X's exploration for one collecting process: every actor's environments in the learner's (``processes``
     0), or 1/P of each actor's in each of P actor processes, each of which counts 1/P of the run's frames."""
     if processes:
-        epsilons = apex_epsilons(config, config.envs_per_actor // processes)
+        epsilons = apex_epsilons(actors, actors.envs_per_actor // processes)
         return ApeXExploration(groups, epsilons, anneal_frames // processes, seed, per_process=True)
-    return ApeXExploration(groups, apex_epsilons(config), anneal_frames, seed)
+    return ApeXExploration(groups, apex_epsilons(actors), anneal_frames, seed)
 
 
 class AnnealedEpsilonGreedy(TensorDictModuleBase):

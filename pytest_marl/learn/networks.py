@@ -226,7 +226,7 @@ class QNetwork(nn.Module):
 
 
 def dueling_q_actor(
-    group: Group, features: ObservationFeatures, hidden_sizes: Sequence[int], dueling: bool, in_keys: Any = None
+    group: Group, features: ObservationFeatures, hidden_sizes: Sequence[int], *, dueling: bool, in_keys: Any = None
 ) -> Any:
     """torchrl's ``QValueActor`` on a ``QNetwork``: acts greedily on the group's Q-values, writing ``(group,
     "action_value")``, ``"action"`` and ``"chosen_action_value"``; it reads the featurised observation, or

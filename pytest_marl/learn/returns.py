@@ -99,7 +99,7 @@ def vtrace_advantages(
 
 
 def lagged_advantages(
-    batch: TensorDictBase, losses: Sequence[nn.Module], groups: Sequence[Group], gamma: float, use_vtrace: bool
+    batch: TensorDictBase, losses: Sequence[nn.Module], groups: Sequence[Group], *, gamma: float, use_vtrace: bool
 ) -> None:
     """Advantages and value targets of a batch that actor processes collected with older weights (IMPALA, APPO):
     V-trace against the collecting policy's log-probabilities (``vtrace_advantages``), or, with ``use_vtrace`` off

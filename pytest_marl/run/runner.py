@@ -45,7 +45,7 @@ with warnings.catch_warnings():
     import torchrl.collectors  # noqa: F401
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class RunContext:
     run_dir: Path
     """Where this run's files go (the Optuna journal; the logs folder by default)."""

@@ -7,7 +7,6 @@ import optuna
 import pytest
 import torch
 from pytest_marl_algorithms.dqn import DQN as ApeXDQN
-from pytest_marl_algorithms.dqn import EPSILON, DQNConfig, apex_epsilons
 from pytest_marl_algorithms.dqn_mixing import QMIX as MixingQMIX
 from pytest_marl_algorithms.dqn_mixing import VDN as MixingVDN
 from pytest_marl_algorithms.dqn_recurrent import RecurrentDQN as MemoryDQN
@@ -18,6 +17,7 @@ from pytest_marl_algorithms.random_policy import RandomAlgorithm
 from pytest_marl import get_scenario
 from pytest_marl.api import Algorithm, TrainingRun
 from pytest_marl.evaluation import evaluate
+from pytest_marl.learn import EPSILON, ApeXActors, apex_epsilons
 from pytest_marl.learn.networks import replayed_memories
 
 SMALL = {"grid_width": 6, "grid_height": 6, "episode_length": 20}
@@ -225,13 +225,12 @@ def test_epsilon_ends_annealed_at_the_paper_budget(processes: int) -> None:
     algorithm = ApeXDQN(get_scenario("sar-v0"), {"epsilon_timesteps": 50_000, "actor_processes": processes}, seed=0)
     algorithm.train(TrainingRun(episodes=200, seed=0))
     latest = algorithm.buffer[len(algorithm.buffer) - 64 :].get(EPSILON).flatten()
-    final = apex_epsilons(algorithm.config).unique()
+    final = apex_epsilons(algorithm.actors).unique()
     assert torch.allclose(latest.unsqueeze(-1).sub(final).abs().amin(-1), torch.zeros(()), atol=1e-6)
 
 
 def test_apex_epsilons_follow_the_paper_formula() -> None:
-    config = DQNConfig(num_actors=4, envs_per_actor=2, apex_epsilon=0.4, apex_alpha=7.0)
-    epsilons = apex_epsilons(config)
+    epsilons = apex_epsilons(ApeXActors(count=4, envs_per_actor=2, epsilon=0.4, alpha=7.0))
     expected = [0.4 ** (1 + 7.0 * i / 3) for i in range(4)]
     assert epsilons.tolist() == pytest.approx([e for e in expected for _ in range(2)])
 

@@ -35,7 +35,7 @@ def ci_scenario():
 def rollout_rewards(scenario, steps: int = 30) -> list[torch.Tensor]:
     from pytest_marl.learn import training_env
 
-    env = training_env(scenario, 8, True)
+    env = training_env(scenario, 8, step_count=True)
     env.set_seed(0)
     torch.manual_seed(0)
     rollout = env.rollout(steps, break_when_any_done=False)

@@ -517,7 +517,7 @@ def test_the_coverage_features_refuse_a_scenario_that_does_not_declare_sar_v0s_l
         with pytest.raises(ValueError, match=r"does not declare .*set coverage_memory = 0 and novelty_bonus = 0"):
             PPO(spread, {"num_envs": 2, **options}, seed=0)
     assert POSITIONS_TAG in get_scenario("sar-v0").spec.tags
-    training_env(get_scenario("sar-v0"), 2, False, coverage_bins=5).close()
+    training_env(get_scenario("sar-v0"), 2, step_count=False, coverage_bins=5).close()
 
 
 def test_team_mixing_names_groups_whose_action_counts_differ() -> None:

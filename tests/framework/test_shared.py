@@ -27,8 +27,8 @@ def storage(tmp_path):
 
 
 def test_the_creator_enqueues_the_slots_and_a_second_process_loads_them(storage) -> None:
-    first = slots.open_study("run/case", storage, 5, FINGERPRINT)
-    second = slots.open_study("run/case", storage, 5, FINGERPRINT)
+    first = slots.open_study("run/case", storage, slot_count=5, fingerprint=FINGERPRINT)
+    second = slots.open_study("run/case", storage, slot_count=5, fingerprint=FINGERPRINT)
     assert [t.number for t in second.get_trials(states=(TrialState.WAITING,))] == [0, 1, 2, 3, 4]
     assert len(first.get_trials()) == 5  # loading enqueued nothing more
 
@@ -38,21 +38,21 @@ def test_a_study_whose_creator_died_while_enqueueing_is_finished_by_the_next_pro
     study.set_user_attr(slots.CREATOR_ATTR, {"host": slots.HOST, "pid": _dead_pid()})
     for slot in range(2):  # 2 of 5 slots enqueued, never marked ready
         study.enqueue_trial({}, user_attrs={"slot": slot})
-    resumed = slots.open_study("run/case", storage, 5, FINGERPRINT)
+    resumed = slots.open_study("run/case", storage, slot_count=5, fingerprint=FINGERPRINT)
     assert sorted(t.user_attrs["slot"] for t in resumed.get_trials(states=(TrialState.WAITING,))) == [0, 1, 2, 3, 4]
 
 
 def test_a_study_made_for_another_budget_is_refused_in_one_sentence(storage) -> None:
-    slots.open_study("run/case", storage, 5, FINGERPRINT)
+    slots.open_study("run/case", storage, slot_count=5, fingerprint=FINGERPRINT)
     with pytest.raises(slots.StudyMismatch, match=r"slots 5 there, 6 here.*another --marl-run name"):
-        slots.open_study("run/case", storage, 6, FINGERPRINT)
+        slots.open_study("run/case", storage, slot_count=6, fingerprint=FINGERPRINT)
     with pytest.raises(slots.StudyMismatch, match=r"seed 0 there, 1 here"):
-        slots.open_study("run/case", storage, 5, {**FINGERPRINT, "seed": 1})
+        slots.open_study("run/case", storage, slot_count=5, fingerprint={**FINGERPRINT, "seed": 1})
 
 
 def test_each_slot_is_claimed_once_whichever_process_asks(storage) -> None:
-    a = slots.open_study("run/case", storage, 6, FINGERPRINT)
-    b = slots.open_study("run/case", storage, 6, FINGERPRINT)
+    a = slots.open_study("run/case", storage, slot_count=6, fingerprint=FINGERPRINT)
+    b = slots.open_study("run/case", storage, slot_count=6, fingerprint=FINGERPRINT)
     claimed = []
     for study in (a, b, b, a, a, b, a, b):
         trial = slots.claim(study)
@@ -66,7 +66,12 @@ def _draws(storage, name: str, order_of_studies: list[int], make) -> dict[int, f
     """Run every slot of a random-search study, alternating between study handles as ``order_of_studies`` says."""
     studies = [
         slots.open_study(
-            name, storage, 6, FINGERPRINT, sampler=SlotSeededSampler(make, 7), pruner=optuna.pruners.NopPruner()
+            name,
+            storage,
+            slot_count=6,
+            fingerprint=FINGERPRINT,
+            sampler=SlotSeededSampler(make, 7),
+            pruner=optuna.pruners.NopPruner(),
         )
         for _ in range(max(order_of_studies) + 1)
     ]
@@ -98,7 +103,7 @@ def _dead_pid() -> int:
 
 
 def test_a_trial_whose_process_died_is_failed_and_retried_with_its_slot_and_params(storage) -> None:
-    study = slots.open_study("run/case", storage, 2, FINGERPRINT)
+    study = slots.open_study("run/case", storage, slot_count=2, fingerprint=FINGERPRINT)
     trial = slots.claim(study)
     x = trial.suggest_float("x", 0.0, 1.0)
     storage.set_trial_system_attr(trial._trial_id, slots.OWNER_ATTR, {"host": slots.HOST, "pid": _dead_pid()})
@@ -111,14 +116,14 @@ def test_a_trial_whose_process_died_is_failed_and_retried_with_its_slot_and_para
 
 
 def test_a_live_process_trial_is_left_alone(storage) -> None:
-    study = slots.open_study("run/case", storage, 1, FINGERPRINT)
+    study = slots.open_study("run/case", storage, slot_count=1, fingerprint=FINGERPRINT)
     slots.claim(study)
     slots.fail_dead(study)
     assert [t.state for t in study.get_trials()] == [TrialState.RUNNING]
 
 
 def test_a_slot_that_keeps_failing_is_lost_after_the_retries(storage) -> None:
-    study = slots.open_study("run/case", storage, 1, FINGERPRINT)
+    study = slots.open_study("run/case", storage, slot_count=1, fingerprint=FINGERPRINT)
     for _ in range(slots.MAX_RETRY + 1):
         slots.fail(study, slots.claim(study), ValueError("the learner broke"))
     assert slots.claim(study) is None

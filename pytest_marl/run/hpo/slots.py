@@ -112,12 +112,13 @@ def heartbeat_seconds(storage: optuna.storages.BaseStorage) -> int | None:
 def open_study(
     study_name: str,
     storage: optuna.storages.BaseStorage,
-    slots: int,
+    *,
+    slot_count: int,
     fingerprint: dict[str, Any],
     sampler: optuna.samplers.BaseSampler | None = None,
     pruner: optuna.pruners.BasePruner | None = None,
 ) -> optuna.Study:
-    """Create the study with ``slots`` enqueued trials, or load it if another process (or an earlier run of the
+    """Create the study with ``slot_count`` enqueued trials, or load it if another process (or an earlier run of the
     same name) did; ``fingerprint`` (budget, seed) must match the one it was created with."""
     try:
         study = optuna.create_study(
@@ -127,17 +128,17 @@ def open_study(
         study = optuna.load_study(study_name=study_name, storage=storage, sampler=sampler, pruner=pruner)
     else:
         study.set_user_attr(CREATOR_ATTR, owner())
-        _enqueue(study, slots, fingerprint)
+        _enqueue(study, slot_count, fingerprint)
     deadline = time.monotonic() + READY_TIMEOUT
     while (ready := study.user_attrs.get(READY_ATTR)) is None:
         creator = study.user_attrs.get(CREATOR_ATTR)
         gone = creator is not None and creator["host"] == HOST and not _alive(int(creator["pid"]))
         if gone or time.monotonic() > deadline:
             # its creator stopped before it enqueued every slot (killed, a full disk): finish what it began
-            _enqueue(study, slots, fingerprint)
+            _enqueue(study, slot_count, fingerprint)
         else:
             time.sleep(0.2)
-    wanted = {"slots": slots, **fingerprint}
+    wanted = {"slots": slot_count, **fingerprint}
     differs = [
         f"{key} {ready.get(key)!r} there, {value!r} here" for key, value in wanted.items() if ready.get(key) != value
     ]
@@ -333,7 +334,7 @@ def each_slot(
     """Run ``work(slot)`` for each of ``slot_count`` slots, each in exactly one of the processes sharing ``storage``
     (again elsewhere if that process dies), and return every slot's JSON result to all of them, in slot order, each
     with whether this process ran it. A process works on free slots, then waits for the ones running elsewhere."""
-    study = open_study(study_name, storage, slot_count, fingerprint)
+    study = open_study(study_name, storage, slot_count=slot_count, fingerprint=fingerprint)
 
     def run(trial: optuna.Trial) -> None:
         storage.set_trial_user_attr(trial._trial_id, RESULT_ATTR, work(trial_slot(trial)))

@@ -216,8 +216,8 @@ def run_study(
     study = slots.open_study(
         study_name,
         storage,
-        budget.trials,
-        fingerprint(budget, seed),
+        slot_count=budget.trials,
+        fingerprint=fingerprint(budget, seed),
         sampler=SlotSeededSampler(
             functools.partial(method.make_sampler, trials=budget.trials), stable_seed(seed, "sampler")
         ),
