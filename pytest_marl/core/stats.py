@@ -78,8 +78,8 @@ def worse_p_value(
     baseline: Sequence[float],
     current: Sequence[float],
     higher_is_better: bool,
-    baseline_shared: float = 0.0,
-    current_shared: float = 0.0,
+    baseline_common: float = 0.0,
+    current_common: float = 0.0,
 ) -> float:
     """One-sided p-value of "``current`` is worse than ``baseline``" from a Welch t-test on the two samples, where a
     side's mean may carry a variance its samples share (``*_shared``: the samples are not independent of each
@@ -91,7 +91,7 @@ def worse_p_value(
     from scipy import stats
 
     alternative = "less" if higher_is_better else "greater"  # "current is worse"
-    if not baseline_shared and not current_shared:
+    if not baseline_common and not current_common:
         with warnings.catch_warnings():
             # One side constant (every value the same): scipy warns about precision, and the test still holds.
             warnings.simplefilter("ignore", RuntimeWarning)
@@ -99,7 +99,7 @@ def worse_p_value(
         return 1.0 if math.isnan(p) else p
     (mb, seb), (mc, sec) = mean_and_se(baseline), mean_and_se(current)
     sampled = [(seb**2, len(baseline) - 1), (sec**2, len(current) - 1)]
-    total = seb**2 + sec**2 + baseline_shared + current_shared
+    total = seb**2 + sec**2 + baseline_common + current_common
     if total == 0:
         return 0.0 if (mc < mb if higher_is_better else mc > mb) else 1.0
     t = (mc - mb) / math.sqrt(total)

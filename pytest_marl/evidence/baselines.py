@@ -62,7 +62,7 @@ def trial_samples(summaries: Any) -> dict[str, list[float]]:
 
 
 def final_samples(episodes: Any) -> dict[str, list[float]]:
-    """The gate's samples of a learner's finale, one per re-training seed: the means of that seed's final episodes
+    """The gate's samples of a learner's re-training, one per seed: the means of that seed's final episodes
     (``/evaluation/episode`` messages with their ``retrain`` index). No standard errors: each seed is evaluated on
     episodes of its own, so the spread over seeds already holds the episodes' noise."""
     by_seed: dict[int, list[dict[str, Any]]] = {}

@@ -93,13 +93,13 @@ def compare(
     *,
     alpha: float = DEFAULT_ALPHA,
     min_effect: float | None = None,
-    baseline_shared: float = 0.0,
-    current_shared: float = 0.0,
+    baseline_common: float = 0.0,
+    current_common: float = 0.0,
     unit: str = "sample",
     higher_is_better: bool | None = None,
     test: str = "welch",
 ) -> Comparison:
-    """Compare two samples of one metric; see the module docstring for the rule. ``*_shared``: the variance a
+    """Compare two samples of one metric; see the module docstring for the rule. ``*_common``: the variance a
     side's samples share (a study's evaluation episodes), added to the variance of its mean. ``higher_is_better``:
     the direction the scenario declares (``pytest_marl.core.metrics.declared``); None: the metric's usual one.
     ``test``: "welch", or "prediction" (``stats.prediction_p_value``: the baseline's spread, for a baseline of many
@@ -114,7 +114,7 @@ def compare(
     effect = known.min_effect if min_effect is None else min_effect
     base_mean, base_se = mean_and_se(baseline)
     cur_mean, cur_se = mean_and_se(current)
-    base_se, cur_se = math.sqrt(base_se**2 + baseline_shared), math.sqrt(cur_se**2 + current_shared)
+    base_se, cur_se = math.sqrt(base_se**2 + baseline_common), math.sqrt(cur_se**2 + current_common)
     worse_by = (base_mean - cur_mean) if higher else (cur_mean - base_mean)
     if test == "prediction":
         p_value = prediction_p_value(baseline, current, higher)
@@ -122,7 +122,7 @@ def compare(
     elif base_se == 0 and cur_se == 0:
         p_value, name = (0.0 if worse_by > 0 else 1.0), "one-sided Welch"
     else:
-        p_value = worse_p_value(baseline, current, higher, baseline_shared, current_shared)
+        p_value = worse_p_value(baseline, current, higher, baseline_common, current_common)
         name = "one-sided Welch"
     if worse_by >= effect and p_value < alpha:
         verdict = "regressed"
@@ -135,10 +135,10 @@ def compare(
     direction = "worse" if worse_by > 0 else "better"
     # The p-value of the direction the data moved in: "worse" for a regression, "better" for an improvement.
     shown_p = p_value if worse_by > 0 else 1 - p_value
-    shared = " (each side's SE includes its shared evaluation episodes)" if baseline_shared or current_shared else ""
+    episodes = " (each side's SE includes its shared evaluation episodes)" if baseline_common or current_common else ""
     message = (
         f"{metric} {verdict}: {cur_mean:.4g} ± {cur_se:.2g} now vs {base_mean:.4g} ± {base_se:.2g} in the baseline, "
-        f"over {len(current)} vs {len(baseline)} {unit}s{shared}, "
+        f"over {len(current)} vs {len(baseline)} {unit}s{episodes}, "
         f"{direction} by {abs(worse_by):.4g} ({name} p = {shown_p:.2g} for '{direction}'; "
         f"a regression needs p < {alpha:.2g} and a difference >= {effect:g})"
     )
@@ -256,7 +256,7 @@ def reference_failure(summary: Mapping[str, Any], alpha: float) -> str | None:
     )
 
 
-def shared_variance(samples: Mapping[str, Sequence[float]], key: str) -> float:
+def common_episode_variance(samples: Mapping[str, Sequence[float]], key: str) -> float:
     """The variance a study's trials share through their common evaluation episodes, bounded above by the mean of
     the trials' squared standard errors (``<key>_se``; Cov(i, j) <= (Var i + Var j) / 2); 0 without them (reference
     policies, whose episodes are independent, and baselines recorded before the gate counted it)."""
@@ -288,11 +288,15 @@ def compare_samples(
     comparisons = []
     for declared_metric in compared:
         metric, key = declared_metric.name, declared_metric.sample_key
-        shared = (0.0, 0.0) if same_episodes else (shared_variance(baseline, key), shared_variance(current, key))
+        common = (
+            (0.0, 0.0)
+            if same_episodes
+            else (common_episode_variance(baseline, key), common_episode_variance(current, key))
+        )
         if not same_episodes and (f"{key}_se" not in baseline or f"{key}_se" not in current):
             # one side recorded before the gate counted it: the same budget evaluates on as many episodes, so its
-            # shared variance is taken to be the other side's
-            shared = (max(shared),) * 2
+            # common variance is taken to be the other side's
+            common = (max(common),) * 2
         comparisons.append(
             compare(
                 metric,
@@ -300,8 +304,8 @@ def compare_samples(
                 current[key],
                 alpha=alpha / len(compared),
                 min_effect=effects.get(metric, declared_metric.min_effect),
-                baseline_shared=shared[0],
-                current_shared=shared[1],
+                baseline_common=common[0],
+                current_common=common[1],
                 unit=unit,
                 higher_is_better=declared_metric.higher_is_better,
                 test=test,

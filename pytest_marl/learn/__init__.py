@@ -16,7 +16,7 @@ keeps ``objectives/`` and ``objectives/value/`` apart):
   ``lagged_advantages``) and n-step returns (``NStepReturns``);
 - ``optim``: losses' keys (``group_keys``, ``actor_critic_keys``), ``q_learning_loss``, ``summed_loss``,
   ``gradient_step`` and the schedules (``annealing_frames``, ``anneal_learning_rate``);
-- ``replay``: ``ProportionalPrioritizedSampler``, ``replay_buffer`` and ``td_error_magnitude``;
+- ``buffers``: the replay buffers, ``ProportionalPrioritizedSampler``, ``replay_buffer`` and ``td_error_magnitude``;
 - ``exploration``: Ape-X's per-actor epsilons (``ApeXExploration``, ``apex_exploration``), ``AnnealedEpsilonGreedy``;
 - ``mixing``: value decomposition, VDN and QMIX (``team_q_loss``, ``TeamQValues``);
 - ``selection``: ``CheckpointSelection`` (early stopping on held-out episodes), ``averaged_module`` (weight EMA);
@@ -34,6 +34,7 @@ from __future__ import annotations
 import logging
 
 from ..core.groups import Group, agent_names, groups_of
+from .buffers import ProportionalPrioritizedSampler, per_item, replay_buffer, td_error_magnitude
 from .collection import (
     ASYNC_KEYS,
     AsyncCollection,
@@ -95,7 +96,6 @@ from .optim import (
     summed_loss,
 )
 from .policy import ModulePolicy
-from .replay import ProportionalPrioritizedSampler, per_item, replay_buffer, td_error_magnitude
 from .returns import (
     NStepReturns,
     estimate_advantages,

@@ -141,7 +141,7 @@ class MarlCase(pytest.Item):
         with CaseLogWriter(log_path, metadata=metadata) as log:
             try:
                 outcome = run_case(case, session.run_context(), session.progress_writer(case.id), log)
-                if outcome.ran_finale:  # in a shared run, the complete log takes the case's own name
+                if outcome.ran_retraining:  # in a shared run, the complete log takes the case's own name
                     log.path = log_path = session.case_log(case.id, final=True)
                 result = outcome.summary
                 check = session.check_baseline(case, outcome)

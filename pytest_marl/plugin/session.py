@@ -94,7 +94,7 @@ class MarlSession:
     def case_log(self, case_id: str, final: bool = False) -> Path:
         """Where a case's log is written: ``<logs>/<case>.mcap``. In a shared run (``--marl-run``) a log is written
         as ``<logs>/joined/<case>.<host>-<pid>.mcap`` (one per session, so sessions on one host never write the same
-        file), and the session that ran the case's finale renames its own to ``<logs>/<case>.mcap`` (``final``)."""
+        file), and the session that ran the case's re-training renames its own to ``<logs>/<case>.mcap`` (``final``)."""
         if self.shared_run and not final:
             return self.log_dir() / "joined" / f"{case_id}.{self.process_tag}.mcap"
         return self.log_dir() / f"{case_id}.mcap"

@@ -77,7 +77,7 @@ class CaseOutcome:
     final: dict[str, list[float]] = dataclasses.field(default_factory=dict)
     """A learner's re-trained best, one sample per re-training seed (``baselines.final_samples``): the gate's second
     family of training runs."""
-    ran_finale: bool = True
+    ran_retraining: bool = True
     """False when another process sharing the case (``--marl-run``) re-trained the best trial on the first seed:
     this process's log then holds the trials and the final episodes, but not the weights, replays or variations."""
 
@@ -197,7 +197,7 @@ def run_case(
             summary = evaluation.summary()
             for metric in reported:
                 final[metric.sample_key].append(summary[metric.name])
-    robustness, ran_finale = seeds[0][0]["robustness"], seeds[0][1]
+    robustness, ran_retraining = seeds[0][0]["robustness"], seeds[0][1]
     summary = {
         **pooled.summary(),
         **trials_summary(outcome.trials, reported),
@@ -207,7 +207,7 @@ def run_case(
     final = final if final["rewards"] else {}
     if case.reference is not None and final:
         summary.update(_beside_reference(case, scenario, final, eval_seed, progress))
-    return CaseOutcome(summary, pooled, outcome.trials, robustness, final=final, ran_finale=ran_finale)
+    return CaseOutcome(summary, pooled, outcome.trials, robustness, final=final, ran_retraining=ran_retraining)
 
 
 def _beside_reference(

@@ -18,7 +18,7 @@ from typing import Any
 from ..api import Algorithm, Policy, Scenario, TrainingRun
 from ..evaluation import evaluate
 
-Report = Callable[[int, dict[str, float]], bool]
+CheckpointReport = Callable[[int, dict[str, float]], bool]
 """``report(episodes_done, score)`` -> True to stop the run now; ``score`` is an evaluation's summary."""
 
 
@@ -59,7 +59,7 @@ def train_once(
     checkpoints: int = 4,
     checkpoint_episodes: int,
     checkpoint_seed: int,
-    report: Report | None = None,
+    report: CheckpointReport | None = None,
 ) -> TrainedRun:
     """Build and train one run within ``steps`` environment steps and/or ``episodes`` episodes, scoring its policy on
     ``checkpoint_episodes`` seeded episodes at each of ``checkpoints`` checkpoints and handing each score (with the

@@ -110,7 +110,7 @@ def test_trial_comparisons_say_how_many_training_runs_each_side_had() -> None:
     assert "over 4 vs 5 training runs (each side's SE includes its shared evaluation episodes)" in comparison.message
 
 
-def test_without_shared_variance_the_test_is_scipys_welch() -> None:
+def test_without_common_episode_variance_the_test_is_scipys_welch() -> None:
     from scipy import stats
 
     from pytest_marl.core.stats import worse_p_value

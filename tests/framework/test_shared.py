@@ -134,7 +134,7 @@ def test_a_slot_that_keeps_failing_is_lost_after_the_retries(storage) -> None:
     )
 
 
-def test_each_finale_slot_runs_once_and_every_process_gets_every_result(storage) -> None:
+def test_each_retraining_slot_runs_once_and_every_process_gets_every_result(storage) -> None:
     calls = []
 
     def work(slot: int) -> dict:
@@ -148,7 +148,7 @@ def test_each_finale_slot_runs_once_and_every_process_gets_every_result(storage)
     assert calls == [0, 1, 2]
 
 
-def test_a_finale_slot_that_raised_is_retried_by_the_next_process(storage) -> None:
+def test_a_retraining_slot_that_raised_is_retried_by_the_next_process(storage) -> None:
     def broken(slot: int) -> dict:
         if slot == 1:
             raise RuntimeError("interrupted")

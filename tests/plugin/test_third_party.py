@@ -66,7 +66,7 @@ def test_a_shared_rdb_storage_holds_every_study(pytester: pytest.Pytester, insta
     )
     result.assert_outcomes(passed=2)
     names = sorted(s.study_name.split("/")[-1] for s in optuna.get_all_study_summaries(url))
-    # each case's study, and its finale (one slot per re-training seed of the best trial)
+    # each case's study, and its re-training (one slot per re-training seed of the best trial)
     assert names == [
         "sar-v0-greedy_hr-basha",
         "sar-v0-greedy_hr-basha:final",

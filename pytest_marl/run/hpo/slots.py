@@ -16,8 +16,8 @@ module adds what a *case* needs on top of it, using Optuna's own primitives:
   (``slot_of``), so its seeds are the ones the dead attempt had.
 - **Resume.** A second run with the same ``--marl-run`` name loads the studies: finished slots stay finished, the
   missing ones run, and a finished case's result is read back instead of recomputed.
-- **The finale, once per seed.** When every slot has finished, the best trial is re-trained on each of the budget's
-  fresh seeds and evaluated: each seed is a slot of the case's finale study (``<study>:final``, same mechanics, so
+- **The re-training, once per seed.** When every slot has finished, the best trial is re-trained on each of the budget's
+  fresh seeds and evaluated: each seed is a slot of the case's re-training study (``<study>:final``, same mechanics, so
   seeds run in parallel and one whose process dies is retried elsewhere). Each seed's result is stored on its trial
   as JSON, and every process waits for all of them and reports the same numbers.
 """
@@ -41,12 +41,12 @@ MAX_RETRY = 3
 READY_ATTR = "pytest_marl.slots"
 """Study user attribute the creator sets once every slot is enqueued: the slot count and what the study is for."""
 RESULT_ATTR = "pytest_marl.result"
-"""User attribute of the finale's trial: the case's result as JSON."""
+"""User attribute of a re-training slot's trial: the case's result as JSON."""
 OWNER_ATTR = "pytest_marl.owner"
 """System attribute of a claimed trial: the process running it (``host``, ``pid``)."""
 ERROR_ATTR = "pytest_marl.error"
 POLL_SECONDS = 2.0
-"""How often a process with nothing to claim looks again (for retried slots, or the finale's result)."""
+"""How often a process with nothing to claim looks again (for retried slots, or the re-training's results)."""
 READY_TIMEOUT = 30.0
 """How long a process waits for a study's creator (on another host) to enqueue its slots before it finishes the
 enqueueing itself; a creator on this host whose pid is gone is not waited for."""
@@ -284,9 +284,9 @@ def run_slots(
     done: Callable[[T], None] | None = None,
     progress: Progress | None = None,
 ) -> set[int]:
-    """THE slot loop, for a case's HPO study and its finale alike: claim a free slot of ``study``, run ``work(trial)``
-    under its heartbeat (``work`` tells the trial its outcome), then ``done(what work returned)``; with nothing
-    left to claim, wait for the slots running elsewhere (retrying any whose process died), showing
+    """THE slot loop, for a case's HPO study and its re-training alike: claim a free slot of ``study``, run
+    ``work(trial)`` under its heartbeat (``work`` tells the trial its outcome), then ``done(what work returned)``; with
+    nothing left to claim, wait for the slots running elsewhere (retrying any whose process died), showing
     ``waiting_line(counts)`` when it changes. Returns the slots this process ran; raises ``SlotFailed`` when a slot
     failed more than ``MAX_RETRY`` times, and re-raises what ``work`` raised after failing its trial."""
     mine: set[int] = set()
@@ -319,7 +319,7 @@ def run_slots(
     return mine
 
 
-# --------------------------------------------------------------------------- the finale
+# --------------------------------------------------------------------------- the re-training
 
 
 def each_slot(

@@ -1,5 +1,6 @@
-"""Replay: the proportional prioritized sampler of Ape-X (``ProportionalPrioritizedSampler``, a torchrl
-``Sampler``), the priority of a transition (``td_error_magnitude``), a sampled item's index and weight (``per_item``).
+"""Replay buffers, the learners' memory of transitions (a Foxglove episode replay is another thing: ``logs``): the
+proportional prioritized sampler of Ape-X (``ProportionalPrioritizedSampler``, a torchrl ``Sampler``), the priority
+of a transition (``td_error_magnitude``), a sampled item's index and weight (``per_item``).
 
 It must not know networks or collection: it samples indices of a torchrl storage.
 """
