@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import shlex
 import sys
+from collections.abc import Iterator
 
 PYTHON = shlex.quote(sys.executable or "python")
 """This interpreter, quoted for a POSIX shell (``/path/to/.venv/bin/python``)."""
@@ -26,6 +27,15 @@ def redacted(url: str | None) -> str:
     credentials, _, host = rest.rpartition("@")
     user = credentials.split(":", 1)[0]
     return f"{scheme}://{user}{':***' if ':' in credentials else ''}@{host}"
+
+
+def causes(error: BaseException | None) -> Iterator[BaseException]:
+    """``error`` and every exception that led to it (``__cause__``, else ``__context__``), each once."""
+    seen = set()
+    while error is not None and id(error) not in seen:
+        yield error
+        seen.add(id(error))
+        error = error.__cause__ or error.__context__
 
 
 def first_line(error: BaseException) -> str:

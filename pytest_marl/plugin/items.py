@@ -271,26 +271,20 @@ def _full_traceback(config: pytest.Config) -> bool:
 
 def _no_space(error: BaseException | None) -> OSError | None:
     """The "no space left on device" error somewhere in the chain that led to ``error``, if there is one."""
-    seen = set()
-    while error is not None and id(error) not in seen:
-        if isinstance(error, OSError) and error.errno in (errno.ENOSPC, errno.EDQUOT):
-            return error
-        seen.add(id(error))
-        error = error.__cause__ or error.__context__
-    return None
+    return next(
+        (e for e in shell.causes(error) if isinstance(e, OSError) and e.errno in (errno.ENOSPC, errno.EDQUOT)), None
+    )
 
 
 def _storage_lost(error: BaseException | None) -> str | None:
     """The first line of a database connection error somewhere in the chain that led to ``error``, if any: the
     driver's own (``OperationalError``: "connection refused") rather than Optuna's wrapper of it."""
-    seen, found = set(), []
-    while error is not None and id(error) not in seen:
-        if type(error).__name__ in ("OperationalError", "InterfaceError", "StorageInternalError") and (
-            type(error).__module__.startswith(("sqlalchemy", "optuna", "psycopg"))
-        ):
-            found.append(error)
-        seen.add(id(error))
-        error = error.__cause__ or error.__context__
+    found = [
+        e
+        for e in shell.causes(error)
+        if type(e).__name__ in ("OperationalError", "InterfaceError", "StorageInternalError")
+        and type(e).__module__.startswith(("sqlalchemy", "optuna", "psycopg"))
+    ]
     if not found:
         return None
     return shell.first_line(next((e for e in found if type(e).__name__ != "StorageInternalError"), found[0]))
@@ -323,13 +317,7 @@ def _without_samples(robustness: Any) -> Any:
 
 def _interrupted_by_ctrl_c(error: BaseException | None) -> bool:
     """True when a KeyboardInterrupt is somewhere in the chain of exceptions that led to ``error``."""
-    seen = set()
-    while error is not None and id(error) not in seen:
-        if isinstance(error, KeyboardInterrupt):
-            return True
-        seen.add(id(error))
-        error = error.__cause__ or error.__context__
-    return False
+    return any(isinstance(e, KeyboardInterrupt) for e in shell.causes(error))
 
 
 class RegistrationFailure(pytest.Item):

@@ -50,7 +50,7 @@ def test_a_call_that_fails_while_the_database_is_away_is_retried_until_it_answer
     assert storage.get_all_studies() == []
     assert calls == [4]
     assert lines[0].startswith("the Optuna storage stopped answering (StorageInternalError in get_all_studies)")
-    assert "retrying for up to 0 s" in lines[0] or "retrying for up to 1 s" in lines[0]
+    assert lines[0].endswith("retrying for up to 0.5 s")
     assert lines[1].startswith("the Optuna storage answers again, after ") and len(lines) == 2
 
 

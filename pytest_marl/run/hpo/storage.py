@@ -25,7 +25,7 @@ from optuna.storages.journal import JournalFileBackend
 # still exists and still locks the journal (an Optuna upgrade that moves it fails there, not in a user's run).
 from optuna.storages.journal._file import get_lock_file
 
-from ...core import options
+from ...core import options, shell
 from ...core.files import JOURNAL_NAME
 from . import slots
 
@@ -102,15 +102,15 @@ def make_storage(
 def connection_lost(error: BaseException | None) -> BaseException | None:
     """The database connection error somewhere in the chain that led to ``error`` (SQLAlchemy's or the driver's
     ``OperationalError`` / ``InterfaceError``, which Optuna wraps in ``StorageInternalError``), if there is one."""
-    seen = set()
-    while error is not None and id(error) not in seen:
-        if type(error).__name__ in ("OperationalError", "InterfaceError") and type(error).__module__.startswith(
-            ("sqlalchemy", "psycopg")
-        ):
-            return error
-        seen.add(id(error))
-        error = error.__cause__ or error.__context__
-    return None
+    return next(
+        (
+            e
+            for e in shell.causes(error)
+            if type(e).__name__ in ("OperationalError", "InterfaceError")
+            and type(e).__module__.startswith(("sqlalchemy", "psycopg"))
+        ),
+        None,
+    )
 
 
 class ReconnectingRDBStorage(optuna.storages.RDBStorage):
@@ -135,7 +135,7 @@ class ReconnectingRDBStorage(optuna.storages.RDBStorage):
             if self.progress is not None:
                 self.progress(
                     f"the Optuna storage stopped answering ({type(error).__name__} in {name}): retrying for up to "
-                    f"{self.outage_seconds:.0f} s"
+                    f"{self.outage_seconds:g} s"
                 )
         if now - began >= self.outage_seconds:
             raise error
