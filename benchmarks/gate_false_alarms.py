@@ -1,12 +1,12 @@
 """How often does the regression gate fire on an unchanged algorithm re-run with another seed, and how often does it
-catch a sabotaged one? Prints the false-alarm rate and the detection rate.
+catch a sabotaged one? Prints the false-alarm rate and the detection rate. One subcommand per experiment:
 
-    python benchmarks/gate_false_alarms.py                       # reference policies: 500 seed pairs, 200 episodes
-    python benchmarks/gate_false_alarms.py --learners 8          # also 8 smoke runs of each learner case (minutes)
-    python benchmarks/gate_false_alarms.py --pairs 0 --learners 6 --cases ppo-random,dqn-basha   # some of them
-    python benchmarks/gate_false_alarms.py --pairs 0 --sabotage 6 --cases ppo-random   # sabotaged learners (~2 h)
-    python benchmarks/gate_false_alarms.py --pairs 0 --ci 15 --ci-sabotaged 8 --json ci.json   # the ci gate (~1 h)
-    python benchmarks/gate_false_alarms.py --replay-ci docs/explanation/ci-sabotage-runs.json   # its table again
+    python benchmarks/gate_false_alarms.py references            # reference policies: 500 seed pairs, 200 episodes
+    python benchmarks/gate_false_alarms.py learners 8            # 8 smoke runs of each learner case (minutes)
+    python benchmarks/gate_false_alarms.py learners 6 --cases ppo-random,dqn-basha   # some of them
+    python benchmarks/gate_false_alarms.py sabotage 6 --cases ppo-random   # sabotaged learners (~2 h)
+    python benchmarks/gate_false_alarms.py ci 15 --sabotaged 8 --json ci.json   # the ci gate (~1 h)
+    python benchmarks/gate_false_alarms.py replay-ci docs/explanation/ci-sabotage-runs.json   # its table again
 
 Every run is built exactly as the suite builds its case (case seed from ``--marl-seed`` and the case id, evaluation
 seed from the case seed), with base seeds 0, 1, 2, ... standing in for ``--marl-seed``. For a pair (baseline run,
@@ -17,30 +17,34 @@ gate before issue 12 said (a Welch test over the trial means alone, blind to the
 a study shares), so the two rates come from one run. The sabotaged reference is ``sweep`` whose verifier (UAV_HR)
 takes a uniformly random move half of the time, a realistic bug (a broken heuristic branch).
 
-``--sabotage RUNS`` measures the gate on a learner where it has something to lose: on a 6x6 grid (episodes of 20
+``sabotage RUNS`` measures the gate on a learner where it has something to lose: on a 6x6 grid (episodes of 20
 steps), a budget of one trial (the learner's configuration: its defaults under ``SMALL_GRID_HYPERPARAMETERS``,
 with which it beats random there) re-trained on ``--retrain-seeds`` seeds (default 5), RUNS clean runs and RUNS
-sabotaged runs of each ``--sabotage-kind``: ``lr``, the learner trains at 1/100 of its learning rate (a units bug);
+sabotaged runs of each of ``--kinds``: ``lr``, the learner trains at 1/100 of its learning rate (a units bug);
 ``actions``, it trains as before but 30% of the actions of every policy it hands out (checkpoints, trial scores, the
 final evaluation) are uniformly random, a bug in action selection. The gate compares what the suite compares:
 the trials and the re-trained best's seeds (``gate.compare_case``). It prints the false alarms among (clean,
 clean) pairs and the detections among (clean baseline, sabotaged current) pairs of different base seeds.
 
-``--ci RUNS`` measures the gate CI runs: the ``ci`` budget's case of every learner (``--ci-learners`` for some),
+``ci RUNS`` measures the gate CI runs: the ``ci`` budget's case of every learner (``--learners`` for some),
 built as the suite builds it (the 5x5 variation, the budget's changes to the defaults, its steps), as training runs
-of the configuration: RUNS clean ones and ``--ci-sabotaged`` of each of three planted bugs, each evaluated on its own
+of the configuration: RUNS clean ones and ``--sabotaged`` of each of three planted bugs, each evaluated on its own
 seeded episodes with the random policy on the same episodes. The bugs: ``lr``, it trains at 1/100 of its learning
 rate (slows learning); ``detached``, the policy it hands out is an untrained copy of its network, so the evaluated
 actions do not come from what was learnt; ``reward``, it trains on the reward with its sign flipped (a corrupt
 learning signal; its evaluation scores the true reward). From the runs it draws, 2,000 times, k = ``retrain_seeds``
 clean runs as the baseline against k other clean runs (a false alarm when the case would fail: a regression of its
 re-trained seeds, or a threshold missed) and against k sabotaged runs of each kind (caught when it would fail), and
-prints the table of learner x bug. ``--replay-ci FILE [FILE ...]`` prints it again from the runs' JSON files.
+prints the table of learner x bug. ``replay-ci FILE [FILE ...]`` prints it again from the runs' JSON files.
+
+A planted bug is a wrapper factory (``small_grid``, ``broken``: a ``Planted`` per learner and bug, handed to
+the suite's ``run_case`` and ``train_once`` as any learner's factory is); nothing is set on a class at run time.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import math
@@ -62,6 +66,7 @@ from pytest_marl.core.case import Case, case_id, stable_seed  # noqa: E402
 from pytest_marl.core.registry import default_registry  # noqa: E402
 from pytest_marl.evaluation import evaluate  # noqa: E402
 from pytest_marl.evidence.baselines import case_samples, episode_samples  # noqa: E402
+from pytest_marl.spec import AlgorithmSpec  # noqa: E402
 
 
 class HalfRandomVerifier:
@@ -172,9 +177,9 @@ SMALL_GRID_HYPERPARAMETERS = {"ppo": {"num_envs": 32}}
 """Under every trial's hyperparameters on the small grid (the defaults are sized for 1.5M steps on 20x20): the
 contract tests' settings (``tests/algorithms/test_contract.py``), with which the learner beats random there."""
 SABOTAGE_RATE = 0.3
-"""The share of a sabotaged learner's actions replaced by uniformly random ones (``--sabotage-kind actions``)."""
+"""The share of a sabotaged learner's actions replaced by uniformly random ones (``sabotage --kinds actions``)."""
 LR_FACTOR = 0.01
-"""A sabotaged learner's learning rate, as a fraction of the configured one (``--sabotage-kind lr``)."""
+"""A sabotaged learner's learning rate, as a fraction of the configured one (``sabotage --kinds lr``)."""
 
 
 def detect_budget(retrain_seeds: int) -> Any:
@@ -213,36 +218,68 @@ class RandomActions:
         return actions
 
 
-class Configured:
-    """``LEARNER`` on the small grid: ``SMALL_GRID_HYPERPARAMETERS`` under each trial's own; with ``KIND`` set, a
-    bug: ``"actions"``, the policies it hands out (checkpoints, trial scores, the final evaluation) take
-    ``SABOTAGE_RATE`` of their actions at random; ``"lr"``, it trains at ``LR_FACTOR`` of its learning rate."""
+class SmallGrid:
+    """One run of ``learner`` on the small grid: ``SMALL_GRID_HYPERPARAMETERS`` under each trial's own; with ``kind``,
+    a bug: ``"actions"``, the policies it hands out (checkpoints, trial scores, the final evaluation) take
+    ``SABOTAGE_RATE`` of their actions at random; ``"lr"``, it trains at ``LR_FACTOR`` of its learning rate. Built by
+    ``small_grid`` (a factory per learner and bug): nothing is set on a class at run time."""
 
-    LEARNER: Any = None
-    NAME = ""
-    KIND: str | None = None
-
-    def __init__(self, scenario: Scenario, hyperparameters: dict, seed: int) -> None:
-        hyperparameters = {**SMALL_GRID_HYPERPARAMETERS.get(self.NAME, {}), **hyperparameters}
-        self.inner = self.LEARNER(scenario, hyperparameters, seed)
-        if self.KIND == "lr":
+    def __init__(self, learner: Any, name: str, kind: str | None, scenario: Scenario, hyperparameters: dict, seed: int):
+        hyperparameters = {**SMALL_GRID_HYPERPARAMETERS.get(name, {}), **hyperparameters}
+        self.inner = learner(scenario, hyperparameters, seed)
+        if kind == "lr":
             rate = self.inner.config.learning_rate * LR_FACTOR
-            self.inner = self.LEARNER(scenario, {**hyperparameters, "learning_rate": rate}, seed)
-        if self.KIND == "actions":
+            self.inner = learner(scenario, {**hyperparameters, "learning_rate": rate}, seed)
+        if kind == "actions":
             n_actions = {g.name: g.n_actions for g in self.inner.groups}
             clean = self.inner.policy
-            # the learner's own loop reports checkpoints with self.policy(): patch it there too
+            # the learner's own loop reports checkpoints with self.policy(): so the bug is planted on this run's
+            # learner object (the one instance built here), where the learner's loop reads it
             self.inner.policy = lambda: RandomActions(clean(), n_actions, SABOTAGE_RATE, seed)
-
-    @staticmethod
-    def suggest(trial: Any) -> dict:
-        return Configured.LEARNER.suggest(trial)
 
     def train(self, run: Any) -> None:
         self.inner.train(run)
 
     def policy(self) -> Any:
         return self.inner.policy()
+
+
+@dataclasses.dataclass(frozen=True)
+class Planted:
+    """A learner factory, ``(scenario, hyperparameters, seed) -> algorithm``, that builds ``wrapper(learner, *args,
+    scenario, hyperparameters, seed)``: ``learner`` with a bug planted (or none), which the gate is not told. Its
+    ``suggest`` is the learner's, so an HPO study draws what the learner's would."""
+
+    wrapper: Any
+    learner: Any
+    args: tuple = ()
+
+    def __call__(self, scenario: Scenario, hyperparameters: dict, seed: int) -> Any:
+        return self.wrapper(self.learner, *self.args, scenario, hyperparameters, seed)
+
+    def suggest(self, trial: Any) -> dict:
+        return self.learner.suggest(trial)
+
+
+def dataclass_fields(spec: Any) -> dict[str, Any]:
+    """The fields of a dataclass instance, one level deep (``dataclasses.asdict`` would copy nested values)."""
+    return {field.name: getattr(spec, field.name) for field in dataclasses.fields(spec)}
+
+
+def small_grid(learner: Any, name: str, kind: str | None) -> Planted:
+    """The factory of ``learner``'s runs on the small grid with the bug ``kind`` of ``BUGS`` (None: clean)."""
+    return Planted(SmallGrid, learner, (name, kind))
+
+
+@dataclasses.dataclass(frozen=True)
+class PlantedSpec(AlgorithmSpec):
+    """An algorithm spec whose factory is an object (a ``Planted``), not a ``"module:attr"`` string: what the
+    sabotage runs hand ``run_case`` so that the suite builds every case of theirs as it builds its own."""
+
+    planted: Any = None
+
+    def load(self) -> Any:
+        return self.planted
 
 
 SEED_COUNTS = (3, 5, 8, 10)
@@ -306,8 +343,6 @@ def by_seed_count(runs_of: dict[str, list[dict]], draws: int = 2000) -> None:
 def sabotage(
     runs: int, cases: list[tuple[str, str]], kinds: list[str], retrain_seeds: int, json_path: str | None = None
 ) -> None:
-    import dataclasses
-
     from pytest_marl.run.runner import RunContext, run_case
 
     registry = default_registry()
@@ -323,14 +358,13 @@ def sabotage(
     with tempfile.TemporaryDirectory() as tmp:
         for name, hpo in cases:
             spec = registry.algorithms[name]
-            Configured.LEARNER, Configured.NAME = spec.load(), name
             cid = case_id(scenario_spec.id, name, hpo)
-            configured = dataclasses.replace(spec, factory=f"{__name__}:Configured")
             started = time.perf_counter()
             runs_of: dict[str, list[dict]] = {}
             pairs = list(itertools.permutations(range(runs), 2))
             for kind in ("clean", *kinds):
-                Configured.KIND = None if kind == "clean" else kind
+                planted = small_grid(spec.load(), name, None if kind == "clean" else kind)
+                configured = PlantedSpec(**dataclass_fields(spec), planted=planted)
                 runs_of[kind] = []
                 for base_seed in range(runs):
                     method = registry.hpo_methods[hpo]
@@ -378,7 +412,7 @@ CI_BUGS = {
     "reward": "training reward sign flipped",
     "lr0.3": "learning rate x 0.3",
 }
-"""The planted bugs of ``--ci``: one that slows learning, one that cuts the policy off from what was learnt, one that
+"""The planted bugs of ``ci``: one that slows learning, one that cuts the policy off from what was learnt, one that
 corrupts the learning signal, and a partial one (a worse default step size: the learner still learns, slower)."""
 
 NOISE_RATES = (0.2, 0.4, 0.7)
@@ -405,23 +439,19 @@ def flipped_batched_env(num_envs: int, device: str = "cpu", **params: Any) -> An
 
 
 class Broken:
-    """``LEARNER`` with the ``KIND`` bug of ``CI_BUGS`` planted (None: clean); the gate is not told."""
+    """One run of ``learner`` with the ``kind`` bug of ``CI_BUGS`` planted (None: clean); built by ``broken`` (a
+    factory per learner and bug), the gate is not told."""
 
-    LEARNER: Any = None
-    KIND: str | None = None
-
-    def __init__(self, scenario: Scenario, hyperparameters: dict, seed: int) -> None:
-        import dataclasses
-
+    def __init__(self, learner: Any, kind: str | None, scenario: Scenario, hyperparameters: dict, seed: int) -> None:
         hyperparameters = dict(hyperparameters)
-        if self.KIND in ("lr", "lr0.3"):
-            rate = self.LEARNER(scenario, hyperparameters, seed).config.learning_rate
-            hyperparameters["learning_rate"] = rate / 100 if self.KIND == "lr" else rate * 0.3
-        if self.KIND == "reward":
+        if kind in ("lr", "lr0.3"):
+            rate = learner(scenario, hyperparameters, seed).config.learning_rate
+            hyperparameters["learning_rate"] = rate / 100 if kind == "lr" else rate * 0.3
+        if kind == "reward":
             flipped = dataclasses.replace(scenario.spec, batched_env=f"{Path(__file__).stem}:flipped_batched_env")
             scenario = Scenario(flipped, scenario.params)
-        self.inner = self.LEARNER(scenario, hyperparameters, seed)
-        self.untrained = self.LEARNER(scenario, hyperparameters, seed) if self.KIND == "detached" else None
+        self.inner = learner(scenario, hyperparameters, seed)
+        self.untrained = learner(scenario, hyperparameters, seed) if kind == "detached" else None
 
     def train(self, run: Any) -> None:
         if self.untrained is not None:
@@ -432,6 +462,11 @@ class Broken:
 
     def policy(self) -> Any:
         return (self.untrained or self.inner).policy()
+
+
+def broken(learner: Any, kind: str | None) -> Planted:
+    """The factory of ``learner``'s ci runs with the bug ``kind`` of ``CI_BUGS`` (None: clean)."""
+    return Planted(Broken, learner, (kind,))
 
 
 def ci_runs(
@@ -445,8 +480,6 @@ def ci_runs(
     """Training runs of each learner's ``ci`` configuration, clean and with each bug: one dict per run with its seed
     means (``rewards``, ``lengths``, ``successes``), the random policy's on the same episodes (``reference``) and
     its wall time."""
-    import dataclasses
-
     from pytest_marl.core.budgets import BUDGETS
     from pytest_marl.run.training import train_once
 
@@ -466,19 +499,19 @@ def ci_runs(
         flush=True,
     )
     for name in names:
-        Broken.LEARNER = registry.algorithms[name].load()
+        learner = registry.algorithms[name].load()
         cid = case_id(spec.id, name, "defaults")
         hyperparameters = {**budget.hyperparameters.get(name, {}), **(changes or {}).get(name, {})}
         out.setdefault(name, {})
         for kind in ("clean", *CI_BUGS):
-            Broken.KIND = None if kind == "clean" else kind
+            factory = broken(learner, None if kind == "clean" else kind)
             wanted = clean if kind == "clean" else sabotaged
             runs = list(out[name].get(kind, []))  # resume: the runs already made are kept, in seed order
             for index in range(len(runs), wanted):
                 seed = stable_seed(index, cid, "retrain")  # the same seeds for every kind: only the bug differs
                 started = time.perf_counter()
                 trained = train_once(
-                    Broken,
+                    factory,
                     name,
                     scenario,
                     hyperparameters,
@@ -571,7 +604,7 @@ def beats_random(runs: list[dict]) -> float:
 
 
 def ci_rates(runs: dict[str, dict[str, list]], draws: int = 2000, pool: bool = True) -> list[dict[str, Any]]:
-    """The gate's false alarms and catches per learner and bug from the training runs (see ``--ci``), as the suite
+    """The gate's false alarms and catches per learner and bug from the training runs (see ``ci``), as the suite
     decides a ``ci`` case: a regression of the re-trained seeds (``gate.compare_case``, this family alone: one trial
     per case) or a threshold of the case missed (the budget's and the scenario's, ``resolve_thresholds``)."""
     import random
@@ -838,110 +871,133 @@ def print_ci_table(rows: list[dict[str, Any]]) -> None:
         print(f"  {row['learner']}: {'none' if value is None else f'<= {value:g}'} ({why})")
 
 
-def main() -> None:
+def learner_cases(asked: str, parser: argparse.ArgumentParser) -> list[tuple[str, str]]:
+    """``--cases`` as (algorithm, HPO method) pairs; every registered learner x random, basha when empty."""
+    every = [
+        (name, hpo)
+        for name, spec in sorted(default_registry().algorithms.items())
+        if spec.learns and spec.variant_of is None
+        for hpo in ("random", "basha")
+    ]
+    cases = [tuple(case.rsplit("-", 1)) for case in asked.split(",") if case]
+    unknown = [f"{n}-{h}" for n, h in cases if (n, h) not in every]
+    if unknown:
+        parser.error(f"--cases: unknown {', '.join(unknown)}; known: {', '.join(f'{n}-{h}' for n, h in every)}")
+    return cases or every
+
+
+def run_references(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
+    print(f"gate: one-sided Welch, alpha {gate.DEFAULT_ALPHA}, minimum effects {gate.DEFAULT_MIN_EFFECT}")
+    references(args.pairs, args.episodes)
+
+
+def run_learners(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
+    cases = learner_cases(args.cases, parser)
+    print(f"gate: one-sided Welch, alpha {gate.DEFAULT_ALPHA}, minimum effects {gate.DEFAULT_MIN_EFFECT}")
+    learners(args.runs, cases)
+
+
+def run_sabotage(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
+    cases = learner_cases(args.cases, parser) if args.cases else [("ppo", "random")]
+    kinds = [k for k in args.kinds.split(",") if k]
+    if not kinds or set(kinds) - set(BUGS):
+        parser.error(f"--kinds: {args.kinds!r}; give lr, actions or both (lr,actions)")
+    sabotage(args.runs, cases, kinds, args.retrain_seeds, args.json)
+
+
+def run_replay_sabotage(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
+    saved = json.loads(Path(args.file).read_text(encoding="utf-8"))
+    print(f"{saved['case']}: {', '.join(f'{len(v)} {k} runs' for k, v in saved['runs'].items())} from {args.file}")
+    by_seed_count(saved["runs"])
+
+
+def run_ci(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
+    learning = sorted(n for n, s in default_registry().algorithms.items() if s.learns and s.variant_of is None)
+    names = [n for n in args.learners.split(",") if n] or learning
+    unknown = sorted(set(names) - set(learning))
+    if unknown:
+        parser.error(f"--learners: unknown {', '.join(unknown)}; known: {', '.join(learning)}")
+    runs = ci_runs(names, args.runs, args.sabotaged, args.json, args.steps, args.changes)
+    print_ci_table(ci_rates(runs, pool=not (args.changes or args.steps)))
+    if args.power:
+        print_power_table(ci_power(runs))
+
+
+def run_replay_ci(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
+    merged: dict[str, dict[str, list]] = {}
+    probe = False
+    for file in args.files:
+        saved = json.loads(Path(file).read_text(encoding="utf-8"))
+        merged.update(saved["runs"])
+        probe = probe or bool(saved.get("changes"))
+    print_ci_table(ci_rates(merged, pool=not probe))
+    if args.power:
+        print_power_table(ci_power(merged))
+
+
+def parser_of() -> argparse.ArgumentParser:
+    """The benchmark's command line: one subcommand per experiment."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--pairs", type=int, default=500, help="seed pairs per reference policy (default 500)")
-    parser.add_argument("--episodes", type=int, default=200, help="evaluation episodes per run (default 200)")
-    parser.add_argument("--learners", type=int, default=0, metavar="RUNS", help="smoke runs per learner case")
-    parser.add_argument(
-        "--sabotage", type=int, default=0, metavar="RUNS", help="clean and sabotaged runs per case on the 6x6 grid"
-    )
-    parser.add_argument(
-        "--sabotage-kind",
+    commands = parser.add_subparsers(dest="command", required=True, metavar="EXPERIMENT")
+
+    def command(name: str, run: Any, text: str) -> argparse.ArgumentParser:
+        sub = commands.add_parser(name, help=text, description=text)
+        sub.set_defaults(run=run)
+        return sub
+
+    def cases_option(sub: argparse.ArgumentParser, default: str) -> None:
+        sub.add_argument("--cases", default="", metavar="ALGO-HPO,...", help=f"e.g. ppo-random,dqn-basha ({default})")
+
+    sub = command("references", run_references, "false alarms on the reference policies, and a sabotaged sweep")
+    sub.add_argument("--pairs", type=int, default=500, help="seed pairs per reference policy (default 500)")
+    sub.add_argument("--episodes", type=int, default=200, help="evaluation episodes per run (default 200)")
+
+    sub = command("learners", run_learners, "false alarms on smoke runs of each learner case (minutes)")
+    sub.add_argument("runs", type=int, metavar="RUNS", help="smoke runs per learner case")
+    cases_option(sub, "default: every registered learner x random, basha")
+
+    sub = command("sabotage", run_sabotage, "clean and sabotaged learners on the 6x6 grid (about 2 h a case)")
+    sub.add_argument("runs", type=int, metavar="RUNS", help="clean and sabotaged runs per case")
+    cases_option(sub, "default: ppo-random")
+    sub.add_argument(
+        "--kinds",
         default="lr,actions",
         metavar="KINDS",
         help="the bugs to plant, comma-separated: lr (learning rate x 0.01), actions (30%% random actions)",
     )
-    parser.add_argument(
-        "--retrain-seeds", type=int, default=5, metavar="N", help="re-training seeds per sabotage run (default 5)"
-    )
-    parser.add_argument("--json", metavar="PATH", help="with --sabotage: write every run's samples here as they come")
-    parser.add_argument(
-        "--replay", metavar="PATH", help="print the sabotage rates by seed count from a --json file (no training)"
-    )
-    parser.add_argument(
-        "--cases",
-        default="",
-        metavar="ALGO-HPO,...",
-        help="learner cases to run, e.g. ppo-random,dqn-basha (default: every registered learner x random, basha)",
-    )
-    parser.add_argument("--ci", type=int, default=0, metavar="RUNS", help="clean training runs per learner at ci")
-    parser.add_argument(
-        "--ci-sabotaged", type=int, default=8, metavar="RUNS", help="training runs per learner and bug at ci (8)"
-    )
-    parser.add_argument("--ci-learners", default="", metavar="NAMES", help="with --ci: these learners (default: all)")
-    parser.add_argument(
-        "--ci-steps", type=int, default=None, metavar="N", help="with --ci: steps per run instead of the budget's"
-    )
-    parser.add_argument(
-        "--ci-changes",
+    sub.add_argument("--retrain-seeds", type=int, default=5, metavar="N", help="re-training seeds per run (5)")
+    sub.add_argument("--json", metavar="PATH", help="write every run's samples here as they come")
+
+    sub = command("replay-sabotage", run_replay_sabotage, "the sabotage rates by seed count from a sabotage --json")
+    sub.add_argument("file", metavar="PATH")
+
+    sub = command("ci", run_ci, "the ci gate: every learner's ci case, clean and with each planted bug (about 1 h)")
+    sub.add_argument("runs", type=int, metavar="RUNS", help="clean training runs per learner")
+    sub.add_argument("--sabotaged", type=int, default=8, metavar="RUNS", help="training runs per learner and bug (8)")
+    sub.add_argument("--learners", default="", metavar="NAMES", help="these learners (default: all)")
+    sub.add_argument("--steps", type=int, default=None, metavar="N", help="steps per run instead of the budget's")
+    sub.add_argument(
+        "--changes",
         type=json.loads,
         default=None,
         metavar="JSON",
-        help='with --ci: a probe of other configurations, e.g. \'{"impala": {"learning_rate": 3e-3}}\' (applied over '
-        "the budget's changes to the defaults; not the budget CI gates)",
+        help='a probe of other configurations, e.g. \'{"impala": {"learning_rate": 3e-3}}\' (applied over the '
+        "budget's changes to the defaults; not the budget CI gates)",
     )
-    parser.add_argument("--replay-ci", nargs="+", metavar="FILE", help="the ci table from --ci --json files")
-    parser.add_argument(
-        "--power",
-        action="store_true",
-        help="with --ci or --replay-ci: also the power table (detection against the fraction of the lead lost, by "
-        "gate design)",
-    )
-    args = parser.parse_args()
-    if args.replay_ci:
-        merged: dict[str, dict[str, list]] = {}
-        probe = False
-        for file in args.replay_ci:
-            saved = json.loads(Path(file).read_text(encoding="utf-8"))
-            merged.update(saved["runs"])
-            probe = probe or bool(saved.get("changes"))
-        print_ci_table(ci_rates(merged, pool=not probe))
-        if args.power:
-            print_power_table(ci_power(merged))
-        return
-    if args.ci:
-        torch.set_num_threads(1)
-        learning = sorted(n for n, s in default_registry().algorithms.items() if s.learns and s.variant_of is None)
-        names = [n for n in args.ci_learners.split(",") if n] or learning
-        unknown = sorted(set(names) - set(learning))
-        if unknown:
-            parser.error(f"--ci-learners: unknown {', '.join(unknown)}; known: {', '.join(learning)}")
-        runs = ci_runs(names, args.ci, args.ci_sabotaged, args.json, args.ci_steps, args.ci_changes)
-        print_ci_table(ci_rates(runs, pool=not (args.ci_changes or args.ci_steps)))
-        if args.power:
-            print_power_table(ci_power(runs))
-        return
-    if args.replay:
-        saved = json.loads(Path(args.replay).read_text(encoding="utf-8"))
-        print(
-            f"{saved['case']}: {', '.join(f'{len(v)} {k} runs' for k, v in saved['runs'].items())} from {args.replay}"
-        )
-        by_seed_count(saved["runs"])
-        return
+    sub.add_argument("--json", metavar="PATH", help="write every run here as it ends; the same command resumes")
+    sub.add_argument("--power", action="store_true", help="also the power table (detection against lead lost)")
+
+    sub = command("replay-ci", run_replay_ci, "the ci table again from ci --json files (no training)")
+    sub.add_argument("files", nargs="+", metavar="FILE")
+    sub.add_argument("--power", action="store_true", help="also the power table (detection against lead lost)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = parser_of()
+    args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    print(f"gate: one-sided Welch, alpha {gate.DEFAULT_ALPHA}, minimum effects {gate.DEFAULT_MIN_EFFECT}")
-    if args.pairs:
-        references(args.pairs, args.episodes)
-    if args.learners or args.sabotage:
-        registry = default_registry()
-        every = [
-            (name, hpo)
-            for name, spec in sorted(registry.algorithms.items())
-            if spec.learns and spec.variant_of is None
-            for hpo in ("random", "basha")
-        ]
-        asked = [tuple(case.rsplit("-", 1)) for case in args.cases.split(",") if case]
-        unknown = [f"{n}-{h}" for n, h in asked if (n, h) not in every]
-        if unknown:
-            parser.error(f"--cases: unknown {', '.join(unknown)}; known: {', '.join(f'{n}-{h}' for n, h in every)}")
-        if args.learners:
-            learners(args.learners, asked or every)
-        if args.sabotage:
-            kinds = [k for k in args.sabotage_kind.split(",") if k]
-            if not kinds or set(kinds) - {"lr", "actions"}:
-                parser.error(f"--sabotage-kind: {args.sabotage_kind!r}; give lr, actions or both (lr,actions)")
-            sabotage(args.sabotage, asked or [("ppo", "random")], kinds, args.retrain_seeds, args.json)
+    args.run(args, parser)
 
 
 if __name__ == "__main__":

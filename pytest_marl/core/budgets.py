@@ -89,7 +89,7 @@ class Budget:
     (``--marl-save-baselines``); an algorithm not named records ``retrain_seeds``. More than CI re-trains buys the
     gate power at no cost to CI: a baseline of ``gate.PREDICTION_MIN_SEEDS`` or more is compared by the prediction
     test on its own spread (``stats.prediction_p_value``), and its mean is better known
-    (``benchmarks/gate_false_alarms.py --power``). Name only learners whose runs repeat under a seed: an asynchronous
+    (``benchmarks/gate_false_alarms.py ci --power``). Name only learners whose runs repeat under a seed: an asynchronous
     learner's runs move with the machine's load, which a sharper test measured under one load reports as a
     regression on another machine."""
     reference: str = ""
@@ -267,8 +267,8 @@ CI_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
 
 CI_THRESHOLDS: dict[str, dict[str, str]] = {
     # Each learner's one-sided 99.9% prediction bound for a 5-seed mean (pytest_marl.core.thresholds.learning_threshold)
-    # from 17 clean training runs of its ci configuration: 12 of `python benchmarks/gate_false_alarms.py --pairs 0
-    # --ci 12 --ci-sabotaged 6` (docs/explanation/ci-sabotage-runs.json) and the 5 seeds of its ci baseline; the
+    # from 17 clean training runs of its ci configuration: 12 of `python benchmarks/gate_false_alarms.py ci 12
+    # --sabotaged 6` (docs/explanation/ci-sabotage-runs.json) and the 5 seeds of its ci baseline; the
     # comment gives their mean and seed sd (random on the same episodes: 12.35 to 12.51). Each lies below random's
     # 99% bound the other way, so a policy acting at random does not pass.
     f"sar-v0-{name}-defaults": {"mean_episode_length": f"<= {bound:g}"}
@@ -299,7 +299,7 @@ CI = Budget(
     retrain_seeds=5,
     # The baselines of the built-in learners that repeat under a seed hold 15, so that CI's 5 are compared on the
     # baseline's own spread (the prediction test): ppo's detection of half its lead lost goes from 72% to 95%,
-    # rainbow's from 76% to 88%, at the same false alarms (benchmarks/gate_false_alarms.py --power; README, "What CI
+    # rainbow's from 76% to 88%, at the same false alarms (benchmarks/gate_false_alarms.py ci --power; README, "What CI
     # catches"). CI still trains 5; recording their baselines takes 3 times as long. Not the asynchronous learners
     # (their runs move with the machine's load), and not a third party's learner unless its project says so.
     baseline_seeds={name: 15 for name in ("a2c", "pg", "ppo", "rainbow", "sac")},

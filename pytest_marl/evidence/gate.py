@@ -24,7 +24,7 @@ budget's ``retrain_seeds``), one sample per seed, each seed's mean over final ep
 holds the episodes' noise and no shared term is added). Where both sides have two or more such seeds, the gate
 compares them too, at ``alpha`` split over the two families: this is the family that sees a learner whose best
 configuration got worse even when most of a study's trials (drawn from wide regions) learn nothing and so have
-nothing to lose (``benchmarks/gate_false_alarms.py --sabotage``).
+nothing to lose (``benchmarks/gate_false_alarms.py sabotage``).
 
 ``check_case`` is what a case runs: find its baseline (``pytest_marl.evidence.baselines``), refuse to compare across a
 scenario version, parameters, budget or sample unit (reported instead), and compare every gated metric.

@@ -1,4 +1,4 @@
-"""The sabotage benchmark's pieces (``benchmarks/gate_false_alarms.py --ci``): each planted bug is the bug it says it
+"""The sabotage benchmark's pieces (``benchmarks/gate_false_alarms.py ci``): each planted bug is the bug it says it
 is, and the rates are computed as the suite decides a ``ci`` case. The figures it prints are only as good as these."""
 
 from __future__ import annotations
@@ -59,17 +59,45 @@ def test_the_lr_bug_divides_the_learning_rate_and_the_detached_one_hands_out_an_
     from pytest_marl.core.registry import default_registry
 
     scenario = ci_scenario()
-    bench.Broken.LEARNER = default_registry().algorithms["ppo"].load()
-    try:
-        bench.Broken.KIND = "lr"
-        slowed = bench.Broken(scenario, {"learning_rate": 3e-3}, 0)
-        assert slowed.inner.config.learning_rate == pytest.approx(3e-5)
-        bench.Broken.KIND = "detached"
-        detached = bench.Broken(scenario, {}, 0)
-        assert detached.untrained is not None and detached.untrained is not detached.inner
-        detached.train(None)  # never touches the run: the untrained copy's actions are the same either way
-    finally:
-        bench.Broken.LEARNER, bench.Broken.KIND = None, None
+    ppo = default_registry().algorithms["ppo"].load()
+    # two factories side by side: each run carries its own bug (nothing is set on a class, so neither leaks)
+    slow, cut = bench.broken(ppo, "lr"), bench.broken(ppo, "detached")
+    slowed = slow(scenario, {"learning_rate": 3e-3}, 0)
+    detached = cut(scenario, {}, 0)
+    clean = bench.broken(ppo, None)(scenario, {"learning_rate": 3e-3}, 0)
+    assert slowed.inner.config.learning_rate == pytest.approx(3e-5)
+    assert clean.inner.config.learning_rate == pytest.approx(3e-3) and clean.untrained is None
+    assert detached.untrained is not None and detached.untrained is not detached.inner
+    detached.train(None)  # never touches the run: the untrained copy's actions are the same either way
+    assert slow.suggest is not None and slow.learner is ppo
+
+
+def test_a_small_grid_factory_is_what_run_case_loads_and_plants_its_bug_on_its_own_run(bench) -> None:
+    from pytest_marl.core.registry import default_registry
+
+    spec = default_registry().algorithms["ppo"]
+    planted = bench.small_grid(spec.load(), "ppo", "lr")
+    configured = bench.PlantedSpec(**bench.dataclass_fields(spec), planted=planted)
+    assert configured.load() is planted and configured.name == "ppo"
+    run = configured.load()(ci_scenario(), {"learning_rate": 1e-3}, 0)
+    assert run.inner.config.learning_rate == pytest.approx(1e-3 * bench.LR_FACTOR)
+    assert run.inner.config.num_envs == bench.SMALL_GRID_HYPERPARAMETERS["ppo"]["num_envs"]
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["sabotage", "2", "--kinds", "lr,typo"], "--kinds: 'lr,typo'; give lr, actions or both"),
+        (["ci", "2", "--learners", "ppo,nope"], "--learners: unknown nope; known: a2c"),
+        (["learners", "2", "--cases", "ppo-grid"], "--cases: unknown ppo-grid; known: a2c-random"),
+        (["frobnicate"], "invalid choice: 'frobnicate'"),
+    ],
+)
+def test_each_experiment_is_a_subcommand_and_bad_input_is_one_sentence(bench, argv, capsys, message) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        bench.main(argv)
+    assert exit_.value.code == 2
+    assert message in capsys.readouterr().err
 
 
 def synthetic(rng: random.Random, mean: float, sd: float, n: int) -> list[dict]:
