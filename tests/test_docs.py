@@ -116,7 +116,9 @@ def python_commands() -> list:
             if len(words) < 2 or "&&" in words:
                 continue
             if words[1].startswith("benchmarks/") and words[1].endswith(".py"):
-                target = [words[1]]
+                # a first word that is no option may be a subcommand (gate_false_alarms.py ci ...), whose --help lists
+                # its options; a script that takes positional words prints its one --help with it as well
+                target = words[1:3] if len(words) > 2 and not words[2].startswith("-") else [words[1]]
             elif words[1:3] == ["-m", "pytest_marl"] and len(words) > 3:
                 target = ["-m", "pytest_marl", words[3]]
             else:
