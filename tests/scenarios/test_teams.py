@@ -2,7 +2,7 @@
 and a fixed opponent: the suite reports each team's return, gates the team the learner plays, and a learner trained
 for that team is seen beating the random policy for it, over several training runs.
 
-The env is ``broken_scenarios.TwoTeamsCountdown`` (tests/framework): zero-sum, a pursuer against an evader, each
+The env is ``broken_scenarios.TwoTeamsCountdown`` (tests/testing): zero-sum, a pursuer against an evader, each
 paid for pressing the button of its own seeded bit at the other's cost; the learner plays the evader against a
 random pursuer (an evader that reads its bit earns 2.5 an episode there, a random one 0).
 """
@@ -17,11 +17,11 @@ import pytest
 from pytest_marl.core import topics
 from pytest_marl.logs import read_run
 
-FRAMEWORK = Path(__file__).parents[1] / "framework"
+HELPERS = Path(__file__).parents[1] / "testing"
 
 CONFTEST = f"""
 import sys
-sys.path.insert(0, {str(FRAMEWORK)!r})
+sys.path.insert(0, {str(HELPERS)!r})
 
 from pytest_marl import ScenarioSpec
 

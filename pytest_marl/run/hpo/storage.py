@@ -21,7 +21,7 @@ import optuna
 from optuna.storages.journal import JournalFileBackend
 
 # Optuna's journal backend takes its lock through this private helper; a rolled-back append must hold the same lock
-# as Optuna's own writers, so it is imported rather than re-implemented. tests/framework/test_storage.py pins that it
+# as Optuna's own writers, so it is imported rather than re-implemented. tests/run/test_storage.py pins that it
 # still exists and still locks the journal (an Optuna upgrade that moves it fails there, not in a user's run).
 from optuna.storages.journal._file import get_lock_file
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-PACKAGE = Path(__file__).resolve().parents[2] / "pytest_marl"
+PACKAGE = Path(__file__).resolve().parents[1] / "pytest_marl"
 
 
 def module_name(path: Path, package: Path = PACKAGE) -> str:
@@ -275,3 +275,19 @@ def test_no_algorithm_file_is_over_300_lines() -> None:
     assert "dqn.py" in lengths and "rainbow.py" in lengths
     over = {name: lines for name, lines in lengths.items() if lines > 300}
     assert not over, f"over 300 lines (split by job: pytest_marl/learn/, or a variant): {over}"
+
+
+def test_the_tests_mirror_the_package() -> None:
+    """A test lives where its subject does: ``tests/<folder>/`` for a layer or subpackage of ``pytest_marl``
+    (``tests/run/`` holds ``run/hpo/``'s tests too), or for one of the project's top-level folders
+    (``algorithms``, ``scenarios``, ``benchmarks``); the public face's modules (``evaluation``, ``logs`` ...) and
+    the package as a whole (this file, ``test_moved``, ``test_docs``) are tested at ``tests/``'s top."""
+    root = PACKAGE.parent
+    subjects = {path.name for path in PACKAGE.iterdir() if (path / "__init__.py").is_file()}
+    subjects |= {"algorithms", "scenarios", "benchmarks"}
+    folders = {path.name for path in (root / "tests").iterdir() if path.is_dir() and any(path.glob("test_*.py"))}
+    assert folders, "no test folders found"
+    assert folders <= subjects, f"test folders with no package folder to mirror: {sorted(folders - subjects)}"
+    top = {path.stem.removeprefix("test_") for path in (root / "tests").glob("test_*.py")}
+    faces = {path.stem for path in PACKAGE.glob("*.py")} | {"structure", "docs"}
+    assert top <= faces, f"tests at tests/'s top whose subject is no top-level module: {sorted(top - faces)}"
