@@ -86,11 +86,13 @@ class A2C:
         self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit
         self.actors, self.losses = [], []
         for group in self.groups:
-            features = observation_features(self.layout, group, config.observation_bins, config.time_feature)
-            actor = categorical_actor(group, config.hidden_sizes, features)
+            features = observation_features(
+                self.layout, group, bins=config.observation_bins, time_feature=config.time_feature
+            )
+            actor = categorical_actor(group, hidden_sizes=config.hidden_sizes, features=features)
             loss = A2CLoss(
                 actor,
-                value_critic(group, config.hidden_sizes, features),
+                value_critic(group, hidden_sizes=config.hidden_sizes, features=features),
                 entropy_coeff=config.entropy_coef,
                 critic_coeff=config.critic_coef,
                 loss_critic_type="l2",
@@ -116,7 +118,7 @@ class A2C:
         for batch in batches:
             estimate_advantages(batch, self.losses)
             total = summed_loss(self.losses, batch)
-            gradient_step(self.optimizer, total, self.parameters, config.max_grad_norm)
+            gradient_step(self.optimizer, total, parameters=self.parameters, max_grad_norm=config.max_grad_norm)
 
     def policy(self) -> ModulePolicy:
         """Evaluated by sampling from the policy, as it was trained."""

@@ -92,11 +92,13 @@ class _Networks(torch.nn.Module):
         super().__init__()
         actors, losses = [], []
         for group in groups:
-            features = observation_features(layout, group, config.observation_bins, config.time_feature)
-            actor = categorical_actor(group, config.hidden_sizes, features)
+            features = observation_features(
+                layout, group, bins=config.observation_bins, time_feature=config.time_feature
+            )
+            actor = categorical_actor(group, hidden_sizes=config.hidden_sizes, features=features)
             loss = A2CLoss(
                 actor,
-                value_critic(group, config.hidden_sizes, features),
+                value_critic(group, hidden_sizes=config.hidden_sizes, features=features),
                 entropy_coeff=config.entropy_coef,
                 critic_coeff=config.critic_coef,
                 loss_critic_type="l2",

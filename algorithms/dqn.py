@@ -7,9 +7,8 @@ actors' batches (``NStepReturns``); a transition's priority is its groups' large
 epsilon-greedy (0.05). The actors run in ``actor_processes = 2`` processes (``collect_async``: **not deterministic
 under a seed**); 0 runs them in this process, for exact replay. Not kept: remote actors, actor-side priorities.
 
-Read in order: the hyperparameters, the build, the update, ``train``. What is not the paper's algorithm is a
-registered variant overriding one step (``dqn_mixing.py``: ``dqn_vdn``, ``dqn_qmix``; ``dqn_recurrent.py``) or a
-shared piece of ``pytest_marl.learn``.
+Read in order: the hyperparameters, the build, the update, ``train``. What is not the paper's algorithm is a variant
+overriding one step (``dqn_mixing.py``: ``dqn_vdn``, ``dqn_qmix``; ``dqn_recurrent.py``) or in ``pytest_marl.learn``.
 """
 
 from __future__ import annotations
@@ -198,7 +197,7 @@ class DQN(MovedOptions):
     def _features(self, group: Group) -> ObservationFeatures:
         c = self.config
         options = {"coverage_bins": c.coverage_memory, "relative": c.relative_positions}
-        return observation_features(self.layout, group, c.observation_bins, c.time_feature, **options)
+        return observation_features(self.layout, group, bins=c.observation_bins, time_feature=c.time_feature, **options)
 
     def _q_actor(self, group: Group, features: ObservationFeatures) -> Any:
         return dueling_q_actor(group, features, self.config.hidden_sizes, dueling=self.config.dueling)
@@ -219,7 +218,8 @@ class DQN(MovedOptions):
     # ---- the update
     def _update(self, sample: TensorDictBase) -> None:
         """One gradient step on the sample's loss; new priorities from the TD errors it left in the sample."""
-        gradient_step(self.optimizer, self._loss(sample), self.parameters, self.config.max_grad_norm)
+        loss = self._loss(sample)
+        gradient_step(self.optimizer, loss, parameters=self.parameters, max_grad_norm=self.config.max_grad_norm)
         for update in self.target_updates:
             update.step()
         if self.averaged is not None:
@@ -255,9 +255,8 @@ class DQN(MovedOptions):
 
     def train(self, run: TrainingRun) -> None:
         config, processes = self.config, self.config.actor_processes
-        # Each actor's epsilon anneals over Table 2's "epsilon time-steps", capped at half the run's length in steps
-        # at every budget (pytest_marl.learn.annealing_frames: a budget in episodes counts episodes x L_e), so that a
-        # trial shorter than its annealing (the literal paper budget is ~14k steps) still ends exploiting.
+        # Each actor's epsilon anneals over Table 2's "epsilon time-steps", capped at half the run (annealing_frames:
+        # a budget in episodes counts episodes x L_e), so a trial shorter than that (the paper's ~14k steps) exploits.
         anneal = annealing_frames(config.epsilon_timesteps, run, self.layout.episode_limit)
         frames = self.env.batch_size[0] * self.steps_per_batch  # one batch of one process
         collection: dict[str, Any] = {"frames_per_batch": frames, "groups": self.groups, "policy": self.policy}
@@ -269,6 +268,7 @@ class DQN(MovedOptions):
         else:
             batches = collect(self.env, acting, run, **collection)
         n_step = NStepReturns(self.groups, config.n_steps, config.gamma)
+        novelty = {"bonus": config.novelty_bonus, "coverage_memory": config.coverage_memory}  # the bonus, if any
         owed = 0.0  # gradient steps due: updates_per_batch per frames of all actors' slices, however many processes
         for batch in batches:
             if config.anneal_lr:
@@ -277,7 +277,7 @@ class DQN(MovedOptions):
             if processes:
                 self.collection = stats[0]
                 batch = batch.exclude(*ASYNC_KEYS)
-            batch = with_novelty_bonus(batch, self.groups, config.novelty_bonus, config.coverage_memory)
+            batch = with_novelty_bonus(batch, self.groups, **novelty)
             items = self._transitions(batch, actor, n_step)
             if items is not None:
                 self.buffer.extend(items)

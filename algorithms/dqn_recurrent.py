@@ -69,7 +69,9 @@ class RecurrentDQN(DQN):
     def _q_actor(self, group: Group, features: ObservationFeatures) -> Any:
         """The group's memory (kept in ``memories``, run before the Q-networks) and a dueling Q-head reading it."""
         config, hidden_sizes = self.config, tuple(self.config.hidden_sizes)
-        memory, inputs = recurrent_memory(group, features, hidden_sizes[0], config.recurrent_size)
+        memory, inputs = recurrent_memory(
+            group, features=features, width=hidden_sizes[0], recurrent_size=config.recurrent_size
+        )
         self.memories.append(memory)
         self.memory_inputs.append(inputs)
         head = ObservationFeatures(config.recurrent_size)
@@ -82,10 +84,10 @@ class RecurrentDQN(DQN):
         return self.config.recurrent_size  # the policy carries each group's recurrent state between steps
 
     def _update(self, sample: TensorDictBase) -> None:
-        replayed_memories(sample, self.groups, self.memories, self.memory_inputs)
+        replayed_memories(sample, self.groups, memories=self.memories, inputs=self.memory_inputs)
         super()._update(sample)
 
     def _transitions(self, batch: TensorDictBase, actor: Any, n_step: Any) -> TensorDictBase | None:
         """Every environment's batch as one sequence, its n-step returns stopping at the sequence's end (the run's
         ``n_step``, which carries steps across batches, is not used: a sequence never spans two batches)."""
-        return n_step_returns(batch, self.groups, self.config.n_steps, self.config.gamma)
+        return n_step_returns(batch, self.groups, n=self.config.n_steps, gamma=self.config.gamma)

@@ -108,11 +108,13 @@ class IMPALA:
         self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit
         self.actors, self.losses = [], []
         for group in self.groups:
-            features = observation_features(self.layout, group, config.observation_bins, config.time_feature)
-            actor = categorical_actor(group, config.hidden_sizes, features)
+            features = observation_features(
+                self.layout, group, bins=config.observation_bins, time_feature=config.time_feature
+            )
+            actor = categorical_actor(group, hidden_sizes=config.hidden_sizes, features=features)
             loss = A2CLoss(
                 actor,
-                value_critic(group, config.hidden_sizes, features),
+                value_critic(group, hidden_sizes=config.hidden_sizes, features=features),
                 entropy_coeff=config.entropy_coef,
                 critic_coeff=config.critic_coef,
                 loss_critic_type="l2",
@@ -143,7 +145,7 @@ class IMPALA:
             self.collection = stats[0]
             self.advantages(batch)
             total = summed_loss(self.losses, batch)
-            gradient_step(self.optimizer, total, self.parameters, config.max_grad_norm)
+            gradient_step(self.optimizer, total, parameters=self.parameters, max_grad_norm=config.max_grad_norm)
 
     def advantages(self, batch: TensorDictBase) -> None:
         """The batch's advantages and value targets (``pytest_marl.learn.lagged_advantages``: V-trace, or GAE)."""

@@ -80,9 +80,13 @@ class PG:
         self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit
         self.actors, self.losses = [], []
         for group in self.groups:
-            features = observation_features(self.layout, group, config.observation_bins, config.time_feature)
-            actor = categorical_actor(group, config.hidden_sizes, features)
-            loss = ReinforceLoss(actor, value_critic(group, config.hidden_sizes, features), loss_critic_type="l2")
+            features = observation_features(
+                self.layout, group, bins=config.observation_bins, time_feature=config.time_feature
+            )
+            actor = categorical_actor(group, hidden_sizes=config.hidden_sizes, features=features)
+            loss = ReinforceLoss(
+                actor, value_critic(group, hidden_sizes=config.hidden_sizes, features=features), loss_critic_type="l2"
+            )
             loss.set_keys(**actor_critic_keys(group))
             loss.make_value_estimator(ValueEstimators.TD1, gamma=config.gamma)
             self.actors.append(actor)
@@ -104,7 +108,7 @@ class PG:
         for batch in batches:
             estimate_advantages(batch, self.losses)
             total = summed_loss(self.losses, batch, ("loss_actor", "loss_value"))
-            gradient_step(self.optimizer, total, self.parameters, max_grad_norm=float("inf"))
+            gradient_step(self.optimizer, total, parameters=self.parameters, max_grad_norm=float("inf"))
 
     def policy(self) -> ModulePolicy:
         """Evaluated by sampling from the policy, as it was trained."""

@@ -131,7 +131,11 @@ class PPO:
         self.search = None
         if config.search_memory:  # its tables need the env's groups, so it is added to the env built above
             self.search = search_map_for(
-                scenario, agent_names(self.env), config.search_window, config.search_blocks, config.search_parts
+                scenario,
+                group_agents=agent_names(self.env),
+                window=config.search_window,
+                blocks=config.search_blocks,
+                parts=config.search_parts,
             )
             self.env = with_search(self.env, self.search)
         self.groups = groups_of(self.env)
@@ -144,18 +148,20 @@ class PPO:
             features = observation_features(
                 self.layout,
                 group,
-                config.observation_bins,
-                config.time_feature,
+                bins=config.observation_bins,
+                time_feature=config.time_feature,
                 coverage_bins=config.coverage_memory,
                 relative=config.relative_positions,
                 search_size=self.search.size if self.search else 0,
             )
             actor = (
-                recurrent_categorical_actor(group, config.hidden_sizes, features, config.recurrent_size)
+                recurrent_categorical_actor(
+                    group, hidden_sizes=config.hidden_sizes, features=features, recurrent_size=config.recurrent_size
+                )
                 if config.recurrent_size
-                else categorical_actor(group, config.hidden_sizes, features)
+                else categorical_actor(group, hidden_sizes=config.hidden_sizes, features=features)
             )
-            critic = value_critic(group, config.hidden_sizes, features)
+            critic = value_critic(group, hidden_sizes=config.hidden_sizes, features=features)
             loss = ClipPPOLoss(
                 actor,
                 critic,
@@ -185,7 +191,9 @@ class PPO:
         for batch in batches:
             if config.anneal_lr:
                 anneal_learning_rate(self.optimizer, config.learning_rate, run)
-            batch = with_novelty_bonus(batch, self.groups, config.novelty_bonus, config.coverage_memory)
+            batch = with_novelty_bonus(
+                batch, self.groups, bonus=config.novelty_bonus, coverage_memory=config.coverage_memory
+            )
             estimate_advantages(batch, self.losses)
             # a memoryless actor learns from shuffled steps; a recurrent one from whole environments' sequences
             data = batch if config.recurrent_size else batch.reshape(-1)
@@ -193,7 +201,7 @@ class PPO:
                 for chunk in torch.randperm(data.shape[0]).chunk(config.minibatches):
                     minibatch = data[chunk]
                     total = summed_loss(self.losses, minibatch)
-                    gradient_step(self.optimizer, total, self.parameters, config.max_grad_norm)
+                    gradient_step(self.optimizer, total, parameters=self.parameters, max_grad_norm=config.max_grad_norm)
 
     def policy(self) -> ModulePolicy:
         return ModulePolicy(

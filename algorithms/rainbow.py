@@ -168,7 +168,9 @@ class Rainbow:
         support = torch.linspace(config.v_min, config.v_max, config.atoms)
         self.networks, self.losses, self.target_updates, greedy = [], [], [], []
         for group in self.groups:
-            features = observation_features(self.layout, group, config.observation_bins, config.time_feature)
+            features = observation_features(
+                self.layout, group, bins=config.observation_bins, time_feature=config.time_feature
+            )
             logits = (group.name, "action_value")
             network = TensorDictModule(
                 DistributionalQNetwork(group, features, tuple(config.hidden_sizes), config.atoms, config.noise_std),
@@ -232,7 +234,7 @@ class Rainbow:
                 per_transition = loss(rows)["loss"].reshape(batch, -1).mean(1)
                 total = total + (per_transition if weight is None else per_transition * weight).mean()
                 priorities.append(rows.get("td_error").reshape(batch, -1))
-        gradient_step(self.optimizer, total, self.parameters, self.config.max_grad_norm)
+        gradient_step(self.optimizer, total, parameters=self.parameters, max_grad_norm=self.config.max_grad_norm)
         for update in self.target_updates:
             update.step()
         self._resample_noise()

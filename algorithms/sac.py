@@ -115,8 +115,10 @@ class SAC:
         self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit
         self.actors, self.losses, self.target_updates = [], [], []
         for group in self.groups:
-            features = observation_features(self.layout, group, config.observation_bins, config.time_feature)
-            actor = categorical_actor(group, config.hidden_sizes, features)
+            features = observation_features(
+                self.layout, group, bins=config.observation_bins, time_feature=config.time_feature
+            )
+            actor = categorical_actor(group, hidden_sizes=config.hidden_sizes, features=features)
             loss = DiscreteSACLoss(
                 actor,
                 q_network(group, config.hidden_sizes, features),

@@ -158,7 +158,7 @@ def learners(runs: int, cases: list[tuple[str, str]]) -> None:
                     threads=1,
                     replay_episodes=0,
                 )
-                samples.append(case_samples(case, run_case(case, context, lambda text: None))[1])
+                samples.append(case_samples(case, run_case(case, context, progress=lambda text: None))[1])
             pairs = [(a, b) for a, b in itertools.permutations(range(runs), 2)]
             alarms = sum(bool(regressed(samples[a], samples[b])) for a, b in pairs)
             before = sum(bool(regressed_trials_only(samples[a], samples[b])) for a, b in pairs)
@@ -386,7 +386,7 @@ def sabotage(
                         threads=1,
                         replay_episodes=0,
                     )
-                    outcome = run_case(case, context, lambda text: None)
+                    outcome = run_case(case, context, progress=lambda text: None)
                     runs_of[kind].append({"samples": case_samples(case, outcome)[1], "final": outcome.final})
                 clean, lengths = runs_of["clean"], [m for run in runs_of[kind] for m in run["final"]["lengths"]]
                 spread = (
@@ -512,10 +512,10 @@ def ci_runs(
                 started = time.perf_counter()
                 trained = train_once(
                     factory,
-                    name,
-                    scenario,
-                    hyperparameters,
-                    seed,
+                    name=name,
+                    scenario=scenario,
+                    hyperparameters=hyperparameters,
+                    seed=seed,
                     **budget.run_limits(),
                     checkpoint_seed=stable_seed(seed, "checkpoint"),
                 )
@@ -600,7 +600,9 @@ def beats_random(runs: list[dict]) -> float:
     episodes (``pytest_marl.core.stats.worse_p_value``, as the ci case's ``reference_p_mean_episode_length``)."""
     from pytest_marl.core.stats import worse_p_value
 
-    return worse_p_value([r["lengths"] for r in runs], [r["reference"]["lengths"] for r in runs], False)
+    return worse_p_value(
+        [r["lengths"] for r in runs], [r["reference"]["lengths"] for r in runs], higher_is_better=False
+    )
 
 
 def ci_rates(runs: dict[str, dict[str, list]], draws: int = 2000, pool: bool = True) -> list[dict[str, Any]]:
@@ -621,7 +623,12 @@ def ci_rates(runs: dict[str, dict[str, list]], draws: int = 2000, pool: bool = T
     for name, pools in sorted(runs.items()):
         cid = case_id("sar-v0", name, "defaults")
         thresholds = resolve_thresholds(
-            cid, scenario.thresholds, "sar-v0", {}, budget.name, budget_thresholds=budget.thresholds
+            cid,
+            scenario_defaults=scenario.thresholds,
+            scenario_id="sar-v0",
+            overrides={},
+            budget=budget.name,
+            budget_thresholds=budget.thresholds,
         )
 
         def fails(base: list[dict], cur: list[dict], thresholds: list = thresholds) -> bool:
@@ -651,7 +658,10 @@ def ci_rates(runs: dict[str, dict[str, list]], draws: int = 2000, pool: bool = T
             "false_alarms": alarms / draws if len(clean) >= 2 * k else math.nan,
             "draws": draws,
             "suggested": learning_threshold(
-                [r["lengths"] for r in clean], [r["reference"]["lengths"] for r in clean], k, CI_THRESHOLD_ALPHA
+                [r["lengths"] for r in clean],
+                [r["reference"]["lengths"] for r in clean],
+                seeds=k,
+                alpha=CI_THRESHOLD_ALPHA,
             ),
             # the ci case's own test, beside random on the same episodes: over every clean run, and how often a
             # case of k clean runs drawn from them shows p < 0.01
@@ -724,7 +734,12 @@ def ci_power(runs: dict[str, dict[str, list]], draws: int = 1000) -> list[dict[s
     for name, pools in sorted(runs.items()):
         cid = case_id("sar-v0", name, "defaults")
         thresholds = resolve_thresholds(
-            cid, scenario.thresholds, "sar-v0", {}, budget.name, budget_thresholds=budget.thresholds
+            cid,
+            scenario_defaults=scenario.thresholds,
+            scenario_id="sar-v0",
+            overrides={},
+            budget=budget.name,
+            budget_thresholds=budget.thresholds,
         )
 
         def verdict(

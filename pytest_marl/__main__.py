@@ -215,7 +215,9 @@ def suggested_thresholds(
             continue
         # the bound of the mean a later run gates: the budget's re-training seeds (a baseline may hold more)
         gated = known[budget].retrain_seeds if budget in known else len(lengths)
-        value, why = learning_threshold(lengths, list(reference), gated, LEARNING_ALPHA if alpha is None else alpha)
+        value, why = learning_threshold(
+            lengths, list(reference), seeds=gated, alpha=LEARNING_ALPHA if alpha is None else alpha
+        )
         out.append((record.case, value, why))
     return out
 

@@ -77,6 +77,7 @@ def probability_of_improvement(x: Sequence[float], y: Sequence[float], higher_is
 def worse_p_value(
     baseline: Sequence[float],
     current: Sequence[float],
+    *,
     higher_is_better: bool,
     baseline_common: float = 0.0,
     current_common: float = 0.0,

@@ -101,6 +101,7 @@ def parse_threshold(metric: str, text: Any, source: str) -> Threshold | None:
 
 def resolve_thresholds(
     case_id: str,
+    *,
     scenario_defaults: Mapping[str, str],
     scenario_id: str,
     overrides: Mapping[str, Any],
@@ -140,7 +141,7 @@ def prediction_margin(sd: float, measured: int, seeds: int, alpha: float = LEARN
 
 
 def learning_threshold(
-    seed_means: list[float], reference_means: list[float], seeds: int, alpha: float = LEARNING_ALPHA
+    seed_means: list[float], reference_means: list[float], *, seeds: int, alpha: float = LEARNING_ALPHA
 ) -> tuple[float | None, str]:
     """A ``mean_episode_length`` threshold for a learner gated over ``seeds`` training runs, from training runs of it
     (``seed_means``: one mean episode length per run) and the reference policy's means on the same episodes

@@ -122,7 +122,9 @@ def compare(
     elif base_se == 0 and cur_se == 0:
         p_value, name = (0.0 if worse_by > 0 else 1.0), "one-sided Welch"
     else:
-        p_value = worse_p_value(baseline, current, higher, baseline_common, current_common)
+        p_value = worse_p_value(
+            baseline, current, higher_is_better=higher, baseline_common=baseline_common, current_common=current_common
+        )
         name = "one-sided Welch"
     if worse_by >= effect and p_value < alpha:
         verdict = "regressed"

@@ -172,7 +172,7 @@ def observation_layout(scenario: Any, env: EnvBase) -> ObservationLayout:
 
 
 def observation_features(
-    layout: ObservationLayout, group: Group, bins: int, time_feature: bool, **options: Any
+    layout: ObservationLayout, group: Group, *, bins: int, time_feature: bool, **options: Any
 ) -> ObservationFeatures:
     """A group's ``ObservationFeatures`` with the scenario's own measures: ``bins`` one-hot bins per entry scaled by
     the group's observation bounds (off where they are unbounded), and with ``time_feature`` the elapsed time over
@@ -241,7 +241,7 @@ def coverage_bins_for(coverage_memory: int, novelty_bonus: float) -> int:
 
 
 def with_novelty_bonus(
-    batch: TensorDictBase, groups: Sequence[Group], bonus: float, coverage_memory: int
+    batch: TensorDictBase, groups: Sequence[Group], *, bonus: float, coverage_memory: int
 ) -> TensorDictBase:
     """A collected batch with ``bonus`` times each agent's ``episodic_novelty`` added to its training reward, and
     without the coverage memory when the learner's input does not read it (``coverage_memory`` 0); ``bonus`` 0: the

@@ -75,7 +75,7 @@ def recurrent_in_keys(group: Group, features: ObservationFeatures) -> dict[str, 
 
 
 def categorical_actor(
-    group: Group, hidden_sizes: Sequence[int], features: ObservationFeatures | None = None
+    group: Group, *, hidden_sizes: Sequence[int], features: ObservationFeatures | None = None
 ) -> ProbabilisticActor:
     """A categorical policy over the group's actions: logits from an MLP of the (transformed) observation; samples
     ``(group, "action")`` with its ``(group, "action_log_prob")``."""
@@ -91,7 +91,7 @@ def categorical_actor(
 
 
 def value_critic(
-    group: Group, hidden_sizes: Sequence[int], features: ObservationFeatures | None = None
+    group: Group, *, hidden_sizes: Sequence[int], features: ObservationFeatures | None = None
 ) -> ValueOperator:
     """A state-value critic of the group's (transformed) observation, writing ``(group, "state_value")``."""
     features = features or ObservationFeatures(group.observation_size)
@@ -166,7 +166,7 @@ class _RecurrentLogits(RecurrentMemory):
 
 
 def recurrent_categorical_actor(
-    group: Group, hidden_sizes: Sequence[int], features: ObservationFeatures, recurrent_size: int
+    group: Group, *, hidden_sizes: Sequence[int], features: ObservationFeatures, recurrent_size: int
 ) -> ProbabilisticActor:
     """``categorical_actor`` with memory: a GRU of ``recurrent_size`` units after the first hidden layer. The env
     must carry the state (``with_recurrent_state``); a batch trains as sequences ``(envs, time)``."""
@@ -282,7 +282,7 @@ MEMORY = "memory"
 
 
 def recurrent_memory(
-    group: Group, features: ObservationFeatures, width: int, recurrent_size: int
+    group: Group, *, features: ObservationFeatures, width: int, recurrent_size: int
 ) -> tuple[Any, dict[str, Any]]:
     """A ``RecurrentMemory`` of ``group`` as a ``TensorDictModule`` writing ``(group, MEMORY)`` and the state
     entering the next step, and its in_keys by argument name (``recurrent_in_keys``, what ``replayed_memories``
@@ -299,7 +299,7 @@ def recurrent_memory(
 
 
 def replayed_memories(
-    sample: Any, groups: Sequence[Group], memories: Sequence[Any], inputs: Sequence[dict[str, Any]]
+    sample: Any, groups: Sequence[Group], *, memories: Sequence[Any], inputs: Sequence[dict[str, Any]]
 ) -> None:
     """Write each group's memories into a batch of replayed sequences ``(B, L)`` (R2D2's stored state, without its
     burn-in): ``(group, MEMORY)`` unrolled with gradients from the stored state at each sequence's start, and the

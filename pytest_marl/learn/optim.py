@@ -52,7 +52,7 @@ def summed_loss(losses: Sequence[nn.Module], batch: TensorDictBase, terms: Seque
 
 
 def gradient_step(
-    optimizer: torch.optim.Optimizer, loss: torch.Tensor, parameters: Sequence[torch.Tensor], max_grad_norm: float
+    optimizer: torch.optim.Optimizer, loss: torch.Tensor, *, parameters: Sequence[torch.Tensor], max_grad_norm: float
 ) -> None:
     """One update: zero the gradients, back-propagate ``loss``, clip the global norm, step."""
     optimizer.zero_grad()

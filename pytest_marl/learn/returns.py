@@ -131,10 +131,10 @@ class NStepReturns:
             self.pending[actor] = joined[:, joined.shape[1] - keep :]
         if keep == joined.shape[1]:
             return None
-        return n_step_returns(joined, self.groups, self.n, self.gamma)[:, : joined.shape[1] - keep]
+        return n_step_returns(joined, self.groups, n=self.n, gamma=self.gamma)[:, : joined.shape[1] - keep]
 
 
-def n_step_returns(batch: TensorDictBase, groups: Sequence[Group], n: int, gamma: float) -> TensorDictBase:
+def n_step_returns(batch: TensorDictBase, groups: Sequence[Group], *, n: int, gamma: float) -> TensorDictBase:
     """n-step transitions of a collected batch ``(envs, time)``: for each step t, the rewards of steps t .. t+m-1
     discounted and summed into its ``("next", group, "reward")``, and its ``"next"`` entries (observation, done,
     terminated) those of step t+m-1, where m <= n stops at the episode's end or the batch's (``NStepReturns``

@@ -183,7 +183,7 @@ class SearchMap:
 
 
 def search_map_for(
-    scenario: Any, group_agents: Mapping[str, Sequence[str]], window: int, blocks: int, parts: Sequence[str] = PARTS
+    scenario: Any, *, group_agents: Mapping[str, Sequence[str]], window: int, blocks: int, parts: Sequence[str] = PARTS
 ) -> SearchMap:
     """The ``SearchMap`` of a scenario that declares a search geometry (the ``sar`` tag); one sentence otherwise."""
     if SEARCH_TAG not in scenario.spec.tags:

@@ -140,7 +140,7 @@ class MarlCase(pytest.Item):
         started = time.monotonic()
         with CaseLogWriter(log_path, metadata=metadata) as log:
             try:
-                outcome = run_case(case, session.run_context(), session.progress_writer(case.id), log)
+                outcome = run_case(case, session.run_context(), progress=session.progress_writer(case.id), log=log)
                 if outcome.ran_retraining:  # in a shared run, the complete log takes the case's own name
                     log.path = log_path = session.case_log(case.id, final=True)
                 result = outcome.summary

@@ -152,7 +152,12 @@ def select_cases(registry: Registry, selection: Selection) -> tuple[list[Case], 
                 try:
                     defaults = scenario.thresholds if budget.gate_learners or not algorithm.learns else {}
                     thresholds = resolve_thresholds(
-                        cid, defaults, scenario_id, overrides, budget.name, budget_thresholds=budget.thresholds
+                        cid,
+                        scenario_defaults=defaults,
+                        scenario_id=scenario_id,
+                        overrides=overrides,
+                        budget=budget.name,
+                        budget_thresholds=budget.thresholds,
                     )
                     plan = robustness_plan(
                         cid,
@@ -251,7 +256,7 @@ def robustness_plan(
 
     if explicit and not settings:
         settings = {"*": {"vary": ["explicit"]}}
-    plan = resolve_plan(case, budget, settings, count, explicit)
+    plan = resolve_plan(case, budget=budget, settings=settings, count=count, explicit=explicit)
     if plan is not None and not plan.explicit:
         found = strategies_of(scenario)
         known = sorted(found.variations) if found is not None else []

@@ -48,6 +48,7 @@ class RobustnessPlan:
 
 def resolve_plan(
     case_id: str,
+    *,
     budget: str,
     settings: Mapping[str, Any],
     count: int | None = None,
@@ -180,7 +181,7 @@ def _resolved_params(spec: Any, overrides: Mapping[str, Any]) -> Any:
 
 
 def evaluate_variations(
-    spec: Any, policy: Any, plan: RobustnessPlan, seed: int, case_id: str, record: Any = None
+    spec: Any, policy: Any, *, plan: RobustnessPlan, seed: int, case_id: str, record: Any = None
 ) -> dict[str, Any]:
     """Evaluate ``policy`` on the plan's variations; the result travels on the case's report row."""
     from ..api import Scenario

@@ -83,7 +83,7 @@ class CaseOutcome:
 
 
 def run_case(
-    case: Case, context: RunContext, progress: Callable[[str], None], log: CaseLogWriter | None = None
+    case: Case, context: RunContext, *, progress: Callable[[str], None], log: CaseLogWriter | None = None
 ) -> CaseOutcome:
     """Run the case, writing what it does into ``log``; see the module docstring."""
     torch.set_num_threads(context.threads)
@@ -99,7 +99,9 @@ def run_case(
                 log.flush()  # a killed worker keeps every finished trial and evaluation
 
     if not case.algorithm.learns:
-        policy = build(factory, case.algorithm.name, scenario, {}, case.seed).policy()
+        policy = build(
+            factory, name=case.algorithm.name, scenario=scenario, hyperparameters={}, seed=case.seed
+        ).policy()
         result = evaluate(policy, scenario, case.eval_episodes, eval_seed, detail=True)
         _record_episodes(record, result, retrain=0, offset=0)
         _record_policy(log, case, scenario, policy, eval_seed, context.replay_episodes)
@@ -154,10 +156,10 @@ def run_case(
 
         trained = train_once(
             factory,
-            case.algorithm.name,
-            scenario,
-            outcome.best.hyperparameters,
-            stable_seed(case.seed, "retrain", index),
+            name=case.algorithm.name,
+            scenario=scenario,
+            hyperparameters=outcome.best.hyperparameters,
+            seed=stable_seed(case.seed, "retrain", index),
             **budget.run_limits(),
             checkpoint_seed=stable_seed(case.seed, "checkpoint"),
             report=report,
@@ -219,7 +221,9 @@ def _beside_reference(
     from ..core.stats import worse_p_value
 
     assert case.reference is not None
-    policy = build(case.reference.load(), case.reference.name, scenario, {}, case.seed).policy()
+    policy = build(
+        case.reference.load(), name=case.reference.name, scenario=scenario, hyperparameters={}, seed=case.seed
+    ).policy()
     reported = metrics.reported(case.scenario)
     seeds = len(final[GATED[0].sample_key])
     means: dict[str, list[float]] = {metric.name: [] for metric in reported}
@@ -235,7 +239,7 @@ def _beside_reference(
         out[f"reference_seeds_{metric.name}"] = means[metric.name]
         # "the reference is worse than the learner": small when the learner is better
         out[f"reference_p_{metric.name}"] = worse_p_value(
-            final[metric.sample_key], means[metric.name], higher[metric.name]
+            final[metric.sample_key], means[metric.name], higher_is_better=higher[metric.name]
         )
     lead = metrics.lead(case.scenario)
     out["reference_metric"] = lead.name
@@ -251,7 +255,9 @@ def _robustness(case: Case, policy: Policy | None, record: Callable[[str, dict[s
         return None
     from .robustness import evaluate_variations
 
-    return evaluate_variations(case.scenario, policy, case.robustness, case.seed, case.id, record)
+    return evaluate_variations(
+        case.scenario, policy, plan=case.robustness, seed=case.seed, case_id=case.id, record=record
+    )
 
 
 def _record_episodes(

@@ -36,7 +36,7 @@ class TrainedRun:
         return self.run.steps_done / self.seconds if self.seconds > 0 else 0.0
 
 
-def build(factory: Any, name: str, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> Algorithm:
+def build(factory: Any, *, name: str, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> Algorithm:
     """``factory(scenario, hyperparameters, seed)``, checked against the ``pytest_marl.api.Algorithm`` protocol."""
     algorithm = factory(scenario, dict(hyperparameters), seed)
     if not isinstance(algorithm, Algorithm):
@@ -49,11 +49,11 @@ def build(factory: Any, name: str, scenario: Scenario, hyperparameters: Mapping[
 
 def train_once(
     factory: Any,
+    *,
     name: str,
     scenario: Scenario,
     hyperparameters: Mapping[str, Any],
     seed: int,
-    *,
     steps: int | None,
     episodes: int | None,
     checkpoints: int = 4,
@@ -65,7 +65,7 @@ def train_once(
     ``checkpoint_episodes`` seeded episodes at each of ``checkpoints`` checkpoints and handing each score (with the
     run's position: steps, or episodes without a steps budget) to ``report``."""
     started = time.monotonic()
-    algorithm = build(factory, name, scenario, hyperparameters, seed)
+    algorithm = build(factory, name=name, scenario=scenario, hyperparameters=hyperparameters, seed=seed)
 
     def on_checkpoint(episodes_done: int, policy: Policy) -> bool:
         score = evaluate(policy, scenario, checkpoint_episodes, checkpoint_seed).summary()

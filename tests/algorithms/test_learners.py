@@ -303,7 +303,7 @@ def test_recurrent_dqn_next_memories_continue_the_unrolled_sequences() -> None:
     algorithm.train(run)
     sample = algorithm.buffer.sample()
     assert sample.shape == (64 // 8, 8)
-    replayed_memories(sample, algorithm.groups, algorithm.memories, algorithm.memory_inputs)
+    replayed_memories(sample, algorithm.groups, memories=algorithm.memories, inputs=algorithm.memory_inputs)
     continues = ~sample.get(("next", "done")).reshape(sample.shape)[:, :-1]
     for group in algorithm.groups:
         unrolled = sample.get((group.name, "memory"))

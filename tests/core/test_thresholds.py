@@ -61,16 +61,36 @@ def test_resolution_order() -> None:
         "other-v0-*": {"success_rate": ">= 0.99"},
     }
     defaults = {"success_rate": ">= 0.05", "mean_episode_reward": ">= 1"}
-    chosen = {str(t) for t in resolve_thresholds("sar-v0-sweep", defaults, "sar-v0", overrides)}
+    chosen = {
+        str(t)
+        for t in resolve_thresholds(
+            "sar-v0-sweep", scenario_defaults=defaults, scenario_id="sar-v0", overrides=overrides
+        )
+    }
     assert chosen == {"success_rate >= 0.4", "mean_episode_length <= 60"}
-    chosen = {str(t) for t in resolve_thresholds("sar-v0-random", defaults, "sar-v0", overrides)}
+    chosen = {
+        str(t)
+        for t in resolve_thresholds(
+            "sar-v0-random", scenario_defaults=defaults, scenario_id="sar-v0", overrides=overrides
+        )
+    }
     assert chosen == {"success_rate >= 0.2", "mean_episode_length <= 60", "mean_episode_reward >= 1"}
 
 
 def test_budget_qualified_keys_hold_at_that_budget_only() -> None:
     overrides = {"sar-v0-ppo-*@paper": {"success_rate": ">= 0.3"}, "*@smoke": {"mean_episode_length": "<= 70"}}
-    at_paper = {str(t) for t in resolve_thresholds("sar-v0-ppo-basha", {}, "sar-v0", overrides, "paper")}
-    at_smoke = {str(t) for t in resolve_thresholds("sar-v0-ppo-basha", {}, "sar-v0", overrides, "smoke")}
+    at_paper = {
+        str(t)
+        for t in resolve_thresholds(
+            "sar-v0-ppo-basha", scenario_defaults={}, scenario_id="sar-v0", overrides=overrides, budget="paper"
+        )
+    }
+    at_smoke = {
+        str(t)
+        for t in resolve_thresholds(
+            "sar-v0-ppo-basha", scenario_defaults={}, scenario_id="sar-v0", overrides=overrides, budget="smoke"
+        )
+    }
     assert at_paper == {"success_rate >= 0.3"}
     assert at_smoke == {"mean_episode_length <= 70"}
 
@@ -87,16 +107,18 @@ def test_a_learning_threshold_is_the_learners_99_percent_prediction_bound_below_
     from pytest_marl.core.thresholds import learning_threshold, prediction_margin
 
     assert prediction_margin(math.sqrt(1.3 / 4), 5, 5) == pytest.approx(1.3510, abs=1e-4)
-    value, why = learning_threshold([7.5, 8.0, 8.5, 7.0, 8.0], [12.5, 12.6, 12.4, 12.7, 12.3], 5)
+    value, why = learning_threshold([7.5, 8.0, 8.5, 7.0, 8.0], [12.5, 12.6, 12.4, 12.7, 12.3], seeds=5)
     assert value == 9.2 and "9.15 for the learner (99.0%)" in why
     # more runs measured: a narrower bound for the same spread (t(0.99, 11) = 2.718, sqrt(1/12 + 1/5) = 0.5323)
     assert prediction_margin(1.0, 12, 5) == pytest.approx(2.718 * 0.5323, abs=1e-3)
     # a learner whose bound reaches random's does not separate: no threshold, and the reason says so
-    value, why = learning_threshold([11.0, 12.5, 10.5, 12.9, 11.8], [12.5, 12.6, 12.4, 12.7, 12.3], 5)
+    value, why = learning_threshold([11.0, 12.5, 10.5, 12.9, 11.8], [12.5, 12.6, 12.4, 12.7, 12.3], seeds=5)
     assert value is None and why.endswith("does not separate from the reference at this budget")
-    assert learning_threshold([8.0], [12.0, 12.5], 5)[0] is None
+    assert learning_threshold([8.0], [12.0, 12.5], seeds=5)[0] is None
     # at alpha = 0.001 (the built-in learners' ci thresholds): t(0.999, 4) = 7.1732, 7.8 + 7.1732 x 0.3606 = 10.387
-    assert learning_threshold([7.5, 8.0, 8.5, 7.0, 8.0], [12.5, 12.6, 12.4, 12.7, 12.3], 5, alpha=0.001)[0] == 10.4
+    assert (
+        learning_threshold([7.5, 8.0, 8.5, 7.0, 8.0], [12.5, 12.6, 12.4, 12.7, 12.3], seeds=5, alpha=0.001)[0] == 10.4
+    )
 
 
 def test_the_thresholds_command_prints_what_each_stored_learner_baseline_supports(tmp_path, capsys):
@@ -116,7 +138,9 @@ def test_the_thresholds_command_prints_what_each_stored_learner_baseline_support
     record = baselines.load(tmp_path / "sar-v0-ppo-defaults@ci.json")
     # the bound of the mean of the 5 seeds CI trains, from the baseline's 15
     assert len(record.final["lengths"]) == 15
-    value, why = learning_threshold(record.final["lengths"], record.summary["reference_seeds_mean_episode_length"], 5)
+    value, why = learning_threshold(
+        record.final["lengths"], record.summary["reference_seeds_mean_episode_length"], seeds=5
+    )
     assert lines[0] == f"sar-v0-ppo-defaults@ci: mean_episode_length <= {value:g} ({why})"
     assert main(["thresholds", "--budget", "long", "--baselines", str(tmp_path)]) == 0  # none at that budget
     assert capsys.readouterr().out == ""

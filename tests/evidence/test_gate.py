@@ -116,9 +116,13 @@ def test_without_common_episode_variance_the_test_is_scipys_welch() -> None:
     from pytest_marl.core.stats import worse_p_value
 
     a, b = [1.0, 2.0, 3.5, 4.0], [0.0, 1.0, 2.0, 2.5, 1.5]
-    assert worse_p_value(a, b, True) == pytest.approx(stats.ttest_ind(b, a, equal_var=False, alternative="less").pvalue)
+    assert worse_p_value(a, b, higher_is_better=True) == pytest.approx(
+        stats.ttest_ind(b, a, equal_var=False, alternative="less").pvalue
+    )
     # a shared variance only widens the comparison
-    assert worse_p_value(a, b, True, 0.5, 0.5) > worse_p_value(a, b, True)
+    assert worse_p_value(a, b, higher_is_better=True, baseline_common=0.5, current_common=0.5) > worse_p_value(
+        a, b, higher_is_better=True
+    )
 
 
 def test_a_baseline_recorded_without_standard_errors_is_given_the_current_sides() -> None:

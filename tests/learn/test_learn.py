@@ -253,7 +253,9 @@ def recurrent_setup(num_envs: int = 6):
     env = with_recurrent_state(env, groups, 8)
     torch.manual_seed(0)
     actors = [
-        recurrent_categorical_actor(g, (16,), ObservationFeatures(g.observation_size, 6, 10), recurrent_size=8)
+        recurrent_categorical_actor(
+            g, hidden_sizes=(16,), features=ObservationFeatures(g.observation_size, 6, 10), recurrent_size=8
+        )
         for g in groups
     ]
     return scenario, env, groups, TensorDictSequential(*actors)
@@ -416,10 +418,10 @@ def test_novelty_bonus_adds_to_the_training_reward_and_drops_a_memory_nobody_rea
         env.set_seed(2)
         batch = env.rollout(12, break_when_any_done=False)
         groups = groups_of(env)
-        assert with_novelty_bonus(batch, groups, 0.0, coverage_memory) is batch
+        assert with_novelty_bonus(batch, groups, bonus=0.0, coverage_memory=coverage_memory) is batch
         novelty = episodic_novelty(batch, groups, bins)
         assert 0 < sum(float(n.sum()) for n in novelty.values())
-        trained = with_novelty_bonus(batch.clone(), groups, 0.5, coverage_memory)
+        trained = with_novelty_bonus(batch.clone(), groups, bonus=0.5, coverage_memory=coverage_memory)
         for g in groups:
             expected = batch.get(("next", g.name, "reward")) + 0.5 * novelty[g.name]
             assert torch.equal(trained.get(("next", g.name, "reward")), expected)

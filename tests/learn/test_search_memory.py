@@ -127,4 +127,4 @@ def test_the_search_memory_refuses_a_scenario_without_a_search_geometry() -> Non
 
     scenario = get_scenario("example-mpe-spread-v0")
     with pytest.raises(ValueError, match=r"does not declare .*'sar'.*set search_memory = False"):
-        search_map_for(scenario, {"agent": ["agent_0"]}, 4, 4)
+        search_map_for(scenario, group_agents={"agent": ["agent_0"]}, window=4, blocks=4)

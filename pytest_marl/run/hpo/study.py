@@ -169,10 +169,10 @@ def train_trial(
 
     trained = train_once(
         factory,
-        name,
-        scenario,
-        hyperparameters,
-        stable_seed(seed, "trial", slot),
+        name=name,
+        scenario=scenario,
+        hyperparameters=hyperparameters,
+        seed=stable_seed(seed, "trial", slot),
         **budget.run_limits(),
         # the same episodes for every trial: comparable reports
         checkpoint_seed=stable_seed(seed, "checkpoint"),
