@@ -22,7 +22,7 @@ import errno
 import json
 import os
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -97,8 +97,16 @@ def _text(value: Any) -> str:
 class CaseLogWriter:
     """Writes one case's log; use as a context manager, or call ``close()``."""
 
-    def __init__(self, path: str | os.PathLike[str], metadata: Mapping[str, Mapping[str, Any]] | None = None) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        metadata: Mapping[str, Mapping[str, Any]] | None = None,
+        *,
+        listeners: Sequence[Callable[[str, Mapping[str, Any]], None]] = (),
+    ) -> None:
         self.path = Path(path)
+        self.listeners = tuple(listeners)
+        """Called with every message after it is written (``--marl-logger``'s ``CaseLoggers.record``)."""
         if self.path.suffix != ".mcap":
             raise ValueError(f"a case log must be named *.mcap (got {self.path.name!r})")
         self.partial = self.path.with_name(self.path.name + PART_SUFFIX)
@@ -147,6 +155,8 @@ class CaseLogWriter:
         data = json.dumps(message, sort_keys=True, default=str).encode()
         with self._writing():
             self._writer.add_message(self._channel(topic, schema), log_time=stamp, data=data, publish_time=stamp)
+        for listener in self.listeners:
+            listener(topic, message)
 
     def metadata(self, name: str, values: Mapping[str, Any]) -> None:
         """A metadata record; values that are not strings are stored as JSON text."""

@@ -6,15 +6,15 @@
 #
 # torch is installed first and pinned, so that resolving the other packages never pulls a multi-GB CUDA build: from a
 # local wheel where pip's find-links hold one (PIP_FIND_LINKS), else from PyTorch's CPU wheel index (TORCH_INDEX).
-# EXTRAS (default dev,examples,postgres) names the optional dependencies: EXTRAS=dev skips the example scenarios' packages
-# and the PostgreSQL driver.
+# EXTRAS (default dev,examples,postgres,loggers) names the optional dependencies: EXTRAS=dev skips the example
+# scenarios' packages, the PostgreSQL driver and the --marl-logger packages (TensorBoard, MLflow's client, W&B).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV="${VENV:-.venv}"
 PYTHON="${PYTHON:-python3}"
 TORCH_SPEC="${TORCH_SPEC:-torch==2.13.0}"
 TORCH_INDEX="${TORCH_INDEX:-https://download.pytorch.org/whl/cpu}"
-EXTRAS="${EXTRAS:-dev,examples,postgres}"
+EXTRAS="${EXTRAS:-dev,examples,postgres,loggers}"
 
 "$PYTHON" -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "pytest-marl needs Python >= 3.11, found " + sys.version.split()[0])'
 [ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "$VENV"

@@ -44,6 +44,7 @@ SAVE_BASELINES_OPTION = "--marl-save-baselines"
 STRICT_BASELINES_OPTION = "--marl-strict-baselines"
 VARIATIONS_OPTION = "--marl-variations"
 VARIATION_OPTION = "--marl-variation"
+LOGGER_OPTION = "--marl-logger"
 
 MAX_EVAL_EPISODES = 100_000
 """The most evaluation episodes a case (or a robustness variation) may ask for: an evaluation steps all of its

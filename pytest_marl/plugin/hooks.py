@@ -23,6 +23,7 @@ from ..core.options import (
     HPO_OPTION,
     LIST_OPTION,
     LOG_DIR_OPTION,
+    LOGGER_OPTION,
     OUTAGE_OPTION,
     OUTAGE_SECONDS,
     OUTPUT_OPTION,
@@ -155,6 +156,15 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         metavar="DIR",
         help="folder for the case logs, one MCAP file per case; write --marl-log-dir=DIR. Default: logs/ in the run's "
         "folder.",
+    )
+    group.addoption(
+        LOGGER_OPTION,
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="also write each case's learning curves, HPO trials and result through torchrl's loggers: csv, "
+        "tensorboard, mlflow or wandb (repeat or comma-separate for several; W&B offline unless WANDB_MODE is set), "
+        "one run per case and training run under <run folder>/<logger>/. The MCAP log is written either way.",
     )
     group.addoption(
         REPLAY_OPTION,

@@ -14,6 +14,7 @@ shows the algorithm's own frames and the cause, without the suite's, Optuna's, p
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import logging
 import os
@@ -50,6 +51,12 @@ class CaseSession(Protocol):
     gate_settings: GateSettings
     scenario_checks: dict[str, str | None]
     """Scenario id -> why it rejects its registered parameters (None: it accepts them), checked once."""
+    loggers: tuple[str, ...]
+    """``--marl-logger``'s names: the torchrl loggers each case also writes through."""
+    shared_run: bool
+    process_tag: str
+
+    def run_dir(self) -> Path: ...
 
     def case_log(self, case_id: str, final: bool = False) -> Path: ...
     def baselines_dir(self) -> Path: ...
@@ -130,6 +137,7 @@ class MarlCase(pytest.Item):
         from ..evidence.baselines import provenance
         from ..evidence.gate import verdict
         from ..logs import CaseLogWriter
+        from ..run.loggers import CaseLoggers
         from ..run.runner import run_case  # torch, optuna and the algorithm are imported only now
 
         case, session = self.case, self.marl_session
@@ -138,7 +146,10 @@ class MarlCase(pytest.Item):
             topics.PROVENANCE_METADATA: provenance(case.seed, session.config.rootpath),
         }
         started = time.monotonic()
-        with CaseLogWriter(log_path, metadata=metadata) as log:
+        process = session.process_tag if session.shared_run else None  # a shared run: each process its own folder
+        loggers = CaseLoggers(session.loggers, session.run_dir(), case.id, process=process)  # --marl-logger's runs
+        with contextlib.closing(loggers), CaseLogWriter(log_path, metadata=metadata, listeners=[loggers.record]) as log:
+            loggers.describe(metadata[topics.CASE_METADATA])
             try:
                 outcome = run_case(case, session.run_context(), progress=session.progress_writer(case.id), log=log)
                 if outcome.ran_retraining:  # in a shared run, the complete log takes the case's own name

@@ -47,6 +47,12 @@ class MarlSession:
         self.scenario_checks: dict[str, str | None] = {}
         """Scenario id -> why it rejects its registered parameters (None: it accepts them), checked once."""
         validation.check_options(config)
+        self.loggers: tuple[str, ...] = ()
+        """``--marl-logger``'s names, checked: the torchrl loggers each case also writes through."""
+        if config.getoption(options.LOGGER_OPTION):
+            from ..run.loggers import parse_loggers
+
+            self.loggers = parse_loggers(config.getoption(options.LOGGER_OPTION))
         workerinput = getattr(config, "workerinput", None)  # set by pytest-xdist in its workers
         # One run id for the controller and all workers: it names the run folder and the studies.
         # The random part keeps two runs started in the same second by one process (pytester) apart.

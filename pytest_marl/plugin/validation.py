@@ -38,6 +38,13 @@ def check_options(config: pytest.Config) -> None:
             f"stopped answering (got {config.getoption(options.OUTAGE_OPTION)}); the default is "
             f"{options.OUTAGE_SECONDS:.0f}"
         )
+    if config.getoption(options.LOGGER_OPTION):
+        from ..run.loggers import check_loggers, parse_loggers
+
+        try:
+            check_loggers(parse_loggers(config.getoption(options.LOGGER_OPTION)), options.LOGGER_OPTION)
+        except ValueError as exc:
+            raise pytest.UsageError(str(exc)) from None
     if config.getoption(options.SAVE_BASELINES_OPTION) and config.getoption(options.STRICT_BASELINES_OPTION):
         raise pytest.UsageError(
             f"{options.SAVE_BASELINES_OPTION} writes the baselines and {options.STRICT_BASELINES_OPTION} compares "
