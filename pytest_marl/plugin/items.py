@@ -146,7 +146,7 @@ class MarlCase(pytest.Item):
             topics.PROVENANCE_METADATA: provenance(case.seed, session.config.rootpath),
         }
         started = time.monotonic()
-        process = session.process_tag if session.shared_run else None  # a shared run: each process its own folder
+        process = session.process_tag if session.shared_run else None  # a named run: each process its own folder
         loggers = CaseLoggers(session.loggers, session.run_dir(), case.id, process=process)  # --marl-logger's runs
         with contextlib.closing(loggers), CaseLogWriter(log_path, metadata=metadata, listeners=[loggers.record]) as log:
             loggers.describe(metadata[topics.CASE_METADATA])

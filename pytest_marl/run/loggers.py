@@ -2,8 +2,9 @@
 case's training runs, HPO trials and result through torchrl's loggers (``torchrl.record.loggers``), beside the MCAP
 log, which stays the record that the gate and the report read.
 
-What goes where, one logger run per case and training run, under ``<run folder>/<logger>/<case>/`` (in a run that
-several processes share, ``<run folder>/<logger>/<host>-<pid>/<case>/``: each process its own trials and seeds):
+What goes where, one logger run per case and training run, under ``<run folder>/<logger>/<case>/`` (in a named run,
+``--marl-run``, which other processes may share or resume, ``<run folder>/<logger>/<host>-<pid>/<case>/``: each
+process its own trials and seeds, so no two ever write one file):
 
 - ``trial-<n>``: HPO trial n's checkpoint evaluations (``eval/<metric>`` against environment steps), its
   hyperparameters, its objective and state when it ends;
@@ -122,8 +123,9 @@ class CaseLoggers:
         self.root = Path(root)
         self.case_id = case_id
         self.process = process
-        """In a shared run (``--marl-run``), this process's tag: its runs go under ``<logger>/<process>/<case>``, so
-        two processes of one run never write the same file (TensorBoard and ``find`` read the folders below)."""
+        """In a named run (``--marl-run``, which others may share or resume), this process's tag: its runs go under
+        ``<logger>/<process>/<case>``, so two processes of one run never write the same file (TensorBoard reads the
+        folders below the one it is given)."""
         self._runs: dict[tuple[str, str], Any] = {}
         self._info: dict[str, Any] = {}
         self._episodes: dict[int, list[tuple[float, float]]] = {}

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import csv
 import importlib.util
+import os
+import socket
 from pathlib import Path
 
 import pytest
@@ -132,7 +134,10 @@ def test_a_case_writes_its_runs_under_the_run_folder_and_the_numbers_match_its_l
     result = pytester.runpytest(*args, "--marl-logger", "csv")
     result.assert_outcomes(passed=1)
     case = "sar-v0-ppo-random"
-    root = pytester.path / "marl-runs" / "logged" / "csv" / case
+    # a named run (--marl-run) may be shared or resumed by other processes: each writes under a folder of its own
+    (process,) = (pytester.path / "marl-runs" / "logged" / "csv").iterdir()
+    assert process.name == f"{socket.gethostname()}-{os.getpid()}"  # pytester's run is this process
+    root = process / case
     assert sorted(p.name for p in root.iterdir()) == ["case", "retrain-0", "retrain-1", "trial-0", "trial-1"]
     log = read_log(pytester.path / "marl-runs" / "logged" / "logs" / f"{case}.mcap")
     (summary,) = log.topic(topics.SUMMARY)
