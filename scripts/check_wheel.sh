@@ -18,7 +18,10 @@ WHEEL="$(ls dist/pytest_marl-*.whl)"
 "$WHEEL_VENV/bin/python" -m pip install --quiet "$TORCH_SPEC" "$WHEEL[postgres]"
 WORK="$(mktemp -d)"
 cd "$WORK"
-"$WHEEL_VENV/bin/pytest" --marl-list -p no:cacheprovider | grep -q "sar-v0"
+# through a file, not a pipe: `grep -q` stops reading at its first match, and a pytest still writing then dies of
+# SIGPIPE, which pipefail turns into a failed check (it failed a fresh-clone CI run so)
+"$WHEEL_VENV/bin/pytest" --marl-list -p no:cacheprovider > "$WORK/list.txt"
+grep -q "sar-v0" "$WORK/list.txt" || { echo "check_wheel: the wheel's --marl-list names no sar-v0:"; cat "$WORK/list.txt"; exit 1; }
 "$WHEEL_VENV/bin/pytest" --marl-suite --marl-algorithms=random -p no:cacheprovider -q \
     | tail -3
 # The postgres extra with the URL form the docs give (postgresql://, no driver named): the suite connects through
