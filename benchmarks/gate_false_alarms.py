@@ -605,6 +605,24 @@ def beats_random(runs: list[dict]) -> float:
     )
 
 
+def ci_thresholds(name: str) -> list:
+    """The thresholds ``name``'s ``ci`` case on sar-v0 is held to: the budget's and the scenario's, resolved as the
+    suite resolves them (``resolve_thresholds``), with no project overrides."""
+    from pytest_marl.core.budgets import BUDGETS
+    from pytest_marl.core.registry import default_registry
+    from pytest_marl.core.thresholds import resolve_thresholds
+
+    budget = BUDGETS["ci"]
+    return resolve_thresholds(
+        case_id("sar-v0", name, "defaults"),
+        scenario_defaults=default_registry().scenarios["sar-v0"].thresholds,
+        scenario_id="sar-v0",
+        overrides={},
+        budget=budget.name,
+        budget_thresholds=budget.thresholds,
+    )
+
+
 def ci_rates(runs: dict[str, dict[str, list]], draws: int = 2000, pool: bool = True) -> list[dict[str, Any]]:
     """The gate's false alarms and catches per learner and bug from the training runs (see ``ci``), as the suite
     decides a ``ci`` case: a regression of the re-trained seeds (``gate.compare_case``, this family alone: one trial
@@ -612,24 +630,14 @@ def ci_rates(runs: dict[str, dict[str, list]], draws: int = 2000, pool: bool = T
     import random
 
     from pytest_marl.core.budgets import BUDGETS
-    from pytest_marl.core.registry import default_registry
-    from pytest_marl.core.thresholds import learning_threshold, resolve_thresholds
+    from pytest_marl.core.thresholds import learning_threshold
 
     budget = BUDGETS["ci"]
     k = budget.retrain_seeds
-    scenario = default_registry().scenarios["sar-v0"]
     rng = random.Random(0)
     rows = []
     for name, pools in sorted(runs.items()):
-        cid = case_id("sar-v0", name, "defaults")
-        thresholds = resolve_thresholds(
-            cid,
-            scenario_defaults=scenario.thresholds,
-            scenario_id="sar-v0",
-            overrides={},
-            budget=budget.name,
-            budget_thresholds=budget.thresholds,
-        )
+        thresholds = ci_thresholds(name)
 
         def fails(base: list[dict], cur: list[dict], thresholds: list = thresholds) -> bool:
             joined = [{m.sample_key: [r[m.sample_key] for r in side] for m in gate.GATED} for side in (base, cur)]
@@ -722,25 +730,11 @@ def ci_power(runs: dict[str, dict[str, list]], draws: int = 1000) -> list[dict[s
     and the CI run never share a run."""
     import random
 
-    from pytest_marl.core.budgets import BUDGETS
-    from pytest_marl.core.registry import default_registry
-    from pytest_marl.core.thresholds import resolve_thresholds
-
-    budget = BUDGETS["ci"]
-    scenario = default_registry().scenarios["sar-v0"]
     rng = random.Random(0)
     keys = [m.sample_key for m in gate.GATED]
     rows = []
     for name, pools in sorted(runs.items()):
-        cid = case_id("sar-v0", name, "defaults")
-        thresholds = resolve_thresholds(
-            cid,
-            scenario_defaults=scenario.thresholds,
-            scenario_id="sar-v0",
-            overrides={},
-            budget=budget.name,
-            budget_thresholds=budget.thresholds,
-        )
+        thresholds = ci_thresholds(name)
 
         def verdict(
             base: list[dict], cur: list[dict], alpha: float, lead: bool, thresholds: list = thresholds

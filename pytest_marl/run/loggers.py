@@ -128,17 +128,24 @@ class CaseLoggers:
         folders below the one it is given)."""
         self._runs: dict[tuple[str, str], Any] = {}
         self._info: dict[str, Any] = {}
+        self._active_mlflow: tuple[str, str] | None = None
+        """The one MLflow run active in this process (MLflow logs to the active run), if any."""
         self._episodes: dict[int, list[tuple[float, float]]] = {}
         """Re-training seed -> (length, reward) of each final evaluation episode its policy played."""
 
     def run(self, name: str, experiment: str) -> Any:
-        """Logger ``name``'s run ``experiment`` of this case, opened on first use. MLflow keeps one active run per
-        process, so opening one ends the last (a case's training runs follow one another in a process)."""
+        """Logger ``name``'s run ``experiment`` of this case, opened on first use. MLflow logs to its one active run
+        per process, so switching to another run ends the active one and resumes (or starts) the other."""
         key = (name, experiment)
+        if name == "mlflow" and key != self._active_mlflow:
+            import mlflow
+
+            if self._active_mlflow is not None:
+                mlflow.end_run()
+            if key in self._runs:  # opened before: the same MLflow run again, not a second one of that name
+                mlflow.start_run(run_id=self._runs[key].experiment.info.run_id)
+            self._active_mlflow = key
         if key not in self._runs:
-            if name == "mlflow":
-                for other in [k for k in self._runs if k[0] == "mlflow"]:
-                    self._finish(other[0], self._runs.pop(other))
             folder = self.root / name / (self.process or "") / self.case_id
             self._runs[key] = _make(name, self.case_id, experiment, folder)
         return self._runs[key]
@@ -196,20 +203,17 @@ class CaseLoggers:
         result."""
         self._info = dict(info)
 
-    @staticmethod
-    def _finish(name: str, logger: Any) -> None:
-        experiment = getattr(logger, "experiment", None)
-        if name == "tensorboard" and experiment is not None:
-            experiment.close()
-        elif name == "wandb" and experiment is not None:
-            experiment.finish()
-        elif name == "mlflow":
-            import mlflow
-
-            mlflow.end_run()
-
     def close(self) -> None:
         """Finish every run opened: TensorBoard's event files flushed and closed, W&B's and MLflow's runs ended."""
         for (name, _), logger in self._runs.items():
-            self._finish(name, logger)
+            experiment = getattr(logger, "experiment", None)
+            if name == "tensorboard" and experiment is not None:
+                experiment.close()
+            elif name == "wandb" and experiment is not None:
+                experiment.finish()
+        if self._active_mlflow is not None:
+            import mlflow
+
+            mlflow.end_run()
+            self._active_mlflow = None
         self._runs.clear()

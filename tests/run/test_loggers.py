@@ -173,6 +173,10 @@ def two_trials_and_a_result(loggers: CaseLoggers) -> None:
         for at, length in ((1000, 66.5 - trial), (2000, 64.0 - trial)):
             loggers.record(topics.PROGRESS, {"phase": "hpo", "trial": trial, "at": at, "mean_episode_length": length})
         loggers.record(topics.TRIAL, {"number": trial, "state": "complete", "value": 4.0, "hyperparameters": {}})
+    for seed in (0, 1):  # re-training: checkpoints, then the final episodes, then the summary reopens both runs
+        loggers.record(topics.PROGRESS, {"phase": "retrain", "retrain": seed, "at": 2000, "mean_episode_length": 64.0})
+    for seed, length in ((0, 62.0), (1, 64.0)):
+        loggers.record(topics.EPISODE, {"episode": seed, "retrain": seed, "length": length, "reward": 1.0})
     loggers.record(topics.SUMMARY, {"mean_episode_length": 63.5})
     loggers.close()
 
@@ -186,8 +190,15 @@ def test_mlflow_gets_an_experiment_per_case_with_a_run_per_training_run(tmp_path
     assert mlflow.active_run() is None  # every run ended
     client = mlflow.MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow' / 'sar-v0-ppo-basha' / 'mlflow.db'}")
     (experiment,) = [e for e in client.search_experiments() if e.name == "sar-v0-ppo-basha"]
-    runs = {r.data.tags["mlflow.runName"]: r for r in client.search_runs([experiment.experiment_id])}
-    assert sorted(runs) == ["case", "trial-0", "trial-1"]
+    found = client.search_runs([experiment.experiment_id])
+    runs = {r.data.tags["mlflow.runName"]: r for r in found}
+    assert len(found) == len(runs)  # no run name twice
+    assert sorted(runs) == ["case", "retrain-0", "retrain-1", "trial-0", "trial-1"]  # each once, though reopened
+    assert runs["retrain-0"].data.metrics == {
+        "eval/mean_episode_length": 64.0,
+        "final/mean_episode_length": 62.0,
+        "final/mean_episode_reward": 1.0,
+    }
     history = client.get_metric_history(runs["trial-1"].info.run_id, "eval/mean_episode_length")
     assert [(m.step, m.value) for m in history] == [(1000, 65.5), (2000, 63.0)]
     assert runs["case"].data.metrics["case/mean_episode_length"] == 63.5
@@ -201,7 +212,7 @@ def test_wandb_writes_offline_runs_in_the_run_folder_unless_told_otherwise(tmp_p
     monkeypatch.setenv("WANDB_SILENT", "true")
     two_trials_and_a_result(CaseLoggers(["wandb"], tmp_path, "sar-v0-ppo-basha"))
     runs = sorted((tmp_path / "wandb" / "sar-v0-ppo-basha" / "wandb").glob("offline-run-*"))
-    assert len(runs) == 3, runs  # trial-0, trial-1, case: nothing online, each `wandb sync`-able later
+    assert len(runs) == 5, runs  # trial-0, trial-1, retrain-0, retrain-1, case: nothing online, each `wandb sync`-able
 
 
 def test_in_a_shared_run_each_process_writes_under_a_folder_of_its_own(tmp_path) -> None:
