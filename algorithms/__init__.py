@@ -16,6 +16,7 @@ RANDOM = AlgorithmSpec(
     factory="pytest_marl_algorithms.random_policy:RandomAlgorithm",
     description="uniformly random actions for every agent (reference: the floor every learner must beat)",
     learns=False,
+    action_spaces=("discrete", "continuous"),
 )
 
 SWEEP = AlgorithmSpec(
@@ -31,6 +32,7 @@ PPO = AlgorithmSpec(
     factory="pytest_marl_algorithms.ppo:PPO",
     description="Proximal Policy Optimisation, one actor-critic per agent group (torchrl ClipPPOLoss + GAE)",
     on_policy=True,
+    action_spaces=("discrete", "continuous"),
 )
 
 PPO_SEARCH = AlgorithmSpec(
@@ -90,6 +92,7 @@ PG = AlgorithmSpec(
     factory="pytest_marl_algorithms.pg:PG",
     description="vanilla policy gradient: REINFORCE with a learned state-value baseline (torchrl ReinforceLoss, TD(1))",
     on_policy=True,
+    action_spaces=("discrete", "continuous"),
 )
 
 A2C = AlgorithmSpec(
@@ -97,6 +100,7 @@ A2C = AlgorithmSpec(
     factory="pytest_marl_algorithms.a2c:A2C",
     description="synchronous advantage actor-critic, one gradient step per batch (torchrl A2CLoss + GAE)",
     on_policy=True,
+    action_spaces=("discrete", "continuous"),
 )
 
 A3C = AlgorithmSpec(
@@ -106,6 +110,7 @@ A3C = AlgorithmSpec(
     on_policy=True,
     asynchronous=True,
     deterministic=False,
+    action_spaces=("discrete", "continuous"),
 )
 
 RAINBOW = AlgorithmSpec(
@@ -118,8 +123,12 @@ RAINBOW = AlgorithmSpec(
 SAC = AlgorithmSpec(
     name="sac",
     factory="pytest_marl_algorithms.sac:SAC",
-    description="discrete soft actor-critic, automatic temperature, one Adam per part (torchrl DiscreteSACLoss)",
+    description=(
+        "soft actor-critic, automatic temperature, one Adam per part: discrete (torchrl DiscreteSACLoss) or, on "
+        "continuous actions, the original (twin Q(s, a), a TanhNormal actor; torchrl SACLoss)"
+    ),
     on_policy=False,
+    action_spaces=("discrete", "continuous"),
 )
 
 APPO = AlgorithmSpec(
@@ -129,6 +138,7 @@ APPO = AlgorithmSpec(
     on_policy=True,
     asynchronous=True,
     deterministic=False,
+    action_spaces=("discrete", "continuous"),
 )
 
 IMPALA = AlgorithmSpec(
@@ -138,4 +148,5 @@ IMPALA = AlgorithmSpec(
     on_policy=True,
     asynchronous=True,
     deterministic=False,
+    action_spaces=("discrete", "continuous"),
 )

@@ -27,13 +27,13 @@ from pytest_marl.learn import (
     ModulePolicy,
     actor_critic_keys,
     build_config,
-    categorical_actor,
     collect,
     estimate_advantages,
     gradient_step,
     groups_of,
     observation_features,
     observation_layout,
+    stochastic_actor,
     summed_loss,
     training_env,
     value_critic,
@@ -89,7 +89,7 @@ class A2C:
             features = observation_features(
                 self.layout, group, bins=config.observation_bins, time_feature=config.time_feature
             )
-            actor = categorical_actor(group, hidden_sizes=config.hidden_sizes, features=features)
+            actor = stochastic_actor(group, hidden_sizes=config.hidden_sizes, features=features)
             loss = A2CLoss(
                 actor,
                 value_critic(group, hidden_sizes=config.hidden_sizes, features=features),

@@ -43,12 +43,12 @@ from pytest_marl.learn import (
     ObservationLayout,
     actor_critic_keys,
     build_config,
-    categorical_actor,
     collect,
     estimate_advantages,
     groups_of,
     observation_features,
     observation_layout,
+    stochastic_actor,
     summed_loss,
     training_env,
     value_critic,
@@ -95,7 +95,7 @@ class _Networks(torch.nn.Module):
             features = observation_features(
                 layout, group, bins=config.observation_bins, time_feature=config.time_feature
             )
-            actor = categorical_actor(group, hidden_sizes=config.hidden_sizes, features=features)
+            actor = stochastic_actor(group, hidden_sizes=config.hidden_sizes, features=features)
             loss = A2CLoss(
                 actor,
                 value_critic(group, hidden_sizes=config.hidden_sizes, features=features),

@@ -38,13 +38,13 @@ from pytest_marl.learn import (
     ModulePolicy,
     actor_critic_keys,
     build_config,
-    categorical_actor,
     collect_async,
     gradient_step,
     groups_of,
     lagged_advantages,
     observation_features,
     observation_layout,
+    stochastic_actor,
     summed_loss,
     training_env,
     value_critic,
@@ -111,7 +111,7 @@ class IMPALA:
             features = observation_features(
                 self.layout, group, bins=config.observation_bins, time_feature=config.time_feature
             )
-            actor = categorical_actor(group, hidden_sizes=config.hidden_sizes, features=features)
+            actor = stochastic_actor(group, hidden_sizes=config.hidden_sizes, features=features)
             loss = A2CLoss(
                 actor,
                 value_critic(group, hidden_sizes=config.hidden_sizes, features=features),

@@ -31,7 +31,6 @@ from pytest_marl.learn import (
     agent_names,
     anneal_learning_rate,
     build_config,
-    categorical_actor,
     collect,
     coverage_bins_for,
     estimate_advantages,
@@ -41,6 +40,7 @@ from pytest_marl.learn import (
     observation_layout,
     recurrent_categorical_actor,
     search_map_for,
+    stochastic_actor,
     summed_loss,
     training_env,
     value_critic,
@@ -141,6 +141,12 @@ class PPO:
         self.groups = groups_of(self.env)
         self.layout = observation_layout(scenario, self.env)  # the scenario's observation bounds and episode limit
         if config.recurrent_size:
+            continuous = [g.name for g in self.groups if g.continuous]
+            if continuous:
+                raise ValueError(
+                    f"{self.name}: recurrent_size={config.recurrent_size} gives a categorical actor memory, but group "
+                    f"{continuous[0]!r} of {scenario.id!r} acts in continuous actions; use recurrent_size=0 there"
+                )
             self.env = with_recurrent_state(self.env, self.groups, config.recurrent_size)
         self.env.set_seed(seed)
         self.actors, self.losses = [], []
@@ -159,7 +165,7 @@ class PPO:
                     group, hidden_sizes=config.hidden_sizes, features=features, recurrent_size=config.recurrent_size
                 )
                 if config.recurrent_size
-                else categorical_actor(group, hidden_sizes=config.hidden_sizes, features=features)
+                else stochastic_actor(group, hidden_sizes=config.hidden_sizes, features=features)
             )
             critic = value_critic(group, hidden_sizes=config.hidden_sizes, features=features)
             loss = ClipPPOLoss(

@@ -37,15 +37,19 @@ import optuna
 import torch
 from tensordict.nn import TensorDictSequential
 from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
-from torchrl.objectives import DiscreteSACLoss, SoftUpdate
+from torchrl.objectives import DiscreteSACLoss, SACLoss, SoftUpdate
 
 from pytest_marl import hpo
 from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.learn import (
+    Group,
     ModulePolicy,
+    ObservationFeatures,
+    action_value_network,
     build_config,
     categorical_actor,
     collect,
+    gaussian_actor,
     group_keys,
     groups_of,
     observation_features,
@@ -89,6 +93,9 @@ class SACConfig:
     """Target entropy as a fraction of log |A|, the uniform policy's. Christodoulou's 0.98 keeps the policy almost
     uniform, which sampled evaluation plays close to random (6x6 grid, 80k steps, one training seed: 14.5 at 0.98,
     13.0 at 0.3 and at 0.1)."""
+    continuous_target_entropy: float | None = None
+    """Continuous actions only: the temperature's target entropy per agent; None: minus the action's entries
+    (Haarnoja et al.'s heuristic, -5 on MPE's five forces). Discrete actions use ``target_entropy_weight``."""
     observation_bins: int = 20
     """Learner-side transform: each observation entry, scaled by the scenario's observation bounds, one-hot over this
     many bins (0: raw; 20 = sar-v0's side; off where the scenario's observation space is unbounded)."""
@@ -97,8 +104,50 @@ class SACConfig:
     where the scenario declares none)."""
 
 
+def discrete_sac(group: Group, config: SACConfig, features: ObservationFeatures) -> tuple[Any, DiscreteSACLoss]:
+    """Christodoulou's discrete SAC for a group of discrete actions: a categorical actor, two Q-networks of one value
+    per action, the temperature's target a fraction of log |A|."""
+    actor = categorical_actor(group, hidden_sizes=config.hidden_sizes, features=features)
+    loss = DiscreteSACLoss(
+        actor,
+        q_network(group, config.hidden_sizes, features),
+        action_space="categorical",
+        num_actions=group.n_actions,
+        num_qvalue_nets=2,
+        loss_function="l2",
+        alpha_init=config.alpha_init,
+        target_entropy_weight=config.target_entropy_weight,
+        delay_qvalue=True,
+    )
+    loss.set_keys(**group_keys(group, action_value="action_value", value="state_value", priority="td_error"))
+    return actor, loss
+
+
+def continuous_sac(group: Group, config: SACConfig, features: ObservationFeatures) -> tuple[Any, SACLoss]:
+    """Haarnoja et al.'s SAC (2018, the version without a state-value network) for a group of continuous actions:
+    a ``TanhNormal`` actor within the bounds, twin Q-networks of (observation, action) with Polyak-averaged
+    targets, the soft target ``r + gamma (1 - terminated) (min_i Q'_i(s', a') - alpha log pi(a'|s'))`` with a'
+    sampled from the policy at s' (torchrl's ``SACLoss``), and the temperature learnt towards the target entropy
+    ``continuous_target_entropy`` (default minus the action's entries, theirs)."""
+    actor = gaussian_actor(group, hidden_sizes=config.hidden_sizes, features=features)
+    target = config.continuous_target_entropy
+    loss = SACLoss(
+        actor,
+        action_value_network(group, config.hidden_sizes, features),
+        num_qvalue_nets=2,
+        loss_function="l2",
+        alpha_init=config.alpha_init,
+        target_entropy=-float(group.action_size) if target is None else float(target),
+        delay_qvalue=True,
+    )
+    keys = group_keys(group, state_action_value="state_action_value", log_prob="action_log_prob", value="state_value")
+    loss.set_keys(**keys, priority=(group.name, "td_error"))
+    return actor, loss
+
+
 class SAC:
-    """The suite's handle on one discrete SAC run: build with hyperparameters, ``train``, then ``policy``."""
+    """The suite's handle on one SAC run (discrete or continuous, by each group's actions): build with
+    hyperparameters, ``train``, then ``policy``."""
 
     @staticmethod
     def suggest(trial: optuna.Trial) -> dict[str, Any]:
@@ -118,19 +167,7 @@ class SAC:
             features = observation_features(
                 self.layout, group, bins=config.observation_bins, time_feature=config.time_feature
             )
-            actor = categorical_actor(group, hidden_sizes=config.hidden_sizes, features=features)
-            loss = DiscreteSACLoss(
-                actor,
-                q_network(group, config.hidden_sizes, features),
-                action_space="categorical",
-                num_actions=group.n_actions,
-                num_qvalue_nets=2,
-                loss_function="l2",
-                alpha_init=config.alpha_init,
-                target_entropy_weight=config.target_entropy_weight,
-                delay_qvalue=True,
-            )
-            loss.set_keys(**group_keys(group, action_value="action_value", value="state_value", priority="td_error"))
+            actor, loss = (continuous_sac if group.continuous else discrete_sac)(group, config, features)
             loss.make_value_estimator(gamma=config.gamma)
             self.actors.append(actor)
             self.losses.append(loss)

@@ -32,7 +32,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pytest_marl import topics  # noqa: E402
+from pytest_marl.core import topics  # noqa: E402
 from pytest_marl.core.files import write_bytes_atomically  # noqa: E402
 from pytest_marl.core.metrics import TEAM_PREFIX  # noqa: E402
 from pytest_marl.core.registry import default_registry  # noqa: E402

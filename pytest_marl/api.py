@@ -194,6 +194,7 @@ class Scenario:
                 device,
                 pool_key=(self.spec.parallel_env, repr(sorted(params.items()))),
                 what=f"scenario {self.id!r}",
+                action_space=self.spec.action_space,
                 opponents={
                     group: policy for team, policy in self.spec.opponents.items() for group in self.spec.teams[team]
                 },

@@ -35,7 +35,8 @@ class EvaluationResult:
     rewards: list[float]
     successes: list[bool]
     agents: list[dict[str, dict[str, object]]] = dataclasses.field(default_factory=list)
-    """Per episode, per agent (``lr_0``, ``hr_0``, ...): its summed ``reward`` and its ``actions`` histogram.
+    """Per episode, per agent (``lr_0``, ``hr_0``, ...): its summed ``reward`` and its ``actions`` histogram (for
+    continuous actions, ``action_mean``: each entry's mean over the episode).
     Empty unless ``evaluate(..., detail=True)``."""
     teams: dict[str, list[float]] = dataclasses.field(default_factory=dict)
     """Per declared team (``ScenarioSpec.teams``), its return in each episode; empty for a scenario without teams."""
@@ -162,7 +163,7 @@ def evaluate(
             rewards += torch.where(step.active, step.reward.double(), 0.0)
             lengths += step.active
             successes |= step.active & step.td.get("terminated").reshape(episodes)
-        agents = _agent_detail(env, groups, agent_rewards, action_counts, episodes) if detail else []
+        agents = _agent_detail(env, groups, agent_rewards, action_counts, lengths) if detail else []
     finally:
         env.close(raise_if_closed=False)  # the suite's own batched face lends its sub-envs to the next evaluation
     teams = {team: returns.tolist() for team, returns in team_returns.items()}
@@ -174,24 +175,32 @@ def _accumulate_detail(env, td, actions, groups, active, agent_rewards, action_c
     for g in groups:
         reward = td.get((g, "reward"), None)
         if reward is not None:
-            step = torch.where(mask, reward.reshape(*actions[g].shape).double(), 0.0)
+            step = torch.where(mask, reward.reshape(*actions[g].shape[:2]).double(), 0.0)
             agent_rewards[g] = agent_rewards.get(g, 0) + step
-        n_actions = int(env.full_action_spec[g, "action"].space.n)
+        space = env.full_action_spec[g, "action"].space
+        if not hasattr(space, "n"):  # continuous: each entry summed over the episode's steps, for its mean
+            action_counts[g] = action_counts.get(g, 0) + actions[g].double() * mask.unsqueeze(2)
+            continue
+        n_actions = int(space.n)
         onehot = torch.nn.functional.one_hot(actions[g].long().clamp(0, n_actions - 1), n_actions) * mask.unsqueeze(2)
         action_counts[g] = action_counts.get(g, 0) + onehot
 
 
-def _agent_detail(env, groups, agent_rewards, action_counts, episodes) -> list[dict[str, dict[str, object]]]:
+def _agent_detail(env, groups, agent_rewards, action_counts, lengths) -> list[dict[str, dict[str, object]]]:
+    """Per episode, per agent: its reward and, for discrete actions, how often it took each (``actions``); for
+    continuous ones, the mean of each entry over the episode's steps (``action_mean``)."""
     names_of = agent_names(env)
-    out: list[dict[str, dict[str, object]]] = [{} for _ in range(episodes)]
+    out: list[dict[str, dict[str, object]]] = [{} for _ in range(len(lengths))]
     for g in groups:
         counts = action_counts[g]
+        continuous = not hasattr(env.full_action_spec[g, "action"].space, "n")
         names = names_of[g]
         rewards = agent_rewards.get(g)
-        for e in range(episodes):
+        for e, length in enumerate(lengths.tolist()):
             for i, name in enumerate(names):
-                out[e][name] = {
-                    "reward": None if rewards is None else float(rewards[e, i]),
-                    "actions": counts[e, i].tolist(),
-                }
+                out[e][name] = {"reward": None if rewards is None else float(rewards[e, i])}
+                if continuous:
+                    out[e][name]["action_mean"] = (counts[e, i] / max(length, 1)).tolist()
+                else:
+                    out[e][name]["actions"] = counts[e, i].tolist()
     return out

@@ -18,6 +18,10 @@ ALGORITHM_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 SCENARIO_ID = re.compile(r"^[a-z][a-z0-9_]*(?:-[a-z0-9_]+)*-v[0-9]+$")
 HPO_METHOD_NAME = ALGORITHM_NAME
 TEAM_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
+ACTION_SPACES = ("discrete", "continuous")
+"""The kinds of action a scenario declares (``ScenarioSpec.action_space``) and an algorithm acts in
+(``AlgorithmSpec.action_spaces``): ``discrete`` (every agent's space a Gymnasium ``Discrete``) or ``continuous``
+(a bounded ``Box``)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,6 +46,10 @@ class AlgorithmSpec:
     processes interleave declares False (and says why in its docstring); ``--marl-list`` and the case log show it."""
     requires: tuple[str, ...] = ()
     """Scenario tags the algorithm needs (``("sar",)`` for a scripted SAR policy); other pairs are skipped."""
+    action_spaces: tuple[str, ...] = ("discrete",)
+    """The kinds of action space it acts in (``ACTION_SPACES``): ``("discrete",)`` unless it says more, so an
+    algorithm written before scenarios could declare continuous actions is never handed one. Its cases are not
+    generated on a scenario whose ``action_space`` is not among them, and ``--marl-list`` says so."""
     variant_of: str | None = None
     """The registered algorithm this one is a variant of: the same learner with an addition that is not the named
     algorithm (``dqn_vdn``: ``dqn``'s learner with VDN's value decomposition). A variant runs only when
@@ -62,9 +70,20 @@ class AlgorithmSpec:
             )
         _check_reference("factory", self.factory, self.name)
         object.__setattr__(self, "requires", tuple(self.requires))
+        kinds = (self.action_spaces,) if isinstance(self.action_spaces, str) else tuple(self.action_spaces)
+        if not kinds or any(kind not in ACTION_SPACES for kind in kinds):
+            raise ValueError(
+                f"algorithm {self.name!r}: action_spaces must name one or both of {', '.join(ACTION_SPACES)} "
+                f"(got {self.action_spaces!r})"
+            )
+        object.__setattr__(self, "action_spaces", kinds)
 
     def load(self) -> Any:
         return resolve(self.factory, what=f"algorithm {self.name!r}")
+
+    def acts_in(self, scenario: ScenarioSpec) -> bool:
+        """Whether it acts in the scenario's kind of action space (else its cases there are not generated)."""
+        return scenario.action_space in self.action_spaces
 
     def skip_reason(self, scenario: ScenarioSpec) -> str | None:
         """Why this algorithm cannot run on ``scenario``, or None when it can."""
@@ -96,6 +115,11 @@ class ScenarioSpec:
     tags: tuple[str, ...] = ()
     """Capabilities that algorithms can require (for example ``sar``, ``discrete``). A scenario tagged ``example``
     is left out of the default selection: its cases run only when ``--marl-scenarios`` names it."""
+    action_space: str = "discrete"
+    """The kind of its agents' actions (``ACTION_SPACES``): ``discrete`` (each a Gymnasium ``Discrete``) or
+    ``continuous`` (each a bounded ``Box``; the batched face's action entries are ``(envs, agents, size)`` float32
+    within the bounds). Declared here so that cases are chosen without building the env; the batched face checks it
+    against the env's spaces. Only algorithms whose ``action_spaces`` include it get cases on it."""
     team_reward: bool = True
     """True when every agent gets the same team reward: an episode's reward counts it once per step, not per agent.
     With ``teams``: every agent of a team gets its team's reward (counted once per step per team)."""
@@ -132,6 +156,10 @@ class ScenarioSpec:
                 "for example 'sar-v0' or 'my-grid-v2'"
             )
         _check_reference("parallel_env", self.parallel_env, self.id)
+        if self.action_space not in ACTION_SPACES:
+            raise ValueError(
+                f"action_space of {self.id!r} must be one of {', '.join(ACTION_SPACES)} (got {self.action_space!r})"
+            )
         if self.batched_env is not None:
             _check_reference("batched_env", self.batched_env, self.id)
         for name in ("replay", "strategies", "geometry"):

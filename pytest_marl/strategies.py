@@ -12,6 +12,9 @@ reaches a scenario's strategies only through its spec (``strategies_of``). What 
 - optional invariants the conformance checks hold generated scenarios to: the episode length limit, the bounds of an
   episode's team reward, and when an episode must terminate.
 
+``actions(space)`` and ``invalid_actions(space)`` draw what an agent of a Gymnasium space may and may not be given
+(a ``Discrete`` index; a ``Box`` array within or outside its bounds), for property tests of a scenario's faces.
+
 Importing this module imports Hypothesis, not torch; use it in tests and robustness checks, not at plugin start-up.
 """
 
@@ -87,3 +90,52 @@ def valid_variation(spec: ScenarioSpec, params: Mapping[str, Any]) -> str | None
     except ValueError as exc:
         return str(exc)
     return None
+
+
+def actions(space: Any) -> st.SearchStrategy[Any]:
+    """Every action an agent of this Gymnasium space may take: an int of a ``Discrete`` (from its ``start``), or a
+    float32 array of a bounded ``Box``'s shape with each entry within its bounds (the bounds themselves included);
+    what a conformance or property test drives a scenario's faces with."""
+    import numpy as np
+    from gymnasium import spaces
+    from hypothesis.extra import numpy as hnp
+
+    if isinstance(space, spaces.Discrete):
+        return st.integers(int(space.start), int(space.start + space.n - 1))
+    if isinstance(space, spaces.Box) and np.isfinite(space.low).all() and np.isfinite(space.high).all():
+        low, high = space.low.astype(np.float32), space.high.astype(np.float32)
+        unit = hnp.arrays(np.float32, space.shape, elements=st.floats(0, 1, width=32))
+        # low + (high - low) * u, clipped: float32 rounding may land a hair outside a bound
+        return unit.map(lambda u: np.clip(low + (high - low) * u, low, high).astype(np.float32))
+    raise ValueError(f"actions: {space} is neither a Discrete space nor a Box with finite bounds")
+
+
+def invalid_actions(space: Any) -> st.SearchStrategy[Any]:
+    """Actions a bounded ``Box`` refuses: a valid action with one entry moved outside its bounds (by any amount
+    above float32's resolution there) or made NaN or infinite."""
+    import numpy as np
+    from gymnasium import spaces
+
+    if not isinstance(space, spaces.Box):
+        raise ValueError(f"invalid_actions: {space} is not a Box")
+    size = int(np.prod(space.shape))
+    low, high = space.low.reshape(-1).astype(np.float32), space.high.reshape(-1).astype(np.float32)
+
+    def spoil(valid: Any, entry: int, how: str, by: float) -> Any:
+        values = np.array(valid, dtype=np.float32).reshape(-1)
+        span = float(high[entry] - low[entry]) or 1.0
+        values[entry] = {
+            "below": np.float32(low[entry] - span * by),
+            "above": np.float32(high[entry] + span * by),
+            "nan": np.float32("nan"),
+            "inf": np.float32(np.inf),
+        }[how]
+        return values.reshape(space.shape)
+
+    return st.builds(
+        spoil,
+        actions(space),
+        st.integers(0, size - 1),
+        st.sampled_from(["below", "above", "nan", "inf"]),
+        st.floats(1e-3, 1e3),
+    )

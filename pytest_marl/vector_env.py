@@ -10,7 +10,9 @@ returns a ``VectorParallelEnv`` in the key layout every built-in learner and the
   group per agent; ``group_map`` names each group's agents in order;
 - ``(group, "observation")``: ``(N, agents, size)`` float32, each agent's observation flattened
   (``gymnasium.spaces.flatten``: a Box as its entries, a Discrete one-hot); ``(group, "action")``: ``(N, agents)``
-  int64 over the agents' ``Discrete`` actions; ``("next", group, "reward")``: ``(N, agents, 1)``;
+  int64 over the agents' ``Discrete`` actions, or ``(N, agents, size)`` float32 within a ``Box``'s bounds (a
+  ``Bounded`` spec; an action that is not finite or lies outside them is refused with the agent and the bound named);
+  ``("next", group, "reward")``: ``(N, agents, 1)``;
 - ``done``, ``terminated``, ``truncated``: ``(N, 1)``, for the whole team: an environment is done when every agent
   is; ``terminated`` when it ended and some agent terminated (the evaluator's "success"), ``truncated`` otherwise.
   An agent that leaves early keeps its last observation and gets reward 0 until the environment is done; stepping a
@@ -40,7 +42,7 @@ import numpy as np
 import torch
 from pettingzoo import ParallelEnv
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Categorical, Composite, Unbounded
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 __all__ = ["SUB_ENVS", "GymnasiumAgent", "VectorParallelEnv", "group_agents", "gymnasium_env", "random_opponent"]
@@ -83,10 +85,12 @@ class VectorParallelEnv(EnvBase):
         pool_key: Hashable | None = None,
         what: str = "the scenario",
         opponents: Mapping[str, str] | None = None,
+        action_space: str | None = None,
     ) -> None:
         from gymnasium import spaces
 
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self._what = what
         self._pool_key = pool_key
         pool = SUB_ENVS[pool_key] if pool_key is not None else []
         self.envs = [pool.pop() if pool else make_env() for _ in range(num_envs)]
@@ -110,17 +114,23 @@ class VectorParallelEnv(EnvBase):
         self._opponent_obs: list[dict[str, Any]] = [{} for _ in range(num_envs)]
         self._agents = list(probe.possible_agents)
         self._spaces = {a: probe.observation_space(a) for a in self._agents}
-        for agent in self._agents:
-            action_space = probe.action_space(agent)
-            if not isinstance(action_space, spaces.Discrete):
+        self._sizes = {a: int(spaces.flatdim(self._spaces[a])) for a in self._agents}
+        self._action_spaces = {a: probe.action_space(a) for a in self._agents}
+        kinds = {a: _action_kind(a, space, what) for a, space in self._action_spaces.items()}
+        if action_space is not None:
+            wrong = [a for a, kind in kinds.items() if kind != action_space]
+            if wrong:
                 raise ValueError(
-                    f"{what}: agent {agent!r} has action space {action_space}, but the suite's learners and "
-                    "evaluator act in Discrete spaces; register the env with discrete actions (MPE: "
-                    "continuous_actions=False) or wrap it"
+                    f"{what} declares {action_space} actions (ScenarioSpec.action_space), but agent {wrong[0]!r} "
+                    f"has action space {self._action_spaces[wrong[0]]}: declare action_space="
+                    f"{kinds[wrong[0]]!r}, or register the env with {action_space} actions"
                 )
         n = num_envs
-        self._sizes = {a: int(spaces.flatdim(self._spaces[a])) for a in self._agents}
-        self._n_actions = {a: int(probe.action_space(a).n) for a in self._agents}
+        self._bounds = {  # continuous agents: (low, high) of their Box, float32 as the action entries are
+            a: (space.low.astype(np.float32), space.high.astype(np.float32))
+            for a, space in self._action_spaces.items()
+            if kinds[a] == "continuous"
+        }
         self._obs = {g: np.zeros((n, len(ag), self._sizes[ag[0]]), np.float32) for g, ag in self.group_map.items()}
         self._done = np.ones(n, dtype=bool)
         self._ended_terminated = np.zeros(n, dtype=bool)
@@ -137,10 +147,7 @@ class VectorParallelEnv(EnvBase):
         )
         self.action_spec = Composite(
             {
-                g: Composite(
-                    action=Categorical(self._n_actions[ag[0]], shape=(n, len(ag)), dtype=torch.int64, device=device),
-                    shape=(n, len(ag)),
-                )
+                g: Composite(action=self._action_entry(ag[0], (n, len(ag))), shape=(n, len(ag)))
                 for g, ag in self.group_map.items()
             },
             shape=(n,),
@@ -158,6 +165,39 @@ class VectorParallelEnv(EnvBase):
             truncated=Categorical(2, shape=(n, 1), dtype=torch.bool, device=self.device),
             shape=(n,),
         )
+
+    def _action_entry(self, agent: str, shape: tuple[int, ...]) -> Any:
+        """A group's action spec: ``Categorical`` over a ``Discrete`` space's actions ``(envs, agents)`` int64, or
+        ``Bounded`` by a ``Box``'s bounds ``(envs, agents, size)`` float32."""
+        if agent not in self._bounds:
+            return Categorical(int(self._action_spaces[agent].n), shape=shape, dtype=torch.int64, device=self.device)
+        low, high = (torch.from_numpy(b.reshape(-1)).expand(*shape, b.size) for b in self._bounds[agent])
+        return Bounded(
+            low.clone(), high.clone(), shape=(*shape, low.shape[-1]), dtype=torch.float32, device=self.device
+        )
+
+    def _agent_action(self, agent: str, value: np.ndarray, env: int) -> Any:
+        """One agent's action for its PettingZoo env: an int of a ``Discrete`` space, or a float32 array of a
+        ``Box``'s shape, checked to be finite and within the bounds."""
+        space = self._action_spaces[agent]
+        if agent not in self._bounds:
+            return int(value.reshape(-1)[0])
+        low, high = self._bounds[agent]
+        action = np.asarray(value, dtype=np.float32).reshape(space.shape)
+        if not np.isfinite(action).all():
+            raise ValueError(
+                f"{self._what}: agent {agent!r} (environment {env}) was given action {_text(action, True)}, which "
+                f"is not finite; its actions must lie within [{_text(low)}, {_text(high)}]"
+            )
+        outside = (action < low) | (action > high)
+        if outside.any():
+            k = int(np.flatnonzero(outside.reshape(-1))[0])
+            raise ValueError(
+                f"{self._what}: agent {agent!r} (environment {env}) was given action {_text(action, True)}, whose "
+                f"entry {k} ({action.reshape(-1)[k]:g}) is outside its bounds [{low.reshape(-1)[k]:g}, "
+                f"{high.reshape(-1)[k]:g}]; its actions must lie within [{_text(low)}, {_text(high)}]"
+            )
+        return action
 
     # ------------------------------------------------------------------ torchrl's hooks
 
@@ -185,17 +225,30 @@ class VectorParallelEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         n = self.batch_size[0]
-        actions = {g: tensordict.get((g, "action")).reshape(n, -1).cpu().numpy() for g in self.group_map}
+        actions = {
+            g: tensordict.get((g, "action")).reshape(n, len(ag), -1).cpu().numpy() for g, ag in self.group_map.items()
+        }
         everyone = self._every_group
         rewards = {g: np.zeros((n, len(ag), 1), np.float32) for g, ag in everyone.items()}
         was_done = self._done.copy()  # an environment already done stays so, with its ending, and changes nothing
         terminated = was_done & self._ended_terminated
         truncated = was_done & ~self._ended_terminated
+        steps = [  # every action checked before any env steps, so a refused one leaves the batch as it was
+            {
+                a: self._agent_action(a, actions[g][i, k], i)
+                for g, ag in self.group_map.items()
+                for k, a in enumerate(ag)
+                if a in env.agents
+            }
+            if not was_done[i]
+            else None
+            for i, env in enumerate(self.envs)
+        ]
         for i, env in enumerate(self.envs):
-            if was_done[i]:
+            step = steps[i]
+            if step is None:
                 continue
             live = set(env.agents)
-            step = {a: int(actions[g][i, k]) for g, ag in self.group_map.items() for k, a in enumerate(ag) if a in live}
             for agent, policy in self._opponent_policy.items():
                 if agent in live:
                     observation = self._opponent_obs[i].get(agent)
@@ -254,10 +307,36 @@ class VectorParallelEnv(EnvBase):
         self._give_back()
 
 
-def random_opponent(agent: str, observation: Any, action_space: Any, rng: np.random.Generator) -> int:
-    """The ``"random"`` opponent: uniform over the agent's ``Discrete`` actions, drawn from the environment's
-    opponent generator (seeded with its seeded reset)."""
+def random_opponent(agent: str, observation: Any, action_space: Any, rng: np.random.Generator) -> Any:
+    """The ``"random"`` opponent: uniform over the agent's ``Discrete`` actions, or uniform within its ``Box``'s
+    bounds, drawn from the environment's opponent generator (seeded with its seeded reset)."""
+    from gymnasium import spaces
+
+    if isinstance(action_space, spaces.Box):
+        return rng.uniform(action_space.low, action_space.high).astype(action_space.dtype)
     return int(action_space.start + rng.integers(action_space.n))
+
+
+def _action_kind(agent: str, space: Any, what: str) -> str:
+    """``discrete`` for a ``Discrete`` space, ``continuous`` for a bounded ``Box``; one sentence for anything else."""
+    from gymnasium import spaces
+
+    if isinstance(space, spaces.Discrete):
+        return "discrete"
+    if isinstance(space, spaces.Box) and np.isfinite(space.low).all() and np.isfinite(space.high).all():
+        return "continuous"
+    raise ValueError(
+        f"{what}: agent {agent!r} has action space {space}, but the suite's learners and evaluator act in Discrete "
+        "spaces or Box spaces with finite bounds; register the env with such actions or wrap it"
+    )
+
+
+def _text(values: np.ndarray, every: bool = False) -> str:
+    """A bound (one number where every entry has it) or an action, its entries to 4 significant digits."""
+    entries = values.reshape(-1).tolist()
+    if len(set(entries)) == 1 and not every:
+        return f"{entries[0]:.4g}"
+    return "(" + ", ".join(f"{v:.4g}" for v in entries) + ")"
 
 
 def _opponent_policy(reference: str, what: str) -> Callable[..., Any]:

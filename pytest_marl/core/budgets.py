@@ -11,6 +11,11 @@ fractions of it. ``TrainingRun`` counts both from what the learner reports.
   seconds, on several seeds (the training run is the unit), with a threshold per learner that a policy acting at
   random cannot pass, and the random policy evaluated on the same episodes as every seed (the case reports how much
   better than random it was, and at what p-value).
+- ``examples``: the learning budget of the example scenarios (``--marl-scenarios example-...``; on the 20x20
+  ``sar-v0``, whose learners need millions of steps, its learner cases fail the reference check): no study, each
+  learner's defaults re-trained on 5 seeds of 150,000 steps beside the random policy on the same episodes, sized so
+  that ``ppo`` and ``sac`` beat random at p < 0.01 on ``example-mpe-spread-continuous-v0`` (docs/scenarios.md gives
+  the table).
 - ``smoke``: every learner and HPO method end to end on the full 20x20 grid in seconds; no learner separates from
   random there, so learners get no thresholds (a learner's comparison with its baseline still applies).
 - ``paper``: the seed paper's protocol read literally (section 4.1.3): 100 trials per algorithm and HPO method, each
@@ -351,11 +356,39 @@ LONG_THRESHOLDS: dict[str, dict[str, str]] = {
 }
 """The built-in learners' thresholds at ``long`` (see ``Budget.thresholds``)."""
 
+EXAMPLES_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
+    # The example scenarios step at about 1,400 env steps/s (MPE's Python world, through PettingZoo's AEC-to-parallel
+    # conversion), so a run of 150,000 steps is about 2 minutes of environment alone; smaller batches than the
+    # 20x20 defaults give the learners more updates within it (ppo's 512 environments would leave it 18 updates).
+    "ppo": {"num_envs": 64},
+    "sac": {"num_envs": 64},
+}
+"""Each built-in learner's changes to its defaults at ``examples`` (see ``Budget.hyperparameters``)."""
+
+EXAMPLES = Budget(
+    "examples",
+    "the learning budget of the example scenarios (ppo and sac on example-mpe-spread-continuous-v0): each learner's "
+    "defaults re-trained on 5 seeds beside the random policy",
+    trials=0,
+    steps_per_trial=150_000,
+    episodes_per_trial=None,
+    trial_eval_episodes=50,
+    checkpoint_eval_episodes=50,
+    eval_episodes=200,
+    retrain_seeds=5,
+    gate_learners=True,
+    checkpoints=1,
+    hpo_methods=("defaults",),
+    hyperparameters=EXAMPLES_HYPERPARAMETERS,
+    reference="random",
+)
+
 BUDGETS = {
     budget.name: budget
     for budget in (
         CI,
         SMOKE,
+        EXAMPLES,
         Budget(
             "paper",
             "the seed paper's protocol read literally (200 training episodes per trial)",

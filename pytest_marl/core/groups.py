@@ -14,12 +14,26 @@ from typing import Any
 
 @dataclasses.dataclass(frozen=True)
 class Group:
-    """One agent group of a batched env (``lr`` or ``hr`` on the SAR scenario), with discrete actions."""
+    """One agent group of a batched env (``lr`` or ``hr`` on the SAR scenario): discrete actions (``n_actions`` of
+    them), or continuous ones (``action_low`` and ``action_high``, the bounds of each of its entries; ``n_actions``
+    is then 0)."""
 
     name: str
     n_agents: int
     observation_size: int
     n_actions: int
+    action_low: tuple[float, ...] = ()
+    action_high: tuple[float, ...] = ()
+
+    @property
+    def continuous(self) -> bool:
+        """Whether the group's actions are vectors within bounds (a ``Box``) rather than one of ``n_actions``."""
+        return bool(self.action_low)
+
+    @property
+    def action_size(self) -> int:
+        """Entries of one agent's continuous action (0 for discrete actions)."""
+        return len(self.action_low)
 
 
 def group_names(env: Any) -> list[str]:
@@ -28,12 +42,19 @@ def group_names(env: Any) -> list[str]:
 
 
 def groups_of(env: Any) -> list[Group]:
-    """Every group with its agent count, observation size and number of actions."""
+    """Every group with its agent count, observation size and actions: a categorical action spec gives its number of
+    actions; a bounded one ``(envs, agents, size)`` its bounds, read from its first agent."""
     groups = []
     for name in group_names(env):
         action = env.full_action_spec[name, "action"]
         observation = env.full_observation_spec[name, "observation"]
-        groups.append(Group(name, action.shape[-1], observation.shape[-1], int(action.space.n)))
+        space = action.space
+        if hasattr(space, "n"):
+            groups.append(Group(name, action.shape[-1], observation.shape[-1], int(space.n)))
+            continue
+        low, high = (bound.reshape(-1, action.shape[-1])[0].tolist() for bound in (space.low, space.high))
+        agents = action.shape[-2]
+        groups.append(Group(name, agents, observation.shape[-1], 0, tuple(low), tuple(high)))
     return groups
 
 
@@ -45,7 +66,8 @@ def agent_names(env: Any) -> dict[str, list[str]]:
         group_map = group_map[0] if group_map else None
     out = {}
     for name in group_names(env):
-        agents = env.full_action_spec[name, "action"].shape[-1]
+        action = env.full_action_spec[name, "action"]
+        agents = action.shape[-1] if hasattr(action.space, "n") else action.shape[-2]
         named = list(group_map.get(name, [])) if isinstance(group_map, dict) else []
         out[name] = named if len(named) == agents else [f"{name}_{i}" for i in range(agents)]
     return out

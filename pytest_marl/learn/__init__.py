@@ -9,7 +9,8 @@ keeps ``objectives/`` and ``objectives/value/`` apart):
   with its wall-clock overlap, ``AsyncCollection``);
 - ``features``: the learner-side observation transforms (``ObservationFeatures``), the scenario facts they need, and
   the team's coverage memory and novelty bonus (``CoverageMemory``, ``with_novelty_bonus``);
-- ``networks``: ``mlp``, ``categorical_actor``, ``value_critic``, ``q_network``, the dueling ``QNetwork`` and the
+- ``networks``: ``mlp``, ``categorical_actor``, ``gaussian_actor``, ``stochastic_actor``, ``value_critic``,
+  ``q_network``, ``action_value_network``, the dueling ``QNetwork`` and the
   recurrent pieces (``RecurrentMemory``, ``recurrent_categorical_actor``, ``with_recurrent_state``,
   ``replayed_memories``);
 - ``returns``: advantages and value targets (``estimate_advantages``), V-trace (``vtrace``, ``vtrace_advantages``,
@@ -71,9 +72,11 @@ from .networks import (
     DistributionalQNetwork,
     QNetwork,
     RecurrentMemory,
+    action_value_network,
     categorical_actor,
     dueling_q_actor,
     featurised_in_keys,
+    gaussian_actor,
     mlp,
     q_network,
     recurrent_categorical_actor,
@@ -81,6 +84,7 @@ from .networks import (
     recurrent_memory,
     recurrent_state_key,
     replayed_memories,
+    stochastic_actor,
     value_critic,
     with_recurrent_state,
 )
@@ -145,6 +149,7 @@ __all__ = [
     "SearchMap",
     "SearchMemory",
     "TeamQValues",
+    "action_value_network",
     "actor_critic_keys",
     "actor_of",
     "agent_names",
@@ -165,6 +170,7 @@ __all__ = [
     "estimate_advantages",
     "expand_done_keys",
     "featurised_in_keys",
+    "gaussian_actor",
     "gradient_step",
     "group_keys",
     "groups_of",
@@ -183,6 +189,7 @@ __all__ = [
     "replay_buffer",
     "replayed_memories",
     "search_map_for",
+    "stochastic_actor",
     "summed_loss",
     "td_error_magnitude",
     "team_q_loss",

@@ -1,8 +1,9 @@
-"""The networks of the built-in learners: ``mlp``, a categorical actor and a value critic on the features
-(``categorical_actor``, ``value_critic``), Q-networks (``q_network``, the dueling ``dueling_q_actor``, Rainbow's
-``DistributionalQNetwork``), and memory (a GRU between the features and the logits or Q-head: ``RecurrentMemory``,
-``recurrent_categorical_actor``, ``recurrent_memory``, ``with_recurrent_state``, whose state torchrl's
-``TensorDictPrimer`` and ``InitTracker`` carry from step to step).
+"""The networks of the built-in learners: ``mlp``, a categorical actor, a bounded Gaussian one and a value critic on the
+features (``categorical_actor``, ``gaussian_actor``, ``stochastic_actor`` choosing between them by the group's
+actions, ``value_critic``), Q-networks (``q_network``, ``action_value_network`` over continuous actions, the dueling
+``dueling_q_actor``, Rainbow's ``DistributionalQNetwork``), and memory (a GRU between the features and the logits or
+Q-head: ``RecurrentMemory``, ``recurrent_categorical_actor``, ``recurrent_memory``, ``with_recurrent_state``, whose
+state torchrl's ``TensorDictPrimer`` and ``InitTracker`` carry from step to step).
 
 It must not know losses, collection or training budgets: a network is built from a ``Group`` and hyperparameters.
 """
@@ -88,6 +89,58 @@ def categorical_actor(
         out_keys=[(group.name, "logits")],
     )
     return _sampling(group, logits)
+
+
+class _GaussianParameters(_Featurised):
+    """The (transformed) observation to a Gaussian's location and scale, ``(..., size)`` each: an MLP with twice
+    the action's entries out, split by tensordict's ``NormalParamExtractor`` (the scale through a biased
+    softplus, so it starts near 1 and stays positive)."""
+
+    def __init__(self, features: ObservationFeatures, network: nn.Module) -> None:
+        from tensordict.nn import NormalParamExtractor
+
+        super().__init__(features, network)
+        self.extract = NormalParamExtractor()
+
+    def forward(self, observation: torch.Tensor, **named: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.extract(super().forward(observation, **named))
+
+
+def gaussian_actor(
+    group: Group, *, hidden_sizes: Sequence[int], features: ObservationFeatures | None = None
+) -> ProbabilisticActor:
+    """A bounded Gaussian policy over the group's continuous actions: torchrl's ``TanhNormal`` (a Normal squashed by
+    tanh into the group's bounds, ``action_low``/``action_high``) with location and scale from an MLP of the
+    (transformed) observation; samples ``(group, "action")`` ``(..., agents, size)`` within the bounds, with its
+    ``(group, "action_log_prob")`` (summed over the entries). Its deterministic action (greedy evaluation) is the
+    squashed location."""
+    from tensordict.nn import TensorDictModule
+    from torchrl.modules import TanhNormal
+
+    features = features or ObservationFeatures(group.observation_size)
+    parameters = TensorDictModule(
+        _GaussianParameters(features, mlp(features.out_features, 2 * group.action_size, hidden_sizes)),
+        in_keys=featurised_in_keys(group, features),
+        out_keys=[(group.name, "loc"), (group.name, "scale")],
+    )
+    return ProbabilisticActor(
+        parameters,
+        in_keys={"loc": (group.name, "loc"), "scale": (group.name, "scale")},
+        out_keys=[(group.name, "action")],
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": torch.tensor(group.action_low), "high": torch.tensor(group.action_high)},
+        return_log_prob=True,
+        log_prob_key=(group.name, "action_log_prob"),
+    )
+
+
+def stochastic_actor(
+    group: Group, *, hidden_sizes: Sequence[int], features: ObservationFeatures | None = None
+) -> ProbabilisticActor:
+    """The group's policy for its kind of action: ``categorical_actor`` over discrete actions, ``gaussian_actor``
+    over continuous ones (what the actor-critic learners build, so each acts in either)."""
+    build = gaussian_actor if group.continuous else categorical_actor
+    return build(group, hidden_sizes=hidden_sizes, features=features)
 
 
 def value_critic(
@@ -201,6 +254,32 @@ def q_network(group: Group, hidden_sizes: Sequence[int], features: ObservationFe
         _Featurised(features, mlp(features.out_features, group.n_actions, hidden_sizes, activation=nn.ReLU)),
         in_keys=featurised_in_keys(group, features),
         out_keys=[(group.name, "action_value")],
+    )
+
+
+class _ActionValue(nn.Module):
+    """Q(s, a) of a continuous action: an MLP of the (transformed) observation and the action side by side, one value
+    out (SAC's Q-network for Box actions)."""
+
+    def __init__(self, features: ObservationFeatures, network: nn.Module) -> None:
+        super().__init__()
+        self.features, self.network = features, network
+
+    def forward(self, observation: torch.Tensor, action: torch.Tensor, **named: torch.Tensor) -> torch.Tensor:
+        return self.network(torch.cat([self.features(observation, **named), action], -1))
+
+
+def action_value_network(group: Group, hidden_sizes: Sequence[int], features: ObservationFeatures | None = None) -> Any:
+    """Q(s, a) over a group's continuous actions, from its (transformed) observation and ``(group, "action")``,
+    written to ``(group, "state_action_value")`` (what torchrl's ``SACLoss`` reads)."""
+    from tensordict.nn import TensorDictModule
+
+    features = features or ObservationFeatures(group.observation_size)
+    network = mlp(features.out_features + group.action_size, 1, hidden_sizes, activation=nn.ReLU)
+    return TensorDictModule(
+        _ActionValue(features, network),
+        in_keys={**featurised_in_keys(group, features), "action": (group.name, "action")},
+        out_keys=[(group.name, "state_action_value")],
     )
 
 

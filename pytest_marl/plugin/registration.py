@@ -81,7 +81,11 @@ def list_registry(config: pytest.Config) -> list[str]:
     lines = ["scenarios:"]
     for sid, spec in sorted(registry.scenarios.items()):
         opt_in = "; runs only when --marl-scenarios names it" if "example" in spec.tags else ""
-        lines.append(f"  {sid:<24} {spec.description}  [tags: {', '.join(spec.tags) or '-'}{opt_in}]")
+        unable = sorted(name for name, algorithm in registry.algorithms.items() if not algorithm.acts_in(spec))
+        actions = f"; {spec.action_space} actions" if spec.action_space != "discrete" or unable else ""
+        if unable:
+            actions += f", so no cases of {', '.join(unable)} (they act in {_kinds_they_act_in(registry, unable)})"
+        lines.append(f"  {sid:<24} {spec.description}  [tags: {', '.join(spec.tags) or '-'}{opt_in}{actions}]")
     lines.append("algorithms:")
     for name, spec in sorted(registry.algorithms.items()):
         lines.append(f"  {name:<24} {spec.description}  [{', '.join(_capabilities(spec))}]")
@@ -101,6 +105,11 @@ def list_registry(config: pytest.Config) -> list[str]:
     return lines
 
 
+def _kinds_they_act_in(registry: Registry, names: list[str]) -> str:
+    kinds = sorted({kind for name in names for kind in registry.algorithms[name].action_spaces})
+    return f"{' and '.join(kinds)} action spaces only"
+
+
 def _capabilities(spec: Any) -> list[str]:
     flags = ["learning" if spec.learns else "reference"]
     if spec.on_policy is not None:
@@ -111,6 +120,8 @@ def _capabilities(spec: Any) -> list[str]:
         flags.append("not deterministic under a seed")
     if spec.requires:
         flags.append(f"requires {', '.join(spec.requires)}")
+    kinds = tuple(getattr(spec, "action_spaces", ("discrete",)))
+    flags.append(f"{' and '.join(kinds)} actions" if len(kinds) > 1 else f"{kinds[0]} actions only")
     if getattr(spec, "variant_of", None):
         flags.append(f"a variant of {spec.variant_of}; runs only when --marl-algorithms names it")
     return flags

@@ -147,6 +147,8 @@ def select_cases(registry: Registry, selection: Selection) -> tuple[list[Case], 
         scenario = budget.scenario(registry.scenarios[scenario_id])
         for name in algorithms:
             algorithm = registry.algorithms[name]
+            if not algorithm.acts_in(scenario):
+                continue  # not generated: --marl-list says which algorithms act in which kind of action space
             for hpo in hpo_methods if algorithm.learns else [None]:
                 cid = case_id(scenario_id, name, hpo)
                 try:

@@ -7,7 +7,8 @@ This module holds the checks of the scenario's faces; ``.invariants`` those of i
 
 - ``check_parallel_api``: PettingZoo's ``parallel_api_test``, and the types of one episode's outputs;
 - ``check_same_seed_same_episode``: the same seed replays the same episode (on both faces);
-- ``check_faces_agree``: the batched torchrl face agrees with the PettingZoo face step by step;
+- ``check_faces_agree``: the batched torchrl face agrees with the PettingZoo face step by step, and its action specs
+  declare each agent's actions (a ``Discrete``'s count, a ``Box``'s bounds);
 - ``check_episode_limit``, ``check_reward_bounds``, ``check_termination_rule``, ``check_team_reward`` (from
   ``.invariants``).
 
@@ -208,6 +209,7 @@ def check_faces_agree(scenario: Scenario | ScenarioSpec | str, seed: int = 0, ep
     slots = _agent_slots(subject, pz, group_map)
     groups = list(group_map)
     action_specs = {group: batched.full_action_spec[group, "action"] for group in groups}
+    _same_action_bounds(subject, pz, action_specs, slots)
 
     def compare(t: int, episode: int, pz_out: _Step, td: Any) -> None:
         where = f"{'after the reset' if t == 0 else f'at step {t}'} of episode {episode}"
@@ -293,6 +295,33 @@ def check_faces_agree(scenario: Scenario | ScenarioSpec | str, seed: int = 0, ep
     pz.close()
     batched.close()
     return None
+
+
+def _same_action_bounds(subject: _Subject, pz: Any, action_specs: dict[str, Any], slots: dict) -> None:
+    """Each agent's action entry on the batched face declares what its PettingZoo space allows: a ``Discrete``'s
+    number of actions, or a ``Box``'s shape and bounds (so a learner sampling within the batched face's bounds never
+    hands the env an action outside its own)."""
+    from gymnasium import spaces
+
+    for agent in pz.possible_agents:
+        group, index = slots[agent]
+        space, spec = pz.action_space(agent), action_specs[group]
+        if isinstance(space, spaces.Discrete):
+            n = getattr(spec.space, "n", None)
+            if n != space.n:
+                raise subject.fail(
+                    f"agent {agent!r} has {space.n} actions on the parallel face but the batched face's action "
+                    f"spec of group {group!r} is {type(spec).__name__} with {n if n is not None else 'no count'}"
+                )
+            continue
+        if not isinstance(space, spaces.Box) or not hasattr(spec.space, "low"):
+            continue
+        low, high = (b.reshape(-1, *space.shape)[index].cpu().numpy() for b in (spec.space.low, spec.space.high))
+        if low.shape != space.shape or not (np.allclose(low, space.low) and np.allclose(high, space.high)):
+            raise subject.fail(
+                f"agent {agent!r} acts within low {_short(space.low)} and high {_short(space.high)} on the parallel "
+                f"face, but the batched face's action spec bounds it by low {_short(low)} and high {_short(high)}"
+            )
 
 
 def _agent_slots(subject: _Subject, pz: Any, group_map: dict[str, list[str]]) -> dict[str, tuple[str, int]]:

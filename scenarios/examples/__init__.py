@@ -5,6 +5,9 @@
 - ``example-mpe-spread-v0``: MPE's ``simple_spread_v4`` (package ``mpe2``), three agents covering three
   landmarks, discrete actions; rewards are partly individual (``team_reward=False``), episodes always run to
   ``max_cycles``.
+- ``example-mpe-spread-continuous-v0``: the same with ``continuous_actions=True``: each agent's action is five
+  forces in [0, 1] (a ``Box``), so only the learners that act in continuous actions get cases on it (``ppo``,
+  ``a2c``, ``pg``, ``a3c``, ``impala`` and ``appo`` with a bounded Gaussian policy, ``sac`` in its continuous form).
 - ``example-cartpole-v1``: Gymnasium's ``CartPole-v1`` as a one-agent scenario
   (``pytest_marl.vector_env.gymnasium_env``); its episodes end by termination when the pole falls, so its "success
   rate" is a failure rate: gate on reward.
@@ -35,6 +38,12 @@ def make_spread(**params: Any) -> Any:
     return simple_spread_v4.parallel_env(**{"continuous_actions": False, **params})
 
 
+def make_spread_continuous(**params: Any) -> Any:
+    from mpe2 import simple_spread_v4
+
+    return simple_spread_v4.parallel_env(**{"continuous_actions": True, **params})
+
+
 def make_tag(**params: Any) -> Any:
     from mpe2 import simple_tag_v4
 
@@ -63,6 +72,17 @@ MPE_SPREAD_V0 = ScenarioSpec(
     team_reward=False,
     description="example: MPE simple_spread_v4 (mpe2), 3 agents and 3 landmarks, discrete actions, 25 steps",
     tags=("example", "discrete"),
+)
+
+MPE_SPREAD_CONTINUOUS_V0 = ScenarioSpec(
+    id="example-mpe-spread-continuous-v0",
+    parallel_env="pytest_marl_scenarios.examples:make_spread_continuous",
+    params={"N": 3, "max_cycles": 25, "local_ratio": 0.5},
+    team_reward=False,
+    # each agent's action: five forces in [0, 1] (none, left, right, down, up), Box(0, 1, (5,))
+    action_space="continuous",
+    description="example: MPE simple_spread_v4 (mpe2) with continuous actions, 3 agents and 3 landmarks, 25 steps",
+    tags=("example", "continuous"),
 )
 
 MPE_TAG_V0 = ScenarioSpec(
@@ -108,7 +128,13 @@ def _installed(module: str) -> bool:
 
 SPECS = [
     spec
-    for spec, module in ((CARTPOLE_V1, "gymnasium"), (MPE_SPREAD_V0, "mpe2"), (MPE_TAG_V0, "mpe2"), (KAZ_V0, "pygame"))
+    for spec, module in (
+        (CARTPOLE_V1, "gymnasium"),
+        (MPE_SPREAD_V0, "mpe2"),
+        (MPE_SPREAD_CONTINUOUS_V0, "mpe2"),
+        (MPE_TAG_V0, "mpe2"),
+        (KAZ_V0, "pygame"),
+    )
     if _installed(module)
 ]
 """What the ``examples`` entry point registers: the examples whose packages are installed."""

@@ -82,7 +82,7 @@ def test_a_case_seed_depends_on_the_seed_and_its_id_alone(registry) -> None:
         ),
         ({"scenarios": ("sar-v9",)}, r"--marl-scenarios: unknown scenario 'sar-v9'; known scenarios: .*sar-v0"),
         ({"hpo_methods": ("grid",)}, r"--marl-hpo: unknown HPO method 'grid'; known HPO methods: basha, defaults"),
-        ({"budget": "huge"}, r"--marl-budget: unknown profile 'huge'; known: ci, smoke, paper"),
+        ({"budget": "huge"}, r"--marl-budget: unknown profile 'huge'; known: ci, smoke, examples, paper"),
         (
             {"budget": "ci", "hpo_methods": ("basha",)},
             r"--marl-hpo basha: the 'ci' budget has no study \(trials = 0\), so there is nothing to search",

@@ -120,7 +120,7 @@ def test_k_and_options_select_cases(pytester: pytest.Pytester) -> None:
         ),
         ("--marl-scenarios", "sar-v9", "*--marl-scenarios: unknown scenario 'sar-v9'; known scenarios: *sar-v0*"),
         ("--marl-hpo", "grid", "*--marl-hpo: unknown HPO method 'grid'; known HPO methods: basha, defaults, random*"),
-        ("--marl-budget", "huge", "*--marl-budget: unknown profile 'huge'; known: ci, smoke, paper*"),
+        ("--marl-budget", "huge", "*--marl-budget: unknown profile 'huge'; known: ci, smoke, examples, paper*"),
         (
             "--marl-hpo",
             "random,basha",

@@ -27,7 +27,7 @@ def test_appears_in_collect_only_with_an_hpo_axis(pytester: pytest.Pytester, ins
         ["pytest-marl::case[[]sar-v0-greedy_hr-basha[]]", "pytest-marl::case[[]sar-v0-greedy_hr-random[]]"]
     )
     listing = pytester.runpytest_subprocess("--marl-list")
-    listing.stdout.fnmatch_lines(["  greedy_hr *third-party test learner*[[]learning[]]"])
+    listing.stdout.fnmatch_lines(["  greedy_hr *third-party test learner*[[]learning, discrete actions only[]]"])
 
 
 def test_runs_through_hpo_end_to_end(pytester: pytest.Pytester, installed: None) -> None:

@@ -10,6 +10,7 @@ example-mpe-spread-v0`` runs them at any budget.
 from __future__ import annotations
 
 import math
+import re
 import warnings
 
 import pytest
@@ -24,6 +25,7 @@ pytest.importorskip("mpe2", reason="the example scenarios need pip install 'pyte
 
 EXAMPLES = {
     "example-mpe-spread-v0": {"max_cycles": 10},
+    "example-mpe-spread-continuous-v0": {"max_cycles": 10},
     "example-mpe-tag-v0": {"max_cycles": 10},
     "example-kaz-v0": {"max_cycles": 20},
 }
@@ -59,9 +61,17 @@ def test_an_example_scenario_is_registered_opt_in_and_conforms(scenario_id: str)
     assert ran == ["check_parallel_api", "check_same_seed_same_episode", "check_faces_agree", *team_reward]
 
 
+ACTING = [  # each example with every learner that acts in its kind of action (the others get no case there)
+    (name, scenario_id)
+    for scenario_id in sorted(EXAMPLES)
+    if scenario_id != "example-mpe-spread-continuous-v0"  # tests/algorithms/test_continuous.py trains those
+    for name in LEARNERS
+    if default_registry().algorithms[name].acts_in(default_registry().scenarios[scenario_id])
+]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario_id", sorted(EXAMPLES))
-@pytest.mark.parametrize("name", LEARNERS)
+@pytest.mark.parametrize(("name", "scenario_id"), ACTING)
 def test_every_learner_trains_and_acts_on_an_example(name: str, scenario_id: str) -> None:
     assert set(FEW_ENVS) == set(LEARNERS), "give a new learner its few-environment hyperparameters here"
     scenario = get_scenario(scenario_id, **EXAMPLES[scenario_id])
@@ -94,6 +104,37 @@ checkpoints = 1
     # without --marl-scenarios the examples stay out: only sar-v0's cases are collected
     collected = pytester.runpytest_subprocess("--marl-suite", "--collect-only", "-q", "-p", "no:xdist")
     assert "example-mpe-spread-v0" not in collected.stdout.str() and "sar-v0-random" in collected.stdout.str()
+
+
+def test_a_discrete_only_learner_gets_no_case_on_the_continuous_example_and_the_listing_says_why(
+    pytester: pytest.Pytester,
+) -> None:
+    pytester.makeconftest(
+        """
+from pytest_marl import AlgorithmSpec
+
+
+def pytest_marl_register_algorithms(config):
+    return [AlgorithmSpec(name="steer", factory="conftest:Steer", action_spaces=("continuous",), learns=False)]
+"""
+    )
+    args = ["--marl-suite", "--collect-only", "-q", "-p", "no:xdist", "--marl-hpo", "defaults"]
+    collected = pytester.runpytest_subprocess(*args, "--marl-scenarios", "example-mpe-spread-continuous-v0,sar-v0")
+    ids = set(re.findall(r"case\[([^\]]+)\]", collected.stdout.str()))
+    on_it = {i.removeprefix("example-mpe-spread-continuous-v0-") for i in ids if "continuous" in i}
+    assert on_it == {f"{n}-defaults" for n in ("a2c", "a3c", "appo", "impala", "pg", "ppo", "sac")} | {
+        "random",
+        "steer",
+    }
+    assert "sar-v0-dqn-defaults" in ids and "sar-v0-steer" not in ids  # and a continuous-only one not on sar-v0
+    listing = pytester.runpytest_subprocess("--marl-list", "-p", "no:xdist")
+    out = listing.stdout.str()
+    assert (
+        "continuous actions, so no cases of dqn, dqn_qmix, dqn_recurrent, dqn_vdn, ppo_search, rainbow, sweep "
+        "(they act in discrete action spaces only)]" in out
+    )
+    assert re.search(r"\n  dqn .*discrete actions only", out) and re.search(r"\n  steer .*continuous actions only", out)
+    assert "discrete actions, so no cases of steer (they act in continuous action spaces only)]" in out  # sar-v0
 
 
 POLE = '''

@@ -82,6 +82,34 @@ def test_faces_check_fails_when_the_parallel_face_doubles_rewards():
     )
 
 
+def test_faces_check_fails_when_the_batched_face_bounds_continuous_actions_otherwise(monkeypatch):
+    pytest.importorskip("mpe2")
+    from pytest_marl.vector_env import VectorParallelEnv
+
+    spec = ScenarioSpec(
+        id="spread-continuous-v0",
+        parallel_env="pytest_marl_scenarios.examples:make_spread_continuous",
+        params={"max_cycles": 5},
+        team_reward=False,
+        action_space="continuous",
+    )
+    assert check_faces_agree(Scenario(spec), seed=0) is None
+    declared = VectorParallelEnv._action_entry
+
+    def wider(self, agent, shape):
+        entry = declared(self, agent, shape)
+        entry.space.high = entry.space.high * 2  # [0, 2] where the env takes [0, 1]
+        return entry
+
+    monkeypatch.setattr(VectorParallelEnv, "_action_entry", wider)
+    message = failure(check_faces_agree, spec, {"max_cycles": 5})
+    assert (
+        "agent 'agent_0' acts within low [0.0, 0.0, 0.0, 0.0, 0.0] and high [1.0, 1.0, 1.0, 1.0, 1.0] on the parallel "
+        "face, but the batched face's action spec bounds it by low [0.0, 0.0, 0.0, 0.0, 0.0] and high [2.0, 2.0, 2.0, "
+        "2.0, 2.0]" in message
+    )
+
+
 def test_same_seed_check_fails_when_reset_ignores_the_seed():
     # three targets on the 20x20 grid: two unseeded resets place them alike with a negligible chance
     message = failure(
