@@ -96,6 +96,16 @@ def select_cases(registry: Registry, selection: Selection) -> tuple[list[Case], 
         "algorithm",
         source=None if selection.algorithms else "[tool.pytest_marl] algorithms",
     )
+    if selection.algorithms:  # a named algorithm that can act in none of the chosen scenarios would run nothing
+        for name in algorithms:
+            algorithm = registry.algorithms[name]
+            if not any(algorithm.acts_in(registry.scenarios[sid]) for sid in scenarios):
+                kinds = ", ".join(sorted({registry.scenarios[sid].action_space for sid in scenarios}))
+                raise SelectionError(
+                    f"{options.ALGORITHMS_OPTION} {name}: it acts in {' and '.join(algorithm.action_spaces)} actions "
+                    f"only, and every chosen scenario ({', '.join(scenarios)}) has {kinds} actions, so it has no "
+                    f"case; choose a scenario with {' or '.join(algorithm.action_spaces)} actions, or leave it out"
+                )
     if selection.budget not in selection.budgets:
         raise SelectionError(
             f"{options.BUDGET_OPTION}: unknown profile {selection.budget!r}; known: {', '.join(selection.budgets)}"

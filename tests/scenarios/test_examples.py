@@ -135,6 +135,18 @@ def pytest_marl_register_algorithms(config):
     )
     assert re.search(r"\n  dqn .*discrete actions only", out) and re.search(r"\n  steer .*continuous actions only", out)
     assert "discrete actions, so no cases of steer (they act in continuous action spaces only)]" in out  # sar-v0
+    # naming one where it can have no case at all is a usage error, not a silent empty run
+    named = pytester.runpytest_subprocess(
+        *args, "--marl-scenarios", "example-mpe-spread-continuous-v0", "--marl-algorithms", "ppo,dqn"
+    )
+    assert named.ret == pytest.ExitCode.USAGE_ERROR
+    named.stderr.fnmatch_lines(
+        [
+            "ERROR: --marl-algorithms dqn: it acts in discrete actions only, and every chosen scenario "
+            "(example-mpe-spread-continuous-v0) has continuous actions, so it has no case; choose a scenario with "
+            "discrete actions, or leave it out"
+        ]
+    )
 
 
 POLE = '''
