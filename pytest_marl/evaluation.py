@@ -142,7 +142,8 @@ def evaluate(
     policy: Policy, scenario: Scenario, episodes: int, seed: int, device: str = "cpu", detail: bool = False
 ) -> EvaluationResult:
     """Play ``episodes`` seeded episodes with ``policy`` (``play``); the same (seed, episodes) gives the same result
-    on CPU. ``detail`` also records each agent's reward and action counts per episode (for the case log)."""
+    on CPU. ``detail`` also records each agent's reward and action counts (continuous actions: their means) per
+    episode (for the case log)."""
     if episodes < 1:
         raise ValueError(f"evaluation episodes must be >= 1 (got {episodes})")
     env = scenario.make_batched_env(num_envs=episodes, device=device)

@@ -84,7 +84,11 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                 "type": "object",
                 "description": "each team's return (a scenario that declares teams); reward is the learner's teams'",
             },
-            "agents": {"type": "object", "description": "per agent: its summed reward and its action counts"},
+            "agents": {
+                "type": "object",
+                "description": "per agent: its summed reward and its action counts ('actions'), or for continuous "
+                "actions each entry's mean over the episode ('action_mean')",
+            },
             "last": {"type": "boolean", "description": "the last episode of this evaluation"},
         },
     },
