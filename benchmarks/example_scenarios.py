@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pytest_marl.core import topics  # noqa: E402
-from pytest_marl.core.files import write_bytes_atomically  # noqa: E402
+from pytest_marl.core.files import write_between_markers, write_bytes_atomically  # noqa: E402
 from pytest_marl.core.metrics import TEAM_PREFIX  # noqa: E402
 from pytest_marl.core.registry import default_registry  # noqa: E402
 from pytest_marl.logs import read_run  # noqa: E402
@@ -122,13 +122,7 @@ def table(runs: dict) -> list[str]:
 
 
 def write_table(runs: dict) -> None:
-    text = PAGE.read_text()
-    if BEGIN not in text or END not in text:
-        raise SystemExit(f"{PAGE} has no {BEGIN} ... {END} block to write the table into")
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    body = "\n".join(table(runs))
-    write_bytes_atomically(PAGE, f"{head}{BEGIN}\n{body}\n{END}{tail}".encode())
+    write_between_markers(PAGE, BEGIN, END, table(runs))
     print(f"wrote the table of {len(runs)} scenario(s) into {PAGE}")
 
 

@@ -37,6 +37,19 @@ def write_bytes_atomically(path: str | os.PathLike[str], data: bytes) -> Path:
     return target
 
 
+def write_between_markers(path: str | os.PathLike[str], begin: str, end: str, lines: list[str]) -> Path:
+    """Replace the lines between the markers ``begin`` and ``end`` of a text file (a generated table in a doc page),
+    atomically; SystemExit naming both when the page lacks them."""
+    path = Path(path)
+    text = path.read_text()
+    if begin not in text or end not in text:
+        raise SystemExit(f"{path} has no {begin} ... {end} block to write the table into")
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    body = "\n".join(lines)
+    return write_bytes_atomically(path, f"{head}{begin}\n{body}\n{end}{tail}".encode())
+
+
 def jsonable(value: Any) -> Any:
     """Plain JSON types: tuples to lists, keys to strings, non-finite floats to None."""
     if isinstance(value, float):

@@ -38,12 +38,6 @@ def make_spread(**params: Any) -> Any:
     return simple_spread_v4.parallel_env(**{"continuous_actions": False, **params})
 
 
-def make_spread_continuous(**params: Any) -> Any:
-    from mpe2 import simple_spread_v4
-
-    return simple_spread_v4.parallel_env(**{"continuous_actions": True, **params})
-
-
 def make_tag(**params: Any) -> Any:
     from mpe2 import simple_tag_v4
 
@@ -76,8 +70,8 @@ MPE_SPREAD_V0 = ScenarioSpec(
 
 MPE_SPREAD_CONTINUOUS_V0 = ScenarioSpec(
     id="example-mpe-spread-continuous-v0",
-    parallel_env="pytest_marl_scenarios.examples:make_spread_continuous",
-    params={"N": 3, "max_cycles": 25, "local_ratio": 0.5},
+    parallel_env="pytest_marl_scenarios.examples:make_spread",
+    params={"N": 3, "max_cycles": 25, "local_ratio": 0.5, "continuous_actions": True},
     team_reward=False,
     # each agent's action: five forces in [0, 1] (none, left, right, down, up), Box(0, 1, (5,))
     action_space="continuous",

@@ -88,8 +88,8 @@ def test_faces_check_fails_when_the_batched_face_bounds_continuous_actions_other
 
     spec = ScenarioSpec(
         id="spread-continuous-v0",
-        parallel_env="pytest_marl_scenarios.examples:make_spread_continuous",
-        params={"max_cycles": 5},
+        parallel_env="pytest_marl_scenarios.examples:make_spread",
+        params={"max_cycles": 5, "continuous_actions": True},
         team_reward=False,
         action_space="continuous",
     )
@@ -102,7 +102,7 @@ def test_faces_check_fails_when_the_batched_face_bounds_continuous_actions_other
         return entry
 
     monkeypatch.setattr(VectorParallelEnv, "_action_entry", wider)
-    message = failure(check_faces_agree, spec, {"max_cycles": 5})
+    message = failure(check_faces_agree, spec, {"max_cycles": 5, "continuous_actions": True})
     assert (
         "agent 'agent_0' acts within low [0.0, 0.0, 0.0, 0.0, 0.0] and high [1.0, 1.0, 1.0, 1.0, 1.0] on the parallel "
         "face, but the batched face's action spec bounds it by low [0.0, 0.0, 0.0, 0.0, 0.0] and high [2.0, 2.0, 2.0, "
