@@ -31,6 +31,7 @@ from pytest_marl.learn import (
     agent_names,
     anneal_learning_rate,
     build_config,
+    centralised_value_critic,
     collect,
     coverage_bins_for,
     estimate_advantages,
@@ -101,6 +102,10 @@ class PPOConfig(LearnerOptions):
     """Cells on each side of the agent in the search memory's local square (a 9 x 9 square at 4)."""
     search_blocks: int = 4
     """The search memory's regions: the grid cut into this many by this many."""
+    centralised_critic: bool = False
+    """Coordination: MAPPO's centralised critic (``pytest_marl.learn.centralised_value_critic``), each agent's value
+    reading every agent's observation of its group; the actors stay decentralised. A group of one agent (each of
+    ``sar-v0``'s) is unchanged by it. Not the paper's (the ``ppo_search`` variant's default)."""
     search_parts: tuple[str, ...] = SEARCH_PARTS
     """Which of the search memory's features the networks read (``pytest_marl.learn.search.PARTS``: each removed in
     turn in docs/beyond-the-paper)."""
@@ -167,7 +172,8 @@ class PPO:
                 if config.recurrent_size
                 else stochastic_actor(group, hidden_sizes=config.hidden_sizes, features=features)
             )
-            critic = value_critic(group, hidden_sizes=config.hidden_sizes, features=features)
+            build_critic = centralised_value_critic if config.centralised_critic else value_critic
+            critic = build_critic(group, hidden_sizes=config.hidden_sizes, features=features)
             loss = ClipPPOLoss(
                 actor,
                 critic,

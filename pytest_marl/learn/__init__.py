@@ -10,7 +10,7 @@ keeps ``objectives/`` and ``objectives/value/`` apart):
 - ``features``: the learner-side observation transforms (``ObservationFeatures``), the scenario facts they need, and
   the team's coverage memory and novelty bonus (``CoverageMemory``, ``with_novelty_bonus``);
 - ``networks``: ``mlp``, ``categorical_actor``, ``gaussian_actor``, ``stochastic_actor``, ``value_critic``,
-  ``q_network``, ``action_value_network``, the dueling ``QNetwork`` and the
+  ``centralised_value_critic`` (MAPPO's), ``q_network``, ``action_value_network``, the dueling ``QNetwork`` and the
   recurrent pieces (``RecurrentMemory``, ``recurrent_categorical_actor``, ``with_recurrent_state``,
   ``replayed_memories``);
 - ``returns``: advantages and value targets (``estimate_advantages``), V-trace (``vtrace``, ``vtrace_advantages``,
@@ -74,6 +74,7 @@ from .networks import (
     RecurrentMemory,
     action_value_network,
     categorical_actor,
+    centralised_value_critic,
     dueling_q_actor,
     featurised_in_keys,
     gaussian_actor,
@@ -160,6 +161,7 @@ __all__ = [
     "averaged_module",
     "build_config",
     "categorical_actor",
+    "centralised_value_critic",
     "collect",
     "collect_async",
     "coverage_bins_for",

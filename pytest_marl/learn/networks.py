@@ -1,9 +1,10 @@
 """The networks of the built-in learners: ``mlp``, a categorical actor, a bounded Gaussian one and a value critic on the
 features (``categorical_actor``, ``gaussian_actor``, ``stochastic_actor`` choosing between them by the group's
-actions, ``value_critic``), Q-networks (``q_network``, ``action_value_network`` over continuous actions, the dueling
-``dueling_q_actor``, Rainbow's ``DistributionalQNetwork``), and memory (a GRU between the features and the logits or
-Q-head: ``RecurrentMemory``, ``recurrent_categorical_actor``, ``recurrent_memory``, ``with_recurrent_state``, whose
-state torchrl's ``TensorDictPrimer`` and ``InitTracker`` carry from step to step).
+actions, ``value_critic`` and MAPPO's ``centralised_value_critic``), Q-networks (``q_network``,
+``action_value_network`` over continuous actions, the dueling ``dueling_q_actor``, Rainbow's
+``DistributionalQNetwork``), and memory (a GRU between the features and the logits or Q-head: ``RecurrentMemory``,
+``recurrent_categorical_actor``, ``recurrent_memory``, ``with_recurrent_state``, whose state torchrl's
+``TensorDictPrimer`` and ``InitTracker`` carry from step to step).
 
 It must not know losses, collection or training budgets: a network is built from a ``Group`` and hyperparameters.
 """
@@ -150,6 +151,39 @@ def value_critic(
     features = features or ObservationFeatures(group.observation_size)
     return ValueOperator(
         _Featurised(features, mlp(features.out_features, 1, hidden_sizes)),
+        in_keys=featurised_in_keys(group, features),
+        out_keys=[(group.name, "state_value")],
+    )
+
+
+class _Centralised(nn.Module):
+    """Each agent's value of its own features beside every agent's of the group (``(..., agents, F)`` ->
+    ``(..., agents, 1)``): MAPPO's agent-specific global state (Yu et al. 2022), with one network for the group."""
+
+    def __init__(self, features: ObservationFeatures, n_agents: int, hidden_sizes: Sequence[int]) -> None:
+        super().__init__()
+        self.features = features
+        self.network = mlp(features.out_features * (1 + n_agents), 1, hidden_sizes)
+
+    def forward(self, observation: torch.Tensor, **named: torch.Tensor) -> torch.Tensor:
+        own = self.features(observation, **named)
+        team = own.flatten(-2).unsqueeze(-2).expand(*own.shape[:-1], -1)
+        return self.network(torch.cat([own, team], dim=-1))
+
+
+def centralised_value_critic(
+    group: Group, *, hidden_sizes: Sequence[int], features: ObservationFeatures | None = None
+) -> ValueOperator:
+    """MAPPO's centralised critic over the agents of the group: agent i's value reads its own (transformed)
+    observation and those of all the group's agents, in the group's order, through one network shared by the agents.
+    The actor stays decentralised (each agent acts on its own observation). A group of one agent has nothing to
+    centralise: it gets ``value_critic`` itself, so a scenario whose groups each hold one agent (``sar-v0``) trains
+    exactly as without it."""
+    if group.n_agents == 1:
+        return value_critic(group, hidden_sizes=hidden_sizes, features=features)
+    features = features or ObservationFeatures(group.observation_size)
+    return ValueOperator(
+        _Centralised(features, group.n_agents, hidden_sizes),
         in_keys=featurised_in_keys(group, features),
         out_keys=[(group.name, "state_value")],
     )

@@ -121,9 +121,9 @@ def test_an_algorithm_that_cannot_run_on_a_scenario_is_selected_with_its_skip_re
         budget="smoke", budgets=BUDGETS, scenarios=("example-mpe-spread-v0",), algorithms=("ppo_search", "sweep")
     )
     cases, skips = select_cases(registry, selection)
-    assert "example-mpe-spread-v0-ppo_search-basha" in ids(cases)
-    assert "sar" in skips["example-mpe-spread-v0-ppo_search-basha"]
-    assert "example-mpe-spread-v0-sweep" in skips  # the sweep needs the search-and-rescue scenario too
+    assert "example-mpe-spread-v0-sweep" in ids(cases)
+    assert "sar" in skips["example-mpe-spread-v0-sweep"]  # the sweep needs the search-and-rescue scenario
+    assert "example-mpe-spread-v0-ppo_search-basha" not in skips  # its memory is off there, its critic is not
 
 
 def test_thresholds_of_the_project_reach_only_the_cases_they_name(registry) -> None:

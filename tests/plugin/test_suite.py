@@ -363,7 +363,7 @@ hyperparameters = { ppo_search = { num_envs = 64 } }
 def test_ppo_search_runs_as_an_ordinary_case_under_both_hpo_methods(pytester: pytest.Pytester) -> None:
     """The strong reference is a case like any other: named, it gets one case per HPO method that searches (its
     search region is ppo's plus the memory's square), each trains, re-trains and logs; on a scenario without a
-    search geometry its cases are skipped, saying why."""
+    search geometry (an example) it runs as well, its memory off and MAPPO's centralised critic on."""
     pytester.makepyprojecttoml(SEARCH_BUDGET)
     args = [
         "--marl-suite",
@@ -392,8 +392,8 @@ def test_ppo_search_runs_as_an_ordinary_case_under_both_hpo_methods(pytester: py
     summary = lines[-1]
     assert f"(episode length {len(steps)}," in summary
     assert ("verified at step never" in summary) == (not steps[-1].endswith("- verified"))
-    examples = pytester.runpytest(*args, "--marl-scenarios", "example-mpe-spread-v0", "-rs")
-    examples.assert_outcomes(skipped=2)
+    examples = pytester.runpytest(*args, "--marl-scenarios", "example-mpe-spread-v0", "-p", "no:cacheprovider")
+    examples.assert_outcomes(passed=2)
     examples.stdout.fnmatch_lines(
-        ["*algorithm 'ppo_search' requires scenario tags sar, which 'example-mpe-spread-v0'*"]
+        ["*example-mpe-spread-v0-ppo_search-basha*", "*example-mpe-spread-v0-ppo_search-random*"]
     )

@@ -130,7 +130,7 @@ def pytest_marl_register_algorithms(config):
     listing = pytester.runpytest_subprocess("--marl-list", "-p", "no:xdist")
     out = listing.stdout.str()
     assert (
-        "continuous actions, so no cases of dqn, dqn_qmix, dqn_recurrent, dqn_vdn, ppo_search, rainbow, sweep "
+        "continuous actions, so no cases of dqn, dqn_qmix, dqn_recurrent, dqn_vdn, rainbow, sweep "
         "(they act in discrete action spaces only)]" in out
     )
     assert re.search(r"\n  dqn .*discrete actions only", out) and re.search(r"\n  steer .*continuous actions only", out)
