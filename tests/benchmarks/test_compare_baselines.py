@@ -1,5 +1,5 @@
-"""``benchmarks/compare_baselines.py``: two baselines' training runs compared with the gate's one-sided Welch test,
-pinned on a hand-computed case; a file that is not a baseline is one sentence."""
+"""``benchmarks/compare_baselines.py``: two baselines' (or case logs') training runs compared with the gate's one-sided
+Welch test, pinned on a hand-computed case; a file that is neither is one sentence."""
 
 from __future__ import annotations
 
@@ -45,4 +45,29 @@ def test_a_file_that_is_not_a_baseline_is_named(tmp_path: Path) -> None:
     good = baseline(tmp_path / "b.json", "sar-v0-b-basha", [60.0, 61.0, 62.0])
     out = subprocess.run([sys.executable, str(SCRIPT), str(bad), str(good)], capture_output=True, text=True)
     assert out.returncode == 1
-    assert "notes.txt: not a pytest-marl baseline with re-trained seeds" in out.stderr
+    assert "notes.txt: not a pytest-marl baseline or case log with re-trained seeds" in out.stderr
+
+
+def test_case_logs_are_compared_on_their_gated_metric(tmp_path: Path) -> None:
+    """Two case logs' summaries (a run that recorded no baseline): rewards -60, -61, -62 against -64, -65, -66, higher
+    better; the same t as above with the signs turned (means -61 and -65, variances 1 and 1: SE^2 2/3, t = 4.90,
+    df = 4), one-sided p = P(T_4 > 4.90)."""
+    from scipy import stats
+
+    from pytest_marl.core import topics
+    from pytest_marl.logs import CaseLogWriter
+
+    def log(name: str, values: list[float]) -> Path:
+        path = tmp_path / f"{name}.mcap"
+        with CaseLogWriter(path, {"case": {"id": name}}) as writer:
+            runs = {"metric": "mean_episode_reward", "higher_is_better": True, "values": values, "reference": values}
+            writer.write(topics.SUMMARY, {"case": name, "budget": "examples", "runs": runs})
+        return path
+
+    first, second = log("spread-a-defaults", [-60.0, -61.0, -62.0]), log("spread-b-defaults", [-64.0, -65.0, -66.0])
+    out = subprocess.run([sys.executable, str(SCRIPT), str(first), str(second)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    (line,) = out.stdout.splitlines()  # the logs hold the reward alone: no length line
+    expected = stats.t.sf(4 / math.sqrt(2 / 3), 4)
+    assert line.startswith("mean episode reward: spread-a-defaults@examples -61.00 ± 0.58 (3 runs) against")
+    assert "difference +4.00" in line and f"p = {expected:.2g} that the first is better" in line
