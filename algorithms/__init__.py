@@ -39,9 +39,8 @@ PPO_SEARCH = AlgorithmSpec(
     name="ppo_search",
     factory="pytest_marl_algorithms.ppo_search:SearchPPO",
     description=(
-        "ppo with memory and coordination (not the paper's): the team's search memory of uncleared cells and the "
-        "screener's cues, kept from the observations, where the scenario has a search geometry; MAPPO's centralised "
-        "critic over the agents of each group (the strong reference on search-and-rescue scenarios)"
+        "ppo with the team's search memory: uncleared cells and the screener's cues, kept from the observations "
+        "(not the paper's; the strong reference on search-and-rescue scenarios; elsewhere ppo at its step size)"
     ),
     on_policy=True,
     action_spaces=("discrete", "continuous"),

@@ -105,7 +105,8 @@ class PPOConfig(LearnerOptions):
     centralised_critic: bool = False
     """Coordination: MAPPO's centralised critic (``pytest_marl.learn.centralised_value_critic``), each agent's value
     reading every agent's observation of its group; the actors stay decentralised. A group of one agent (each of
-    ``sar-v0``'s) is unchanged by it. Not the paper's (the ``ppo_search`` variant's default)."""
+    ``sar-v0``'s) is unchanged by it. Not the paper's; measured in docs/beyond-the-paper (on the example spreads it
+    did not help ``ppo_search``)."""
     search_parts: tuple[str, ...] = SEARCH_PARTS
     """Which of the search memory's features the networks read (``pytest_marl.learn.search.PARTS``: each removed in
     turn in docs/beyond-the-paper)."""

@@ -11,12 +11,11 @@ and the offsets to the nearest open cue and the nearest uncleared cell (``Search
 in the memory: the verifier reads the screener's cue as a place to go.
 
 Where the scenario has no search geometry (the example scenarios: MPE's spread and tag, Knights-Archers-Zombies;
-no ``sar`` tag), there is no map to keep and the memory is off; the coordination there is MAPPO's centralised critic
-(Yu et al. 2022, ``pytest_marl.learn.centralised_value_critic``): each agent's value reads its own observation and
-every agent's of its group, while each actor acts on its own. On ``sar-v0`` each group holds one agent, so that
-critic is the group's own and the case trains exactly as with the memory alone (the search map is the same for
-both UAVs, and every observation already holds every agent's cell and flag). ``search_memory = True`` named
-explicitly on a scenario without a geometry is refused in one sentence.
+no ``sar`` tag), there is no map to keep and the memory is off: ``ppo_search`` is then ``ppo`` at its own step size.
+``search_memory = True`` named explicitly there is refused in one sentence. A coordination part for those scenarios
+was measured and not kept: MAPPO's centralised critic (Yu et al. 2022, ``ppo``'s option ``centralised_critic``),
+each agent's value reading every agent's observation of its group, did worse on the discrete spread and no better on
+the continuous one (``centralised_critic`` below). On ``sar-v0`` it would change nothing: each group holds one agent.
 
 Everything else is ``ppo``'s: ``ClipPPOLoss`` + GAE, one actor and one critic per group, the same observation
 transforms and search region (Table 2) plus the memory's local square. The scenario's reward and every evaluation
@@ -46,13 +45,15 @@ class SearchPPOConfig(PPOConfig):
     """Adam step size: ``ppo``'s at the ``long`` budget (with the memory, 53.79 ± 0.84 at 1M steps over 4 seeds; 1e-3
     gave 52.16 ± 0.81, not separated: docs/beyond-the-paper)."""
 
-    centralised_critic: bool = True
-    """MAPPO's centralised critic over the agents of each group (``ppo``'s option, on here)."""
+    centralised_critic: bool = False
+    """MAPPO's centralised critic over the agents of each group (``ppo``'s option): off, because it did not earn its
+    cost where it changes anything. On the example spreads at ``examples`` (5 seeds each) it cost 3.2 reward on the
+    discrete one (-60.23 against -56.99 without it, p = 0.023) and nothing on the continuous one (-61.88, -61.56);
+    on ``sar-v0`` each group holds one agent, so it is the group's own critic (docs/beyond-the-paper)."""
 
 
 class SearchPPO(PPO):
-    """``ppo_search``: ``ppo`` with the search memory (where the scenario has a search geometry) and the centralised
-    critic on by default."""
+    """``ppo_search``: ``ppo`` with the search memory on by default, where the scenario has a search geometry."""
 
     name = "ppo_search"
     Config = SearchPPOConfig

@@ -1,6 +1,7 @@
-"""MAPPO's centralised critic (``pytest_marl.learn.centralised_value_critic``) and ``ppo_search`` where a scenario has
-no search geometry: each agent's value reads every agent's observation of its group, a group of one agent is the
-plain critic, and ``ppo_search`` turns its memory off (and refuses it, named) on the example scenarios."""
+"""MAPPO's centralised critic (``pytest_marl.learn.centralised_value_critic``, ``ppo``'s ``centralised_critic``) and
+``ppo_search`` where a scenario has no search geometry: each agent's value reads every agent's observation of its
+group, a group of one agent is the plain critic, and ``ppo_search`` turns its memory off (and refuses it, named) on
+the example scenarios."""
 
 from __future__ import annotations
 
@@ -49,13 +50,14 @@ def test_a_group_of_one_agent_gets_the_plain_critic_and_the_same_weights() -> No
 
 
 def test_ppo_search_keeps_no_map_without_a_search_geometry_and_refuses_one_named() -> None:
+    from pytest_marl_algorithms.ppo import PPO
     from pytest_marl_algorithms.ppo_search import SearchPPO
 
     spread = get_scenario("example-mpe-spread-v0")
     learner = SearchPPO(spread, {"num_envs": 2}, seed=0)
-    assert learner.search is None and learner.config.centralised_critic
-    (loss,) = learner.losses  # one group of three agents: its critic is centralised
-    assert type(loss.critic_network.module).__name__ == "_Centralised"
+    assert learner.search is None and not learner.config.centralised_critic
+    (loss,) = PPO(spread, {"num_envs": 2, "centralised_critic": True}, seed=0).losses
+    assert type(loss.critic_network.module).__name__ == "_Centralised"  # one group of three agents: centralised
     on_sar = SearchPPO(get_scenario("sar-v0"), {"num_envs": 2}, seed=0)
     assert on_sar.search is not None
     with pytest.raises(ValueError, match=r"does not declare .*set search_memory = False on it"):

@@ -363,7 +363,7 @@ hyperparameters = { ppo_search = { num_envs = 64 } }
 def test_ppo_search_runs_as_an_ordinary_case_under_both_hpo_methods(pytester: pytest.Pytester) -> None:
     """The strong reference is a case like any other: named, it gets one case per HPO method that searches (its
     search region is ppo's plus the memory's square), each trains, re-trains and logs; on a scenario without a
-    search geometry (an example) it runs as well, its memory off and MAPPO's centralised critic on."""
+    search geometry (an example) it runs as well, its memory off."""
     pytester.makepyprojecttoml(SEARCH_BUDGET)
     args = [
         "--marl-suite",
