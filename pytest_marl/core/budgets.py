@@ -384,8 +384,18 @@ EXAMPLES = Budget(
     reference="random",
     case_time="measured here on example-mpe-spread-continuous-v0: 4-12 min per learner case on one core of a 2-core "
     "machine (python benchmarks/continuous_example.py)",
-    # the 7 learners' cases there, as docs/scenarios.md gives them (sac slowest: its updates cost as much as the world)
-    case_minutes={"a2c": 7.4, "a3c": 7.3, "appo": 3.7, "impala": 7.0, "pg": 7.0, "ppo": 7.7, "sac": 12.0},
+    # the 7 learners' cases there, as docs/scenarios.md gives them (sac slowest: its updates cost as much as the world),
+    # and ppo_search's on a fresh clone (docs/beyond-the-paper)
+    case_minutes={
+        "a2c": 7.4,
+        "a3c": 7.3,
+        "appo": 3.7,
+        "impala": 7.0,
+        "pg": 7.0,
+        "ppo": 7.7,
+        "ppo_search": 8.6,
+        "sac": 12.0,
+    },
 )
 
 BUDGETS = {
