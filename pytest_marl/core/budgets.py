@@ -333,10 +333,6 @@ LONG_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
     # made rainbow and sac no better: they keep their defaults.
     "ppo": {"learning_rate": 3e-3},
     "dqn": {"learning_rate": 5e-4},
-    # For time (not one of the paper's nine): 2 passes over each batch instead of 4. At 1M steps (seeds 0-3, 200
-    # episodes, same run) it learned as much, 53.72 ± 1.37 against 53.79 ± 0.84 with 4, at 1.32x the env steps/s
-    # (7.6k against 5.7k); with 4 its cases took 30.0 and 31.5 min on a fresh clone, over the 30 its issue allows.
-    "ppo_search": {"epochs": 2},
 }
 """Each built-in learner's changes to its defaults at ``long`` (see ``Budget.hyperparameters``)."""
 
