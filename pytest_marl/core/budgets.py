@@ -444,8 +444,9 @@ BUDGETS = {
                 "impala": 7.9,
                 "pg": 13.5,
                 "ppo": 9.5,
-                # its BASHA case at ac7ed85 (the random-search case, every trial to the end: 31.5)
-                "ppo_search": 28.8,
+                # its BASHA case on a fresh clone of f5bbe57, the machine otherwise idle (28.8 at ac7ed85 with tests
+                # beside it; the random-search case, every trial to the end: 31.5 both times)
+                "ppo_search": 30.0,
                 "rainbow": 21.7,
                 "sac": 10.0,
             },
