@@ -361,7 +361,7 @@ EXAMPLES_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
     # conversion), so a run of 150,000 steps is about 2 minutes of environment alone; smaller batches than the
     # 20x20 defaults give the learners more updates within it (ppo's 512 environments would leave it 18 updates).
     "ppo": {"num_envs": 64},
-    "ppo_search": {"num_envs": 64},  # ppo's, for the same batches (its memory is off there; its critic centralised)
+    "ppo_search": {"num_envs": 64},  # ppo's, for the same batches (its memory is off there: ppo at its step size)
     "sac": {"num_envs": 64},
 }
 """Each built-in learner's changes to its defaults at ``examples`` (see ``Budget.hyperparameters``)."""
