@@ -15,7 +15,8 @@ no ``sar`` tag), there is no map to keep and the memory is off: ``ppo_search`` i
 ``search_memory = True`` named explicitly there is refused in one sentence. A coordination part for those scenarios
 was measured and not kept: MAPPO's centralised critic (Yu et al. 2022, ``ppo``'s option ``centralised_critic``),
 each agent's value reading every agent's observation of its group, did worse on the discrete spread and no better on
-the continuous one (``centralised_critic`` below). On ``sar-v0`` it would change nothing: each group holds one agent.
+the continuous one (at ``examples``, 5 seeds each: -60.23 with it against -56.99 without, p = 0.023; -61.88 against
+-61.56), so it keeps ``ppo``'s default, off. On ``sar-v0`` it would change nothing: each group holds one agent.
 
 Everything else is ``ppo``'s: ``ClipPPOLoss`` + GAE, one actor and one critic per group, the same observation
 transforms and search region (Table 2) plus the memory's local square. The scenario's reward and every evaluation
@@ -44,12 +45,6 @@ class SearchPPOConfig(PPOConfig):
     learning_rate: float = 3e-3
     """Adam step size: ``ppo``'s at the ``long`` budget (with the memory, 53.79 ± 0.84 at 1M steps over 4 seeds; 1e-3
     gave 52.16 ± 0.81, not separated: docs/beyond-the-paper)."""
-
-    centralised_critic: bool = False
-    """MAPPO's centralised critic over the agents of each group (``ppo``'s option): off, because it did not earn its
-    cost where it changes anything. On the example spreads at ``examples`` (5 seeds each) it cost 3.2 reward on the
-    discrete one (-60.23 against -56.99 without it, p = 0.023) and nothing on the continuous one (-61.88, -61.56);
-    on ``sar-v0`` each group holds one agent, so it is the group's own critic (docs/beyond-the-paper)."""
 
 
 class SearchPPO(PPO):
