@@ -44,6 +44,7 @@ from pytest_marl.learn import (
     stochastic_actor,
     summed_loss,
     training_env,
+    update_keys,
     value_critic,
     with_novelty_bonus,
     with_recurrent_state,
@@ -189,6 +190,7 @@ class PPO:
             self.losses.append(loss)
         self.policy_module = TensorDictSequential(*self.actors)
         self.parameters = [p for loss in self.losses for p in loss.parameters()]
+        self.update_keys = update_keys(self.losses)  # what each minibatch copies of a batch
         self.optimizer = torch.optim.Adam(self.parameters, lr=config.learning_rate)
 
     def train(self, run: TrainingRun) -> None:
@@ -209,7 +211,7 @@ class PPO:
             )
             estimate_advantages(batch, self.losses)
             # a memoryless actor learns from shuffled steps; a recurrent one from whole environments' sequences
-            data = batch if config.recurrent_size else batch.reshape(-1)
+            data = (batch if config.recurrent_size else batch.reshape(-1)).select(*self.update_keys)
             for _ in range(config.epochs):
                 for chunk in torch.randperm(data.shape[0]).chunk(config.minibatches):
                     minibatch = data[chunk]

@@ -16,7 +16,7 @@ keeps ``objectives/`` and ``objectives/value/`` apart):
 - ``returns``: advantages and value targets (``estimate_advantages``), V-trace (``vtrace``, ``vtrace_advantages``,
   ``lagged_advantages``) and n-step returns (``NStepReturns``);
 - ``optim``: losses' keys (``group_keys``, ``actor_critic_keys``), ``q_learning_loss``, ``summed_loss``,
-  ``gradient_step`` and the schedules (``annealing_frames``, ``anneal_learning_rate``);
+  ``update_keys``, ``gradient_step`` and the schedules (``annealing_frames``, ``anneal_learning_rate``);
 - ``buffers``: the replay buffers, ``ProportionalPrioritizedSampler``, ``replay_buffer`` and ``td_error_magnitude``;
 - ``exploration``: Ape-X's per-actor epsilons (``ApeXExploration``, ``apex_exploration``), ``AnnealedEpsilonGreedy``;
 - ``mixing``: value decomposition, VDN and QMIX (``team_q_loss``, ``TeamQValues``);
@@ -99,6 +99,7 @@ from .optim import (
     group_keys,
     q_learning_loss,
     summed_loss,
+    update_keys,
 )
 from .policy import ModulePolicy
 from .returns import (
@@ -197,6 +198,7 @@ __all__ = [
     "team_q_loss",
     "team_transitions",
     "training_env",
+    "update_keys",
     "value_critic",
     "vtrace",
     "vtrace_advantages",

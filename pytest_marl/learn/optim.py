@@ -1,6 +1,7 @@
 """Losses' keys and the optimisation step: the per-group key mapping every torchrl loss needs
-(``group_keys``, ``actor_critic_keys``), the losses added up (``summed_loss``), zero-grad / backward / clip / step
-(``gradient_step``), and the schedules of a run's length (``annealing_frames``, ``anneal_learning_rate``).
+(``group_keys``, ``actor_critic_keys``), the losses added up (``summed_loss``), what an update reads of a batch
+(``update_keys``), zero-grad / backward / clip / step (``gradient_step``), and the schedules of a run's length
+(``annealing_frames``, ``anneal_learning_rate``).
 
 It must not know the networks' shapes or the environment: only losses, optimisers and the ``TrainingRun``.
 """
@@ -49,6 +50,24 @@ def summed_loss(losses: Sequence[nn.Module], batch: TensorDictBase, terms: Seque
         for term in terms:
             total = total + out[term]
     return total
+
+
+def update_keys(losses: Sequence[nn.Module]) -> list[Any]:
+    """What an actor-critic update reads of a batch once ``estimate_advantages`` has written its advantages: each
+    loss's inputs (the actor's and the critic's, the action and its log-probability) with its advantage, value
+    target and value, but not the next step's entries that only the value estimator reads. An update over
+    minibatches indexes ``batch.select(*update_keys(losses))``, so that each minibatch copies only these (on
+    ``sar-v0`` with the search memory, not the belief maps: 8% of a training step) and the numbers are the same."""
+    keys: dict[Any, None] = {}
+    for loss in losses:
+        for key in loss.in_keys:
+            if not (isinstance(key, tuple) and key[0] == "next"):
+                keys[key] = None
+        for name in ("advantage", "value_target", "value"):
+            key = getattr(loss.tensor_keys, name, None)
+            if key is not None:
+                keys[key] = None
+    return list(keys)
 
 
 def gradient_step(

@@ -126,6 +126,12 @@ class SearchMap:
         self.block_of = torch.nn.functional.one_hot(block, self.blocks * self.blocks).float()  # (cells, blocks**2)
         self.block_of = self.block_of / self.block_of.sum(0, keepdim=True).clamp_min(1)
         self.scale = torch.tensor([max(self.width - 1, 1), max(self.height - 1, 1)])
+        # distance[c] = the Manhattan distance from cell c to every cell (int16: the nearest-cell parts' argmin reads
+        # the same first minimum as over int64, at a fraction of the cost of computing it per step)
+        self.distance = (self.cell_xy.unsqueeze(1) - self.cell_xy.unsqueeze(0)).abs().sum(-1).to(torch.int16)
+        self._far = 4 * cells  # more than any distance on the grid: what a masked-out cell reads
+        if self._far > torch.iinfo(torch.int16).max:
+            self.distance = self.distance.to(torch.int32)
         sizes = {
             "open_cells": self.window_cells,
             "open_cues": self.window_cells,
@@ -163,23 +169,37 @@ class SearchMap:
         pad = torch.zeros((*open_cells.shape[:-1], 1), dtype=torch.bool, device=open_cells.device)
         index = self.window_index[own]  # (..., agents, window cells)
         own_xy = self.cell_xy[own]  # (..., agents, 2)
-        distance = None  # from the agent's cell to every cell, computed once for both nearest-cell parts
         out = []
         for part in self.parts:
             if part in ("open_cells", "open_cues"):
                 mask = open_cells if part == "open_cells" else cues
                 out.append(torch.cat((mask, pad), -1).gather(-1, index).float())
             elif part == "regions":
-                out.append(open_cells.float() @ self.block_of)  # (..., agents, blocks**2)
+                out.append(self._regions(open_cells))
             else:
                 mask = cues if part == "nearest_cue" else open_cells
-                if distance is None:
-                    distance = (self.cell_xy - own_xy.unsqueeze(-2)).abs().sum(-1)  # (..., agents, cells)
-                nearest = distance.masked_fill(~mask, self.cells * 4).argmin(-1)
+                nearest = self.distance[own].masked_fill(~mask, self._far).argmin(-1)  # (..., agents)
                 exists = mask.any(-1, keepdim=True)
                 offset = (self.cell_xy[nearest] - own_xy).float() / self.scale * exists
                 out += [offset, offset.sign()] + ([exists.float()] if part == "nearest_cue" else [])
         return torch.cat(out, -1)
+
+    def _regions(self, open_cells: torch.Tensor) -> torch.Tensor:
+        """The uncleared share of each region, ``(..., agents, blocks**2)``: a matrix product, whose rounding
+        depends on how many rows it is given (see ``features_of_rows``)."""
+        return open_cells.float() @ self.block_of
+
+    def features_of_rows(self, belief: torch.Tensor, observation: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
+        """``features(belief, observation)[rows]`` to the last bit, for a few ``rows`` of a flat batch
+        (``(batch, agents, ...)``), at a fraction of its cost: every part is computed for those rows alone except the
+        regions', a matrix product whose rounding depends on how many rows it has (on fewer than 8 it differed
+        here), which is taken over the whole batch as ``features`` takes it."""
+        out = self.features(belief[rows], observation[rows])
+        if "regions" in self.parts:
+            sizes = {"open_cells": self.window_cells, "open_cues": self.window_cells}
+            start = sum(sizes.get(p, 0) for p in self.parts[: self.parts.index("regions")])
+            out[..., start : start + self.blocks * self.blocks] = self._regions(~belief[..., 0, :])[rows]
+        return out
 
 
 def search_map_for(
@@ -214,12 +234,32 @@ class SearchMemory(Transform):
         reset = None if tensordict is None else tensordict.get("_reset", None)
         for group in self.groups:
             observation = tensordict_reset.get((group.name, "observation"))
-            fresh = self.search.update(self.search.empty(observation.shape[:-2], group.name), observation, group.name)
+            batch = observation.shape[:-2]
             previous = None if tensordict is None else tensordict.get((group.name, SEARCH_MAP), None)
+            if reset is not None and previous is None and reset.numel() == batch.numel():
+                # A partial reset from a rollout (``step_and_maybe_reset`` passes the reset signal alone): torchrl
+                # keeps the step's memory where an environment did not reset (``_update_during_reset``), so only
+                # the environments that reset are computed; the others hold an empty map and zero features.
+                self._write_rows(tensordict_reset, group.name, observation, reset.reshape(-1))
+                continue
+            fresh = self.search.update(self.search.empty(batch, group.name), observation, group.name)
             if reset is not None and previous is not None:  # a partial reset: the others keep their memory
                 fresh = torch.where(reset.reshape(-1, *[1] * (fresh.dim() - 1)), fresh, previous)
             self._write(tensordict_reset, group.name, fresh)
         return tensordict_reset
+
+    def _write_rows(self, td: TensorDictBase, group: str, observation: torch.Tensor, reset: torch.Tensor) -> None:
+        """The fresh memory of the environments flagged in ``reset`` (flat over the batch), computed for them
+        alone: the same numbers, row by row, as computing the whole batch (``tests/learn/test_search.py``)."""
+        batch = observation.shape[:-2]
+        flat = observation.reshape(-1, *observation.shape[-2:])
+        rows = reset.nonzero().squeeze(-1)
+        belief = self.search.empty((flat.shape[0],), group)
+        belief[rows] = self.search.update(self.search.empty((rows.numel(),), group), flat[rows], group)
+        features = torch.zeros((*flat.shape[:-1], self.search.size), dtype=observation.dtype, device=flat.device)
+        features[rows] = self.search.features_of_rows(belief, flat, rows).to(observation.dtype)
+        td.set((group, SEARCH_MAP), belief.reshape(*batch, *belief.shape[1:]))
+        td.set((group, SEARCH), features.reshape(*batch, *features.shape[1:]))
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         for group in self.groups:

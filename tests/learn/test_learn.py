@@ -532,3 +532,34 @@ def test_team_mixing_names_groups_whose_action_counts_differ() -> None:
         ValueError, match=r"^dqn_qmix: qmix mixing needs every group to have as many actions \(got lr 4, hr 5\)$"
     ):
         team_q_loss([], groups, "qmix", embed_dim=8, loss_function="l2", gamma=0.9, what="dqn_qmix")
+
+
+def test_an_update_reads_only_its_keys_of_a_batch_and_computes_the_same_losses() -> None:
+    """``update_keys``: a batch narrowed to them (what ppo's minibatches index) gives each loss the same terms as the
+    whole batch, and leaves out what only the value estimator or the collector wrote (next step, belief maps)."""
+    from pytest_marl_algorithms.ppo_search import SearchPPO
+
+    from pytest_marl import get_scenario
+    from pytest_marl.api import TrainingRun
+    from pytest_marl.learn import SEARCH_MAP, collect, estimate_advantages, update_keys
+
+    learner = SearchPPO(get_scenario("sar-v0", grid_width=5, grid_height=5, episode_length=6), {"num_envs": 4}, seed=1)
+    batches = collect(
+        learner.env,
+        learner.policy_module,
+        TrainingRun(steps=48, seed=1),
+        frames_per_batch=48,
+        groups=learner.groups,
+        policy=learner.policy,
+    )
+    batch = next(iter(batches))
+    estimate_advantages(batch, learner.losses)  # over (environment, time), as ppo does
+    batch = batch.reshape(-1)
+    keys = update_keys(learner.losses)
+    assert not [k for k in keys if isinstance(k, tuple) and (k[0] == "next" or k[-1] == SEARCH_MAP)], keys
+    assert ("lr", "advantage") in keys and ("hr", "value_target") in keys
+    narrowed = batch.select(*keys)
+    for loss in learner.losses:
+        whole, narrow = loss(batch), loss(narrowed)
+        for term in ("loss_objective", "loss_critic", "loss_entropy"):
+            assert torch.equal(whole[term], narrow[term]), term

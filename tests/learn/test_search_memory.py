@@ -128,3 +128,47 @@ def test_the_search_memory_refuses_a_scenario_without_a_search_geometry() -> Non
     scenario = get_scenario("example-mpe-spread-v0")
     with pytest.raises(ValueError, match=r"does not declare .*'sar'.*set search_memory = False"):
         search_map_for(scenario, group_agents={"agent": ["agent_0"]}, window=4, blocks=4)
+
+
+def test_the_features_of_a_few_rows_are_the_whole_batch_s_to_the_last_bit() -> None:
+    """``features_of_rows`` (what a partial reset computes) equals ``features`` over the whole batch, bit for bit, for
+    any number of rows: the regions' matrix product rounds by how many rows it has, so it is taken whole."""
+    scenario = get_scenario("sar-v0")
+    search = SearchMap(scenario.geometry(), {"lr": ["lr_0"], "hr": ["hr_0"]})
+    generator = torch.Generator().manual_seed(5)
+    belief = torch.rand((64, 1, 2, search.cells), generator=generator) < 0.4
+    observation = torch.rand((64, 1, 6), generator=generator)
+    whole = search.features(belief, observation)
+    for count in (1, 2, 3, 5, 8, 13, 64):
+        rows = torch.randperm(64, generator=generator)[:count]
+        assert torch.equal(search.features_of_rows(belief, observation, rows), whole[rows]), count
+
+
+def test_a_partial_reset_writes_the_memory_that_the_whole_batch_would(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A rollout across episode ends keeps the same belief maps and features, at every step, whether a partial reset
+    computes the environments that reset alone (``SearchMemory._write_rows``) or the whole batch as before."""
+    from pytest_marl.learn.search import SearchMemory
+
+    scenario = get_scenario("sar-v0", **SMALL)
+    search = SearchMap(scenario.geometry(), agent_names(scenario.make_batched_env(num_envs=1)))
+
+    def rollout() -> object:
+        env = training_env(scenario, 16, step_count=True, search=search)
+        env.set_seed(4)
+        torch.manual_seed(4)  # the rollout's random actions
+        return env.rollout(40, break_when_any_done=False)
+
+    fast = rollout()
+    calls: list[int] = []
+
+    def whole_batch(self, td, group, observation, reset) -> None:  # the computation before _write_rows
+        calls.append(int(reset.sum()))
+        fresh = self.search.update(self.search.empty(observation.shape[:-2], group), observation, group)
+        self._write(td, group, fresh)
+
+    monkeypatch.setattr(SearchMemory, "_write_rows", whole_batch)
+    slow = rollout()
+    assert calls and min(calls) < 8, "the rollout must reset a few environments at a time"
+    for key in [(g, k) for g in ("lr", "hr") for k in (SEARCH, SEARCH_MAP)]:
+        for where in (key, ("next", *key)):
+            assert torch.equal(fast.get(where), slow.get(where)), where
