@@ -1,8 +1,8 @@
-"""Same seed, same numbers: train dqn (one-process actors: plain, recurrent, qmix), ppo and rainbow for 3,000 steps on
-the ci grid (seed 3) and print each one's evaluation (50 episodes). Run it on two commits and diff the output to show
-that a refactor kept behaviour: ``python benchmarks/same_seed.py > after.txt``. The recurrent and qmix cases reach
-``dqn_recurrent`` and ``dqn_qmix`` through ``dqn``'s deprecated options (a DeprecationWarning each), so that the same
-script runs on the commits before those variants were registered.
+"""Same seed, same numbers: train dqn (one-process actors: plain, recurrent, qmix), ppo, ppo_search and rainbow for
+3,000 steps on the ci grid (seed 3) and print each one's evaluation (50 episodes). Run it on two commits and diff the
+output to show that a refactor kept behaviour: ``python benchmarks/same_seed.py > after.txt``. The recurrent and
+qmix cases reach ``dqn_recurrent`` and ``dqn_qmix`` through ``dqn``'s deprecated options (a DeprecationWarning each),
+so that the same script runs on the commits before those variants were registered.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ CASES = [
     ("dqn", {**ONE_PROCESS, "recurrent_size": 8, "sequence_length": 4}),
     ("dqn", {**ONE_PROCESS, "value_mixing": "qmix"}),
     ("ppo", {"num_envs": 16, "rollout_steps": 16}),
+    ("ppo_search", {"num_envs": 16, "rollout_steps": 16}),  # its memory's partial resets and minibatches
     ("rainbow", {"num_envs": 8, "learning_starts": 64, "batch_size": 32}),
 ]
 for name, hp in CASES:

@@ -444,9 +444,10 @@ BUDGETS = {
                 "impala": 7.9,
                 "pg": 13.5,
                 "ppo": 9.5,
-                # its BASHA case on a fresh clone of f5bbe57, the machine otherwise idle (28.8 at ac7ed85 with tests
-                # beside it; the random-search case, every trial to the end: 31.5 both times)
-                "ppo_search": 30.0,
+                # its random-search case (every trial to the end) on a fresh clone of 77d85b4, the machine otherwise
+                # idle; BASHA 25.2 (30.0 and 31.5 before 77d85b4 made the search memory's resets and ppo's
+                # minibatches cheaper, with the same numbers to the last digit)
+                "ppo_search": 26.2,
                 "rainbow": 21.7,
                 "sac": 10.0,
             },
