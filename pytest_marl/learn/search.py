@@ -250,7 +250,7 @@ class SearchMemory(Transform):
 
     def _write_rows(self, td: TensorDictBase, group: str, observation: torch.Tensor, reset: torch.Tensor) -> None:
         """The fresh memory of the environments flagged in ``reset`` (flat over the batch), computed for them
-        alone: the same numbers, row by row, as computing the whole batch (``tests/learn/test_search.py``)."""
+        alone: the same numbers, row by row, as computing the whole batch (``tests/learn/test_search_memory.py``)."""
         batch = observation.shape[:-2]
         flat = observation.reshape(-1, *observation.shape[-2:])
         rows = reset.nonzero().squeeze(-1)
