@@ -443,7 +443,9 @@ BUDGETS = {
                 "dqn": 11.0,
                 "impala": 7.9,
                 "pg": 13.5,
-                "ppo": 9.5,
+                # its BASHA case on a fresh clone of eba4937, the machine otherwise idle (the random-search case,
+                # every trial to the end: 32.9); the 9.5 stated before was not repeated
+                "ppo": 18.7,
                 # its random-search case (every trial to the end) on a fresh clone of 77d85b4, the machine otherwise
                 # idle; BASHA 25.2 (30.0 and 31.5 before 77d85b4 made the search memory's resets and ppo's
                 # minibatches cheaper, with the same numbers to the last digit)
