@@ -691,17 +691,20 @@ def ci_rates(runs: dict[str, dict[str, list]], draws: int = 2000, pool: bool = T
 
 
 POWER_DESIGNS = {
-    "today": (5, 5, False, False),
-    "wide baseline": (15, 5, False, False),
-    "wide baseline, length alone": (15, 5, False, True),
-    "wide baseline, length alone, 5+5 sequential": (15, 5, True, True),
-    "wide baseline, length alone, 10 CI seeds": (15, 10, False, True),
+    "5 / 5, min_effect": (5, 5, False, False),
+    "5 / 5": (5, 5, False, True),
+    "15 / 5": (15, 5, False, True),
+    "30 / 5": (30, 5, False, True),
+    "30 / 5+5 sequential": (30, 5, True, True),
+    "30 / 10": (30, 10, False, True),
 }
-"""The gate designs the power table compares, as (baseline seeds, CI seeds, sequential, length alone): today's 5
-against 5 (Welch over the three metrics, Bonferroni); a baseline of 15 training runs (``Budget.baseline_seeds``: the
-prediction test, ``gate.PREDICTION_MIN_SEEDS``) against CI's 5; the same testing the scenario's lead metric (the
-episode length) alone at the whole alpha, as the reference check does (reward and success move with it on
-``sar-v0``); that, adding 5 more CI seeds only when the first 5 are undecided (``SEQUENTIAL``); and 10 CI seeds."""
+"""The gate designs the power table compares, as (baseline seeds, CI seeds, sequential, floor from the lead), each
+decided by the suite's gate (``gate.compare_case``: Welch below ``gate.PREDICTION_MIN_SEEDS`` baseline seeds, the
+prediction test from there; the lead metric at ``gate.LEAD_ALPHA_SHARE`` of alpha): "min_effect" keeps every
+metric's own minimum effect (1 step: the gate before ``gate.MIN_EFFECT_LEAD``), the others cap it at that share of
+the baseline's lead over random; "sequential" adds 5 CI seeds only when the first 5 are undecided (``SEQUENTIAL``).
+Beside them, ``ci_power`` decides each learner as ``ci`` runs it now (``CI_NOW``)."""
+CI_NOW = "as ci runs it"
 SEQUENTIAL = (0.002, 0.008, 0.25)
 """The sequential design's levels: fail at the first look when p < 0.002 (or a threshold is missed), pass when
 p > 0.25, else train 5 more seeds and fail when p < 0.008 over all 10; the two looks' levels sum to the gate's
@@ -721,6 +724,12 @@ def interpolated(points: list[tuple[float, float]], at: float, reach: float = 0.
     return min(near)[1] if near else math.nan
 
 
+def repeats_under_a_seed(name: str) -> bool:
+    """Whether the built-in learner ``name`` repeats under a seed (its ``deterministic``): the suite caps its
+    re-trained seeds' minimum effects at a share of its lead (``gate.judge_baseline``), not an asynchronous one's."""
+    return bool(default_registry().algorithms[name].deterministic)
+
+
 def ci_power(runs: dict[str, dict[str, list]], draws: int = 1000) -> list[dict[str, Any]]:
     """Per learner and design (``POWER_DESIGNS``): the false alarms (a baseline and a CI run of disjoint clean
     runs) and the detection of every breakage (the planted bugs, and ``NOISE_RATES`` on clean runs that are not in
@@ -737,10 +746,13 @@ def ci_power(runs: dict[str, dict[str, list]], draws: int = 1000) -> list[dict[s
         thresholds = ci_thresholds(name)
 
         def verdict(
-            base: list[dict], cur: list[dict], alpha: float, lead: bool, thresholds: list = thresholds
+            base: list[dict], cur: list[dict], alpha: float, floor: bool, thresholds: list = thresholds
         ) -> tuple:
-            """(fails, the smallest p of its comparisons scaled to ``alpha``): the suite's decision at ``alpha``."""
+            """(fails, the smallest p of its comparisons scaled to ``alpha``): the suite's decision at ``alpha``;
+            ``floor``: the minimum effects capped at a share of the baseline's lead over random (``judge_baseline``
+            does so for a learner that repeats under a seed)."""
             joined = [{key: [r[key] for r in side] for key in keys} for side in (base, cur)]
+            reference = {key: [r["reference"][key] for r in base] for key in keys}
             comparisons = gate.compare_case(
                 {},
                 {},
@@ -748,21 +760,21 @@ def ci_power(runs: dict[str, dict[str, list]], draws: int = 1000) -> list[dict[s
                 current_final=joined[1],
                 unit="trial",
                 alpha=alpha,
-                metrics=[m for m in gate.GATED if m.name == "mean_episode_length"] if lead else gate.GATED,
+                final_leads=gate.leads_over_reference(joined[0], reference, gate.GATED) if floor else None,
             )
             summary = {m.name: statistics.fmean(joined[1][m.sample_key]) for m in gate.GATED}
             failed = any(c.fails for c in comparisons) or any(t.fails(summary) for t in thresholds)
             return failed, min(c.p_value * alpha / c.alpha for c in comparisons)
 
-        def fails(base: list[dict], cur: list[dict], more: list[dict] | None, lead: bool) -> tuple[bool, int]:
+        def fails(base: list[dict], cur: list[dict], more: list[dict] | None, floor: bool) -> tuple[bool, int]:
             """(fails, CI seeds used); ``more``: the sequential design's second 5 seeds."""
             if more is None:
-                return verdict(base, cur, gate.DEFAULT_ALPHA, lead)[0], len(cur)
+                return verdict(base, cur, gate.DEFAULT_ALPHA, floor)[0], len(cur)
             first, second, futile = SEQUENTIAL
-            failed, p_value = verdict(base, cur, first, lead)
+            failed, p_value = verdict(base, cur, first, floor)
             if failed or p_value > futile:
                 return failed, len(cur)
-            return verdict(base, cur + more, second, lead)[0], len(cur) + len(more)
+            return verdict(base, cur + more, second, floor)[0], len(cur) + len(more)
 
         clean = pools["clean"] + baseline_runs(name)
         mean = statistics.fmean(r["lengths"] for r in clean)
@@ -788,7 +800,12 @@ def ci_power(runs: dict[str, dict[str, list]], draws: int = 1000) -> list[dict[s
             if sabotaged:
                 lost = (statistics.fmean(r["lengths"] for _, r in sabotaged) - mean) / lead
                 row["breakages"][label] = {"runs": len(sabotaged), "lead_lost": lost}
-        for design, (m, n, sequential, lead_only) in POWER_DESIGNS.items():
+        budget = BUDGETS["ci"]
+        designs = {
+            **POWER_DESIGNS,
+            CI_NOW: (budget.seeds(name, recording=True), budget.seeds(name), False, repeats_under_a_seed(name)),
+        }
+        for design, (m, n, sequential, floor) in designs.items():
             extra = n if sequential else 0
             if len(clean) < m + n + extra:
                 continue
@@ -796,7 +813,7 @@ def ci_power(runs: dict[str, dict[str, list]], draws: int = 1000) -> list[dict[s
             alarms, used_seeds = 0, 0
             for _ in range(draws):
                 drawn = rng.sample(clean, m + n + extra)
-                failed, seeds = fails(drawn[:m], drawn[m : m + n], drawn[m + n :] if extra else None, lead_only)
+                failed, seeds = fails(drawn[:m], drawn[m : m + n], drawn[m + n :] if extra else None, floor)
                 alarms += failed
                 used_seeds += seeds
             cell["false_alarms"] = alarms / draws
@@ -813,7 +830,7 @@ def ci_power(runs: dict[str, dict[str, list]], draws: int = 1000) -> list[dict[s
                     if len(rest) < m:
                         break
                     now = [r for _, r in cur]
-                    caught += fails(rng.sample(rest, m), now[:n], now[n:] if extra else None, lead_only)[0]
+                    caught += fails(rng.sample(rest, m), now[:n], now[n:] if extra else None, floor)[0]
                 cell[label] = caught / draws
             points = [(row["breakages"][label]["lead_lost"], cell[label]) for label in broken if label in cell]
             cell["at"] = {f"{f:.0%}": interpolated(points, f) for f in LEAD_FRACTIONS}

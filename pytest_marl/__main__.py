@@ -214,7 +214,7 @@ def suggested_thresholds(
         if record.unit != "trial" or len(lengths) < 2 or not reference:
             continue
         # the bound of the mean a later run gates: the budget's re-training seeds (a baseline may hold more)
-        gated = known[budget].retrain_seeds if budget in known else len(lengths)
+        gated = known[budget].seeds(record.algorithm) if budget in known else len(lengths)
         value, why = learning_threshold(
             lengths, list(reference), seeds=gated, alpha=LEARNING_ALPHA if alpha is None else alpha
         )

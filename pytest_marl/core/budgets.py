@@ -89,6 +89,11 @@ class Budget:
     case_minutes: Mapping[str, float] = dataclasses.field(default_factory=dict)
     """Algorithm name -> the wall minutes one of its learner cases took at this budget, as measured (on one core of a
     2-core machine, ``-n 2``): ``--marl-list`` states them beside ``case_time``."""
+    seeds_for: Mapping[str, int] = dataclasses.field(default_factory=dict)
+    """Algorithm name -> re-training seeds of its learner cases instead of ``retrain_seeds`` (every run, CI's
+    too): for the learners whose seeds spread so widely against their lead over the reference that ``retrain_seeds``
+    cannot see a partial regression (``ci``: ``a2c``, ``pg``, ``sac``; ``benchmarks/gate_false_alarms.py ci
+    --power``)."""
     baseline_seeds: Mapping[str, int] = dataclasses.field(default_factory=dict)
     """Algorithm name -> re-training seeds of its learner cases when they record their baseline
     (``--marl-save-baselines``); an algorithm not named records ``retrain_seeds``. More than CI re-trains buys the
@@ -136,14 +141,26 @@ class Budget:
             raise ValueError(
                 f"budget {self.name!r}: retrain_seeds must be an integer >= 0 (got {self.retrain_seeds!r})"
             )
-        if not isinstance(self.baseline_seeds, Mapping) or not all(
-            isinstance(v, int) and not isinstance(v, bool) and v >= self.retrain_seeds
-            for v in self.baseline_seeds.values()
+        if not isinstance(self.seeds_for, Mapping) or not all(
+            isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in self.seeds_for.values()
         ):
             raise ValueError(
-                f"budget {self.name!r}: baseline_seeds must map algorithm names to integers >= retrain_seeds = "
-                f"{self.retrain_seeds} (got {self.baseline_seeds!r})"
+                f"budget {self.name!r}: seeds_for must map algorithm names to integers >= 1 (got {self.seeds_for!r})"
             )
+        object.__setattr__(self, "seeds_for", {str(k): int(v) for k, v in self.seeds_for.items()})
+        if not isinstance(self.baseline_seeds, Mapping) or not all(
+            isinstance(v, int) and not isinstance(v, bool) for v in self.baseline_seeds.values()
+        ):
+            raise ValueError(
+                f"budget {self.name!r}: baseline_seeds must map algorithm names to integers "
+                f"(got {self.baseline_seeds!r})"
+            )
+        for name, count in self.baseline_seeds.items():
+            if count < self.seeds(str(name)):
+                raise ValueError(
+                    f"budget {self.name!r}: baseline_seeds.{name} = {count} is fewer than the {self.seeds(str(name))} "
+                    f"seeds a run of it re-trains (retrain_seeds, or seeds_for.{name}): give it at least that many"
+                )
         object.__setattr__(self, "baseline_seeds", {str(k): int(v) for k, v in self.baseline_seeds.items()})
         if self.trials == 0 and self.retrain_seeds == 0:
             raise ValueError(
@@ -167,8 +184,9 @@ class Budget:
 
     def seeds(self, algorithm: str, recording: bool = False) -> int:
         """Re-training seeds of a learner case of ``algorithm``: its ``baseline_seeds`` when it records its
-        baseline, else ``retrain_seeds``."""
-        return self.baseline_seeds.get(algorithm, self.retrain_seeds) if recording else self.retrain_seeds
+        baseline, else its ``seeds_for``, else ``retrain_seeds``."""
+        gated = self.seeds_for.get(algorithm, self.retrain_seeds)
+        return self.baseline_seeds.get(algorithm, gated) if recording else gated
 
     def run_limits(self) -> dict[str, int | None]:
         """One training run's budget and checkpoints, as ``training.train_once`` takes them (its ``steps``,
@@ -200,7 +218,10 @@ class Budget:
             text += f"; HPO: {', '.join(self.hpo_methods)}"
         if self.reference:
             text += f"; each seed beside {self.reference} on the same episodes"
-        more = {name: n for name, n in sorted(self.baseline_seeds.items()) if n > self.retrain_seeds}
+        if self.seeds_for:
+            counts = sorted(set(self.seeds_for.values()))
+            text += f"; {'/'.join(map(str, counts))} re-training seeds for {', '.join(sorted(self.seeds_for))}"
+        more = {name: n for name, n in sorted(self.baseline_seeds.items()) if n > self.seeds(name)}
         if more:
             counts = sorted(set(more.values()))
             text += f"; a baseline records {'/'.join(map(str, counts))} seeds for {', '.join(more)}"
@@ -302,12 +323,13 @@ CI = Budget(
     checkpoint_eval_episodes=20,
     eval_episodes=200,
     retrain_seeds=5,
-    # The baselines of the built-in learners that repeat under a seed hold 15, so that CI's 5 are compared on the
-    # baseline's own spread (the prediction test): ppo's detection of half its lead lost goes from 72% to 95%,
-    # rainbow's from 76% to 88%, at the same false alarms (benchmarks/gate_false_alarms.py ci --power; README, "What CI
-    # catches"). CI still trains 5; recording their baselines takes 3 times as long. Not the asynchronous learners
-    # (their runs move with the machine's load), and not a third party's learner unless its project says so.
-    baseline_seeds={name: 15 for name in ("a2c", "pg", "ppo", "rainbow", "sac")},
+    # The baselines of the built-in learners that repeat under a seed hold 15 or 30 seeds, so that CI's are compared
+    # on the baseline's own spread (the prediction test). a2c, pg and sac, whose seeds spread widely against their
+    # lead over random, also re-train 10 in every run. What each buys in detection of half a lead lost is measured by
+    # benchmarks/gate_false_alarms.py ci --power (README, "What CI catches"). Not the asynchronous learners (their
+    # runs move with the machine's load), and not a third party's learner unless its project says so.
+    seeds_for={name: 10 for name in ("a2c", "pg", "sac")},
+    baseline_seeds={"a2c": 30, "pg": 30, "sac": 30, "ppo": 15, "rainbow": 15},
     gate_learners=True,
     checkpoints=1,
     scenario_params={"sar-v0": CI_GRID},

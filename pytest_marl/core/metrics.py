@@ -11,7 +11,7 @@ it is computed from. A summary holds ``<name>`` and ``<name>_se``; a learner's a
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 
@@ -139,7 +139,11 @@ def declared(spec: Any) -> tuple[Metric, ...]:
 def lead(spec: Any) -> Metric:
     """The one metric a learning gate's table and progress line show beside the reference policy: the episode
     length where the scenario gates it (sar-v0: the paper's headline), else the first metric it gates."""
-    gated = declared(spec)
+    return lead_of(declared(spec))
+
+
+def lead_of(gated: Sequence[Metric]) -> Metric:
+    """``lead`` of a scenario that gates ``gated``: the episode length among them, else the first."""
     return next((m for m in gated if m.name == "mean_episode_length"), gated[0] if gated else BY_NAME[HPO_OBJECTIVE])
 
 

@@ -28,9 +28,12 @@ nothing to lose (``benchmarks/gate_false_alarms.py sabotage``).
 
 ``check_case`` is what a case runs: find its baseline (``pytest_marl.evidence.baselines``), refuse to compare across a
 scenario version, parameters, budget or sample unit (reported instead), and compare every gated metric.
-A case fails when any of its m gated metrics regresses, so each is tested at ``alpha / m`` (Bonferroni): the
-case's false-alarm rate stays at most ``alpha``. The level and the minimum effects can be set in
-``[tool.pytest_marl.gate]`` (``alpha``, ``min_effect``).
+A case fails when any of its m gated metrics regresses, so their levels sum to ``alpha`` (Bonferroni, weighted:
+the scenario's lead metric at ``LEAD_ALPHA_SHARE`` of it, the others sharing the rest): the case's false-alarm rate
+stays at most ``alpha``. A learner that repeats under a seed has its re-trained seeds' minimum effect capped at a
+share of its baseline's lead over the reference (``MIN_EFFECT_LEAD``), so that a small grid's small leads can fail.
+The level and the minimum effects can be set in ``[tool.pytest_marl.gate]`` (``alpha``, ``min_effect``,
+``min_effect_lead``).
 """
 
 from __future__ import annotations
@@ -41,7 +44,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ..core.metrics import BY_NAME, GATED, NAMES, TEAM_PREFIX, Metric, declared, lookup
+from ..core.metrics import BY_NAME, GATED, NAMES, TEAM_PREFIX, Metric, declared, lead_of, lookup
 from ..core.stats import mean_and_se, prediction_p_value, worse_p_value
 from ..core.thresholds import case_matches
 from . import baselines
@@ -51,6 +54,19 @@ if TYPE_CHECKING:
 
 DEFAULT_ALPHA = 0.01
 DEFAULT_MIN_EFFECT = {metric.name: metric.min_effect for metric in GATED}
+LEAD_ALPHA_SHARE = 0.8
+"""The share of a comparison's ``alpha`` at which its lead metric (``metrics.lead_of``: ``sar-v0``'s episode length)
+is tested when other metrics are compared beside it; they share the rest equally. A weighted Bonferroni split, so a
+case still false-alarms at most ``alpha``, with most of the power where a regression shows first (on ``sar-v0`` the
+reward and the success rate move with the length). With an equal split (alpha / 3 each) the ``ci`` gate caught half
+the lead lost in 10 to 25 points fewer cases (``benchmarks/gate_false_alarms.py ci --power``)."""
+MIN_EFFECT_LEAD = 0.2
+"""``[tool.pytest_marl.gate] min_effect_lead``: for a learner that repeats under a seed, the minimum effect of its
+re-trained seeds on a metric is the smaller of the metric's ``min_effect`` and this share of the baseline's lead over
+the reference on it (both on the same episodes). ``min_effect`` is in the metric's own units, sized for the full
+grid (1 step); on ``ci``'s 5x5 grid 1 step was more than half of ``a3c``'s and ``sac``'s whole lead (1.6 to 1.9), so
+no number of seeds could have caught half their lead lost. An asynchronous learner keeps ``min_effect``: its runs
+move with the machine's load by up to 0.8 steps at ``ci``, which is no regression."""
 NO_CHANGE = "no significant change"
 """The verdict of a comparison that did not reach its bar: the data do not show a change at that level, which is
 weaker than showing there was none (a small sample says this of a real but small regression too)."""
@@ -98,12 +114,14 @@ def compare(
     unit: str = "sample",
     higher_is_better: bool | None = None,
     test: str = "welch",
+    effect_note: str = "",
 ) -> Comparison:
     """Compare two samples of one metric; see the module docstring for the rule. ``*_common``: the variance a
     side's samples share (a study's evaluation episodes), added to the variance of its mean. ``higher_is_better``:
     the direction the scenario declares (``pytest_marl.core.metrics.declared``); None: the metric's usual one.
     ``test``: "welch", or "prediction" (``stats.prediction_p_value``: the baseline's spread, for a baseline of many
-    training runs of the same configuration; no shared variance)."""
+    training runs of the same configuration; no shared variance). ``effect_note``: where ``min_effect`` came from,
+    for the message (" (a fifth of the baseline's lead over random, 1.8)")."""
     known = lookup(metric)  # one sentence for an unknown name
     if len(baseline) < 2 or len(current) < 2:
         raise ValueError(
@@ -142,7 +160,7 @@ def compare(
         f"{metric} {verdict}: {cur_mean:.4g} ± {cur_se:.2g} now vs {base_mean:.4g} ± {base_se:.2g} in the baseline, "
         f"over {len(current)} vs {len(baseline)} {unit}s{episodes}, "
         f"{direction} by {abs(worse_by):.4g} ({name} p = {shown_p:.2g} for '{direction}'; "
-        f"a regression needs p < {alpha:.2g} and a difference >= {effect:g})"
+        f"a regression needs p < {alpha:.2g} and a difference >= {effect:.3g}{effect_note})"
     )
     return Comparison(
         metric,
@@ -191,6 +209,9 @@ class GateSettings:
 
     alpha: float = DEFAULT_ALPHA
     min_effect: Mapping[str, float] = dataclasses.field(default_factory=lambda: dict(DEFAULT_MIN_EFFECT))
+    min_effect_lead: float = MIN_EFFECT_LEAD
+    """The re-trained seeds' minimum effect as a share of the baseline's lead over the reference (``MIN_EFFECT_LEAD``),
+    for learners that repeat under a seed."""
     beat_reference: bool = True
     """At a budget with a reference policy, a learner case with no threshold of its own (its budget's or the
     project's; a scenario's defaults do not count) fails unless it beats the reference over its training runs at
@@ -204,7 +225,7 @@ class GateSettings:
         )
 
 
-GATE_KEYS = ("alpha", "min_effect", "beat_reference", "reference_exempt")
+GATE_KEYS = ("alpha", "min_effect", "min_effect_lead", "beat_reference", "reference_exempt")
 
 
 def gate_settings(settings: Mapping[str, Any]) -> GateSettings:
@@ -225,6 +246,12 @@ def gate_settings(settings: Mapping[str, Any]) -> GateSettings:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
             raise ValueError(f"[tool.pytest_marl.gate] min_effect.{metric} must be a number >= 0 (got {value!r})")
         effects[metric] = float(value)
+    share = settings.get("min_effect_lead", MIN_EFFECT_LEAD)
+    if isinstance(share, bool) or not isinstance(share, (int, float)) or not share >= 0:
+        raise ValueError(
+            f"[tool.pytest_marl.gate] min_effect_lead must be a number >= 0, a share of the learner's lead over the "
+            f"reference such as 0.2 (got {share!r})"
+        )
     beat = settings.get("beat_reference", True)
     if not isinstance(beat, bool):
         raise ValueError(f"[tool.pytest_marl.gate] beat_reference must be true or false (got {beat!r})")
@@ -234,7 +261,7 @@ def gate_settings(settings: Mapping[str, Any]) -> GateSettings:
             "[tool.pytest_marl.gate] reference_exempt must be a list of case-id patterns such as "
             f'["sar-v0-a2c-*@long"] (got {exempt!r})'
         )
-    return GateSettings(float(alpha), effects, beat, tuple(exempt))
+    return GateSettings(float(alpha), effects, float(share), beat, tuple(exempt))
 
 
 def reference_failure(summary: Mapping[str, Any], alpha: float) -> str | None:
@@ -276,20 +303,30 @@ def compare_samples(
     same_episodes: bool = False,
     metrics: Sequence[Metric] = GATED,
     test: str = "welch",
+    leads: Mapping[str, float] | None = None,
+    lead_fraction: float = MIN_EFFECT_LEAD,
 ) -> list[Comparison]:
     """Every gated metric (``metrics``: the scenario's declaration, ``pytest_marl.core.metrics.declared``) that has at
-    least 2 samples on each side, each tested at ``alpha / m`` (Bonferroni over the m metrics compared), so that a
+    least 2 samples on each side, the m compared tested at levels that sum to ``alpha`` (``alpha_split``), so that a
     case, which fails when any metric regresses, false-alarms at most ``alpha``. ``same_episodes``: both sides were
-    evaluated on the same seeded episodes, so the variance their trials share cancels and is not counted."""
+    evaluated on the same seeded episodes, so the variance their trials share cancels and is not counted.
+    ``leads``: metric name -> the baseline's lead over the reference on it (``leads_over_reference``); where it is
+    positive, the metric's minimum effect is at most ``lead_fraction`` of it (``MIN_EFFECT_LEAD``)."""
     effects = {**DEFAULT_MIN_EFFECT, **(min_effect or {})}
     compared = [
         metric
         for metric in metrics
         if len(baseline.get(metric.sample_key, ())) >= 2 and len(current.get(metric.sample_key, ())) >= 2
     ]
+    levels = alpha_split(compared, alpha)
     comparisons = []
     for declared_metric in compared:
         metric, key = declared_metric.name, declared_metric.sample_key
+        effect, note = effects.get(metric, declared_metric.min_effect), ""
+        lead = (leads or {}).get(metric, math.nan)
+        if math.isfinite(lead) and lead > 0 and lead_fraction * lead < effect:
+            effect = lead_fraction * lead
+            note = f" ({lead_fraction:g} of the baseline's lead over the reference, {lead:.3g})"
         common = (
             (0.0, 0.0)
             if same_episodes
@@ -304,16 +341,42 @@ def compare_samples(
                 metric,
                 baseline[key],
                 current[key],
-                alpha=alpha / len(compared),
-                min_effect=effects.get(metric, declared_metric.min_effect),
+                alpha=levels[metric],
+                min_effect=effect,
                 baseline_common=common[0],
                 current_common=common[1],
                 unit=unit,
                 higher_is_better=declared_metric.higher_is_better,
                 test=test,
+                effect_note=note,
             )
         )
     return comparisons
+
+
+def alpha_split(compared: Sequence[Metric], alpha: float) -> dict[str, float]:
+    """Metric name -> the level it is tested at: ``alpha`` for one metric; for several, ``LEAD_ALPHA_SHARE`` of it
+    for the lead (``metrics.lead_of``) and the rest shared equally by the others (a weighted Bonferroni split)."""
+    if len(compared) <= 1:
+        return {m.name: alpha for m in compared}
+    first = lead_of(compared).name
+    rest = alpha * (1 - LEAD_ALPHA_SHARE) / (len(compared) - 1)
+    return {m.name: alpha * LEAD_ALPHA_SHARE if m.name == first else rest for m in compared}
+
+
+def leads_over_reference(
+    final: Mapping[str, Sequence[float]], reference: Mapping[str, Sequence[float]], metrics: Sequence[Metric]
+) -> dict[str, float]:
+    """Metric name -> how far a learner's re-trained seeds (``final``, by sample key) are better than the reference
+    policy's seeds on the same episodes (``reference``, by sample key), in the metric's direction; metrics with
+    fewer than 2 seeds on a side are left out."""
+    out = {}
+    for m in metrics:
+        mine, theirs = list(final.get(m.sample_key, ())), list(reference.get(m.sample_key, ()))
+        if len(mine) >= 2 and len(theirs) >= 2:
+            ahead = math.fsum(mine) / len(mine) - math.fsum(theirs) / len(theirs)
+            out[m.name] = ahead if m.higher_is_better else -ahead
+    return out
 
 
 def _unit(unit: str) -> str:
@@ -346,10 +409,14 @@ def compare_case(
     unit: str = "episode",
     same_episodes: bool = False,
     metrics: Sequence[Metric] = GATED,
+    final_leads: Mapping[str, float] | None = None,
+    lead_fraction: float = MIN_EFFECT_LEAD,
 ) -> list[Comparison]:
     """Every comparison of one case: its samples (episodes, or a learner's HPO trials) and, where both sides have
     2+ re-training seeds of a learner's best, those seeds, with ``alpha`` split over the families compared
-    (Bonferroni), so that the case false-alarms at most ``alpha``; ``metrics``: the scenario's declaration."""
+    (Bonferroni), so that the case false-alarms at most ``alpha``; ``metrics``: the scenario's declaration.
+    ``final_leads``: the baseline's seeds' lead over the reference (``leads_over_reference``), which caps the re-trained
+    seeds' minimum effects at ``lead_fraction`` of it (``MIN_EFFECT_LEAD``); None: the metrics' ``min_effect``."""
     families = []
     if _comparable(baseline, current, metrics):
         families.append(("trials" if unit == "trial" else "", baseline, current, _unit(unit), same_episodes))
@@ -368,6 +435,8 @@ def compare_case(
             same_episodes=same,
             metrics=metrics,
             test="prediction" if wide else "welch",
+            leads=final_leads if family == "final" else None,
+            lead_fraction=lead_fraction,
         ):
             message = f"re-trained best: {c.message}" if family == "final" else c.message
             comparisons.append(dataclasses.replace(c, family=family, message=message))
@@ -390,12 +459,15 @@ def check_case(
     seed: int | None = None,
     final: Mapping[str, Sequence[float]] | None = None,
     metrics: Sequence[Metric] = GATED,
+    lead_fraction: float | None = None,
 ) -> BaselineCheck:
     """Compare a case's samples (``rewards``, ``lengths``, ``successes``) with its stored baseline, and each of its
     robustness ``variations`` (``overrides`` plus samples) with the baseline's variation of the same overrides, at
     ``alpha`` split over the variations compared (Bonferroni again). ``seed``: the case seed, which the baseline's
     provenance also records; the same seed means the same evaluation episodes on both sides. ``final``: a learner's
-    re-trained best, one sample per re-training seed (``compare_case``)."""
+    re-trained best, one sample per re-training seed (``compare_case``). ``lead_fraction``: cap the re-trained seeds'
+    minimum effects at that share of the baseline's lead over its reference (a learner that repeats under a seed,
+    ``MIN_EFFECT_LEAD``); None: the metrics' ``min_effect``."""
     path = baselines.baseline_path(root, case_id, budget)
     stored = _stored_baseline(
         path, case_id, scenario_id, budget, unit=unit, scenario_params=scenario_params, strict=strict
@@ -412,6 +484,8 @@ def check_case(
         unit=unit,
         same_episodes=seed is not None and stored.provenance.get("seed") == seed,
         metrics=metrics,
+        final_leads=None if lead_fraction is None else baseline_leads(stored, metrics),
+        lead_fraction=MIN_EFFECT_LEAD if lead_fraction is None else lead_fraction,
     )
     if not comparisons:
         note = f"not compared: fewer than 2 {unit}s on one side ({path})"
@@ -429,6 +503,13 @@ def check_case(
         if regressed:
             status = "regressed"
     return BaselineCheck(status, path, comparisons, note, failures)
+
+
+def baseline_leads(stored: baselines.Baseline, metrics: Sequence[Metric]) -> dict[str, float]:
+    """A stored baseline's re-trained seeds' lead over the reference it was recorded beside (its summary's
+    ``reference_seeds_<metric>``), per metric; empty where it has none."""
+    reference = {m.sample_key: stored.summary.get(f"reference_seeds_{m.name}", ()) for m in metrics}
+    return leads_over_reference(stored.final or {}, reference, metrics)
 
 
 def _stored_baseline(
@@ -541,6 +622,7 @@ def judge_baseline(case: Case, outcome: Any, *, root: Path, settings: GateSettin
         alpha=settings.alpha,
         min_effect=dict(settings.min_effect),
         seed=case.seed,
+        lead_fraction=settings.min_effect_lead if case.algorithm.deterministic else None,
     )
     if check.status == "regressed" and not case.algorithm.deterministic and not case.budget.gate_learners:
         check = dataclasses.replace(

@@ -10,6 +10,7 @@ from pytest_marl_algorithms.random_policy import RandomAlgorithm
 from pytest_marl_algorithms.sweep import SweepAlgorithm
 
 from pytest_marl import get_scenario
+from pytest_marl.core.metrics import BY_NAME
 from pytest_marl.evaluation import evaluate
 from pytest_marl.evidence.gate import (
     DEFAULT_ALPHA,
@@ -281,3 +282,84 @@ def test_the_prediction_test_is_students_t_with_the_baselines_degrees_of_freedom
     assert prediction_p_value([1.0, 2.0, 3.0], [4.0], higher_is_better=False) == pytest.approx(0.112702, abs=1e-6)
     assert prediction_p_value([1.0, 2.0, 3.0], [4.0], higher_is_better=True) == pytest.approx(1 - 0.112702, abs=1e-6)
     assert prediction_p_value([2.0, 2.0], [2.5], higher_is_better=False) == 0.0  # no spread: any worse value
+
+
+def test_the_lead_metric_is_tested_at_most_of_alpha_and_the_others_share_the_rest() -> None:
+    """A weighted Bonferroni split: with the three sar-v0 metrics at alpha 0.01 the length gets 0.008 and the reward
+    and success rate 0.001 each (the levels sum to alpha); a metric compared alone gets the whole alpha; a scenario
+    that does not gate the length leads with its first metric."""
+    from pytest_marl.core.metrics import BY_NAME, GATED
+    from pytest_marl.evidence.gate import alpha_split
+
+    assert alpha_split(GATED, 0.01) == pytest.approx(
+        {"mean_episode_reward": 0.001, "mean_episode_length": 0.008, "success_rate": 0.001}
+    )
+    assert alpha_split([BY_NAME["success_rate"]], 0.01) == {"success_rate": 0.01}
+    two = alpha_split([BY_NAME["mean_episode_reward"], BY_NAME["success_rate"]], 0.01)
+    assert two == pytest.approx({"mean_episode_reward": 0.008, "success_rate": 0.002})
+    both = {"rewards": [1.0, 2.0, 3.0], "lengths": [4.0, 5.0, 6.0], "successes": [0.1, 0.2, 0.3]}
+    levels = {c.metric: c.alpha for c in compare_samples(both, both, alpha=0.01)}
+    assert levels == pytest.approx({"mean_episode_reward": 0.001, "mean_episode_length": 0.008, "success_rate": 0.001})
+
+
+def test_a_small_grids_partial_regression_fails_when_the_floor_is_a_share_of_the_lead() -> None:
+    """By hand: the baseline's seeds 10.0 +- 0.1 beside random's 11.8 (a lead of 1.8 steps); now 10.5 +- 0.1, worse
+    by 0.5 at p far below the bar. Under the metric's 1-step minimum effect that is "below the minimum effect"; with
+    the floor at 0.2 of the lead (0.36 steps) it regressed, and the message says where its floor came from."""
+    from pytest_marl.evidence.gate import leads_over_reference
+
+    base = [9.9, 10.1, 10.0, 9.95, 10.05]
+    now = [10.4, 10.6, 10.5, 10.45, 10.55]
+    reference = {"lengths": [11.7, 11.9, 11.8, 11.75, 11.85]}
+    leads = leads_over_reference({"lengths": base}, reference, [BY_NAME["mean_episode_length"]])
+    assert leads == {"mean_episode_length": pytest.approx(1.8)}
+    plain = compare_samples({"lengths": base}, {"lengths": now}, unit="training run")
+    assert [c.verdict for c in plain] == ["below the minimum effect"]
+    scaled = compare_samples({"lengths": base}, {"lengths": now}, unit="training run", leads=leads)
+    assert [c.verdict for c in scaled] == ["regressed"] and scaled[0].min_effect == pytest.approx(0.36)
+    assert "a difference >= 0.36 (0.2 of the baseline's lead over the reference, 1.8)" in scaled[0].message
+    # a learner behind its reference (a negative lead) keeps the metric's own minimum effect
+    behind = compare_samples({"lengths": base}, {"lengths": now}, leads={"mean_episode_length": -1.0})
+    assert behind[0].min_effect == 1.0
+    # the same share of the reward's lead: higher is better, so the lead is mine - theirs
+    reward = leads_over_reference({"rewards": [5.0, 6.0]}, {"rewards": [3.0, 3.0]}, [BY_NAME["mean_episode_reward"]])
+    assert reward == {"mean_episode_reward": pytest.approx(2.5)}
+
+
+def test_min_effect_lead_is_a_gate_setting_with_one_sentence_for_a_bad_value() -> None:
+    assert gate_settings({}).min_effect_lead == 0.2
+    assert gate_settings({"min_effect_lead": 0.5}).min_effect_lead == 0.5
+    with pytest.raises(ValueError, match=r"min_effect_lead must be a number >= 0, a share of the learner's lead"):
+        gate_settings({"min_effect_lead": -1})
+
+
+def test_check_case_caps_the_re_trained_seeds_floor_from_the_stored_baselines_reference(tmp_path) -> None:
+    """The stored baseline's own reference seeds set the floor (``lead_fraction``, which ``judge_baseline`` passes
+    for a learner that repeats under a seed); without it the metric's min_effect holds."""
+    from pytest_marl.evidence.baselines import Baseline, save
+
+    trials = {"rewards": [1.0, 1.1], "lengths": [10.0, 10.1], "successes": [0.5, 0.5]}
+    base = [9.9, 10.1, 10.0, 9.95, 10.05]
+    save(
+        Baseline(
+            case="c",
+            scenario="sar-v0",
+            algorithm="ppo",
+            hpo=None,
+            budget="ci",
+            unit="trial",
+            samples=trials,
+            final={"lengths": base, "rewards": [1.0] * 5, "successes": [0.5] * 5},
+            summary={"reference_seeds_mean_episode_length": [11.7, 11.9, 11.8, 11.75, 11.85]},
+            provenance={},
+        ),
+        tmp_path,
+    )
+    now = {"lengths": [10.4, 10.6, 10.5, 10.45, 10.55], "rewards": [1.0] * 5, "successes": [0.5] * 5}
+    common = dict(root=tmp_path, case_id="c", scenario_id="sar-v0", scenario_params={}, budget="ci", unit="trial")
+    plain = check_case(**common, samples=trials, final=now)
+    assert not plain.failures
+    assert {c.metric: c.verdict for c in plain.comparisons}["mean_episode_length"] == "below the minimum effect"
+    scaled = check_case(**common, samples=trials, final=now, lead_fraction=0.2)
+    assert scaled.status == "regressed", scaled.note
+    assert "0.2 of the baseline's lead over the reference, 1.8" in scaled.failures[0]

@@ -137,7 +137,7 @@ def test_the_gate_catches_a_sabotaged_algorithm_but_not_a_re_seed(pytester: pyte
             r"sar-v0-mine: baseline: (success_rate|mean_episode_reward|mean_episode_length) regressed: "
             r"[\d.]+ ± [\d.]+ now vs [\d.]+ ± [\d.]+ in the baseline, over 200 vs 200 episodes, "
             r"worse by [\d.]+ \(one-sided Welch p = [\d.e-]+ for 'worse'; "
-            r"a regression needs p < 0.0033\d* and a difference >= .*\)"
+            r"a regression needs p < (0.008|0.001) and a difference >= .*\)"  # the lead metric at 0.8 of alpha
         ]
     )
     summary = read_log(pytester.path / "sabotaged" / "sar-v0-mine.mcap").topic("/case/summary")[0]

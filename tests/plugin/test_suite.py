@@ -315,6 +315,24 @@ def test_a_learner_with_no_threshold_of_its_own_is_held_to_the_reference(pyteste
     assert "beat random" not in spared.stdout.str()
 
 
+def test_seeds_for_gives_one_learner_more_re_training_seeds_in_every_run(pytester: pytest.Pytester) -> None:
+    """``seeds_for``: the named learner re-trains that many seeds in every run (its baseline too), others
+    ``retrain_seeds``; ``--marl-list`` says so."""
+    register_tiny_learner(pytester)
+    pytester.makepyprojecttoml(
+        "[tool.pytest_marl.budgets.tiny]\ntrials = 0\nretrain_seeds = 2\nseeds_for = { tiny_learner = 3 }\n"
+        "eval_episodes = 20\nsteps_per_trial = 100\nhpo_methods = ['defaults']\n"
+    )
+    args = ["--marl-suite", "--marl-algorithms", "tiny_learner", "--marl-budget", "tiny"]
+    pytester.runpytest(*args, "--marl-save-baselines").assert_outcomes(passed=1)
+    stored = json.loads((pytester.path / "baselines" / "sar-v0-tiny_learner-defaults@tiny.json").read_text())
+    assert len(stored["final"]["lengths"]) == 3
+    again = pytester.runpytest(*args)
+    again.assert_outcomes(passed=1)
+    again.stdout.fnmatch_lines(["sar-v0-tiny_learner-defaults: * (3 vs 3 re-training seeds)*"])
+    pytester.runpytest("--marl-list").stdout.fnmatch_lines(["*tiny*3 re-training seeds for tiny_learner*"])
+
+
 def test_a_baseline_can_record_more_seeds_than_ci_trains_and_is_then_compared_on_its_spread(
     pytester: pytest.Pytester,
 ) -> None:
@@ -342,9 +360,14 @@ def test_a_baseline_can_record_more_seeds_than_ci_trains_and_is_then_compared_on
     pytester.makepyprojecttoml("[tool.pytest_marl.budgets.tiny]\nretrain_seeds = 5\nbaseline_seeds = { ppo = 3 }\n")
     bad = pytester.runpytest("--marl-suite", "--collect-only", "--marl-budget", "tiny")
     assert bad.ret == pytest.ExitCode.USAGE_ERROR
-    bad.stderr.fnmatch_lines(
-        ["*baseline_seeds must map algorithm names to integers >= retrain_seeds = 5 (got {'ppo': 3})*"]
+    bad.stderr.fnmatch_lines(["*baseline_seeds.ppo = 3 is fewer than the 5 seeds a run of it re-trains*"])
+    pytester.makepyprojecttoml(
+        "[tool.pytest_marl.budgets.tiny]\ntrials = 0\nretrain_seeds = 2\nseeds_for = { tiny_learner = 4 }\n"
+        "baseline_seeds = { tiny_learner = 3 }\n"
     )
+    bad = pytester.runpytest("--marl-suite", "--collect-only", "--marl-budget", "tiny")
+    assert bad.ret == pytest.ExitCode.USAGE_ERROR
+    bad.stderr.fnmatch_lines(["*baseline_seeds.tiny_learner = 3 is fewer than the 4 seeds a run of it re-trains*"])
 
 
 SEARCH_BUDGET = """
