@@ -839,6 +839,34 @@ def ci_power(runs: dict[str, dict[str, list]], draws: int = 1000) -> list[dict[s
     return rows
 
 
+def print_power_summary(rows: list[dict[str, Any]]) -> None:
+    """Per learner, the gate as ``ci`` runs it (``CI_NOW``) beside the first design (the 1-step floor at 5 / 5):
+    detection at 25%, 50% and 100% of the lead lost, false alarms, seeds, and whether it clears the bar (90% of half
+    the lead at <= 1% false alarms)."""
+    first = next(iter(POWER_DESIGNS))
+    print(f"\nthe ci gate as it runs now, beside {first!r}: detection of a quarter, half and all of the lead lost")
+    head = (
+        "| learner | lead over random (seed sd) | seeds: baseline / CI | false alarms | 25% | 50% | 100% "
+        f"| 50% with {first} | 90% of half at <= 1% false alarms | wall s/seed |"
+    )
+    print(head)
+    print("|" + " --- |" * (head.count("|") - 1))
+    for row in rows:
+        now, before = row["designs"].get(CI_NOW), row["designs"].get(first)
+        if now is None:
+            continue
+        at = [now["at"][f"{f:.0%}"] for f in LEAD_FRACTIONS]
+        half = now["at"]["50%"]
+        cleared = "yes" if half == half and half >= 0.9 and now["false_alarms"] <= 0.01 else "no"
+        old = before["at"]["50%"] if before else math.nan
+        print(
+            f"| {row['learner']} | {row['lead']:.2f} ({row['clean_sd']:.2f}) | {now['baseline_seeds']} / "
+            f"{now['ci_seeds']} | {now['false_alarms']:.1%} | "
+            + " | ".join(f"{v:.0%}" if v == v else "-" for v in at)
+            + f" | {old:.0%} | {cleared} | {row['seconds']:.0f} |".replace("nan%", "-")
+        )
+
+
 def print_power_table(rows: list[dict[str, Any]]) -> None:
     """The power table: per learner and design, detection at 25%, 50% and 100% of the lead lost (interpolated
     between the breakages measured), false alarms, seeds, and each breakage's measured cost and detection."""
@@ -946,7 +974,9 @@ def run_ci(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
     runs = ci_runs(names, args.runs, args.sabotaged, args.json, args.steps, args.changes)
     print_ci_table(ci_rates(runs, pool=not (args.changes or args.steps)))
     if args.power:
-        print_power_table(ci_power(runs))
+        power = ci_power(runs)
+        print_power_summary(power)
+        print_power_table(power)
 
 
 def run_replay_ci(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
@@ -958,7 +988,9 @@ def run_replay_ci(args: argparse.Namespace, parser: argparse.ArgumentParser) -> 
         probe = probe or bool(saved.get("changes"))
     print_ci_table(ci_rates(merged, pool=not probe))
     if args.power:
-        print_power_table(ci_power(merged))
+        power = ci_power(merged)
+        print_power_summary(power)
+        print_power_table(power)
 
 
 def parser_of() -> argparse.ArgumentParser:

@@ -329,7 +329,7 @@ CI = Budget(
     # benchmarks/gate_false_alarms.py ci --power (README, "What CI catches"). Not the asynchronous learners (their
     # runs move with the machine's load), and not a third party's learner unless its project says so.
     seeds_for={name: 10 for name in ("a2c", "pg", "sac")},
-    baseline_seeds={"a2c": 30, "pg": 30, "sac": 30, "ppo": 15, "rainbow": 15},
+    baseline_seeds={name: 30 for name in ("a2c", "pg", "ppo", "rainbow", "sac")},
     gate_learners=True,
     checkpoints=1,
     scenario_params={"sar-v0": CI_GRID},
