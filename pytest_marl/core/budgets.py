@@ -323,12 +323,13 @@ CI = Budget(
     checkpoint_eval_episodes=20,
     eval_episodes=200,
     retrain_seeds=5,
-    # The baselines of the built-in learners that repeat under a seed hold 15 or 30 seeds, so that CI's are compared
-    # on the baseline's own spread (the prediction test). a2c, pg and sac, whose seeds spread widely against their
-    # lead over random, also re-train 10 in every run. What each buys in detection of half a lead lost is measured by
-    # benchmarks/gate_false_alarms.py ci --power (README, "What CI catches"). Not the asynchronous learners (their
-    # runs move with the machine's load), and not a third party's learner unless its project says so.
-    seeds_for={name: 10 for name in ("a2c", "pg", "sac")},
+    # The baselines of the built-in learners that repeat under a seed hold 30 seeds, so that CI's are compared on the
+    # baseline's own spread (the prediction test). a2c, pg and sac, whose seeds spread widely against their lead over
+    # random (lead / seed sd 2.5 to 3), also re-train 15, 10 and 15 in every run: with 5 they caught half their lead
+    # lost in 57-80% of cases, with these 95%, 100% and 96% (benchmarks/gate_false_alarms.py ci --power; README,
+    # "What CI catches"). Not the asynchronous learners (their runs move with the machine's load), and not a third
+    # party's learner unless its project says so.
+    seeds_for={"a2c": 15, "pg": 10, "sac": 15},
     baseline_seeds={name: 30 for name in ("a2c", "pg", "ppo", "rainbow", "sac")},
     gate_learners=True,
     checkpoints=1,
