@@ -986,9 +986,16 @@ def run_replay_ci(args: argparse.Namespace, parser: argparse.ArgumentParser) -> 
         saved = json.loads(Path(file).read_text(encoding="utf-8"))
         merged.update(saved["runs"])
         probe = probe or bool(saved.get("changes"))
+    if args.draws < 1:
+        parser.error(f"--draws must be a positive number of draws per cell, such as 1000 (got {args.draws})")
+    names = [n for n in args.learners.split(",") if n] or sorted(merged)
+    unknown = sorted(set(names) - set(merged))
+    if unknown:
+        parser.error(f"--learners: {', '.join(unknown)} not in the files; they hold {', '.join(sorted(merged))}")
+    merged = {name: merged[name] for name in names}
     print_ci_table(ci_rates(merged, pool=not probe))
     if args.power:
-        power = ci_power(merged)
+        power = ci_power(merged, draws=args.draws)
         print_power_summary(power)
         print_power_table(power)
 
@@ -1048,6 +1055,8 @@ def parser_of() -> argparse.ArgumentParser:
     sub = command("replay-ci", run_replay_ci, "the ci table again from ci --json files (no training)")
     sub.add_argument("files", nargs="+", metavar="FILE")
     sub.add_argument("--power", action="store_true", help="also the power table (detection against lead lost)")
+    sub.add_argument("--learners", default="", metavar="NAMES", help="these learners of the files (default: all)")
+    sub.add_argument("--draws", type=int, default=1000, metavar="N", help="draws per cell of the power table (1000)")
     return parser
 
 
