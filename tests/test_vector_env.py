@@ -4,6 +4,8 @@ partial resets under a collector, one sentence for an env it cannot drive, and a
 
 from __future__ import annotations
 
+import gc
+
 import numpy as np
 import pytest
 import torch
@@ -58,6 +60,7 @@ def test_set_seed_seeds_each_environment_with_seed_plus_its_index() -> None:
 def test_evaluations_on_reused_sub_envs_replay_exactly() -> None:
     scenario = Scenario(SAR_PARALLEL_ONLY)
     policy = random_policy(scenario)
+    gc.collect()  # an earlier test's face, collected mid-evaluation, would give its sub-envs back into the count
     SUB_ENVS.clear()
     first = evaluate(policy, scenario, 30, seed=2)
     assert sum(len(envs) for envs in SUB_ENVS.values()) == 30  # given back, waiting for the next evaluation

@@ -130,17 +130,18 @@ def test_the_thresholds_command_prints_what_each_stored_learner_baseline_support
     from pytest_marl.evidence import baselines
 
     committed = Path(__file__).resolve().parents[2] / "baselines"
-    for name in ("sar-v0-ppo-defaults@ci.json", "sar-v0-random@ci.json"):
+    for name in ("sar-v0-ppo-defaults@ci.json", "sar-v0-sac-defaults@ci.json", "sar-v0-random@ci.json"):
         shutil.copy(committed / name, tmp_path / name)
     assert main(["thresholds", "--budget", "ci", "--baselines", str(tmp_path)]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert len(lines) == 1  # the learner; the reference policy's baseline has no re-training seeds to bound
-    record = baselines.load(tmp_path / "sar-v0-ppo-defaults@ci.json")
-    # the bound of the mean of the 5 seeds CI trains, from the baseline's 15
-    assert len(record.final["lengths"]) == 15
-    value, why = learning_threshold(
-        record.final["lengths"], record.summary["reference_seeds_mean_episode_length"], seeds=5
-    )
-    assert lines[0] == f"sar-v0-ppo-defaults@ci: mean_episode_length <= {value:g} ({why})"
+    assert len(lines) == 2  # the learners; the reference policy's baseline has no re-training seeds to bound
+    # the bound of the mean of the seeds CI trains (ppo 5, sac 15: the budget's seeds_for), from the baseline's 30
+    for line, name, seeds in zip(lines, ("ppo", "sac"), (5, 15), strict=True):
+        record = baselines.load(tmp_path / f"sar-v0-{name}-defaults@ci.json")
+        assert len(record.final["lengths"]) == 30
+        value, why = learning_threshold(
+            record.final["lengths"], record.summary["reference_seeds_mean_episode_length"], seeds=seeds
+        )
+        assert line == f"sar-v0-{name}-defaults@ci: mean_episode_length <= {value:g} ({why})"
     assert main(["thresholds", "--budget", "long", "--baselines", str(tmp_path)]) == 0  # none at that budget
     assert capsys.readouterr().out == ""
