@@ -338,8 +338,8 @@ CI = Budget(
     thresholds=CI_THRESHOLDS,
     hyperparameters=CI_HYPERPARAMETERS,
     reference="random",
-    case_time="measured here: 28-190 s per learner case (pg fastest, appo slowest) with -n 2 on an idle machine, the "
-    "11 default cases in 9.0 min",
+    case_time="measured here: 51-240 s per learner case (pg fastest, sac's 15 seeds slowest) with -n 2 on an idle "
+    "machine, the 11 default cases in 8.1 min",
 )
 
 LONG_HYPERPARAMETERS: dict[str, dict[str, Any]] = {

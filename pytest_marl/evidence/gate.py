@@ -58,8 +58,10 @@ LEAD_ALPHA_SHARE = 0.8
 """The share of a comparison's ``alpha`` at which its lead metric (``metrics.lead_of``: ``sar-v0``'s episode length)
 is tested when other metrics are compared beside it; they share the rest equally. A weighted Bonferroni split, so a
 case still false-alarms at most ``alpha``, with most of the power where a regression shows first (on ``sar-v0`` the
-reward and the success rate move with the length). With an equal split (alpha / 3 each) the ``ci`` gate caught half
-the lead lost in 10 to 25 points fewer cases (``benchmarks/gate_false_alarms.py ci --power``)."""
+reward and the success rate move with the length). Against an equal split (alpha / 3 each), testing the length
+alone at the whole alpha caught half the lead lost in 7 to 32 points more ``ci`` cases for ``a2c``, ``a3c``, ``pg``
+and ``sac`` (15-seed baselines, no floor; ``benchmarks/gate_false_alarms.py ci --power``); 0.8 keeps most of that
+and still gates the reward and the success rate."""
 MIN_EFFECT_LEAD = 0.2
 """``[tool.pytest_marl.gate] min_effect_lead``: for a learner that repeats under a seed, the minimum effect of its
 re-trained seeds on a metric is the smaller of the metric's ``min_effect`` and this share of the baseline's lead over
@@ -121,7 +123,7 @@ def compare(
     the direction the scenario declares (``pytest_marl.core.metrics.declared``); None: the metric's usual one.
     ``test``: "welch", or "prediction" (``stats.prediction_p_value``: the baseline's spread, for a baseline of many
     training runs of the same configuration; no shared variance). ``effect_note``: where ``min_effect`` came from,
-    for the message (" (a fifth of the baseline's lead over random, 1.8)")."""
+    for the message (" (0.2 of the baseline's lead over the reference, 1.8)")."""
     known = lookup(metric)  # one sentence for an unknown name
     if len(baseline) < 2 or len(current) < 2:
         raise ValueError(
