@@ -858,12 +858,12 @@ def print_power_summary(rows: list[dict[str, Any]]) -> None:
         at = [now["at"][f"{f:.0%}"] for f in LEAD_FRACTIONS]
         half = now["at"]["50%"]
         cleared = "yes" if half == half and half >= 0.9 and now["false_alarms"] <= 0.01 else "no"
-        old = before["at"]["50%"] if before else math.nan
+        cells = [*at, before["at"]["50%"] if before else math.nan]
         print(
             f"| {row['learner']} | {row['lead']:.2f} ({row['clean_sd']:.2f}) | {now['baseline_seeds']} / "
             f"{now['ci_seeds']} | {now['false_alarms']:.1%} | "
-            + " | ".join(f"{v:.0%}" if v == v else "-" for v in at)
-            + f" | {old:.0%} | {cleared} | {row['seconds']:.0f} |".replace("nan%", "-")
+            + " | ".join(f"{v:.0%}" if v == v else "-" for v in cells)
+            + f" | {cleared} | {row['seconds']:.0f} |"
         )
 
 

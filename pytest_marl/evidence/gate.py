@@ -376,7 +376,7 @@ def leads_over_reference(
     for m in metrics:
         mine, theirs = list(final.get(m.sample_key, ())), list(reference.get(m.sample_key, ()))
         if len(mine) >= 2 and len(theirs) >= 2:
-            ahead = math.fsum(mine) / len(mine) - math.fsum(theirs) / len(theirs)
+            ahead = mean_and_se(mine)[0] - mean_and_se(theirs)[0]
             out[m.name] = ahead if m.higher_is_better else -ahead
     return out
 

@@ -315,19 +315,27 @@ def test_a_learner_with_no_threshold_of_its_own_is_held_to_the_reference(pyteste
     assert "beat random" not in spared.stdout.str()
 
 
+TINY_ARGS = ["--marl-suite", "--marl-algorithms", "tiny_learner", "--marl-budget", "tiny"]
+
+
+def tiny_budget_recorded(pytester: pytest.Pytester, seeds: str) -> int:
+    """``tiny_learner`` under a project budget ``tiny`` (no study, 2 re-training seeds of 100 steps) with the TOML
+    line ``seeds`` added, its baseline recorded (``--marl-save-baselines``): how many seeds the baseline holds."""
+    register_tiny_learner(pytester)
+    pytester.makepyprojecttoml(
+        f"[tool.pytest_marl.budgets.tiny]\ntrials = 0\nretrain_seeds = 2\n{seeds}\n"
+        "eval_episodes = 20\nsteps_per_trial = 100\nhpo_methods = ['defaults']\n"
+    )
+    pytester.runpytest(*TINY_ARGS, "--marl-save-baselines").assert_outcomes(passed=1)
+    stored = json.loads((pytester.path / "baselines" / "sar-v0-tiny_learner-defaults@tiny.json").read_text())
+    return len(stored["final"]["lengths"])
+
+
 def test_seeds_for_gives_one_learner_more_re_training_seeds_in_every_run(pytester: pytest.Pytester) -> None:
     """``seeds_for``: the named learner re-trains that many seeds in every run (its baseline too), others
     ``retrain_seeds``; ``--marl-list`` says so."""
-    register_tiny_learner(pytester)
-    pytester.makepyprojecttoml(
-        "[tool.pytest_marl.budgets.tiny]\ntrials = 0\nretrain_seeds = 2\nseeds_for = { tiny_learner = 3 }\n"
-        "eval_episodes = 20\nsteps_per_trial = 100\nhpo_methods = ['defaults']\n"
-    )
-    args = ["--marl-suite", "--marl-algorithms", "tiny_learner", "--marl-budget", "tiny"]
-    pytester.runpytest(*args, "--marl-save-baselines").assert_outcomes(passed=1)
-    stored = json.loads((pytester.path / "baselines" / "sar-v0-tiny_learner-defaults@tiny.json").read_text())
-    assert len(stored["final"]["lengths"]) == 3
-    again = pytester.runpytest(*args)
+    assert tiny_budget_recorded(pytester, "seeds_for = { tiny_learner = 3 }") == 3
+    again = pytester.runpytest(*TINY_ARGS)
     again.assert_outcomes(passed=1)
     again.stdout.fnmatch_lines(["sar-v0-tiny_learner-defaults: * (3 vs 3 re-training seeds)*"])
     pytester.runpytest("--marl-list").stdout.fnmatch_lines(["*tiny*3 re-training seeds for tiny_learner*"])
@@ -338,17 +346,8 @@ def test_a_baseline_can_record_more_seeds_than_ci_trains_and_is_then_compared_on
 ) -> None:
     """``baseline_seeds``: --marl-save-baselines re-trains 10 seeds, a later run its 2, and the gate compares them by
     the prediction test on the baseline's spread (9 degrees of freedom) instead of Welch's."""
-    register_tiny_learner(pytester)
-    pytester.makepyprojecttoml(
-        "[tool.pytest_marl.budgets.tiny]\ntrials = 0\nretrain_seeds = 2\nbaseline_seeds = { tiny_learner = 10 }\n"
-        "eval_episodes = 20\n"
-        "steps_per_trial = 100\nhpo_methods = ['defaults']\n"
-    )
-    args = ["--marl-suite", "--marl-algorithms", "tiny_learner", "--marl-budget", "tiny"]
-    pytester.runpytest(*args, "--marl-save-baselines").assert_outcomes(passed=1)
-    stored = json.loads((pytester.path / "baselines" / "sar-v0-tiny_learner-defaults@tiny.json").read_text())
-    assert len(stored["final"]["lengths"]) == 10
-    again = pytester.runpytest(*args, "--marl-log-dir", "again")
+    assert tiny_budget_recorded(pytester, "baseline_seeds = { tiny_learner = 10 }") == 10
+    again = pytester.runpytest(*TINY_ARGS, "--marl-log-dir", "again")
     again.assert_outcomes(passed=1)
     again.stdout.fnmatch_lines(["sar-v0-tiny_learner-defaults: * (2 vs 10 re-training seeds)*"])
     log = read_log(pytester.path / "again" / "sar-v0-tiny_learner-defaults.mcap")
