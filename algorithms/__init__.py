@@ -57,6 +57,7 @@ DQN = AlgorithmSpec(
     on_policy=False,
     asynchronous=True,
     deterministic=False,
+    repeatable_with={"actor_processes": 0},
 )
 
 DQN_VDN = AlgorithmSpec(
@@ -66,6 +67,7 @@ DQN_VDN = AlgorithmSpec(
     on_policy=False,
     asynchronous=True,
     deterministic=False,
+    repeatable_with={"actor_processes": 0},
     variant_of="dqn",
 )
 
@@ -76,6 +78,7 @@ DQN_QMIX = AlgorithmSpec(
     on_policy=False,
     asynchronous=True,
     deterministic=False,
+    repeatable_with={"actor_processes": 0},
     variant_of="dqn",
 )
 
@@ -110,6 +113,7 @@ A3C = AlgorithmSpec(
     on_policy=True,
     asynchronous=True,
     deterministic=False,
+    repeatable_with={"worker_schedule": "in_turns"},
     action_spaces=("discrete", "continuous"),
 )
 
@@ -138,6 +142,7 @@ APPO = AlgorithmSpec(
     on_policy=True,
     asynchronous=True,
     deterministic=False,
+    repeatable_with={"actor_schedule": "in_turns"},
     action_spaces=("discrete", "continuous"),
 )
 
@@ -148,5 +153,6 @@ IMPALA = AlgorithmSpec(
     on_policy=True,
     asynchronous=True,
     deterministic=False,
+    repeatable_with={"actor_schedule": "in_turns"},
     action_spaces=("discrete", "continuous"),
 )

@@ -12,9 +12,10 @@ budget is spent or the trial is pruned.
 **Not deterministic under a seed** (its spec says ``deterministic=False``): which worker's gradient lands first, on
 which version of the parameters, depends on how the operating system schedules the processes, so two runs with the
 same seed differ. Each worker's environments and sampling are seeded from the run's seed and the worker's index;
-``workers=1`` is deterministic. ``self.timeline`` keeps every worker's update intervals, from which
-``update_overlap`` measures how much of the updates ran while another worker was also updating, and
-``update_interleaving`` how often consecutive updates came from different workers.
+``workers=1`` is deterministic, and so is ``worker_schedule = "in_turns"`` (``ci`` runs it): the same workers take
+turns in this process, each gradient on parameters ``workers - 1`` updates old. ``self.timeline`` keeps every
+worker's update intervals, from which ``update_overlap`` measures how much of the updates ran while another worker
+was also updating, and ``update_interleaving`` how often consecutive updates came from different workers.
 
 One actor and one critic per agent group (UAV_LR and UAV_HR never share parameters); Table 1's rows for A3C are
 A2C's.
@@ -43,6 +44,7 @@ from pytest_marl.learn import (
     ObservationLayout,
     actor_critic_keys,
     build_config,
+    check_schedule,
     collect,
     estimate_advantages,
     groups_of,
@@ -72,7 +74,13 @@ class A3CConfig:
     gae_lambda: float = 0.95
     """GAE's lambda (not tuned in the paper)."""
     workers: int = 2
-    """Actor-learner processes (one per core is the natural choice; this project's machines have 2)."""
+    """Actor-learner workers (one per core is the natural choice; this project's machines have 2)."""
+    worker_schedule: str = "hogwild"
+    """How the workers run (``WORKER_SCHEDULES``): ``hogwild``, each in a process of its own, updating the shared
+    parameters with no lock (the paper's; not repeatable under a seed); ``in_turns``, taking turns in this process,
+    each gradient computed on parameters ``workers - 1`` updates old (the staleness of Hogwild workers that keep the
+    same pace), exact under a seed and with no overlap. Not the paper's hyperparameter: an execution schedule (``ci``
+    runs ``in_turns``)."""
     envs_per_worker: int = 64
     """Environments each worker steps together."""
     rollout_steps: int = 8
@@ -83,6 +91,10 @@ class A3CConfig:
     time_feature: bool = True
     """Learner-side transform: append the steps since reset over the scenario's episode limit (sar-v0's L_e = 70; off
     where the scenario declares none)."""
+
+
+WORKER_SCHEDULES = ("hogwild", "in_turns")
+"""The values of ``A3CConfig.worker_schedule``."""
 
 
 class _Networks(torch.nn.Module):
@@ -178,44 +190,76 @@ class _Shared:
         return list(self.networks.parameters())
 
 
+class _Worker:
+    """One actor-learner: its own environments (seeded from the run's seed and its index) and private copy of the
+    networks; each ``step`` takes one rollout on the private parameters, applies its gradient to the shared ones with
+    the shared Adam and copies the shared parameters back. ``run`` receives each rollout's steps and episodes
+    (``pytest_marl.learn.collect``'s reporting) and says when to stop."""
+
+    def __init__(self, shared: _Shared, index: int, run_seed: int, run: Any) -> None:
+        config = shared.config
+        self.shared, self.seed = shared, stable_seed(run_seed, "a3c-worker", index)
+        torch.manual_seed(self.seed)
+        env = training_env(shared.scenario, config.envs_per_worker, step_count=bool(config.time_feature))
+        env.set_seed(self.seed)
+        self.local = copy.deepcopy(shared.networks)
+        self.local_parameters = list(self.local.parameters())
+        self.updates: list[tuple[float, float]] = []
+        self.batches = collect(
+            env,
+            self.local.policy_module,
+            run,
+            frames_per_batch=config.envs_per_worker * config.rollout_steps,
+            groups=shared.groups,
+            policy=lambda: None,
+        )
+
+    def step(self) -> bool:
+        """One rollout and its asynchronous gradient step; False when the run is over (nothing was done)."""
+        batch = next(self.batches, None)
+        if batch is None:
+            return False
+        started = time.perf_counter()
+        estimate_advantages(batch, self.local.losses)
+        total = summed_loss(self.local.losses, batch)
+        for p in self.local_parameters:
+            p.grad = None
+        total.backward()
+        torch.nn.utils.clip_grad_norm_(self.local_parameters, self.shared.config.max_grad_norm)
+        for common, mine in zip(self.shared.parameters, self.local_parameters):
+            common.grad = mine.grad  # this process's view of the shared parameter takes our gradient
+        self.shared.optimizer.step()  # Hogwild: no lock
+        self.local.load_state_dict(self.shared.networks.state_dict())
+        self.updates.append((started, time.perf_counter()))
+        return True
+
+    def close(self) -> None:
+        self.batches.close()  # shuts the collector down
+
+
 def _work(shared: _Shared, index: int, run_seed: int, counters: Any, stop: Any, results: Any) -> None:
     """One actor-learner process: rollouts on private parameters, gradients applied to the shared ones. A module-level
     function of picklable arguments, so that the process can be spawned (``torch.multiprocessing`` sends the shared
     parameters and Adam moments as handles to the same shared memory)."""
     try:
         torch.set_num_threads(1)
-        config = shared.config
-        seed = stable_seed(run_seed, "a3c-worker", index)
-        torch.manual_seed(seed)
-        env = training_env(shared.scenario, config.envs_per_worker, step_count=bool(config.time_feature))
-        env.set_seed(seed)
-        local = copy.deepcopy(shared.networks)
-        local_parameters = list(local.parameters())
-        updates = []
-        batches = collect(
-            env,
-            local.policy_module,
-            _WorkerRun(seed, counters, stop),
-            frames_per_batch=config.envs_per_worker * config.rollout_steps,
-            groups=shared.groups,
-            policy=lambda: None,
-        )
-        for batch in batches:
-            started = time.perf_counter()
-            estimate_advantages(batch, local.losses)
-            total = summed_loss(local.losses, batch)
-            for p in local_parameters:
-                p.grad = None
-            total.backward()
-            torch.nn.utils.clip_grad_norm_(local_parameters, config.max_grad_norm)
-            for common, mine in zip(shared.parameters, local_parameters):
-                common.grad = mine.grad  # this process's view of the shared parameter takes our gradient
-            shared.optimizer.step()  # Hogwild: no lock
-            local.load_state_dict(shared.networks.state_dict())
-            updates.append((started, time.perf_counter()))
-        results.put((index, updates, None))
+        worker = _Worker(shared, index, run_seed, _WorkerRun(run_seed, counters, stop))
+        while worker.step():
+            pass
+        results.put((index, worker.updates, None))
     except BaseException:  # reported to the main process, which raises it
         results.put((index, [], traceback.format_exc()))
+
+
+class _InTurnsRun:
+    """What a worker reports to under ``worker_schedule = "in_turns"``: the case's run itself, with the shared
+    parameters as the policy it evaluates."""
+
+    def __init__(self, run: TrainingRun, policy: Any) -> None:
+        self.run, self.policy, self.seed = run, policy, run.seed
+
+    def collected(self, policy: Any, *, steps: int, episodes: int) -> bool:
+        return self.run.collected(self.policy(), steps=steps, episodes=episodes)
 
 
 class A3C:
@@ -230,6 +274,7 @@ class A3C:
         self.config = config = build_config(A3CConfig, hyperparameters, "a3c")
         if config.workers < 1:
             raise ValueError(f"a3c: workers must be >= 1 (got {config.workers})")
+        check_schedule(config.worker_schedule, "a3c", "worker_schedule", WORKER_SCHEDULES)
         torch.manual_seed(seed)
         self.scenario, self.seed = scenario, seed
         self.env = scenario.make_batched_env(
@@ -244,6 +289,8 @@ class A3C:
         self.timeline: list[list[tuple[float, float]]] = []
 
     def train(self, run: TrainingRun) -> None:
+        if self.config.worker_schedule == "in_turns":
+            return self._train_in_turns(run)
         # spawn, not fork: forking after torch's OpenMP threads have started is unsafe (and fails on macOS)
         context = torch.multiprocessing.get_context("spawn")
         shared = _Shared(self.scenario, self.config, self.groups, self.shared, self.optimizer)
@@ -284,6 +331,21 @@ class A3C:
         if errors:
             raise RuntimeError(f"an a3c worker failed:\n{errors[0]}")
         self.timeline = [updates for updates, _ in outcomes.values()]
+
+    def _train_in_turns(self, run: TrainingRun) -> None:
+        """The workers in this process, each taking one rollout and update in turn (0, 1, ..., 0, 1, ...): each
+        worker's private parameters were copied after its own last update, so its gradient lands on parameters that
+        ``workers - 1`` other updates have moved since, on every run of a seed."""
+        shared = _Shared(self.scenario, self.config, self.groups, self.shared, self.optimizer)
+        reporting = _InTurnsRun(run, self.policy)
+        workers = [_Worker(shared, i, run.seed, reporting) for i in range(self.config.workers)]
+        try:
+            while all(worker.step() for worker in workers):
+                pass
+        finally:
+            for worker in workers:
+                worker.close()
+        self.timeline = [worker.updates for worker in workers]
 
     def policy(self) -> ModulePolicy:
         """The shared parameters, evaluated by sampling from the policy, as it was trained."""

@@ -11,8 +11,11 @@ the learner's policy and under the one that collected), as RLlib's APPO does;
 itself is taken against the collecting policy's log-probabilities.
 
 **Not deterministic under a seed** (its spec says ``deterministic=False``): batches come in the order the actors
-finish them, and which weights an actor used depends on the scheduling of the processes. ``self.collection``
-measures how many of the actors' env steps ran while the learner was updating (``pytest_marl.learn.AsyncCollection``).
+finish them, and which weights an actor used depends on the scheduling of the processes. ``actor_schedule =
+"in_turns"`` (``pytest_marl.learn.collect_in_turns``; ``ci`` runs it) makes a run exact under a seed: the same
+actors take turns with the learner in this process, each batch ``actors - 1`` updates old, so V-trace still corrects
+a lag. ``self.collection`` measures how many of the actors' env steps ran while the learner was updating
+(``pytest_marl.learn.AsyncCollection``).
 
 One actor and one critic per agent group (UAV_LR and UAV_HR never share parameters).
 """
@@ -35,9 +38,10 @@ from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.learn import (
     AsyncCollection,
     ModulePolicy,
+    actor_batches,
     actor_critic_keys,
     build_config,
-    collect_async,
+    check_schedule,
     gradient_step,
     groups_of,
     lagged_advantages,
@@ -71,7 +75,12 @@ class APPOConfig:
     gae_lambda: float = 0.95
     """GAE's lambda, used only without V-trace (not tuned in the paper)."""
     actors: int = 2
-    """Actor processes (each with its own environments)."""
+    """Actors, each with its own environments."""
+    actor_schedule: str = "async"
+    """How the actors run (``pytest_marl.learn.ACTOR_SCHEDULES``): ``async``, each in a process of its own, collecting
+    while the learner learns (not repeatable under a seed); ``in_turns``, taking turns with the learner in this
+    process, each batch collected by weights ``actors - 1`` updates old (exact under a seed; no overlap, so slower
+    where cores are free). Not the paper's hyperparameter: an execution schedule (``ci`` runs ``in_turns``)."""
     envs_per_actor: int = 128
     """Environments each actor steps together."""
     rollout_steps: int = 16
@@ -105,6 +114,7 @@ class APPO:
 
     def __init__(self, scenario: Scenario, hyperparameters: Mapping[str, Any], seed: int) -> None:
         self.config = config = build_config(APPOConfig, hyperparameters, "appo")
+        check_schedule(config.actor_schedule, "appo")
         torch.manual_seed(seed)
         self.make_env = functools.partial(
             training_env, scenario, config.envs_per_actor, step_count=bool(config.time_feature)
@@ -138,7 +148,8 @@ class APPO:
 
     def train(self, run: TrainingRun) -> None:
         config, stats = self.config, []
-        batches = collect_async(
+        batches = actor_batches(
+            config.actor_schedule,
             self.make_env,
             self.policy_module,
             run,

@@ -44,6 +44,11 @@ class AlgorithmSpec:
     deterministic: bool = True
     """Whether the same seed gives the same result on CPU. An asynchronous learner whose result depends on how its
     processes interleave declares False (and says why in its docstring); ``--marl-list`` and the case log show it."""
+    repeatable_with: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    """For a learner that declares ``deterministic=False``: the hyperparameters under which its runs do repeat under
+    a seed after all (``dqn``: ``{"actor_processes": 0}``; ``impala`` and ``appo``: ``{"actor_schedule": "in_turns"}``;
+    ``a3c``: ``{"worker_schedule": "in_turns"}``). A case whose budget sets them is judged as a repeatable learner's
+    (``repeats_with``); empty: no such setting."""
     requires: tuple[str, ...] = ()
     """Scenario tags the algorithm needs (``("sar",)`` for a scripted SAR policy); other pairs are skipped."""
     action_spaces: tuple[str, ...] = ("discrete",)
@@ -70,6 +75,12 @@ class AlgorithmSpec:
             )
         _check_reference("factory", self.factory, self.name)
         object.__setattr__(self, "requires", tuple(self.requires))
+        if not isinstance(self.repeatable_with, Mapping):
+            raise ValueError(
+                f"algorithm {self.name!r}: repeatable_with must map hyperparameter names to the values that make its "
+                f"runs repeat under a seed (for example {{'actor_processes': 0}}), not {self.repeatable_with!r}"
+            )
+        object.__setattr__(self, "repeatable_with", dict(self.repeatable_with))
         kinds = (self.action_spaces,) if isinstance(self.action_spaces, str) else tuple(self.action_spaces)
         if not kinds or any(kind not in ACTION_SPACES for kind in kinds):
             raise ValueError(
@@ -80,6 +91,16 @@ class AlgorithmSpec:
 
     def load(self) -> Any:
         return resolve(self.factory, what=f"algorithm {self.name!r}")
+
+    def repeats_with(self, hyperparameters: Mapping[str, Any]) -> bool:
+        """Whether a run with these hyperparameters (the changes to its defaults) gives the same result for the same
+        seed on CPU: always for a ``deterministic`` algorithm, else when they include every ``repeatable_with``
+        setting."""
+        if self.deterministic:
+            return True
+        return bool(self.repeatable_with) and all(
+            key in hyperparameters and hyperparameters[key] == value for key, value in self.repeatable_with.items()
+        )
 
     def acts_in(self, scenario: ScenarioSpec) -> bool:
         """Whether it acts in the scenario's kind of action space (else its cases there are not generated)."""

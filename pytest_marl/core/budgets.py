@@ -277,17 +277,33 @@ CI_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
     # pg with 32 environments and a learning rate of 3e-3: 8.88 (sd 1.49 over 12 runs), its seeds too spread for
     # p < 0.01 at 5 of them; with 64 at 3e-3, 10.7 (sd 0.4); with 64 at 5e-3, 9.07, 9.23, 9.11, 8.57, 8.16, 11.08
     "pg": {"num_envs": 64, "rollout_steps": 15, "learning_rate": 5e-3},
-    "appo": {"envs_per_actor": 32},
+    # The asynchronous learners' actors (a3c's workers) take turns with the learner at ci (actor_schedule /
+    # worker_schedule "in_turns", dqn's actor_processes 0): the same lag and staleness on every run of a seed, so
+    # their runs repeat and the gate can compare them on a 30-seed baseline's own spread (in processes, their runs
+    # moved with the machine's load by up to 0.8 steps, and half their lead lost was caught in 39-76% of CI runs)
+    "appo": {"envs_per_actor": 32, "actor_schedule": "in_turns"},
     # impala with envs_per_actor 32 and rollout_steps 15 alone: 11.48 (sd 0.57 over 12 runs), which does not separate
     # from random at 5 seeds; with a learning rate of 3e-3 and entropy 0.03 as well: 10.66, 9.70, 11.19, 9.15
-    "impala": {"envs_per_actor": 32, "rollout_steps": 15, "learning_rate": 3e-3, "entropy_coef": 0.03},
+    "impala": {
+        "envs_per_actor": 32,
+        "rollout_steps": 15,
+        "learning_rate": 3e-3,
+        "entropy_coef": 0.03,
+        "actor_schedule": "in_turns",
+    },
     # dqn's defaults (gamma 0.9, lr 1.5e-4, a target copy every 200 updates) are for 1.5M steps; with 8 updates per
     # batch 10.81 (sd 0.89 over 12 runs), with 16: 8.61, 9.12, 7.88
-    "dqn": {"learning_rate": 1e-3, "target_update_freq": 25, "updates_per_batch": 16, "gamma": 0.99},
+    "dqn": {
+        "learning_rate": 1e-3,
+        "target_update_freq": 25,
+        "updates_per_batch": 16,
+        "gamma": 0.99,
+        "actor_processes": 0,
+    },
     "sac": {"num_envs": 128},
     # C51's support sized to this grid's returns (at most 14 + 15 x 0.25 = 17.75; the default 90 is sar-v0's)
     "rainbow": {"v_max": 20.0},
-    "a3c": {"envs_per_worker": 32, "entropy_coef": 0.03},
+    "a3c": {"envs_per_worker": 32, "entropy_coef": 0.03, "worker_schedule": "in_turns"},
 }
 """Each built-in learner's changes to its defaults at ``ci`` (see ``Budget.hyperparameters``)."""
 
@@ -330,7 +346,7 @@ CI = Budget(
     # "What CI catches"). Not the asynchronous learners (their runs move with the machine's load), and not a third
     # party's learner unless its project says so.
     seeds_for={"a2c": 15, "pg": 10, "sac": 15},
-    baseline_seeds={name: 30 for name in ("a2c", "pg", "ppo", "rainbow", "sac")},
+    baseline_seeds={name: 30 for name in ("a2c", "a3c", "appo", "dqn", "impala", "pg", "ppo", "rainbow", "sac")},
     gate_learners=True,
     checkpoints=1,
     scenario_params={"sar-v0": CI_GRID},

@@ -53,6 +53,13 @@ class Case:
     def id(self) -> str:
         return case_id(self.scenario.id, self.algorithm.name, self.hpo)
 
+    @property
+    def repeatable(self) -> bool:
+        """Whether the case's training runs repeat under a seed: its algorithm is deterministic, or its budget's
+        changes to the algorithm's defaults include the settings that make it so (``AlgorithmSpec.repeatable_with``:
+        ``ci`` runs the asynchronous learners' actors in turns)."""
+        return self.algorithm.repeats_with(self.budget.hyperparameters.get(self.algorithm.name, {}))
+
 
 def case_metadata(case: Case) -> dict[str, Any]:
     """What the case is, as the log's ``case`` metadata records it (enough to reproduce it)."""
@@ -67,6 +74,7 @@ def case_metadata(case: Case) -> dict[str, Any]:
             "on_policy": case.algorithm.on_policy,
             "asynchronous": case.algorithm.asynchronous,
             "deterministic": case.algorithm.deterministic,
+            "repeatable": case.repeatable,
         },
         "hpo": case.hpo,
         "hpo_label": case.hpo_method.label if case.hpo_method is not None else None,

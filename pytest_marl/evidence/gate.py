@@ -624,13 +624,13 @@ def judge_baseline(case: Case, outcome: Any, *, root: Path, settings: GateSettin
         alpha=settings.alpha,
         min_effect=dict(settings.min_effect),
         seed=case.seed,
-        lead_fraction=settings.min_effect_lead if case.algorithm.deterministic else None,
+        lead_fraction=settings.min_effect_lead if case.repeatable else None,
     )
-    if check.status == "regressed" and not case.algorithm.deterministic and not case.budget.gate_learners:
+    if check.status == "regressed" and not case.repeatable and not case.budget.gate_learners:
         check = dataclasses.replace(
             check,
             failures=[],
-            note=f"{check.note} (reported only: {case.algorithm.name} is not deterministic under a seed, and "
+            note=f"{check.note} (reported only: {case.algorithm.name} is not repeatable under a seed here, and "
             f"the {case.budget.name} budget does not gate learners)",
         )
     return check

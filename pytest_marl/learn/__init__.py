@@ -5,8 +5,9 @@ reads as the algorithm itself and none can get the loop wrong. Losses, value est
 collectors come from torchrl. One module per job, each saying in its docstring what it must not know (as torchrl
 keeps ``objectives/`` and ``objectives/value/`` apart):
 
-- ``collection``: the training env, the synchronous loop (``collect``) and the asynchronous one (``collect_async``,
-  with its wall-clock overlap, ``AsyncCollection``);
+- ``collection``: the training env, the synchronous loop (``collect``), the asynchronous one (``collect_async``,
+  with its wall-clock overlap, ``AsyncCollection``) and its repeatable schedule (``collect_in_turns``; ``actor_batches``
+  picks by ``ACTOR_SCHEDULES``);
 - ``features``: the learner-side observation transforms (``ObservationFeatures``), the scenario facts they need, and
   the team's coverage memory and novelty bonus (``CoverageMemory``, ``with_novelty_bonus``);
 - ``networks``: ``mlp``, ``categorical_actor``, ``gaussian_actor``, ``stochastic_actor``, ``value_critic``,
@@ -37,11 +38,15 @@ import logging
 from ..core.groups import Group, agent_names, groups_of
 from .buffers import ProportionalPrioritizedSampler, per_item, replay_buffer, td_error_magnitude
 from .collection import (
+    ACTOR_SCHEDULES,
     ASYNC_KEYS,
     AsyncCollection,
+    actor_batches,
     actor_of,
+    check_schedule,
     collect,
     collect_async,
+    collect_in_turns,
     training_env,
     with_coverage,
     with_search,
@@ -117,6 +122,7 @@ from .selection import CheckpointOptions, CheckpointSelection, averaged_module
 
 __all__ = [
     "ACTOR_CRITIC_TERMS",
+    "ACTOR_SCHEDULES",
     "ASYNC_KEYS",
     "COVERAGE",
     "EPSILON",
@@ -152,6 +158,7 @@ __all__ = [
     "SearchMemory",
     "TeamQValues",
     "action_value_network",
+    "actor_batches",
     "actor_critic_keys",
     "actor_of",
     "agent_names",
@@ -163,8 +170,10 @@ __all__ = [
     "build_config",
     "categorical_actor",
     "centralised_value_critic",
+    "check_schedule",
     "collect",
     "collect_async",
+    "collect_in_turns",
     "coverage_bins_for",
     "coverage_cells",
     "dueling_q_actor",

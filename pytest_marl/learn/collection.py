@@ -1,8 +1,10 @@
 """Collection: the training env (``training_env``: the scenario's batched face with the learner-side
 transforms), the synchronous loop (``collect``: a torchrl ``Collector``, seeded, every batch's steps and finished
-episodes reported to the ``TrainingRun``, stop when spent or pruned) and the asynchronous one (``collect_async``:
+episodes reported to the ``TrainingRun``, stop when spent or pruned), the asynchronous one (``collect_async``:
 actor processes of their own through torchrl's ``MultiAsyncCollector``, weights sent after every update, the
-wall-clock overlap measured by ``AsyncCollection``).
+wall-clock overlap measured by ``AsyncCollection``) and its repeatable schedule (``collect_in_turns``: the same
+actors taking turns with the learner in this process, each batch one round of updates old, exact under a seed);
+``actor_batches`` picks one of the two by a learner's ``actor_schedule`` (``ACTOR_SCHEDULES``).
 
 It must not know losses or networks beyond the policy module it is handed.
 """
@@ -25,6 +27,7 @@ from torchrl.envs import (
 )
 
 from ..api import Policy, TrainingRun
+from ..core.case import stable_seed
 from ..core.groups import Group, groups_of
 from .features import POSITIONS_TAG, CoverageMemory
 from .returns import expand_done_keys
@@ -234,6 +237,91 @@ def collect_async(
     finally:
         measure.wall_seconds = time.perf_counter() - started
         collector.shutdown()
+
+
+def collect_in_turns(
+    make_env: Callable[[], EnvBase],
+    module: TensorDictModuleBase,
+    run: TrainingRun,
+    *,
+    actors: int,
+    frames_per_batch: int,
+    groups: Sequence[Group],
+    policy: Callable[[], Policy],
+    stats: list[AsyncCollection] | None = None,
+) -> Iterator[TensorDictBase]:
+    """``collect_async``'s actors on a fixed schedule, in this process: each of ``actors`` actors steps environments
+    of its own (``make_env``, seeded from the run's seed and its index) with a copy of ``module``'s weights, and the
+    actors deliver their batches in turn (0, 1, ..., 0, 1, ...). After the learner has learnt from a batch (the body
+    of the caller's ``for`` loop), the actor that collected it receives the learner's weights and the batch is
+    reported to ``run``. So every batch after the first round was collected by weights ``actors - 1`` updates older
+    than the learner's: the lag that ``collect_async``'s actors have when they and the learner keep the same pace,
+    which V-trace corrects as before, but now the same on every run of a seed. What it gives up is the overlap: the
+    actors collect while the learner waits, and the learner learns while they wait. Batches carry the same keys as
+    ``collect_async``'s (``ASYNC_KEYS``, ``actor_of``)."""
+    import copy
+    import time
+
+    if actors < 1:
+        raise ValueError(f"collect_in_turns: actors must be >= 1 (got {actors})")
+    measure = AsyncCollection()
+    if stats is not None:
+        stats.append(measure)
+    copies = [copy.deepcopy(module) for _ in range(actors)]
+    collectors = []
+    for i, actor_module in enumerate(copies):
+        collector = Collector(
+            _clocked_env(make_env, actor=i),
+            actor_module,
+            frames_per_batch=frames_per_batch,
+            total_frames=-1,
+            auto_register_policy_transforms=False,
+        )
+        collector.set_seed(stable_seed(run.seed, "actor", i))
+        collectors.append(collector)
+    streams = [iter(c) for c in collectors]
+    started = time.perf_counter()
+    try:
+        turn = 0
+        while True:
+            actor = turn % actors
+            batch = next(streams[actor])
+            expand_done_keys(batch, groups)
+            measure.count(batch)
+            update_started = time.monotonic()
+            yield batch
+            measure.updates.append((update_started, time.monotonic()))
+            copies[actor].load_state_dict(module.state_dict())
+            if run.collected(policy(), steps=batch.numel(), episodes=episodes_finished(batch)):
+                return
+            turn += 1
+    finally:
+        measure.wall_seconds = time.perf_counter() - started
+        for collector in collectors:
+            collector.shutdown()
+
+
+ACTOR_SCHEDULES = ("async", "in_turns")
+"""How a learner with actors runs them (its ``actor_schedule``): ``async``, in processes of their own that collect
+while the learner learns (``collect_async``: the paper's, not repeatable under a seed), or ``in_turns``, taking turns
+with the learner in this process on a fixed schedule (``collect_in_turns``: exact under a seed, no overlap)."""
+
+
+def check_schedule(
+    schedule: str, what: str, option: str = "actor_schedule", choices: Sequence[str] = ACTOR_SCHEDULES
+) -> None:
+    """Refuse an unknown schedule in one sentence that names the valid ones."""
+    if schedule not in choices:
+        raise ValueError(f"{what}: {option} = {schedule!r} is not one of {', '.join(map(repr, choices))}")
+
+
+def actor_batches(
+    schedule: str, make_env: Callable[[], EnvBase], module: TensorDictModuleBase, run: TrainingRun, **options: Any
+) -> Iterator[TensorDictBase]:
+    """``collect_async`` (``schedule`` ``async``) or ``collect_in_turns`` (``in_turns``) with the same arguments."""
+    check_schedule(schedule, "actor_batches")
+    collect_with = collect_async if schedule == "async" else collect_in_turns
+    return collect_with(make_env, module, run, **options)
 
 
 def episodes_finished(batch: TensorDictBase) -> int:

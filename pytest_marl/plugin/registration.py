@@ -117,7 +117,9 @@ def _capabilities(spec: Any) -> list[str]:
     if spec.asynchronous:
         flags.append("asynchronous")
     if not spec.deterministic:
-        flags.append("not deterministic under a seed")
+        repeatable = getattr(spec, "repeatable_with", {})
+        settings = ", ".join(f"{key} = {value!r}" for key, value in repeatable.items())
+        flags.append("not deterministic under a seed" + (f" (repeatable with {settings})" if settings else ""))
     if spec.requires:
         flags.append(f"requires {', '.join(spec.requires)}")
     kinds = tuple(getattr(spec, "action_spaces", ("discrete",)))
