@@ -409,4 +409,4 @@ def test_a_non_deterministic_learner_is_reported_not_failed_at_smoke(
         result.assert_outcomes(failed=1)
     else:
         result.assert_outcomes(passed=1)
-        result.stdout.fnmatch_lines(["*reported only: mine is not deterministic under a seed*"])
+        result.stdout.fnmatch_lines(["*reported only: mine is not repeatable under a seed here*"])

@@ -39,7 +39,8 @@ def test_built_ins_are_registered_through_entry_points(pytester: pytest.Pytester
     # capability flags the spec declares, as the suite reads them
     result.stdout.fnmatch_lines(
         [
-            "  dqn *[[]learning, off-policy, asynchronous, not deterministic under a seed, discrete actions only[]]",
+            "  dqn *[[]learning, off-policy, asynchronous, not deterministic under a seed (repeatable with "
+            "actor_processes = 0), discrete actions only[]]",
             "  ppo *[[]learning, on-policy, discrete and continuous actions[]]",
         ]
     )
@@ -111,7 +112,8 @@ def test_a_variant_runs_only_when_named_and_the_listing_says_so(pytester: pytest
     listing = pytester.runpytest("--marl-list")
     listing.stdout.fnmatch_lines(
         [
-            "  dqn_vdn *[[]learning, off-policy, asynchronous, not deterministic under a seed, discrete actions only, "
+            "  dqn_vdn *[[]learning, off-policy, asynchronous, not deterministic under a seed (repeatable with "
+            "actor_processes = 0), discrete actions only, "
             "a variant of dqn; runs only when --marl-algorithms names it[]]",
             "  sweep_again *[[]reference, requires sar, discrete actions only, a variant of sweep; runs only when "
             "--marl-algorithms names it[]]",
