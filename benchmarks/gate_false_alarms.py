@@ -725,9 +725,10 @@ def interpolated(points: list[tuple[float, float]], at: float, reach: float = 0.
 
 
 def repeats_under_a_seed(name: str) -> bool:
-    """Whether the built-in learner ``name`` repeats under a seed (its ``deterministic``): the suite caps its
-    re-trained seeds' minimum effects at a share of its lead (``gate.judge_baseline``), not an asynchronous one's."""
-    return bool(default_registry().algorithms[name].deterministic)
+    """Whether the built-in learner ``name`` repeats under a seed as ``ci`` runs it (``Case.repeatable``: it is
+    deterministic, or ``ci``'s changes to its defaults set its ``repeatable_with``, as for the asynchronous four): the
+    suite then caps its re-trained seeds' minimum effects at a share of its lead (``gate.judge_baseline``)."""
+    return default_registry().algorithms[name].repeats_with(BUDGETS["ci"].hyperparameters.get(name, {}))
 
 
 def ci_power(runs: dict[str, dict[str, list]], draws: int = 1000) -> list[dict[str, Any]]:

@@ -281,7 +281,10 @@ CI_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
     # worker_schedule "in_turns", dqn's actor_processes 0): the same lag and staleness on every run of a seed, so
     # their runs repeat and the gate can compare them on a 30-seed baseline's own spread (in processes, their runs
     # moved with the machine's load by up to 0.8 steps, and half their lead lost was caught in 39-76% of CI runs)
-    "appo": {"envs_per_actor": 32, "actor_schedule": "in_turns"},
+    # appo in turns at its own step size and entropy: 10.28 (sd 1.47 over 12 runs, one seed worse than random); with
+    # entropy 0.03 10.25 (0.84), with 64 environments per actor 10.88 (0.81), with a learning rate of 3e-3 and
+    # entropy 0.03 (as impala) 9.12 (1.16): the widest lead for its spread (10 runs each)
+    "appo": {"envs_per_actor": 32, "learning_rate": 3e-3, "entropy_coef": 0.03, "actor_schedule": "in_turns"},
     # impala with envs_per_actor 32 and rollout_steps 15 alone: 11.48 (sd 0.57 over 12 runs), which does not separate
     # from random at 5 seeds; with a learning rate of 3e-3 and entropy 0.03 as well: 10.66, 9.70, 11.19, 9.15
     "impala": {
