@@ -691,24 +691,28 @@ def ci_rates(runs: dict[str, dict[str, list]], draws: int = 2000, pool: bool = T
 
 
 POWER_DESIGNS = {
-    "5 / 5, min_effect": (5, 5, False, False),
-    "5 / 5": (5, 5, False, True),
-    "15 / 5": (15, 5, False, True),
-    "30 / 5": (30, 5, False, True),
-    "30 / 5+5 sequential": (30, 5, True, True),
-    "30 / 10": (30, 10, False, True),
+    "5 / 5, min_effect": (5, 5, 0, False),
+    "5 / 5": (5, 5, 0, True),
+    "15 / 5": (15, 5, 0, True),
+    "30 / 5": (30, 5, 0, True),
+    "30 / 5+5 sequential": (30, 5, 5, True),
+    "30 / 10": (30, 10, 0, True),
+    "30 / 15": (30, 15, 0, True),
 }
-"""The gate designs the power table compares, as (baseline seeds, CI seeds, sequential, floor from the lead), each
-decided by the suite's gate (``gate.compare_case``: Welch below ``gate.PREDICTION_MIN_SEEDS`` baseline seeds, the
-prediction test from there; the lead metric at ``gate.LEAD_ALPHA_SHARE`` of alpha): "min_effect" keeps every
-metric's own minimum effect (1 step: the gate before ``gate.MIN_EFFECT_LEAD``), the others cap it at that share of
-the baseline's lead over random; "sequential" adds 5 CI seeds only when the first 5 are undecided (``SEQUENTIAL``).
-Beside them, ``ci_power`` decides each learner as ``ci`` runs it now (``CI_NOW``)."""
+"""The gate designs the power table compares, as (baseline seeds, CI seeds, seeds added when the first are
+undecided, floor from the lead), each decided by the suite's gate (``gate.compare_case``: Welch below
+``gate.PREDICTION_MIN_SEEDS`` baseline seeds, the prediction test from there; the lead metric at
+``gate.LEAD_ALPHA_SHARE`` of alpha): "min_effect" keeps every metric's own minimum effect (1 step: the gate before
+``gate.MIN_EFFECT_LEAD``), the others cap it at that share of the baseline's lead over random; "sequential" adds
+seeds only when the first 5 are undecided (``gate.sequential_decision``, the suite's first look). Beside them,
+``ci_power`` decides each learner as ``ci`` runs it now (``CI_NOW``: its ``seeds``, ``more_seeds`` and
+``baseline_seeds``)."""
 CI_NOW = "as ci runs it"
-SEQUENTIAL = (0.002, 0.008, 0.25)
-"""The sequential design's levels: fail at the first look when p < 0.002 (or a threshold is missed), pass when
-p > 0.25, else train 5 more seeds and fail when p < 0.008 over all 10; the two looks' levels sum to the gate's
-0.01 (Bonferroni over looks), so its false alarms stay at most about 1%."""
+SEQUENTIAL = tuple(share * gate.DEFAULT_ALPHA for share in gate.SEQUENTIAL_SHARES)
+"""The sequential design's levels, the suite's (``gate.SEQUENTIAL_SHARES`` of alpha): fail at the first look when
+p < 0.002 (or a threshold is missed), pass when every p is above ``gate.SEQUENTIAL_FUTILITY``, else train more
+seeds and fail when p < 0.008 over all of them; the two looks' levels sum to the gate's 0.01 (Bonferroni over
+looks), so its false alarms stay at most 1%."""
 LEAD_FRACTIONS = (0.25, 0.5, 1.0)
 
 
@@ -748,10 +752,10 @@ def ci_power(runs: dict[str, dict[str, list]], draws: int = 1000) -> list[dict[s
 
         def verdict(
             base: list[dict], cur: list[dict], alpha: float, floor: bool, thresholds: list = thresholds
-        ) -> tuple:
-            """(fails, the smallest p of its comparisons scaled to ``alpha``): the suite's decision at ``alpha``;
-            ``floor``: the minimum effects capped at a share of the baseline's lead over random (``judge_baseline``
-            does so for a learner that repeats under a seed)."""
+        ) -> tuple[bool, list]:
+            """(fails, its comparisons): the suite's decision at ``alpha``; ``floor``: the minimum effects capped at
+            a share of the baseline's lead over random (``judge_baseline`` does so for a learner that repeats under
+            a seed)."""
             joined = [{key: [r[key] for r in side] for key in keys} for side in (base, cur)]
             reference = {key: [r["reference"][key] for r in base] for key in keys}
             comparisons = gate.compare_case(
@@ -765,15 +769,16 @@ def ci_power(runs: dict[str, dict[str, list]], draws: int = 1000) -> list[dict[s
             )
             summary = {m.name: statistics.fmean(joined[1][m.sample_key]) for m in gate.GATED}
             failed = any(c.fails for c in comparisons) or any(t.fails(summary) for t in thresholds)
-            return failed, min(c.p_value * alpha / c.alpha for c in comparisons)
+            return failed, comparisons
 
         def fails(base: list[dict], cur: list[dict], more: list[dict] | None, floor: bool) -> tuple[bool, int]:
-            """(fails, CI seeds used); ``more``: the sequential design's second 5 seeds."""
+            """(fails, CI seeds used); ``more``: the sequential design's further seeds, trained only when the first
+            look (``gate.sequential_decision``, after a threshold missed fails at once) is undecided."""
             if more is None:
                 return verdict(base, cur, gate.DEFAULT_ALPHA, floor)[0], len(cur)
-            first, second, futile = SEQUENTIAL
-            failed, p_value = verdict(base, cur, first, floor)
-            if failed or p_value > futile:
+            first, second = SEQUENTIAL
+            failed, comparisons = verdict(base, cur, first, floor)
+            if failed or gate.sequential_decision(comparisons, first) != gate.MORE:
                 return failed, len(cur)
             return verdict(base, cur + more, second, floor)[0], len(cur) + len(more)
 
@@ -804,10 +809,14 @@ def ci_power(runs: dict[str, dict[str, list]], draws: int = 1000) -> list[dict[s
         budget = BUDGETS["ci"]
         designs = {
             **POWER_DESIGNS,
-            CI_NOW: (budget.seeds(name, recording=True), budget.seeds(name), False, repeats_under_a_seed(name)),
+            CI_NOW: (
+                budget.seeds(name, recording=True),
+                budget.seeds(name),
+                budget.more_seeds(name),
+                repeats_under_a_seed(name),
+            ),
         }
-        for design, (m, n, sequential, floor) in designs.items():
-            extra = n if sequential else 0
+        for design, (m, n, extra, floor) in designs.items():
             if len(clean) < m + n + extra:
                 continue
             cell: dict[str, Any] = {"baseline_seeds": m, "ci_seeds": f"{n}+{extra}" if extra else str(n)}
@@ -820,18 +829,23 @@ def ci_power(runs: dict[str, dict[str, list]], draws: int = 1000) -> list[dict[s
             cell["false_alarms"] = alarms / draws
             cell["mean_ci_seeds"] = used_seeds / draws
             for label, sabotaged in broken.items():
-                if len(sabotaged) <= n + extra:
-                    # no runs to spare: every draw would be the same set, one experiment and not a rate
+                if len(sabotaged) <= n:
+                    continue  # no runs to spare: every draw would be the same set, one experiment and not a rate
+                # a complete breakage has 6 runs: a sequential design's draw takes 5 of them, and where its first
+                # look asks for more (rare: such a breakage fails at once), its second look has those 5 alone
+                short = len(sabotaged) <= n + extra
+                if short and label not in CI_BUGS.values():
                     continue
                 caught = 0
                 for _ in range(draws):
-                    cur = rng.sample(sabotaged, n + extra)
+                    cur = rng.sample(sabotaged, n if short else n + extra)
                     used = {index for index, _ in cur if index is not None}
                     rest = [run for index, run in enumerate(clean) if index not in used]
                     if len(rest) < m:
                         break
                     now = [r for _, r in cur]
-                    caught += fails(rng.sample(rest, m), now[:n], now[n:] if extra else None, floor)[0]
+                    more = None if not extra else now[n:]
+                    caught += fails(rng.sample(rest, m), now[:n], more, floor)[0]
                 cell[label] = caught / draws
             points = [(row["breakages"][label]["lead_lost"], cell[label]) for label in broken if label in cell]
             cell["at"] = {f"{f:.0%}": interpolated(points, f) for f in LEAD_FRACTIONS}

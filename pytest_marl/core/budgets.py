@@ -94,6 +94,14 @@ class Budget:
     too): for the learners whose seeds spread so widely against their lead over the reference that ``retrain_seeds``
     cannot see a partial regression (``ci``: ``a2c``, ``pg``, ``sac``; ``benchmarks/gate_false_alarms.py ci
     --power``)."""
+    more_seeds_for: Mapping[str, int] = dataclasses.field(default_factory=dict)
+    """Algorithm name -> seeds added to its re-training seeds when the first ones leave the comparison with its stored
+    baseline undecided: a sequential test (``gate.first_look``). The first seeds fail the case at
+    ``gate.SEQUENTIAL_SHARES[0]`` of alpha and pass it when every metric's p is above ``gate.SEQUENTIAL_FUTILITY``;
+    otherwise this many more are trained and all of them are compared at the rest of alpha, so the case's false
+    alarms stay at most alpha. A clean run most often stops at the first seeds, and a regression gets the power of
+    all of them (``ci``: 5, then 10 more; ``benchmarks/gate_false_alarms.py ci --power``). Not when recording a
+    baseline, nor where none is stored."""
     baseline_seeds: Mapping[str, int] = dataclasses.field(default_factory=dict)
     """Algorithm name -> re-training seeds of its learner cases when they record their baseline
     (``--marl-save-baselines``); an algorithm not named records ``retrain_seeds``. More than CI re-trains buys the
@@ -148,6 +156,14 @@ class Budget:
                 f"budget {self.name!r}: seeds_for must map algorithm names to integers >= 1 (got {self.seeds_for!r})"
             )
         object.__setattr__(self, "seeds_for", {str(k): int(v) for k, v in self.seeds_for.items()})
+        if not isinstance(self.more_seeds_for, Mapping) or not all(
+            isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in self.more_seeds_for.values()
+        ):
+            raise ValueError(
+                f"budget {self.name!r}: more_seeds_for must map algorithm names to integers >= 1, the seeds added "
+                f"when the first ones are undecided (got {self.more_seeds_for!r})"
+            )
+        object.__setattr__(self, "more_seeds_for", {str(k): int(v) for k, v in self.more_seeds_for.items()})
         if not isinstance(self.baseline_seeds, Mapping) or not all(
             isinstance(v, int) and not isinstance(v, bool) for v in self.baseline_seeds.values()
         ):
@@ -156,10 +172,12 @@ class Budget:
                 f"(got {self.baseline_seeds!r})"
             )
         for name, count in self.baseline_seeds.items():
-            if count < self.seeds(str(name)):
+            most = self.seeds(str(name)) + self.more_seeds(str(name))
+            if count < most:
                 raise ValueError(
-                    f"budget {self.name!r}: baseline_seeds.{name} = {count} is fewer than the {self.seeds(str(name))} "
-                    f"seeds a run of it re-trains (retrain_seeds, or seeds_for.{name}): give it at least that many"
+                    f"budget {self.name!r}: baseline_seeds.{name} = {count} is fewer than the {most} seeds a run of "
+                    f"it may re-train (retrain_seeds or seeds_for.{name}, plus more_seeds_for.{name}): give it at "
+                    "least that many"
                 )
         object.__setattr__(self, "baseline_seeds", {str(k): int(v) for k, v in self.baseline_seeds.items()})
         if self.trials == 0 and self.retrain_seeds == 0:
@@ -187,6 +205,11 @@ class Budget:
         baseline, else its ``seeds_for``, else ``retrain_seeds``."""
         gated = self.seeds_for.get(algorithm, self.retrain_seeds)
         return self.baseline_seeds.get(algorithm, gated) if recording else gated
+
+    def more_seeds(self, algorithm: str, recording: bool = False) -> int:
+        """Seeds a learner case of ``algorithm`` adds when its first ones are undecided against its baseline
+        (``more_seeds_for``); 0 when recording a baseline, which trains ``seeds`` at once."""
+        return 0 if recording else self.more_seeds_for.get(algorithm, 0)
 
     def run_limits(self) -> dict[str, int | None]:
         """One training run's budget and checkpoints, as ``training.train_once`` takes them (its ``steps``,
@@ -221,6 +244,12 @@ class Budget:
         if self.seeds_for:
             counts = sorted(set(self.seeds_for.values()))
             text += f"; {'/'.join(map(str, counts))} re-training seeds for {', '.join(sorted(self.seeds_for))}"
+        if self.more_seeds_for:
+            added = sorted(set(self.more_seeds_for.values()))
+            text += (
+                f"; {'/'.join(map(str, added))} more when the first are undecided against the baseline (sequential) "
+                f"for {', '.join(sorted(self.more_seeds_for))}"
+            )
         more = {name: n for name, n in sorted(self.baseline_seeds.items()) if n > self.seeds(name)}
         if more:
             counts = sorted(set(more.values()))
@@ -310,6 +339,9 @@ CI_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
 }
 """Each built-in learner's changes to its defaults at ``ci`` (see ``Budget.hyperparameters``)."""
 
+BUILT_IN_LEARNERS = ("a2c", "a3c", "appo", "dqn", "impala", "pg", "ppo", "rainbow", "sac")
+"""The nine of the seed paper, as registered."""
+
 CI_THRESHOLDS: dict[str, dict[str, str]] = {
     # Each learner's one-sided 99.9% prediction bound for a 5-seed mean (pytest_marl.core.thresholds.learning_threshold)
     # from 17 clean training runs of its ci configuration: 12 of `python benchmarks/gate_false_alarms.py ci 12
@@ -348,8 +380,8 @@ CI = Budget(
     # lost in 57-80% of cases, with these 95%, 100% and 96% (benchmarks/gate_false_alarms.py ci --power; README,
     # "What CI catches"). Not the asynchronous learners (their runs move with the machine's load), and not a third
     # party's learner unless its project says so.
-    seeds_for={"a2c": 15, "pg": 10, "sac": 15},
-    baseline_seeds={name: 30 for name in ("a2c", "a3c", "appo", "dqn", "impala", "pg", "ppo", "rainbow", "sac")},
+    more_seeds_for={name: 10 for name in BUILT_IN_LEARNERS},
+    baseline_seeds={name: 30 for name in BUILT_IN_LEARNERS},
     gate_learners=True,
     checkpoints=1,
     scenario_params={"sar-v0": CI_GRID},

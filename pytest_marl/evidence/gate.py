@@ -34,6 +34,11 @@ stays at most ``alpha``. A learner that repeats under a seed has its re-trained 
 share of its baseline's lead over the reference (``MIN_EFFECT_LEAD``), so that a small grid's small leads can fail.
 The level and the minimum effects can be set in ``[tool.pytest_marl.gate]`` (``alpha``, ``min_effect``,
 ``min_effect_lead``).
+
+A budget may make the re-trained seeds' test sequential (``Budget.more_seeds_for``): ``first_look`` decides on the
+first seeds at ``SEQUENTIAL_SHARES[0]`` of alpha (fail), or passes them when every p is above
+``SEQUENTIAL_FUTILITY``; otherwise the runner trains more, and ``judge_baseline`` compares all of them at the rest
+of alpha (``sequential_alpha``). The two looks' levels sum to alpha, so the false alarms stay at most alpha.
 """
 
 from __future__ import annotations
@@ -599,12 +604,70 @@ def _compare_variations(
 
 # --------------------------------------------------------------------------- a case's verdict
 
+SEQUENTIAL_SHARES = (0.2, 0.8)
+"""The sequential test's levels, as shares of the case's alpha: its first look (the first re-trained seeds) fails
+the case below the first, its second (every seed) below the second; they sum to 1 (Bonferroni over the looks)."""
+SEQUENTIAL_FUTILITY = 0.25
+"""The first look passes the case without more seeds when the smallest p of its comparisons, each scaled to the
+case's level (``p x alpha / its own alpha``), is above this: far from a regression, more seeds would not find one."""
+MORE = "more"
+"""``first_look``'s answer when the first seeds are undecided: train the budget's ``more_seeds_for``."""
+
+
+def sequential_decision(comparisons: Sequence[Comparison], first_alpha: float) -> str:
+    """``"fail"`` when a comparison made at ``first_alpha`` fails, ``"pass"`` when none is near (the smallest p, each
+    scaled to ``first_alpha``, above ``SEQUENTIAL_FUTILITY``) or there is nothing to compare, else ``MORE``."""
+    if any(c.fails for c in comparisons):
+        return "fail"
+    if not comparisons or min(c.p_value * first_alpha / c.alpha for c in comparisons) > SEQUENTIAL_FUTILITY:
+        return "pass"
+    return MORE
+
+
+def sequential_alpha(case: Case, seeds: int, alpha: float) -> float:
+    """The level the re-trained seeds of ``case`` are compared at: ``alpha`` where its budget's test is not
+    sequential for it; with ``seeds`` no more than its first ones, the first look's share; else the second's."""
+    budget, name = case.budget, case.algorithm.name
+    if not budget.more_seeds(name):
+        return alpha
+    return alpha * SEQUENTIAL_SHARES[0 if seeds <= budget.seeds(name) else 1]
+
+
+def first_look(case: Case, final: Mapping[str, Sequence[float]], *, root: Path, settings: GateSettings) -> str:
+    """Whether a case's first re-trained seeds (``final``, one sample per seed) decide it against its stored baseline:
+    ``"fail"`` (a threshold missed, or a regression at the first look's level), ``"pass"`` (nothing near a regression,
+    or no baseline to compare with) or ``MORE`` (undecided: the runner trains the budget's ``more_seeds_for``). Every
+    process sharing a case reaches the same answer from the same seeds."""
+    compared = declared(case.scenario)
+    summary = {m.name: sum(final[m.sample_key]) / len(final[m.sample_key]) for m in compared if final.get(m.sample_key)}
+    if any(t.metric in summary and t.fails(summary) for t in case.thresholds):
+        return "fail"
+    first_alpha = sequential_alpha(case, len(final.get(GATED[0].sample_key, ())), settings.alpha)
+    check = check_case(
+        root=root,
+        case_id=case.id,
+        scenario_id=case.scenario.id,
+        scenario_params=dict(case.scenario.params),
+        budget=case.budget.name,
+        unit="trial",
+        samples={},
+        final=final,
+        metrics=compared,
+        alpha=first_alpha,
+        min_effect=dict(settings.min_effect),
+        seed=case.seed,
+        lead_fraction=settings.min_effect_lead if case.repeatable else None,
+    )
+    return sequential_decision(check.comparisons, first_alpha)
+
 
 def judge_baseline(case: Case, outcome: Any, *, root: Path, settings: GateSettings, strict: bool) -> BaselineCheck:
     """Compare a finished case with its stored baseline (``check_case`` on the case's samples, its re-trained runs
     and its robustness variations). A learner that is not repeatable under a seed (asynchronous actors) re-runs as if
     re-seeded: at a budget that does not gate learners (smoke) its regression is reported, and cannot fail it."""
     unit, samples = baselines.case_samples(case, outcome)
+    seeds = len((outcome.final or {}).get(GATED[0].sample_key, ()))
+    alpha = sequential_alpha(case, seeds, settings.alpha)
     check = check_case(
         variations=[
             {"overrides": item["overrides"], **item["samples"]}
@@ -621,11 +684,17 @@ def judge_baseline(case: Case, outcome: Any, *, root: Path, settings: GateSettin
         final=outcome.final,
         metrics=declared(case.scenario),
         strict=strict,
-        alpha=settings.alpha,
+        alpha=alpha,
         min_effect=dict(settings.min_effect),
         seed=case.seed,
         lead_fraction=settings.min_effect_lead if case.repeatable else None,
     )
+    if alpha != settings.alpha:
+        look = "first" if seeds <= case.budget.seeds(case.algorithm.name) else "second"
+        check = dataclasses.replace(
+            check,
+            note=f"{check.note} (sequential: the {look} look, {seeds} seeds at {alpha:.2g} of {settings.alpha:g})",
+        )
     if check.status == "regressed" and not case.repeatable and not case.budget.gate_learners:
         check = dataclasses.replace(
             check,

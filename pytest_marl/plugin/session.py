@@ -125,7 +125,15 @@ class MarlSession:
             heartbeat=self.config.getoption(options.HEARTBEAT_OPTION),
             outage_seconds=self.config.getoption(options.OUTAGE_OPTION),
             recording=bool(self.config.getoption(options.SAVE_BASELINES_OPTION)),
+            first_look=self.first_look,
         )
+
+    def first_look(self, case: Case, final: dict[str, list[float]]) -> str:
+        """The sequential test's first look at a case's first re-trained seeds (``gate.first_look``) against the
+        stored baseline; a recording run never asks (it trains its baseline seeds at once)."""
+        from ..evidence import gate
+
+        return gate.first_look(case, final, root=self.baselines_dir(), settings=self.gate_settings)
 
     def check_baseline(self, case: Case, outcome: Any) -> Any:
         """Save this case's baseline (``--marl-save-baselines``) or compare it with the stored one

@@ -62,6 +62,10 @@ class RunContext:
     """``--marl-storage-outage``: how long the case waits for an RDB storage that stopped answering."""
     recording: bool = False
     """``--marl-save-baselines``: a learner case re-trains its algorithm's ``Budget.baseline_seeds``."""
+    first_look: Callable[[Case, dict[str, list[float]]], str] | None = None
+    """Whether a case's first re-trained seeds decide its baseline comparison (``gate.first_look``, which the plugin
+    hands in with its baselines folder and gate settings): ``"more"`` trains its budget's ``more_seeds_for``. None: no
+    sequential test."""
 
 
 @dataclasses.dataclass
@@ -143,11 +147,13 @@ def run_case(
         )
 
     seeds_wanted = budget.seeds(case.algorithm.name, context.recording)
+    more_seeds = budget.more_seeds(case.algorithm.name, context.recording) if context.first_look else 0
+    planned = [seeds_wanted]  # the seeds this case trains: its first ones, and the sequential test's more
 
     def retrain(index: int) -> dict[str, Any]:
         """Re-train the best trial on fresh seed ``index`` and evaluate it: each seed in one of the processes sharing
         the case. Seed 0's process also saves the policy, records its replays and evaluates the variations."""
-        if index >= seeds_wanted:  # a budget without re-training: one empty slot, so the case still ends
+        if index >= planned[0]:  # a budget without re-training: one empty slot, so the case still ends
             return {"evaluation": dataclasses.asdict(EvaluationResult([], [], [])), "robustness": None}
 
         def report(position: int, score: dict[str, float]) -> bool:
@@ -167,7 +173,7 @@ def run_case(
         result = evaluate(trained.policy, scenario, case.eval_episodes, stable_seed(eval_seed, index), detail=True)
         _record_episodes(record, result, retrain=index, offset=index * case.eval_episodes)
         what = f"best trial {outcome.best.number}" if outcome.trials else "the configuration"
-        progress(f"trained {what} on seed {index + 1}/{seeds_wanted} ({trained.steps_per_second:,.0f} steps/s)")
+        progress(f"trained {what} on seed {index + 1}/{planned[0]} ({trained.steps_per_second:,.0f} steps/s)")
         robustness = None
         if index == 0:
             _record_policy(log, case, scenario, trained.policy, stable_seed(eval_seed, 0), context.replay_episodes)
@@ -175,18 +181,36 @@ def run_case(
         # through JSON here too, so the process that ran a seed reports exactly what the others read back
         return json.loads(json.dumps(jsonable({"evaluation": dataclasses.asdict(result), "robustness": robustness})))
 
+    fingerprint = {
+        **study.fingerprint(budget, case.seed),
+        "eval_episodes": case.eval_episodes,
+        "best_trial": outcome.best.number,
+    }
     seeds = slots.each_slot(
         f"{study_name}:final",
         storage,
         slot_count=max(1, seeds_wanted),
-        fingerprint={
-            **study.fingerprint(budget, case.seed),
-            "eval_episodes": case.eval_episodes,
-            "best_trial": outcome.best.number,
-        },
+        fingerprint=fingerprint,
         work=retrain,
         progress=progress,
     )
+    if more_seeds and context.first_look is not None:
+        first = _seed_means(seeds, metrics.reported(case.scenario))
+        decision = context.first_look(case, first) if first["rewards"] else "pass"
+        if decision == "more":
+            planned[0] = seeds_wanted + more_seeds
+            progress(
+                f"the first {seeds_wanted} seeds are undecided against the baseline (sequential test): "
+                f"{more_seeds} more"
+            )
+            seeds = seeds + slots.each_slot(
+                f"{study_name}:final-more",
+                storage,
+                slot_count=more_seeds,
+                fingerprint={**fingerprint, "after_seeds": seeds_wanted},
+                work=lambda slot: retrain(seeds_wanted + slot),
+                progress=progress,
+            )
     pooled = EvaluationResult([], [], [])
     reported = metrics.reported(case.scenario)
     final: dict[str, list[float]] = {metric.sample_key: [] for metric in reported}
@@ -210,6 +234,18 @@ def run_case(
     if case.reference is not None and final:
         summary.update(_beside_reference(case, scenario, final, eval_seed, progress))
     return CaseOutcome(summary, pooled, outcome.trials, robustness, final=final, ran_retraining=ran_retraining)
+
+
+def _seed_means(seeds: Sequence[tuple[dict[str, Any], bool]], reported: Sequence[Metric]) -> dict[str, list[float]]:
+    """Each re-trained seed's means (``each_slot``'s results), one list per reported metric's sample key."""
+    out: dict[str, list[float]] = {metric.sample_key: [] for metric in reported}
+    for result, _ in seeds:
+        evaluation = EvaluationResult(**result["evaluation"])
+        if evaluation.episodes:
+            summary = evaluation.summary()
+            for metric in reported:
+                out[metric.sample_key].append(summary[metric.name])
+    return out
 
 
 def _beside_reference(

@@ -171,11 +171,12 @@ def test_ci_runs_are_written_as_each_ends_and_a_rerun_resumes_after_the_last(ben
 
 def test_the_power_table_decides_as_ci_runs_each_learner(bench, tmp_path, monkeypatch) -> None:
     """Synthetic runs with a known breakage: clean lengths 10 +- 0.1 beside random's 12 (a lead of 2 steps), and the
-    40% breakage 0.8 steps longer (40% of the lead). As ``ci`` runs ``sac`` (repeats under a seed: 30 baseline
-    seeds, 15 re-trained, its floor a fifth of the lead, 0.4) and ``a3c`` (its workers in turns: 30 against 5) the
-    breakage is caught nearly always; with ``a3c``'s workers in processes of their own (a budget without its
-    ``worker_schedule``: 5 against 5, the 1-step floor) never, since 0.8 steps is under the floor and under its
-    threshold (11.7). Clean against clean stays under 1% false alarms."""
+    40% breakage 0.8 steps longer (40% of the lead). As ``ci`` runs ``sac`` and ``a3c`` (its workers in turns; both
+    repeat under a seed: 30 baseline seeds, 5 re-trained and 10 more when undecided, the floor a fifth of the lead,
+    0.4) the breakage is caught nearly always, and a clean run stops at its first 5 seeds nearly always; with
+    ``a3c``'s workers in processes of their own (a budget without its ``worker_schedule``: 5 against 5, the 1-step
+    floor) never, since 0.8 steps is under the floor and under its threshold (11.7). Clean against clean stays under
+    1% false alarms."""
     import dataclasses
 
     monkeypatch.chdir(tmp_path)  # no stored baselines join the synthetic runs
@@ -193,8 +194,9 @@ def test_the_power_table_decides_as_ci_runs_each_learner(bench, tmp_path, monkey
     runs = {name: {"clean": [clean() for _ in range(45)]} for name in ("sac", "a3c")}
     rows = {row["learner"]: row for row in bench.ci_power(runs, draws=100)}
     sac, a3c = rows["sac"]["designs"][bench.CI_NOW], rows["a3c"]["designs"][bench.CI_NOW]
-    assert (sac["baseline_seeds"], sac["ci_seeds"]) == (30, "15")
-    assert (a3c["baseline_seeds"], a3c["ci_seeds"]) == (30, "5")
+    assert (sac["baseline_seeds"], sac["ci_seeds"]) == (30, "5+10")
+    assert (a3c["baseline_seeds"], a3c["ci_seeds"]) == (30, "5+10")
+    assert sac["mean_ci_seeds"] <= 7.5 and a3c["mean_ci_seeds"] <= 7.5  # a quarter of clean runs look twice
     assert rows["sac"]["breakages"]["40% of actions random"]["lead_lost"] == pytest.approx(0.4, abs=0.05)
     assert sac["40% of actions random"] >= 0.95 and a3c["40% of actions random"] >= 0.9
     assert sac["false_alarms"] <= 0.03 and a3c["false_alarms"] <= 0.03
@@ -208,6 +210,7 @@ def test_the_power_table_decides_as_ci_runs_each_learner(bench, tmp_path, monkey
             ci,
             hyperparameters={**ci.hyperparameters, "a3c": in_processes},
             baseline_seeds={k: v for k, v in ci.baseline_seeds.items() if k != "a3c"},
+            more_seeds_for={k: v for k, v in ci.more_seeds_for.items() if k != "a3c"},
         ),
     )
     hogwild = bench.ci_power({"a3c": runs["a3c"]}, draws=100)[0]["designs"][bench.CI_NOW]

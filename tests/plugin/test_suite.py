@@ -359,14 +359,43 @@ def test_a_baseline_can_record_more_seeds_than_ci_trains_and_is_then_compared_on
     pytester.makepyprojecttoml("[tool.pytest_marl.budgets.tiny]\nretrain_seeds = 5\nbaseline_seeds = { ppo = 3 }\n")
     bad = pytester.runpytest("--marl-suite", "--collect-only", "--marl-budget", "tiny")
     assert bad.ret == pytest.ExitCode.USAGE_ERROR
-    bad.stderr.fnmatch_lines(["*baseline_seeds.ppo = 3 is fewer than the 5 seeds a run of it re-trains*"])
+    bad.stderr.fnmatch_lines(["*baseline_seeds.ppo = 3 is fewer than the 5 seeds a run of it may re-train*"])
     pytester.makepyprojecttoml(
         "[tool.pytest_marl.budgets.tiny]\ntrials = 0\nretrain_seeds = 2\nseeds_for = { tiny_learner = 4 }\n"
         "baseline_seeds = { tiny_learner = 3 }\n"
     )
     bad = pytester.runpytest("--marl-suite", "--collect-only", "--marl-budget", "tiny")
     assert bad.ret == pytest.ExitCode.USAGE_ERROR
-    bad.stderr.fnmatch_lines(["*baseline_seeds.tiny_learner = 3 is fewer than the 4 seeds a run of it re-trains*"])
+    bad.stderr.fnmatch_lines(["*baseline_seeds.tiny_learner = 3 is fewer than the 4 seeds a run of it may re-train*"])
+
+
+def test_a_sequential_budget_trains_more_seeds_only_when_the_first_are_undecided(
+    pytester: pytest.Pytester, monkeypatch
+) -> None:
+    """``more_seeds_for``: after its first 2 seeds the case asks the gate's first look; "more" trains 3 more and
+    compares all 5 at the second look's level, "pass" stops at 2 and compares them at the first's."""
+    from pytest_marl.evidence import gate
+
+    recorded = tiny_budget_recorded(
+        pytester, "more_seeds_for = { tiny_learner = 3 }\nbaseline_seeds = { tiny_learner = 10 }"
+    )
+    assert recorded == 10  # a baseline trains its seeds at once, never sequentially
+    asked = []
+
+    def first_look(case, final, *, root, settings):
+        asked.append(len(final["lengths"]))
+        return answer
+
+    monkeypatch.setattr(gate, "first_look", first_look)
+    for answer, seeds, look in (
+        ("more", 5, "second look, 5 seeds at 0.008"),
+        ("pass", 2, "first look, 2 seeds at 0.002"),
+    ):
+        run = pytester.runpytest(*TINY_ARGS, "--marl-log-dir", answer)
+        run.assert_outcomes(passed=1)
+        run.stdout.fnmatch_lines([f"sar-v0-tiny_learner-defaults: * ({seeds} vs 10 re-training seeds)*{look}*"])
+    assert asked == [2, 2]
+    pytester.runpytest("--marl-list").stdout.fnmatch_lines(["*tiny*3 more when the first are undecided*"])
 
 
 SEARCH_BUDGET = """
