@@ -40,8 +40,10 @@ from pytest_marl import hpo
 from pytest_marl.api import Scenario, TrainingRun
 from pytest_marl.core.case import stable_seed
 from pytest_marl.learn import (
+    ForwardingRun,
     ModulePolicy,
     ObservationLayout,
+    SharedCounters,
     actor_critic_keys,
     build_config,
     check_schedule,
@@ -50,11 +52,16 @@ from pytest_marl.learn import (
     groups_of,
     observation_features,
     observation_layout,
+    shared_adam,
     stochastic_actor,
     summed_loss,
     training_env,
+    update_interleaving,
+    update_overlap,
     value_critic,
 )
+
+__all__ = ["A3C", "WORKER_SCHEDULES", "A3CConfig", "shared_adam", "update_interleaving", "update_overlap"]
 
 
 @dataclasses.dataclass
@@ -123,55 +130,6 @@ class _Networks(torch.nn.Module):
         self.actors = torch.nn.ModuleList(actors)
         self.losses = torch.nn.ModuleList(losses)
         self.policy_module = TensorDictSequential(*actors)
-
-
-def shared_adam(parameters: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
-    """An Adam whose step counts and moments are created now and moved to shared memory, so that every worker's
-    ``step`` updates the same moments (the "shared statistics" variant of Mnih et al. 2016)."""
-    optimizer = torch.optim.Adam(parameters, lr=lr)
-    for p in parameters:
-        state = optimizer.state[p]
-        state["step"] = torch.zeros(()).share_memory_()
-        state["exp_avg"] = torch.zeros_like(p.data).share_memory_()
-        state["exp_avg_sq"] = torch.zeros_like(p.data).share_memory_()
-    return optimizer
-
-
-class _WorkerRun:
-    """What ``pytest_marl.learn.collect`` reports to inside a worker: the shared step and episode counters."""
-
-    def __init__(self, seed: int, counters: Any, stop: Any) -> None:
-        self.seed, self.counters, self.stop = seed, counters, stop
-
-    def collected(self, policy: Any, *, steps: int, episodes: int) -> bool:
-        with self.counters.get_lock():
-            self.counters[0] += steps
-            self.counters[1] += episodes
-        return self.stop.is_set()
-
-
-def update_overlap(timeline: list[list[tuple[float, float]]]) -> float:
-    """The fraction of all workers' update time during which at least one other worker was updating too (0: the
-    workers took turns; 1: every update ran beside another)."""
-    events = sorted(
-        (t, +1 if start else -1) for intervals in timeline for a, b in intervals for t, start in ((a, 1), (b, 0))
-    )
-    total = sum(b - a for intervals in timeline for a, b in intervals)
-    overlapped, running, last = 0.0, 0, None
-    for t, change in events:
-        if last is not None and running >= 2:
-            overlapped += (t - last) * running
-        running, last = running + change, t
-    return overlapped / total if total else 0.0
-
-
-def update_interleaving(timeline: list[list[tuple[float, float]]]) -> float:
-    """The fraction of consecutive updates (in order of their start) that came from different workers: about 0 when
-    the workers ran one after another, about 1 - 1/workers when they ran side by side at the same pace, whatever the
-    load on the machine (unlike ``update_overlap``, which shrinks when the workers share one core)."""
-    starts = sorted((a, worker) for worker, intervals in enumerate(timeline) for a, _ in intervals)
-    changes = sum(1 for (_, w0), (_, w1) in zip(starts, starts[1:]) if w0 != w1)
-    return changes / (len(starts) - 1) if len(starts) > 1 else 0.0
 
 
 @dataclasses.dataclass
@@ -243,23 +201,12 @@ def _work(shared: _Shared, index: int, run_seed: int, counters: Any, stop: Any, 
     parameters and Adam moments as handles to the same shared memory)."""
     try:
         torch.set_num_threads(1)
-        worker = _Worker(shared, index, run_seed, _WorkerRun(run_seed, counters, stop))
+        worker = _Worker(shared, index, run_seed, SharedCounters(run_seed, counters, stop))
         while worker.step():
             pass
         results.put((index, worker.updates, None))
     except BaseException:  # reported to the main process, which raises it
         results.put((index, [], traceback.format_exc()))
-
-
-class _InTurnsRun:
-    """What a worker reports to under ``worker_schedule = "in_turns"``: the case's run itself, with the shared
-    parameters as the policy it evaluates."""
-
-    def __init__(self, run: TrainingRun, policy: Any) -> None:
-        self.run, self.policy, self.seed = run, policy, run.seed
-
-    def collected(self, policy: Any, *, steps: int, episodes: int) -> bool:
-        return self.run.collected(self.policy(), steps=steps, episodes=episodes)
 
 
 class A3C:
@@ -337,7 +284,7 @@ class A3C:
         worker's private parameters were copied after its own last update, so its gradient lands on parameters that
         ``workers - 1`` other updates have moved since, on every run of a seed."""
         shared = _Shared(self.scenario, self.config, self.groups, self.shared, self.optimizer)
-        reporting = _InTurnsRun(run, self.policy)
+        reporting = ForwardingRun(run, self.policy)
         workers = [_Worker(shared, i, run.seed, reporting) for i in range(self.config.workers)]
         try:
             while all(worker.step() for worker in workers):

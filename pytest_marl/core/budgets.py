@@ -347,14 +347,16 @@ CI_THRESHOLDS: dict[str, dict[str, str]] = {
     # from 17 clean training runs of its ci configuration: 12 of `python benchmarks/gate_false_alarms.py ci 12
     # --sabotaged 6` (docs/explanation/ci-sabotage-runs.json) and the 5 seeds of its ci baseline; the
     # comment gives their mean and seed sd (random on the same episodes: 12.35 to 12.51). Each lies below random's
-    # 99% bound the other way, so a policy acting at random does not pass.
+    # 99% bound the other way, so a policy acting at random does not pass. a3c, appo, dqn and impala, whose actors
+    # take turns with the learner at ci since issue 37, have theirs from the 30 seeds of their ci baselines
+    # (`python -m pytest_marl thresholds --alpha 0.001`).
     f"sar-v0-{name}-defaults": {"mean_episode_length": f"<= {bound:g}"}
     for name, bound in {
         "a2c": 11.6,  # 9.11 (sd 1.29)
-        "a3c": 11.7,  # 10.66 (0.54)
-        "appo": 11.5,  # 10.06 (0.73)
-        "dqn": 10.5,  # 8.54 (1.04)
-        "impala": 11.3,  # 9.93 (0.71)
+        "a3c": 11.8,  # 10.66 (0.69), in turns
+        "appo": 11.1,  # 8.96 (1.29), in turns, at a step size of 3e-3
+        "dqn": 10.1,  # 8.25 (1.11), its actors in its process
+        "impala": 11.3,  # 9.65 (0.98), in turns
         "pg": 11.1,  # 9.39 (0.86)
         "ppo": 10.8,  # 8.96 (0.95)
         "rainbow": 10.9,  # 8.88 (1.07)
@@ -374,12 +376,12 @@ CI = Budget(
     checkpoint_eval_episodes=20,
     eval_episodes=200,
     retrain_seeds=5,
-    # The baselines of the built-in learners that repeat under a seed hold 30 seeds, so that CI's are compared on the
-    # baseline's own spread (the prediction test). a2c, pg and sac, whose seeds spread widely against their lead over
-    # random (lead / seed sd 2.5 to 3), also re-train 15, 10 and 15 in every run: with 5 they caught half their lead
-    # lost in 57-80% of cases, with these 95%, 100% and 96% (benchmarks/gate_false_alarms.py ci --power; README,
-    # "What CI catches"). Not the asynchronous learners (their runs move with the machine's load), and not a third
-    # party's learner unless its project says so.
+    # The nine's baselines hold 30 seeds (the asynchronous four repeat under a seed here: their actors take turns,
+    # CI_HYPERPARAMETERS), so that CI's are compared on the baseline's own spread (the prediction test); and their
+    # test is sequential: 5 seeds, 10 more when those are undecided. With 5 against 30, half their lead lost was caught
+    # in 49-100% of cases; with 5+10, in 85-100% (appo 85%, the others 93-100%), on 6.8-7.5 seeds when clean
+    # (benchmarks/gate_false_alarms.py ci --power; README, "What CI catches"). Not a third party's learner unless its
+    # project says so.
     more_seeds_for={name: 10 for name in BUILT_IN_LEARNERS},
     baseline_seeds={name: 30 for name in BUILT_IN_LEARNERS},
     gate_learners=True,

@@ -25,7 +25,9 @@ keeps ``objectives/`` and ``objectives/value/`` apart):
 - ``search``: the team's search memory (``SearchMap``, ``SearchMemory``): where the target can still be and where
   a screener's cue points, from the observations and the scenario's public geometry;
 - ``policy``: ``ModulePolicy``, a torchrl module as a ``pytest_marl.api.Policy``;
-- ``config``: ``build_config``, ``LearnerOptions`` (the options a learner's config may inherit).
+- ``config``: ``build_config``, ``LearnerOptions`` (the options a learner's config may inherit);
+- ``hogwild``: Hogwild workers' shared Adam (``shared_adam``), their reporting (``SharedCounters``,
+  ``ForwardingRun``) and how their updates interleaved (``update_overlap``, ``update_interleaving``).
 
 ``pytest_marl.learn`` re-exports every name an algorithm imports, so ``from pytest_marl.learn import collect`` keeps
 working whichever module holds it.
@@ -71,6 +73,7 @@ from .features import (
     observation_layout,
     with_novelty_bonus,
 )
+from .hogwild import ForwardingRun, SharedCounters, shared_adam, update_interleaving, update_overlap
 from .mixing import MIXINGS, TEAM, TeamQValues, team_q_loss, team_transitions
 from .networks import (
     MEMORY,
@@ -145,6 +148,7 @@ __all__ = [
     "CheckpointSelection",
     "CoverageMemory",
     "DistributionalQNetwork",
+    "ForwardingRun",
     "Group",
     "LearnerOptions",
     "ModulePolicy",
@@ -156,6 +160,7 @@ __all__ = [
     "RecurrentMemory",
     "SearchMap",
     "SearchMemory",
+    "SharedCounters",
     "TeamQValues",
     "action_value_network",
     "actor_batches",
@@ -201,13 +206,16 @@ __all__ = [
     "replay_buffer",
     "replayed_memories",
     "search_map_for",
+    "shared_adam",
     "stochastic_actor",
     "summed_loss",
     "td_error_magnitude",
     "team_q_loss",
     "team_transitions",
     "training_env",
+    "update_interleaving",
     "update_keys",
+    "update_overlap",
     "value_critic",
     "vtrace",
     "vtrace_advantages",

@@ -175,7 +175,7 @@ def test_the_power_table_decides_as_ci_runs_each_learner(bench, tmp_path, monkey
     repeat under a seed: 30 baseline seeds, 5 re-trained and 10 more when undecided, the floor a fifth of the lead,
     0.4) the breakage is caught nearly always, and a clean run stops at its first 5 seeds nearly always; with
     ``a3c``'s workers in processes of their own (a budget without its ``worker_schedule``: 5 against 5, the 1-step
-    floor) never, since 0.8 steps is under the floor and under its threshold (11.7). Clean against clean stays under
+    floor) never, since 0.8 steps is under the floor and under its threshold (11.8). Clean against clean stays under
     1% false alarms."""
     import dataclasses
 

@@ -135,8 +135,9 @@ def test_the_thresholds_command_prints_what_each_stored_learner_baseline_support
     assert main(["thresholds", "--budget", "ci", "--baselines", str(tmp_path)]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == 2  # the learners; the reference policy's baseline has no re-training seeds to bound
-    # the bound of the mean of the seeds CI trains (ppo 5, sac 15: the budget's seeds_for), from the baseline's 30
-    for line, name, seeds in zip(lines, ("ppo", "sac"), (5, 15), strict=True):
+    # the bound of the mean of the first seeds CI trains (5: the sequential test's first look, where a threshold
+    # missed fails the case), from the baseline's 30
+    for line, name, seeds in zip(lines, ("ppo", "sac"), (5, 5), strict=True):
         record = baselines.load(tmp_path / f"sar-v0-{name}-defaults@ci.json")
         assert len(record.final["lengths"]) == 30
         value, why = learning_threshold(
