@@ -92,8 +92,9 @@ class Budget:
     seeds_for: Mapping[str, int] = dataclasses.field(default_factory=dict)
     """Algorithm name -> re-training seeds of its learner cases instead of ``retrain_seeds`` (every run, CI's
     too): for the learners whose seeds spread so widely against their lead over the reference that ``retrain_seeds``
-    cannot see a partial regression (``ci``: ``a2c``, ``pg``, ``sac``; ``benchmarks/gate_false_alarms.py ci
-    --power``)."""
+    cannot see a partial regression. ``ci`` gives them more only when the first are undecided instead
+    (``more_seeds_for``), which costs a clean run fewer seeds for about the same power
+    (``benchmarks/gate_false_alarms.py ci --power``)."""
     more_seeds_for: Mapping[str, int] = dataclasses.field(default_factory=dict)
     """Algorithm name -> seeds added to its re-training seeds when the first ones leave the comparison with its stored
     baseline undecided: a sequential test (``gate.first_look``). The first seeds fail the case at
@@ -391,8 +392,8 @@ CI = Budget(
     thresholds=CI_THRESHOLDS,
     hyperparameters=CI_HYPERPARAMETERS,
     reference="random",
-    case_time="measured here: 51-240 s per learner case (pg fastest, sac's 15 seeds slowest) with -n 2 on an idle "
-    "machine, the 11 default cases in 8.1 min",
+    case_time="measured here: 26-171 s per learner case (pg fastest; a3c, which looks twice, slowest) with -n 2 "
+    "beside the other tests, on a fresh clone of an idle machine",
 )
 
 LONG_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
