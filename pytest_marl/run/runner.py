@@ -194,7 +194,8 @@ def run_case(
         work=retrain,
         progress=progress,
     )
-    if more_seeds and context.first_look is not None:
+    if more_seeds:  # only where the plugin handed in its first look
+        assert context.first_look is not None
         first = _seed_means(seeds, metrics.reported(case.scenario))
         decision = context.first_look(case, first) if first["rewards"] else "pass"
         if decision == "more":
@@ -213,16 +214,12 @@ def run_case(
             )
     pooled = EvaluationResult([], [], [])
     reported = metrics.reported(case.scenario)
-    final: dict[str, list[float]] = {metric.sample_key: [] for metric in reported}
+    final = _seed_means(seeds, reported)
     for index, (result, mine) in enumerate(seeds):
         evaluation = EvaluationResult(**result["evaluation"])
         if not mine:  # this process's log gets the episodes of the seeds others ran, so every log can be gated
             _record_episodes(record, evaluation, retrain=index, offset=pooled.episodes)
         pooled = pooled + evaluation
-        if evaluation.episodes:
-            summary = evaluation.summary()
-            for metric in reported:
-                final[metric.sample_key].append(summary[metric.name])
     robustness, ran_retraining = seeds[0][0]["robustness"], seeds[0][1]
     summary = {
         **pooled.summary(),
